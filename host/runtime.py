@@ -1,0 +1,264 @@
+"""The scan executor: read inputs -> program scan -> write outputs, every cycle.
+
+One loop, two clocks. :class:`VirtualClock` jumps straight to each deadline, so a run goes as
+fast as the CPU allows with exact 10 ms ticks; :class:`RealClock` waits on absolute monotonic
+deadlines ``t0 + k * cycle``. In real time a scan that ends after the next deadline is an
+*overrun*: it is counted and the ticks it missed are skipped (the logical time jumps with the
+wall clock), never run back to back to catch up.
+
+The program sees time only as ``now_ms``, the logical tick time ``k * cycle_ms`` handed to it
+with the process image. It is the same integer in both clocks, so a virtual run and a real run
+of the same inputs give the same outputs.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from array import array
+from contextlib import contextmanager
+from typing import Iterable, Iterator, Protocol
+
+from plc.image import ProcessImage
+
+__all__ = ["Driver", "Program", "Runtime", "ScanStats", "VirtualClock", "RealClock",
+           "stop_on_signals", "percentile"]
+
+
+class Program(Protocol):
+    """What the runtime executes each cycle (the OB1 of an S7 program)."""
+
+    def scan(self, image: ProcessImage, now_ms: int) -> None: ...
+
+
+class Driver:
+    """One I/O driver. The runtime calls :meth:`read_inputs` before every scan and
+    :meth:`write_outputs` after it, in the order the drivers were given; both run between
+    scans, never during one. Simulated devices, Modbus, CAN, the servo link and the data log
+    all implement this same interface."""
+
+    name = "driver"
+
+    def open(self, image: ProcessImage) -> None:
+        """Called once before the first scan."""
+
+    def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
+        """Put this driver's inputs into the image for the scan at ``now_ms``."""
+
+    def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
+        """Take this driver's outputs from the image after the scan at ``now_ms``."""
+
+    def close(self) -> None:
+        """Release resources; called once after the last scan, also after an error."""
+
+
+def percentile(sorted_values, q: float) -> float:
+    """Nearest-rank percentile of an already sorted sequence (q in 0..100)."""
+    n = len(sorted_values)
+    if n == 0:
+        return 0.0
+    k = max(0, min(n - 1, int(round(q / 100.0 * (n - 1)))))
+    return float(sorted_values[k])
+
+
+class ScanStats:
+    """Per-scan duration and lateness samples (ns) and the overrun counters."""
+
+    def __init__(self) -> None:
+        self.scans = 0
+        self.overruns = 0
+        self.skipped_ticks = 0
+        self.duration_ns = array("q")
+        self.lateness_ns = array("q")
+
+    def summary(self) -> dict:
+        d = sorted(self.duration_ns)
+        lat = sorted(self.lateness_ns)
+        return {
+            "scans": self.scans,
+            "scan_us": {"median": round(percentile(d, 50) / 1000.0, 2),
+                        "p99": round(percentile(d, 99) / 1000.0, 2),
+                        "max": round((d[-1] if d else 0) / 1000.0, 2)},
+            "lateness_ms": {"p50": round(percentile(lat, 50) / 1e6, 4),
+                            "p99": round(percentile(lat, 99) / 1e6, 4),
+                            "max": round((lat[-1] if lat else 0) / 1e6, 4)},
+            "overruns": self.overruns,
+            "skipped_ticks": self.skipped_ticks,
+        }
+
+
+class VirtualClock:
+    """Simulated time: waiting for a deadline sets the time to it."""
+
+    realtime = False
+
+    def __init__(self) -> None:
+        self._now_ns = 0
+
+    def now_ns(self) -> int:
+        return self._now_ns
+
+    def wait_until(self, deadline_ns: int, stop: threading.Event | None = None) -> None:
+        if deadline_ns > self._now_ns:
+            self._now_ns = deadline_ns
+
+
+class RealClock:
+    """``time.monotonic_ns``; sleeps to within ``spin_us`` of a deadline, then spins."""
+
+    realtime = True
+
+    def __init__(self, spin_us: int = 200) -> None:
+        self.spin_ns = spin_us * 1000
+
+    def now_ns(self) -> int:
+        return time.monotonic_ns()
+
+    def wait_until(self, deadline_ns: int, stop: threading.Event | None = None) -> None:
+        while True:
+            remaining = deadline_ns - time.monotonic_ns()
+            if remaining <= 0:
+                return
+            if remaining > self.spin_ns:
+                # wake a little early; the stop event makes Ctrl-C prompt on long cycles
+                t = (remaining - self.spin_ns) / 1e9
+                if stop is not None:
+                    if stop.wait(t):
+                        return
+                else:
+                    time.sleep(t)
+            # else: spin the last few hundred microseconds
+
+
+class Runtime:
+    """Runs ``program`` with ``drivers`` on ``clock`` every ``cycle_ms``."""
+
+    def __init__(self, program: Program, drivers: Iterable[Driver] = (), *,
+                 cycle_ms: int = 10, clock: VirtualClock | RealClock | None = None,
+                 image: ProcessImage | None = None, keep_samples: bool = True) -> None:
+        if not isinstance(cycle_ms, int) or isinstance(cycle_ms, bool) or not 1 <= cycle_ms <= 1000:
+            raise ValueError(f"cycle_ms must be an integer in 1..1000, got {cycle_ms!r}")
+        self.program = program
+        self.drivers = list(drivers)
+        self.cycle_ms = cycle_ms
+        self.clock = clock if clock is not None else VirtualClock()
+        self.image = image if image is not None else ProcessImage()
+        self.keep_samples = keep_samples
+        self.stats = ScanStats()
+        self.tick = 0          # logical tick number k; now_ms = k * cycle_ms
+        self._stop = threading.Event()
+        self._opened = False
+
+    @property
+    def now_ms(self) -> int:
+        return self.tick * self.cycle_ms
+
+    def request_stop(self) -> None:
+        """Ask the loop to stop after the current scan (safe from signal handlers/threads)."""
+        self._stop.set()
+
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop.is_set()
+
+    def _open(self) -> None:
+        if not self._opened:
+            for d in self.drivers:
+                d.open(self.image)
+            self._opened = True
+
+    def close(self) -> None:
+        if self._opened:
+            errors = []
+            for d in self.drivers:
+                try:
+                    d.close()
+                except Exception as exc:  # close every driver even if one fails
+                    errors.append(f"{getattr(d, 'name', type(d).__name__)}: {exc}")
+            self._opened = False
+            if errors:
+                raise RuntimeError("driver close failed: " + "; ".join(errors))
+
+    def step(self) -> None:
+        """One scan at the current tick, then advance one tick (no waiting): for tests."""
+        self._open()
+        self._scan(self.now_ms)
+        self.tick += 1
+
+    def _scan(self, now_ms: int) -> int:
+        image = self.image
+        t_start = time.perf_counter_ns()
+        image.update_system_bits(self.stats.scans == 0, now_ms)
+        for d in self.drivers:
+            d.read_inputs(image, now_ms)
+        self.program.scan(image, now_ms)
+        for d in self.drivers:
+            d.write_outputs(image, now_ms)
+        dur = time.perf_counter_ns() - t_start
+        self.stats.scans += 1
+        if self.keep_samples:
+            self.stats.duration_ns.append(dur)
+        return dur
+
+    def run(self, scans: int | None = None, duration_ms: int | None = None) -> ScanStats:
+        """Run until ``scans`` scans were made, the logical time reached ``duration_ms``, or a
+        stop was requested. Returns the statistics (also kept in ``self.stats``)."""
+        if scans is None and duration_ms is None and not self.clock.realtime:
+            raise ValueError("a virtual-time run needs scans= or duration_ms= (it would never end)")
+        end_tick = None
+        if duration_ms is not None:
+            end_tick = self.tick + -(-duration_ms // self.cycle_ms)
+        target_scans = None if scans is None else self.stats.scans + scans
+        clock = self.clock
+        cycle_ns = self.cycle_ms * 1_000_000
+        stats = self.stats
+        self._open()
+        try:
+            t0 = clock.now_ns() - self.tick * cycle_ns
+            while not self._stop.is_set():
+                if end_tick is not None and self.tick >= end_tick:
+                    break
+                if target_scans is not None and stats.scans >= target_scans:
+                    break
+                deadline = t0 + self.tick * cycle_ns
+                clock.wait_until(deadline, self._stop)
+                if self._stop.is_set():
+                    break
+                if clock.realtime:
+                    late = clock.now_ns() - deadline
+                    if self.keep_samples:
+                        stats.lateness_ns.append(late)
+                self._scan(self.now_ms)
+                self.tick += 1
+                if clock.realtime:
+                    end = clock.now_ns()
+                    if end > t0 + self.tick * cycle_ns:
+                        stats.overruns += 1
+                        next_tick = (end - t0) // cycle_ns + 1
+                        stats.skipped_ticks += next_tick - self.tick
+                        self.tick = next_tick
+        finally:
+            self.close()
+        return stats
+
+
+@contextmanager
+def stop_on_signals(runtime: Runtime) -> Iterator[None]:
+    """Within the block, SIGINT and SIGTERM ask ``runtime`` to stop cleanly after the current
+    scan. Only possible in the main thread; elsewhere the block runs without handlers."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {}
+
+    def handler(signum, frame):  # noqa: ARG001
+        runtime.request_stop()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        previous[sig] = signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig, h in previous.items():
+            signal.signal(sig, h)

@@ -1,0 +1,1 @@
+"""The simulated world and devices, plugged into the runtime as I/O drivers."""

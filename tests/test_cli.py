@@ -1,0 +1,53 @@
+"""The command line: help, version, run and bench, with one JSON object on stdout."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from host.cli import main
+
+
+def test_help_lists_the_commands(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    for cmd in ("version", "run", "bench"):
+        assert cmd in out
+
+
+def test_version_json(capsys):
+    assert main(["version", "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert obj["fieldplc"]
+
+
+def test_run_json_is_one_object(capsys):
+    assert main(["run", "--seconds", "2", "--json"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1
+    obj = json.loads(out)
+    assert obj["scans"] == 200 and obj["simulated_s"] == 2.0
+    assert obj["blinks"] >= 1
+
+
+def test_run_refuses_bad_seconds(capsys):
+    assert main(["run", "--seconds", "-1"]) == 2
+    assert "--seconds" in capsys.readouterr().err
+
+
+def test_bench_unknown_part_is_named(capsys):
+    assert main(["bench", "--only", "nosuch", "--json"]) == 2
+    err = capsys.readouterr().err
+    assert "nosuch" in err and "known" in err
+
+
+def test_console_script_bench_runtime():
+    """The installed entry point: stdout holds exactly one JSON object."""
+    p = subprocess.run([sys.executable, "-m", "host.cli", "bench", "--only", "runtime", "--json"],
+                       capture_output=True, text=True, timeout=120, check=True)
+    obj = json.loads(p.stdout)
+    assert obj["scan_us"]["runtime_overhead"]["median"] > 0
+    assert obj["realtime_factor"]["example"] > 1

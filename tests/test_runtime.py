@@ -1,0 +1,195 @@
+"""The scan runtime: phase order, virtual and real clocks, overruns, stop on signals."""
+
+import os
+import signal
+import threading
+import time
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from host.runtime import Driver, RealClock, Runtime, VirtualClock, stop_on_signals
+from plc.examples import BlinkCounter
+from plc.iec import TON
+
+
+class Recorder(Driver):
+    def __init__(self, log, name):
+        self.log, self.name = log, name
+
+    def open(self, image):
+        self.log.append((self.name, "open"))
+
+    def read_inputs(self, image, now_ms):
+        self.log.append((self.name, "read", now_ms))
+
+    def write_outputs(self, image, now_ms):
+        self.log.append((self.name, "write", now_ms))
+
+    def close(self):
+        self.log.append((self.name, "close"))
+
+
+class LogProgram:
+    def __init__(self, log):
+        self.log = log
+
+    def scan(self, image, now_ms):
+        self.log.append(("program", "scan", now_ms))
+
+
+def test_three_phases_never_mix_and_ticks_are_exact():
+    log = []
+    rt = Runtime(LogProgram(log), [Recorder(log, "a"), Recorder(log, "b")])
+    rt.run(scans=3)
+    assert log[0] == ("a", "open") and log[1] == ("b", "open")
+    body = log[2:-2]
+    for k in range(3):
+        t = 10 * k
+        assert body[5 * k:5 * k + 5] == [("a", "read", t), ("b", "read", t),
+                                         ("program", "scan", t),
+                                         ("a", "write", t), ("b", "write", t)]
+    assert log[-2:] == [("a", "close"), ("b", "close")]
+
+
+def test_first_scan_bit_only_on_first_scan():
+    seen = []
+
+    class P:
+        def scan(self, image, now_ms):
+            seen.append((image.read("SM0.0"), image.read("SM0.1")))
+
+    Runtime(P()).run(scans=3)
+    assert seen == [(True, True), (True, False), (True, False)]
+
+
+def test_virtual_run_by_duration():
+    rt = Runtime(BlinkCounter())
+    rt.run(duration_ms=10_000)
+    assert rt.stats.scans == 1000 and rt.now_ms == 10_000
+    # 500 ms on + 500 ms off, plus one scan of restart latency per half period
+    assert 9 <= rt.image.read("VW0") <= 10
+
+
+def test_virtual_run_needs_an_end():
+    with pytest.raises(ValueError, match="never end"):
+        Runtime(BlinkCounter()).run()
+
+
+@pytest.mark.parametrize("bad", [0, -10, 1.5, 5000, True])
+def test_bad_cycle_is_refused(bad):
+    with pytest.raises(ValueError, match="cycle_ms"):
+        Runtime(BlinkCounter(), cycle_ms=bad)
+
+
+class FakeClock:
+    """A controllable 'real' clock: each scan costs `cost_ns[k]` of wall time."""
+
+    realtime = True
+
+    def __init__(self, costs_ns):
+        self.t = 0
+        self.costs = list(costs_ns)
+        self.waits = []
+
+    def now_ns(self):
+        return self.t
+
+    def wait_until(self, deadline, stop=None):
+        self.waits.append(deadline)
+        self.t = max(self.t, deadline)
+
+
+class CostProgram:
+    def __init__(self, clock):
+        self.clock, self.times = clock, []
+
+    def scan(self, image, now_ms):
+        self.times.append(now_ms)
+        self.clock.t += self.clock.costs.pop(0) if self.clock.costs else 0
+
+
+def test_overrun_is_counted_and_missed_ticks_are_skipped():
+    ms = 1_000_000
+    clock = FakeClock([1 * ms, 25 * ms, 1 * ms, 1 * ms])
+    prog = CostProgram(clock)
+    rt = Runtime(prog, clock=clock)
+    rt.run(scans=4)
+    # scan 1 starts at 10 ms and ends at 35 ms: ticks 20 and 30 are skipped, next is 40
+    assert prog.times == [0, 10, 40, 50]
+    assert rt.stats.overruns == 1 and rt.stats.skipped_ticks == 2
+    assert clock.waits == [0, 10 * ms, 40 * ms, 50 * ms]
+
+
+@given(st.lists(st.integers(0, 35), min_size=1, max_size=60))
+@settings(max_examples=200)
+def test_realtime_schedule_properties(costs_ms):
+    """Whatever the scan costs: logical times rise in whole cycles, each scan starts at or after
+    its deadline, and skipped ticks account exactly for the gaps."""
+    ms = 1_000_000
+    clock = FakeClock([c * ms for c in costs_ms] + [0])
+    prog = CostProgram(clock)
+    rt = Runtime(prog, clock=clock)
+    rt.run(scans=len(costs_ms) + 1)  # a last free scan shows the gap after the last overrun
+    times = prog.times
+    assert all(t % 10 == 0 for t in times)
+    assert all(b > a for a, b in zip(times, times[1:]))
+    gaps = sum((b - a) // 10 - 1 for a, b in zip(times, times[1:]))
+    assert gaps == rt.stats.skipped_ticks
+    assert all(lat >= 0 for lat in rt.stats.lateness_ns)
+    assert rt.stats.overruns == sum(1 for c in costs_ms if c > 10)
+
+
+def test_virtual_and_real_time_give_the_same_outputs():
+    def trace(clock):
+        outs = []
+
+        class P:
+            def __init__(self):
+                self.t = TON(PT=30)
+
+            def scan(self, image, now_ms):
+                self.t(IN=(now_ms // 70) % 2 == 0, now=now_ms)
+                outs.append((now_ms, self.t.Q, self.t.ET))
+
+        Runtime(P(), clock=clock).run(scans=20)
+        return outs
+
+    assert trace(VirtualClock()) == trace(RealClock())
+
+
+def test_real_clock_keeps_the_period():
+    rt = Runtime(BlinkCounter(), clock=RealClock())
+    t0 = time.monotonic()
+    rt.run(scans=30)
+    wall = time.monotonic() - t0
+    assert rt.stats.scans == 30
+    assert wall >= 0.29  # 29 full cycles at least
+    assert len(rt.stats.lateness_ns) == 30
+
+
+def test_sigterm_stops_the_loop_cleanly():
+    log = []
+    before = signal.getsignal(signal.SIGTERM)
+    rt = Runtime(LogProgram(log), [Recorder(log, "d")], clock=RealClock())
+    threading.Timer(0.15, lambda: os.kill(os.getpid(), signal.SIGTERM)).start()
+    with stop_on_signals(rt):
+        rt.run()  # real time, no end: only the signal stops it
+    assert rt.stop_requested
+    assert log[-1] == ("d", "close")
+    assert 5 <= rt.stats.scans <= 100
+    assert signal.getsignal(signal.SIGTERM) == before  # the handler is restored afterwards
+
+
+def test_drivers_are_closed_even_when_the_program_fails():
+    log = []
+
+    class Boom:
+        def scan(self, image, now_ms):
+            raise RuntimeError("program fault")
+
+    rt = Runtime(Boom(), [Recorder(log, "d")])
+    with pytest.raises(RuntimeError, match="program fault"):
+        rt.run(scans=5)
+    assert log[-1] == ("d", "close")
