@@ -27,7 +27,13 @@ __all__ = ["Driver", "Program", "Runtime", "ScanStats", "VirtualClock", "RealClo
 
 
 class Program(Protocol):
-    """What the runtime executes each cycle (the OB1 of an S7 program)."""
+    """What the runtime executes each cycle (the OB1 of an S7 program).
+
+    A program may also have a timed interrupt (INT0 of an S7-200 SMART, SMB34): an attribute
+    ``interrupt_period_ms`` (0 = off) and a method ``interrupt(image, t_ms)``. The runtime runs
+    the interrupts due since the previous scan, in time order, before the scan's input phase;
+    drivers with ``read_interrupt_inputs(image, t_ms)`` refresh the image for each of them.
+    """
 
     def scan(self, image: ProcessImage, now_ms: int) -> None: ...
 
@@ -48,6 +54,10 @@ class Driver:
 
     def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
         """Take this driver's outputs from the image after the scan at ``now_ms``."""
+
+    # Optional: a driver that can tell its inputs at any instant also defines
+    #   read_interrupt_inputs(image, t_ms)
+    # which the runtime calls before each timed interrupt of the program (see Runtime).
 
     def close(self) -> None:
         """Release resources; called once after the last scan, also after an error."""
@@ -149,6 +159,9 @@ class Runtime:
         self.tick = 0          # logical tick number k; now_ms = k * cycle_ms
         self._stop = threading.Event()
         self._opened = False
+        self._next_interrupt_ms: int | None = None
+        self._interrupt_drivers = [d for d in self.drivers
+                                   if hasattr(d, "read_interrupt_inputs")]
 
     @property
     def now_ms(self) -> int:
@@ -190,6 +203,9 @@ class Runtime:
         image = self.image
         t_start = time.perf_counter_ns()
         image.update_system_bits(self.stats.scans == 0, now_ms)
+        period = getattr(self.program, "interrupt_period_ms", 0)
+        if period:
+            self._run_interrupts(period, now_ms)
         for d in self.drivers:
             d.read_inputs(image, now_ms)
         self.program.scan(image, now_ms)
@@ -200,6 +216,19 @@ class Runtime:
         if self.keep_samples:
             self.stats.duration_ns.append(dur)
         return dur
+
+    def _run_interrupts(self, period: int, now_ms: int) -> None:
+        t = self._next_interrupt_ms
+        earliest = now_ms - self.cycle_ms + period
+        if t is None or t < earliest:
+            t = max(earliest, 0) if t is not None else now_ms
+        image, program = self.image, self.program
+        while t <= now_ms:
+            for d in self._interrupt_drivers:
+                d.read_interrupt_inputs(image, t)
+            program.interrupt(image, t)
+            t += period
+        self._next_interrupt_ms = t
 
     def run(self, scans: int | None = None, duration_ms: int | None = None) -> ScanStats:
         """Run until ``scans`` scans were made, the logical time reached ``duration_ms``, or a

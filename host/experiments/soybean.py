@@ -1,0 +1,248 @@
+"""Soybean experiments on the simulated bench: Table 3 (points per object) and Tables 4-5
+(recognition rates), each pass a full run of the PLC program in virtual time.
+
+Protocol (sec. 3.1-3.3): Table 3 passes one rod of 3, 5, 8 or 10 mm at 0.2-0.5 m/s, three
+repeats, and counts the records of the lower sensor. Tables 4-5 pick 8 of 30 plants and pass them
+20 times at each speed (160 plants a speed); a plant counts when it passed the weeding mechanism
+with the comb open (the paper counted the plants that passed). The same passes (same seeds) are
+run for every model. Weeds are judged on separate passes with weeds in the gaps.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from host.runtime import Runtime, VirtualClock
+from plc.soybean_params import MODEL_CODES, MODELS, SoybeanParams
+from plc.soybean_program import SoybeanProgram
+from sim.conveyor import TachoEncoder
+from sim.plants import (PlantStats, WeedStats, draw_plant_population, draw_plants, lay_out_row,
+                        rod)
+from sim.soybean_bench import Outcome, SoybeanBench
+
+__all__ = ["run_pass", "points_experiment", "recognition_experiment", "PAPER_TABLE3",
+           "PAPER_TABLE4", "PAPER_TABLE5", "DEFAULT_SEED", "DetectionTap"]
+
+DEFAULT_SEED = 20231101
+
+# the paper's numbers, for the side-by-side tables
+PAPER_TABLE3 = {"0.2": {"3": 2, "5": 3, "8": 4, "10": 5}, "0.3": {"3": 1, "5": 2, "8": 3, "10": 4},
+                "0.4": {"3": 1, "5": 2, "8": 2, "10": 3}, "0.5": {"3": 1, "5": 1, "8": 2, "10": 2}}
+PAPER_TABLE4 = {"height": {"0.1": 1.0, "0.2": 1.0, "0.3": 1.0, "0.4": 0.925},
+                "diameter": {"0.1": 1.0, "0.2": 0.975, "0.3": 0.875, "0.4": 0.1875},
+                "height+diameter": {"0.1": 1.0, "0.2": 0.9875, "0.3": 0.875, "0.4": 0.20}}
+PAPER_TABLE5 = {"paper-unoptimized": {"0.2": 1.0, "0.3": 0.8875, "0.4": 0.225},
+                "paper-optimized": {"0.2": 1.0, "0.3": 0.9875, "0.4": 0.9375}}
+
+PAPER_SPEEDS = (0.1, 0.2, 0.3, 0.4, 0.5)
+ADAPTIVE_SPEEDS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0)
+
+
+class DetectionTap:
+    """A driver that, after each scan, hands every new plant decision of the program to the
+    bench (so that the bench can tell which object it fell on) and keeps the lower sensor's
+    finished runs (record values c)."""
+
+    name = "detection-tap"
+
+    def __init__(self, program: SoybeanProgram, bench: SoybeanBench) -> None:
+        self.program = program
+        self.bench = bench
+        self.seen = 0
+        self.lower_runs: list[tuple[int, int]] = []   # (run_c, centre count)
+
+    def open(self, image) -> None:
+        pass
+
+    def read_inputs(self, image, now_ms) -> None:
+        pass
+
+    def write_outputs(self, image, now_ms) -> None:
+        c = self.program.classifier
+        hc = image.HC[0]
+        while self.seen < c.plants:
+            self.seen += 1
+            self.bench.record_detection(c.recent_pos[self.seen & 7], hc, now_ms)
+        lo = self.program.lower
+        if lo.done:
+            self.lower_runs.append((lo.run_c, lo.run_first))
+
+    def close(self) -> None:
+        pass
+
+
+def _speed_key(v: float) -> str:
+    return f"{v:g}"
+
+
+def run_pass(objects, speed_m_s: float, model: str, seed: int,
+             params: dict | None = None, fault: Callable | None = None
+             ) -> tuple[list[Outcome], SoybeanBench, SoybeanProgram, DetectionTap]:
+    """One pass of ``objects`` at ``speed_m_s`` with the program running ``model``.
+
+    The encoder origin is drawn from the seed (anywhere in the 32-bit range), so nothing may
+    depend on it. ``fault(bench, now_ms)`` may break a sensor during the run (tests)."""
+    rng = np.random.default_rng(seed)
+    origin = int(rng.integers(-2**31, 2**31))
+    bench = SoybeanBench(objects, speed_m_s, rng, encoder=TachoEncoder(origin=origin))
+    p = SoybeanParams(model=MODEL_CODES[model], **(params or {}))
+    program = SoybeanProgram(p)
+    tap = DetectionTap(program, bench)
+    drivers = [bench, tap]
+    if fault is not None:
+        class _Fault:
+            name = "fault-injector"
+
+            def read_inputs(self, image, now_ms):
+                fault(bench, now_ms)
+
+            def write_outputs(self, image, now_ms):
+                pass
+
+            def open(self, image):
+                pass
+
+            def close(self):
+                pass
+        drivers.insert(0, _Fault())
+    rt = Runtime(program, drivers, clock=VirtualClock(), keep_samples=False)
+    rt.run(duration_ms=bench.end_ms())
+    return bench.outcomes(), bench, program, tap
+
+
+# -- Table 3 ---------------------------------------------------------------------------------------
+
+def points_experiment(seed: int = DEFAULT_SEED, repeats: int = 3,
+                      speeds=(0.2, 0.3, 0.4, 0.5), diameters=(3, 5, 8, 10),
+                      progress: Callable[[], None] | None = None) -> dict:
+    ss = np.random.SeedSequence(seed)
+    out: dict = {}
+    for v in speeds:
+        row: dict = {}
+        for d in diameters:
+            counts = []
+            for r in range(repeats):
+                child = ss.spawn(1)[0]
+                s = int(child.generate_state(1)[0])
+                x = 150.0 + float(np.random.default_rng(s).uniform(0.0, 10.0))
+                _, bench, program, tap = run_pass([rod(float(d), x)], v, "paper-optimized", s)
+                counts.append(max((c for c, _ in tap.lower_runs), default=0))
+                if progress:
+                    progress()
+            row[str(d)] = counts
+        out[_speed_key(v)] = row
+    return {"points": out}
+
+
+# -- Tables 4 and 5 --------------------------------------------------------------------------------
+
+def recognition_experiment(seed: int = DEFAULT_SEED, passes: int = 20, n_plants: int = 8,
+                           models=MODELS, paper_speeds=PAPER_SPEEDS,
+                           adaptive_speeds=ADAPTIVE_SPEEDS,
+                           plant_stats: PlantStats = PlantStats(),
+                           weed_stats: WeedStats = WeedStats(),
+                           progress: Callable[[], None] | None = None) -> dict:
+    """Recognition rate of every model at its speeds, and the share of weeds taken for plants.
+
+    The 8 plants are drawn once from a population of 30; each pass lays them out anew (planting
+    error) and has its own sensor and scan phases. Pass k uses the same layout and seed for every
+    model and speed."""
+    root = np.random.SeedSequence(seed)
+    pop_seq, pass_seq, weed_seq = root.spawn(3)
+    pop_rng = np.random.default_rng(pop_seq)
+    plants = draw_plants(pop_rng, draw_plant_population(pop_rng, 30, plant_stats), n_plants)
+    pass_seeds = [int(s.generate_state(1)[0]) for s in pass_seq.spawn(passes)]
+    weed_seeds = [int(s.generate_state(1)[0]) for s in weed_seq.spawn(passes)]
+    layouts = [lay_out_row(np.random.default_rng(s), plants, plant_stats=plant_stats)
+               for s in pass_seeds]
+    weedy = [lay_out_row(np.random.default_rng(s), plants, plant_stats=plant_stats,
+                         weed_stats=weed_stats) for s in weed_seeds]
+    rates: dict = {}
+    rates_weeds: dict = {}
+    recognised: dict = {}
+    weeds_as_plants: dict = {}
+    weeds_weeded: dict = {}
+    for model in models:
+        speeds = adaptive_speeds if model == "adaptive" else paper_speeds
+        for v in speeds:
+            key = _speed_key(v)
+            safe = seen = 0
+            rec = 0
+            for k in range(passes):
+                outs, *_ = run_pass(layouts[k], v, model, pass_seeds[k])
+                for o in outs:
+                    seen += 1
+                    safe += o.safe
+                    rec += o.recognised
+                if progress:
+                    progress()
+            w_total = w_taken = w_weeded = p_total = p_safe = 0
+            for k in range(passes):
+                outs, *_ = run_pass(weedy[k], v, model, weed_seeds[k])
+                for o in outs:
+                    if o.kind == "weed":
+                        w_total += 1
+                        w_taken += o.recognised
+                        w_weeded += o.weeded
+                    else:
+                        p_total += 1
+                        p_safe += o.safe
+                if progress:
+                    progress()
+            rates.setdefault(model, {})[key] = round(safe / seen, 4)
+            recognised.setdefault(model, {})[key] = round(rec / seen, 4)
+            rates_weeds.setdefault(model, {})[key] = round(p_safe / max(p_total, 1), 4)
+            weeds_as_plants.setdefault(model, {})[key] = round(w_taken / max(w_total, 1), 4)
+            weeds_weeded.setdefault(model, {})[key] = round(w_weeded / max(w_total, 1), 4)
+    return {"rates": rates, "weeds_as_plants": weeds_as_plants,
+            "recognised": recognised, "rates_with_weeds": rates_weeds,
+            "weeds_weeded": weeds_weeded,
+            "plants": [{"ident": p.ident, "d_lower_mm": round(p.d_lower_mm, 2),
+                        "d_upper_mm": round(p.d_upper_mm, 2), "height_mm": round(p.height_mm, 1),
+                        "low_leaf": bool(p.leaves)} for p in plants],
+            "passes": passes, "seed": seed}
+
+
+def total_passes(passes: int = 20, models=MODELS) -> int:
+    n = 0
+    for m in models:
+        n += len(ADAPTIVE_SPEEDS if m == "adaptive" else PAPER_SPEEDS) * passes * 2
+    return n
+
+
+# -- the issue's bars ------------------------------------------------------------------------------
+
+def recognition_bars(result: dict, tolerance: float = 0.15) -> list[str]:
+    """Every way ``result`` (of recognition_experiment) misses the bars: each paper cell within
+    ``tolerance``, the paper's ordering (diameter collapses at 0.4 m/s, the optimized model stays
+    above 90 % there), adaptive >= 99 % at 0.2-0.5 m/s and >= 97 % at 0.8 m/s, and at most 3 % of
+    weeds taken for plants by adaptive at every speed. Empty when all hold."""
+    fails = []
+    rates = result["rates"]
+    for table in (PAPER_TABLE4, PAPER_TABLE5):
+        for model, row in table.items():
+            for speed, paper in row.items():
+                ours = rates.get(model, {}).get(speed)
+                if ours is None:
+                    fails.append(f"{model} at {speed} m/s: not measured")
+                elif abs(ours - paper) > tolerance:
+                    fails.append(f"{model} at {speed} m/s: {ours:.4f} vs paper {paper:.4f}")
+    r = rates
+    if "diameter" in r and not r["diameter"]["0.4"] < 0.5 * r["diameter"]["0.3"]:
+        fails.append("diameter does not collapse at 0.4 m/s")
+    if "paper-optimized" in r and not r["paper-optimized"]["0.4"] > 0.9:
+        fails.append(f"paper-optimized at 0.4 m/s is {r['paper-optimized']['0.4']} (<= 0.90)")
+    if "paper-optimized" in r and "paper-unoptimized" in r and not (
+            r["paper-optimized"]["0.4"] > r["paper-unoptimized"]["0.4"]):
+        fails.append("paper-optimized is not above paper-unoptimized at 0.4 m/s")
+    if "adaptive" in r:
+        for speed, rate in r["adaptive"].items():
+            need = 0.99 if float(speed) <= 0.5 else (0.97 if float(speed) <= 0.8 else None)
+            if need is not None and rate < need:
+                fails.append(f"adaptive at {speed} m/s: {rate:.4f} < {need}")
+        for speed, share in result["weeds_as_plants"]["adaptive"].items():
+            if share > 0.03:
+                fails.append(f"adaptive takes {share:.4f} of weeds for plants at {speed} m/s")
+    return fails

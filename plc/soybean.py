@@ -1,0 +1,458 @@
+"""Soybean plant recognition and seedling avoidance (Ye et al., Agronomy 2023, 13, 2757).
+
+Function blocks, each a VAR_INPUT / VAR_OUTPUT / VAR declaration and one body:
+
+* :class:`RecordCounter` - formula (3) preprocessing and the record value c of formulas (5)-(7),
+  for one sensor channel;
+* :class:`SoybeanClassifier` - the diameter (c), height (formula (8), m) and spacing (formula
+  (9), [a, b]) conditions, combined as one of the model variants;
+* :class:`EncoderSpeed` - belt speed from the tacho-wheel counter;
+* :class:`AvoidanceScheduler` - a first-in-first-out queue of plants in flight that opens the
+  comb as each plant arrives at the weeding mechanism.
+
+Positions are HSC0 counts (DINT). They are compared only through wrapped differences
+(:func:`dint_diff`), so the counter's origin and its wrap-around change nothing.
+"""
+
+from __future__ import annotations
+
+__all__ = ["dint_diff", "RecordCounter", "SoybeanClassifier", "EncoderSpeed",
+           "AvoidanceScheduler", "M_HEIGHT", "M_DIAMETER", "M_HEIGHT_DIAMETER",
+           "M_UNOPTIMIZED", "M_OPTIMIZED", "M_ADAPTIVE"]
+
+# model codes (plc.soybean_params.MODELS order)
+M_HEIGHT, M_DIAMETER, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, M_OPTIMIZED, M_ADAPTIVE = range(6)
+
+
+def dint_diff(a: int, b: int) -> int:
+    """a - b in DINT arithmetic: the signed 32-bit difference, correct across a wrap."""
+    return ((a - b + 0x80000000) & 0xFFFFFFFF) - 0x80000000
+
+
+class RecordCounter:
+    """Formula (3) and the record value c (formulas (5)-(7)) for one ranging sensor.
+
+    A record is in range (x = 1) when dmin <= d <= dmax; c counts consecutive in-range records
+    whose distance changes by at most n from one to the next (sec. 2.3: "the record is 1 ... the
+    next 10 ms within range ... raising the value to 2"). An out-of-range record clears c; a jump
+    larger than n (a stray point of the sensor's settling, or another object) ends the run too,
+    and the record after the jump starts the next run at c = 1. When a run ends, ``done`` pulses
+    for one call with the run's final c, first and last positions and nearest distance.
+
+    VAR_INPUT  d_mm : REAL; ok : BOOL; pos : DINT; END_VAR
+    VAR_OUTPUT x : BOOL; c : INT; done : BOOL; run_c : INT; run_first, run_last : DINT;
+               run_d_mm : REAL; END_VAR
+    VAR        d_prev : REAL; prev_in : BOOL; first, last : DINT; d_near : REAL;
+               d_min, d_max, n : REAL (parameters); END_VAR
+    """
+
+    __slots__ = ("d_min", "d_max", "n", "x", "c", "done", "run_c", "run_first", "run_last",
+                 "run_d_mm", "d_prev", "prev_in", "first", "last", "d_near")
+
+    def __init__(self, d_min: float = 120.0, d_max: float = 280.0, n: float = 9.0) -> None:
+        self.d_min, self.d_max, self.n = d_min, d_max, n
+        self.x = False
+        self.c = 0
+        self.done = False
+        self.run_c = 0
+        self.run_first = 0
+        self.run_last = 0
+        self.run_d_mm = 0.0
+        self.d_prev = 0.0
+        self.prev_in = False
+        self.first = 0
+        self.last = 0
+        self.d_near = 0.0
+
+    def __call__(self, d_mm: float, ok: bool, pos: int) -> bool:
+        in_range = ok and self.d_min <= d_mm <= self.d_max
+        jump = in_range and self.prev_in and abs(self.d_prev - d_mm) > self.n
+        self.x = in_range
+        self.done = False
+        if self.c > 0 and (not in_range or jump):
+            # the run ends: out of range, or a jump larger than n (a stray point or another
+            # object); a record after a jump starts the next run
+            self.done = True
+            self.run_c = self.c
+            self.run_first = self.first
+            self.run_last = self.last
+            self.run_d_mm = self.d_near
+            self.c = 0
+        if in_range:
+            if self.c == 0:
+                self.first = pos
+                self.d_near = d_mm
+            if self.c < 32767:
+                self.c += 1
+            self.last = pos
+            if d_mm < self.d_near:
+                self.d_near = d_mm
+        self.prev_in = in_range
+        self.d_prev = d_mm
+        return self.x
+
+
+class SoybeanClassifier:
+    """The soybean plant recognition model (sec. 2.3) and its variants.
+
+    A candidate is a finished run of the lower sensor, placed at the centre of the run.
+    Conditions:
+
+    * diameter: c >= c_min (2);
+    * height (formula (8)): the upper sensor detected the same object: an upper run whose centre
+      is within m of the candidate's. A candidate is judged once the belt has moved m past it and
+      no upper run that could still match (nor a lower run that could be nearer to the same upper
+      run) is in progress; each upper run vouches for one candidate, the nearest;
+    * spacing (formula (9)): after the first plant, the distance to the previous plant lies in
+      [a, b]; up to ``skips`` missed plants are bridged by the windows [a + k*s, b + k*s] with
+      the nominal spacing s = (a + b) / 2, and a chain with no plant for longer than that
+      restarts as before the first plant.
+
+    Variants: ``height``: height; ``diameter``: diameter; ``height+diameter``: both;
+    ``paper-unoptimized``: diameter, height and spacing; ``paper-optimized``: height and spacing
+    with 1 <= c < c_leaf (the c = 1 rule and the leaf restriction); ``adaptive`` (ours, fed at
+    the timed-interrupt rate): the run's travel length as diameter (D = v t, formula (4)),
+    m widened by one sensor period of travel ``q_cnt``, a run wider than a leaf with the stem
+    seen by the upper beam placing the plant at the upper detection, no plant closer than a to
+    the previous one, and after the first plant the spacing condition or a proven stem width.
+
+    VAR_INPUT  model : INT; pos : DINT; enable : BOOL; q_cnt : DINT; lower, upper :
+               RecordCounter; END_VAR
+    VAR_OUTPUT n_new : INT; new_pos : ARRAY[0..1] OF DINT; objects, plants, rejected : INT;
+               recent_pos : ARRAY[0..7] OF DINT (plant k at recent_pos[k MOD 8]); END_VAR
+    VAR        pend_n : INT; pend_c : ARRAY[0..3] OF INT; pend_first, pend_last, pend_centre :
+               ARRAY[0..3] OF DINT; up_centre : ARRAY[0..3] OF DINT; up_valid : ARRAY[0..3]
+               OF BOOL; up_i : INT; has_ref : BOOL; ref_pos : DINT; parameters in counts; END_VAR
+    """
+
+    PEND = 4
+    __slots__ = ("model", "m_cnt", "a_cnt", "b_cnt", "s_cnt", "skips", "c_min", "c_leaf",
+                 "stem_min_cnt", "leaf_max_cnt", "n_new", "new_pos", "objects", "plants",
+                 "rejected", "pend_n", "pend_c", "pend_centre", "pend_first", "pend_last",
+                 "pend_d", "up_centre", "up_d", "up_width", "upper_min_cnt", "dz_mm", "up_valid", "up_i", "has_ref", "ref_pos", "ref_strong", "has_ref2", "ref2_pos",
+                 "recent_pos",
+                 "last_reason")
+
+    def __init__(self, model: int = M_OPTIMIZED, m_cnt: int = 90, a_cnt: int = 700,
+                 b_cnt: int = 1300, skips: int = 2, c_min: int = 2, c_leaf: int = 4,
+                 stem_min_cnt: int = 39, leaf_max_cnt: int = 130) -> None:
+        self.model = model
+        self.m_cnt, self.a_cnt, self.b_cnt = m_cnt, a_cnt, b_cnt
+        self.s_cnt = (a_cnt + b_cnt) // 2
+        self.skips = skips
+        self.c_min, self.c_leaf = c_min, c_leaf
+        self.stem_min_cnt, self.leaf_max_cnt = stem_min_cnt, leaf_max_cnt
+        self.n_new = 0
+        self.new_pos = [0, 0]
+        self.objects = 0
+        self.plants = 0
+        self.rejected = 0
+        self.pend_n = 0
+        self.pend_c = [0] * self.PEND
+        self.pend_centre = [0] * self.PEND
+        self.pend_first = [0] * self.PEND
+        self.pend_last = [0] * self.PEND
+        self.pend_d = [0.0] * self.PEND
+        self.up_centre = [0, 0, 0, 0]
+        self.up_d = [0.0, 0.0, 0.0, 0.0]
+        self.up_width = [0, 0, 0, 0]
+        self.upper_min_cnt = 33
+        self.dz_mm = 9.0
+        self.up_valid = [False, False, False, False]
+        self.up_i = 0
+        self.has_ref = False
+        self.ref_pos = 0
+        self.ref_strong = False
+        self.has_ref2 = False
+        self.ref2_pos = 0
+        self.recent_pos = [0] * 8
+        self.last_reason = ""
+
+    def reset(self) -> None:
+        """Forget candidates and upper detections (a sensor fault): nothing half-seen may make
+        a plant later."""
+        self.pend_n = 0
+        self.up_valid = [False, False, False, False]
+
+    # -- conditions -----------------------------------------------------------------------------
+    def _spacing_ok(self, centre: int) -> bool:
+        if not self.has_ref:
+            return True
+        return self._spacing_from(centre, self.ref_pos)
+
+    def _spacing_from(self, centre: int, ref: int, skips: int = -1) -> bool:
+        """Formula (9) from ``ref``, bridging up to ``skips`` missed plants (default: the
+        parameter)."""
+        d = dint_diff(centre, ref)
+        if skips < 0:
+            skips = self.skips
+        k = 0
+        while k <= skips:
+            if self.a_cnt + k * self.s_cnt <= d <= self.b_cnt + k * self.s_cnt:
+                return True
+            k += 1
+        return False
+
+    def _is_leaf(self, i: int, q_cnt: int) -> bool:
+        """Adaptive: a lower run wider than a leaf even after taking off one sensor period of
+        travel (the measurement's quantum)."""
+        return (self.model == M_ADAPTIVE and
+                dint_diff(self.pend_last[i], self.pend_first[i]) > self.leaf_max_cnt)
+
+    def _distance_to(self, i: int, u: int, leaf: bool) -> int:
+        """How far upper detection u lies from candidate i (0 inside a leaf-wide run)."""
+        if leaf and dint_diff(u, self.pend_first[i]) >= 0 and dint_diff(self.pend_last[i], u) >= 0:
+            return 0
+        return abs(dint_diff(u, self.pend_centre[i]))
+
+    def _height_match(self, m: int, q_cnt: int) -> int:
+        """The upper detection that vouches for the oldest candidate, else -1: the nearest one
+        within m, unless a newer candidate is nearer to it. The adaptive model lets an upper
+        detection vouch for every candidate within m (two objects that close are one opening of
+        the comb, and the ambiguity must not cost the plant)."""
+        leaf = self._is_leaf(0, q_cnt)
+        adaptive = self.model == M_ADAPTIVE
+        best, best_d = -1, m + 1
+        i = 0
+        while i < 4:
+            if self.up_valid[i] and (not adaptive or leaf or
+                                     abs(self.up_d[i] - self.pend_d[0]) <= self.dz_mm):
+                d = self._distance_to(0, self.up_centre[i], leaf)
+                if d < best_d:
+                    best, best_d = i, d
+            i += 1
+        if best >= 0 and self.model != M_ADAPTIVE:
+            u = self.up_centre[best]
+            j = 1
+            while j < self.pend_n:
+                if self._distance_to(j, u, self._is_leaf(j, q_cnt)) < best_d:
+                    return -1
+                j += 1
+        return best
+
+    def _decide(self, height: bool, up_idx: int, q_cnt: int) -> None:
+        """Judge the oldest candidate and drop it from the queue."""
+        c = self.pend_c[0]
+        centre = self.pend_centre[0]
+        model = self.model
+        spacing = self._spacing_ok(centre)
+        if model == M_HEIGHT:
+            plant = height
+        elif model == M_DIAMETER:
+            plant = c >= self.c_min
+        elif model == M_HEIGHT_DIAMETER:
+            plant = height and c >= self.c_min
+        elif model == M_UNOPTIMIZED:
+            plant = height and spacing and c >= self.c_min
+        elif model == M_OPTIMIZED:
+            plant = height and spacing and c < self.c_leaf
+        else:  # M_ADAPTIVE
+            width = dint_diff(self.pend_last[0], self.pend_first[0]) + q_cnt
+            leaf = width - q_cnt > self.leaf_max_cnt
+            if leaf and height:
+                centre = self.up_centre[up_idx]   # the stem is where the upper beam saw it
+                spacing = self._spacing_ok(centre)
+            # D = v t (formula (4)): the run's travel; it is known to about one sensor period
+            # of travel q, so a run is surely thinner than a stem only below stem_min - q / 2
+            thin = not leaf and width + q_cnt // 2 < self.stem_min_cnt
+            if height:
+                # the stem thins with height, but a weed's stalk at the upper beam is thinner
+                # still: the upper run's width is a second diameter condition
+                thin = thin or self.up_width[up_idx] + q_cnt + q_cnt // 2 < self.upper_min_cnt
+            too_close = self.has_ref and dint_diff(centre, self.ref_pos) < self.a_cnt
+            in_chain = self.has_ref and spacing
+            # this one fits the grid of the plant before the previous one better than the
+            # previous one does: the previous one was probably a weed just ahead of it
+            chain2 = self.has_ref2 and (
+                abs(dint_diff(centre, self.ref2_pos) - self.s_cnt) <
+                abs(dint_diff(self.ref_pos, self.ref2_pos) - self.s_cnt))
+            if not height or thin:
+                plant = False
+            elif not self.has_ref or spacing:
+                plant = True
+            else:
+                # closer than a to the previous plant: if that one was only a guess (no spacing
+                # evidence) or this one fits the chain of the plant before it, keep both (the
+                # comb opens for both: a weed let through beats a seedling cut)
+                plant = too_close and not leaf and (not self.ref_strong or chain2)
+            strong = (in_chain or chain2) and not leaf
+        self.objects += 1
+        if plant:
+            if model == M_ADAPTIVE:
+                self.ref_strong = strong
+            self.has_ref2 = self.has_ref
+            self.ref2_pos = self.ref_pos
+            self.has_ref = True
+            self.ref_pos = centre
+            self.plants += 1
+            self.recent_pos[self.plants & 7] = centre
+            if self.n_new < 2:
+                self.new_pos[self.n_new] = centre
+                self.n_new += 1
+        else:
+            self.rejected += 1
+        if up_idx >= 0 and model != M_ADAPTIVE:
+            self.up_valid[up_idx] = False  # an upper detection belongs to one object
+        self.last_reason = f"c={c} height={height} spacing={spacing}"
+        # drop the oldest candidate
+        n = self.pend_n - 1
+        k = 0
+        while k < n:
+            self.pend_c[k] = self.pend_c[k + 1]
+            self.pend_centre[k] = self.pend_centre[k + 1]
+            self.pend_first[k] = self.pend_first[k + 1]
+            self.pend_last[k] = self.pend_last[k + 1]
+            self.pend_d[k] = self.pend_d[k + 1]
+            k += 1
+        self.pend_n = n
+
+    # -- body -----------------------------------------------------------------------------------
+    def __call__(self, pos: int, lower: RecordCounter, upper: RecordCounter,
+                 enable: bool = True, q_cnt: int = 0) -> int:
+        self.n_new = 0
+        if not enable:
+            self.reset()
+            return 0
+        m = self.m_cnt + (q_cnt if self.model == M_ADAPTIVE else 0)
+        if upper.done:
+            i = self.up_i
+            self.up_centre[i] = upper.run_first + dint_diff(upper.run_last, upper.run_first) // 2
+            self.up_d[i] = upper.run_d_mm
+            self.up_width[i] = dint_diff(upper.run_last, upper.run_first)
+            self.up_valid[i] = True
+            self.up_i = (i + 1) & 3
+        if self.has_ref and dint_diff(pos, self.ref_pos) > (
+                self.b_cnt + self.skips * self.s_cnt + m):
+            self.has_ref = False  # the chain is lost: start again as before the first plant
+        if lower.done:
+            if self.pend_n == self.PEND:
+                self._decide(self._height_match(m, q_cnt) >= 0, self._height_match(m, q_cnt),
+                             q_cnt)
+            n = self.pend_n
+            self.pend_c[n] = lower.run_c
+            self.pend_first[n] = lower.run_first
+            self.pend_last[n] = lower.run_last
+            self.pend_centre[n] = lower.run_first + dint_diff(lower.run_last, lower.run_first) // 2
+            self.pend_d[n] = lower.run_d_mm
+            self.pend_n = n + 1
+        while self.pend_n > 0:
+            if self.model == M_DIAMETER:
+                self._decide(False, -1, q_cnt)
+                continue
+            reach = self.pend_last[0] if self._is_leaf(0, q_cnt) else self.pend_centre[0]
+            if dint_diff(pos, reach) <= m:
+                break
+            if upper.c > 0 and dint_diff(upper.first, reach) <= m:
+                break  # an upper run that may still match is in progress
+            if lower.c > 0 and dint_diff(lower.first, reach) <= 2 * m:
+                break  # a lower run that may be nearer to the same upper run is in progress
+            idx = self._height_match(m, q_cnt)
+            self._decide(idx >= 0, idx, q_cnt)
+        return self.n_new
+
+
+class EncoderSpeed:
+    """Belt speed from HSC0 over the last ``window`` scans (speed wheel feedback, sec. 2.1.2).
+
+    VAR_INPUT  hc : DINT; now : TIME; END_VAR
+    VAR_OUTPUT mm_per_s : REAL; END_VAR
+    VAR        hist_c : ARRAY OF DINT; hist_t : ARRAY OF TIME; i, filled : INT;
+               counts_per_mm : REAL; END_VAR
+    """
+
+    __slots__ = ("counts_per_mm", "window", "hist_c", "hist_t", "i", "filled", "mm_per_s")
+
+    def __init__(self, counts_per_mm: float = 10.0, window: int = 10) -> None:
+        self.counts_per_mm = counts_per_mm
+        self.window = window
+        self.hist_c = [0] * window
+        self.hist_t = [0] * window
+        self.i = 0
+        self.filled = 0
+        self.mm_per_s = 0.0
+
+    def __call__(self, hc: int, now: int) -> float:
+        i = self.i
+        if self.filled == self.window:
+            dt = now - self.hist_t[i]
+            if dt > 0:
+                self.mm_per_s = dint_diff(hc, self.hist_c[i]) / self.counts_per_mm * 1000.0 / dt
+        elif self.filled > 0:
+            dt = now - self.hist_t[0]
+            if dt > 0:
+                self.mm_per_s = dint_diff(hc, self.hist_c[0]) / self.counts_per_mm * 1000.0 / dt
+        self.hist_c[i] = hc
+        self.hist_t[i] = now
+        self.i = (i + 1) % self.window
+        if self.filled < self.window:
+            self.filled += 1
+        return self.mm_per_s
+
+
+class AvoidanceScheduler:
+    """Opens the comb when each recognised plant reaches the weeding mechanism.
+
+    A plant recognised at position p (counts, where its stem crossed the sensor line) reaches the
+    comb at p + L. The comb must be fully open before the stem enters the comb's zone and stay
+    open until it has left it: open at p + L - zone - margin - v * t_open, close at
+    p + L + zone + margin. Plants wait in a first-in-first-out queue (several may be in flight at
+    once); the comb is open while any queued window covers the current position. A full queue
+    sets ``overflow``, which the program treats as a fault (comb open).
+
+    VAR_INPUT  n_new : INT; new_pos : ARRAY[0..1] OF DINT; pos : DINT; speed_mm_s : REAL; END_VAR
+    VAR_OUTPUT comb_open : BOOL; count : INT; overflow : BOOL; END_VAR
+    VAR        q_open, q_close : ARRAY[0..15] OF DINT; head, count : INT; parameters; END_VAR
+    """
+
+    SIZE = 16
+    __slots__ = ("L_cnt", "zone_cnt", "margin_cnt", "open_ms", "lag_ms", "scan_ms", "counts_per_mm", "q_open",
+                 "q_close", "q_plant", "head", "count", "comb_open", "overflow", "served")
+
+    def __init__(self, L_cnt: int = 1000, zone_cnt: int = 200, margin_cnt: int = 80,
+                 open_ms: int = 60, lag_ms: int = 5, counts_per_mm: float = 10.0,
+                 scan_ms: int = 10) -> None:
+        self.L_cnt, self.zone_cnt, self.margin_cnt = L_cnt, zone_cnt, margin_cnt
+        self.open_ms = open_ms
+        self.lag_ms = lag_ms
+        self.scan_ms = scan_ms
+        self.counts_per_mm = counts_per_mm
+        self.q_open = [0] * self.SIZE
+        self.q_close = [0] * self.SIZE
+        self.q_plant = [0] * self.SIZE
+        self.head = 0
+        self.count = 0
+        self.comb_open = False
+        self.overflow = False
+        self.served = 0
+
+    def __call__(self, n_new: int, new_pos: list[int], pos: int, speed_mm_s: float) -> bool:
+        k = 0
+        while k < n_new:
+            if self.count >= self.SIZE:
+                self.overflow = True
+            else:
+                v_cnt_ms = max(speed_mm_s, 0.0) / 1000.0 * self.counts_per_mm
+                p = new_pos[k] - int(v_cnt_ms * self.lag_ms)  # where the stem really was
+                # the command goes out at the first scan past open_at: one scan of travel early
+                lead = self.zone_cnt + self.margin_cnt + int(
+                    v_cnt_ms * (self.open_ms + self.scan_ms))
+                tail = (self.head + self.count) % self.SIZE
+                self.q_plant[tail] = p
+                self.q_open[tail] = p + self.L_cnt - lead
+                self.q_close[tail] = p + self.L_cnt + self.zone_cnt + self.margin_cnt
+                self.count += 1
+            k += 1
+        # retire plants that have passed, oldest first
+        while self.count > 0 and dint_diff(pos, self.q_close[self.head]) >= 0:
+            self.head = (self.head + 1) % self.SIZE
+            self.count -= 1
+            self.served += 1
+        opened = False
+        j = 0
+        while j < self.count:
+            i = (self.head + j) % self.SIZE
+            if dint_diff(pos, self.q_open[i]) >= 0:
+                opened = True
+            j += 1
+        self.comb_open = opened
+        return opened

@@ -1,0 +1,177 @@
+"""The soybean program's parameter block: one table, used by the program, the simulator, the
+Modbus map and the docs.
+
+Every parameter lives in V memory as a signed INT (VW) in the unit its name says; values with
+decimals are stored scaled (``_x10``, ``_x1000``...). The block starts at ``PARAM_BASE`` (VW1000)
+and the words follow in table order. The defaults are the paper's (Ye et al. 2023) where it gives
+one; the source column says where each comes from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["Param", "PARAMS", "PARAM_BASE", "ParameterError", "SoybeanParams", "MODELS",
+           "MODEL_CODES", "STATUS_BASE", "STATUS_WORDS"]
+
+
+class ParameterError(ValueError):
+    """A parameter value outside its documented range."""
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    unit: str
+    default: int
+    lo: int
+    hi: int
+    source: str
+    scale: int = 1  # stored value = physical value * scale
+
+    @property
+    def value(self) -> float:
+        return self.default / self.scale
+
+
+#: the classifier variants; the INT code selects one in V memory
+MODELS = ("height", "diameter", "height+diameter", "paper-unoptimized", "paper-optimized",
+          "adaptive")
+MODEL_CODES = {name: i for i, name in enumerate(MODELS)}
+
+PARAM_BASE = 1000  # VW1000: first word of the parameter block
+
+PARAMS: tuple[Param, ...] = (
+    Param("model", "code", MODEL_CODES["paper-optimized"], 0, len(MODELS) - 1,
+          "0 height, 1 diameter, 2 height+diameter, 3 paper-unoptimized, 4 paper-optimized "
+          "(sec. 2.3, Tables 4-5), 5 adaptive (ours)"),
+    Param("d_min_mm", "mm", 120, 50, 400, "BL-200NMZ range 120-280 mm (sec. 2.1.1), d_min of formula (3)"),
+    Param("d_max_mm", "mm", 280, 50, 400, "BL-200NMZ range 120-280 mm, d_max of formula (3)"),
+    Param("n_mm", "mm", 9, 0, 100, "n = 9 of formula (3): largest jump between two records"),
+    Param("m_mm", "mm", 9, 0, 100, "m = 9 mm of formula (8): height condition"),
+    Param("spacing_a_mm", "mm", 70, 0, 1000, "a = 7 cm of formula (9)"),
+    Param("spacing_b_mm", "mm", 130, 0, 1000, "b = 13 cm of formula (9)"),
+    Param("spacing_skips", "plants", 2, 0, 10,
+          "ours: missed plants the spacing chain may bridge (nominal spacing (a+b)/2)"),
+    Param("c_min", "records", 2, 1, 100, "diameter condition c >= 2 (sec. 2.3)"),
+    Param("c_leaf", "records", 4, 2, 100, "leaf restriction c < 4 at 0.3 m/s (Figure 15)"),
+    Param("sensor_to_comb_mm", "mm", 100, 10, 2000,
+          "100 mm from the sensors to the weeding mechanism (Figure 5)"),
+    Param("comb_zone_mm", "mm", 10, 0, 200,
+          "ours: half length of the comb's passage zone along the row"),
+    Param("comb_margin_mm", "mm", 10, 0, 200,
+          "ours: extra clearance before and after a plant (stem lean, position error)"),
+    Param("sensor_lag_ms", "ms", 5, 0, 100,
+          "ours: age of a record: 1.5 ms response + half a 4 ms sample + half a 2.5 ms conversion"),
+    Param("servo_open_ms", "ms", 60, 0, 1000, "ours: servo time from closed to fully open"),
+    Param("sensor_sample_ms", "ms", 4, 1, 100,
+          "BL-200NMZ sampling period 4 ms without averaging (sec. 2.1.1)"),
+    Param("interrupt_ms", "ms", 2, 1, 255,
+          "adaptive (ours): timed interrupt 0 period (SMB34) that samples AIW16/AIW18 and HC0"),
+    Param("counts_per_m", "counts/m", 10000, 100, 32767,
+          "tacho wheel: 500 ppr x4 on a 200 mm wheel = 10000 counts per metre"),
+    Param("stuck_mm", "mm", 80, 10, 2000,
+          "ours: an in-range run longer than this is a blocked or stuck sensor"),
+    Param("wire_break_raw", "raw", 4976, 0, 27648,
+          "ours: raw below 3.6 mA (0-20 mA range) cannot come from a 4-20 mA sensor: broken wire"),
+    Param("fault_hold_mm", "mm", 150, 0, 5000,
+          "ours: travel the comb stays open after a fault clears (sensor-to-comb distance + margin)"),
+    Param("cal_slope_x1e7", "cm/count x1e7", 7239, 1, 32767,
+          "formula (1): d_cm = 0.0007239 * raw + 8.005"),
+    Param("cal_intercept_x1000", "cm x1000", 8005, -32768, 32767, "formula (1) intercept"),
+    Param("stem_min_x10_mm", "mm x10", 42, 0, 500,
+          "adaptive (ours): run width (D = v t) between a weed stalk (< 3 mm + beam) and a stem"),
+    Param("upper_min_x10_mm", "mm x10", 33, 0, 500,
+          "adaptive (ours): upper-beam run width between a weed's stalk and a soybean stem"),
+    Param("leaf_max_x10_mm", "mm x10", 150, 10, 2000,
+          "adaptive (ours): wider than this on the lower beam is a leaf, not a stem"),
+)
+
+_BY_NAME = {p.name: p for p in PARAMS}
+
+
+def _address(i: int) -> int:
+    return PARAM_BASE + 2 * i
+
+
+#: status words the program writes after the parameter block (read-only to clients)
+STATUS_BASE = 1100  # VW1100: first status word
+STATUS_WORDS = (
+    ("plants", "count", "plants recognised since start (wraps at 32767)"),
+    ("objects", "count", "objects seen on the lower beam since start"),
+    ("rejected", "count", "objects rejected as weeds"),
+    ("faults", "bits", "fault bits: 1 lower wire break/overflow, 2 upper wire break/overflow, "
+                       "4 lower stuck, 8 upper stuck, 16 avoidance queue full"),
+    ("fault_events", "count", "fault onsets since start"),
+    ("speed_mm_s", "mm/s", "belt speed from the tacho-wheel encoder"),
+    ("lower_c", "records", "record value c of the lower sensor (formula (7))"),
+    ("upper_c", "records", "record value c of the upper sensor"),
+    ("lower_d_x10_mm", "mm x10", "lower distance of the last record"),
+    ("upper_d_x10_mm", "mm x10", "upper distance of the last record"),
+    ("queue", "plants", "plants in flight between sensors and comb"),
+    ("comb_cmd", "bool", "comb open command (also Q0.0)"),
+)
+
+
+class SoybeanParams:
+    """Validated parameter values (stored integers, as in V memory)."""
+
+    __slots__ = tuple(p.name for p in PARAMS)
+
+    def __init__(self, **values: int) -> None:
+        for p in PARAMS:
+            object.__setattr__(self, p.name, p.default)
+        for k, v in values.items():
+            self.set(k, v)
+        self.check_consistency()
+
+    def set(self, name: str, value: int) -> None:
+        p = _BY_NAME.get(name)
+        if p is None:
+            raise ParameterError(f"unknown soybean parameter {name!r}")
+        if isinstance(value, str) and name == "model":
+            if value not in MODEL_CODES:
+                raise ParameterError(f"model {value!r} is not one of {', '.join(MODELS)}")
+            value = MODEL_CODES[value]
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParameterError(f"parameter {name} must be an integer ({p.unit}), got {value!r}")
+        if not p.lo <= value <= p.hi:
+            raise ParameterError(f"parameter {name} = {value} is out of range "
+                                 f"{p.lo}..{p.hi} {p.unit}")
+        object.__setattr__(self, name, value)
+
+    def __setattr__(self, name, value):
+        self.set(name, value)
+
+    def check_consistency(self) -> None:
+        if self.d_min_mm >= self.d_max_mm:
+            raise ParameterError(f"parameter d_min_mm = {self.d_min_mm} must be below "
+                                 f"d_max_mm = {self.d_max_mm}")
+        if self.spacing_a_mm > self.spacing_b_mm:
+            raise ParameterError(f"parameter spacing_a_mm = {self.spacing_a_mm} must not exceed "
+                                 f"spacing_b_mm = {self.spacing_b_mm}")
+        if self.c_min >= self.c_leaf:
+            raise ParameterError(f"parameter c_min = {self.c_min} must be below "
+                                 f"c_leaf = {self.c_leaf}")
+
+    @property
+    def model_name(self) -> str:
+        return MODELS[self.model]
+
+    def as_dict(self) -> dict:
+        return {p.name: getattr(self, p.name) for p in PARAMS}
+
+    # -- V memory -----------------------------------------------------------------------------
+    @staticmethod
+    def address_of(name: str) -> int:
+        for i, p in enumerate(PARAMS):
+            if p.name == name:
+                return _address(i)
+        raise ParameterError(f"unknown soybean parameter {name!r}")
+
+    def to_words(self) -> list[int]:
+        return [getattr(self, p.name) for p in PARAMS]
+
+    @classmethod
+    def from_words(cls, words: list[int]) -> "SoybeanParams":
+        return cls(**{p.name: w for p, w in zip(PARAMS, words)})

@@ -1,0 +1,127 @@
+"""The simulated soybean test bench as one I/O driver.
+
+Conveyor + tacho encoder -> HC0 and I0.0/I0.1; two laser sensors at 70 and 170 mm through the
+EM AE04 -> AIW16 / AIW18; Q0.0 -> servo and comb. It implements the runtime's driver interface
+(``open``, ``read_inputs``, ``read_interrupt_inputs``, ``write_outputs``, ``close``) without
+importing the host, and judges afterwards what happened to every plant and weed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from sim.comb import CombSpec, ServoComb
+from sim.conveyor import Conveyor, TachoEncoder
+from sim.plants import LOWER_BEAM_MM, UPPER_BEAM_MM, Stem
+from sim.ranging import AnalogChannel, LaserSpec, RangingSensor
+
+__all__ = ["SoybeanBench", "Outcome"]
+
+
+@dataclass(frozen=True)
+class Outcome:
+    ident: int
+    kind: str
+    x_mm: float
+    recognised: bool      # a plant decision of the PLC fell on this object
+    safe: bool            # plant: the comb was fully open while its stem was in the comb zone
+    weeded: bool          # weed: the comb was at most half open when it reached the comb line
+    min_opening: float
+
+
+class SoybeanBench:
+    name = "soybean-bench"
+
+    def __init__(self, objects: Sequence[Stem], speed_m_s: float, rng: np.random.Generator,
+                 laser: LaserSpec = LaserSpec(), comb: CombSpec = CombSpec(),
+                 encoder: TachoEncoder | None = None, start_mm: float = 0.0,
+                 lower_beam_mm: float = LOWER_BEAM_MM,
+                 upper_beam_mm: float = UPPER_BEAM_MM) -> None:
+        self.objects = sorted(objects, key=lambda o: o.x_mm)
+        self.conveyor = Conveyor(speed_m_s, start_mm=start_mm)
+        self.encoder = encoder if encoder is not None else TachoEncoder()
+        travel = self.conveyor.travel_mm
+        self.lower = RangingSensor(laser, lower_beam_mm, self.objects, travel, rng)
+        self.upper = RangingSensor(laser, upper_beam_mm, self.objects, travel, rng)
+        self.ch0 = AnalogChannel(self.lower, rng)
+        self.ch1 = AnalogChannel(self.upper, rng)
+        self.comb = ServoComb(comb)
+        self.detections_mm: list[float] = []
+
+    # -- driver interface -----------------------------------------------------------------------
+    def open(self, image) -> None:
+        pass
+
+    def read_interrupt_inputs(self, image, t_ms: int) -> None:
+        hc = self.encoder.count(self.conveyor.travel_mm(t_ms))
+        image.HC[0] = hc
+        image.AIW[8] = self.ch0.raw(t_ms)
+        image.AIW[9] = self.ch1.raw(t_ms)
+
+    def read_inputs(self, image, now_ms: int) -> None:
+        self.read_interrupt_inputs(image, now_ms)
+        a, b = TachoEncoder.phases(image.HC[0])
+        i0 = image.I[0] & 0xFC
+        image.I[0] = i0 | (1 if a else 0) | (2 if b else 0)
+
+    def write_outputs(self, image, now_ms: int) -> None:
+        self.comb.set_command(bool(image.Q[0] & 0x01), now_ms)
+
+    def close(self) -> None:
+        pass
+
+    # -- bookkeeping ----------------------------------------------------------------------------
+    def belt_mm_of_count(self, count: int, now_count: int, now_ms: float) -> float:
+        """Belt travel at which the encoder showed ``count``, by the wrapped difference to the
+        count at ``now_ms`` (the encoder origin does not matter)."""
+        d = ((now_count - count + 0x80000000) & 0xFFFFFFFF) - 0x80000000
+        return self.conveyor.travel_mm(now_ms) - d / self.encoder.counts_per_mm
+
+    def record_detection(self, count: int, now_count: int, now_ms: float) -> None:
+        self.detections_mm.append(self.belt_mm_of_count(count, now_count, now_ms))
+
+    def end_ms(self, tail_mm: float = 150.0) -> int:
+        last = self.objects[-1].x_mm if self.objects else 0.0
+        spec = self.comb.spec
+        x_end = last + spec.sensor_to_comb_mm + spec.zone_half_mm + tail_mm
+        return int(self.conveyor.time_at_travel(x_end)) + 10
+
+    def outcomes(self, match_mm: float = 15.0) -> list[Outcome]:
+        spec = self.comb.spec
+        conv = self.conveyor
+        # A detection is a plant's when it lies within match_mm of a plant not yet matched
+        # (it opened the comb for that plant); otherwise it is the nearest weed's within
+        # match_mm (it opened the comb for nothing). The rest are counted as spurious.
+        centres = [o.centre_at(LOWER_BEAM_MM) for o in self.objects]
+        hit = [False] * len(self.objects)
+        self.spurious = 0
+        for d in self.detections_mm:
+            chosen = -1
+            for want_plant in (True, False):
+                best = match_mm
+                for i, c in enumerate(centres):
+                    o = self.objects[i]
+                    if (o.kind != "weed") != want_plant or (want_plant and hit[i]):
+                        continue
+                    e = abs(c - d)
+                    if e <= best:
+                        best, chosen = e, i
+                if chosen >= 0:
+                    break
+            if chosen >= 0:
+                hit[chosen] = True
+            else:
+                self.spurious += 1
+        out = []
+        for i, o in enumerate(self.objects):
+            x_comb = o.x_mm + spec.sensor_to_comb_mm
+            r = o.d_lower_mm / 2
+            t0 = conv.time_at_travel(x_comb - spec.zone_half_mm - r)
+            t1 = conv.time_at_travel(x_comb + spec.zone_half_mm + r)
+            m = self.comb.min_opening_during(t0, t1)
+            at_line = self.comb.position(conv.time_at_travel(x_comb))
+            out.append(Outcome(o.ident, o.kind, o.x_mm, hit[i], m >= 1.0, at_line <= 0.5, m))
+        return out
