@@ -37,8 +37,73 @@ def bench_runtime() -> dict:
             "realtime_factor": {"runtime_overhead": empty_rtf, "example": example_rtf}}
 
 
+class _Timed:
+    """Wraps a program and times its OB1 and interrupt routines, scan by scan."""
+
+    def __init__(self, program) -> None:
+        self.program = program
+        self.samples: list[int] = []
+        self._acc = 0
+
+    @property
+    def interrupt_period_ms(self) -> int:
+        return self.program.interrupt_period_ms
+
+    def interrupt(self, image, t_ms) -> None:
+        t0 = time.perf_counter_ns()
+        self.program.interrupt(image, t_ms)
+        self._acc += time.perf_counter_ns() - t0
+
+    def scan(self, image, now_ms) -> None:
+        t0 = time.perf_counter_ns()
+        self.program.scan(image, now_ms)
+        self.samples.append(self._acc + time.perf_counter_ns() - t0)
+        self._acc = 0
+
+
+def _soybean_run(model: str, seconds: float = 60.0, seed: int = 1) -> tuple[dict, float]:
+    """The soybean program on the simulated bench with plants and weeds for ``seconds`` of
+    belt time at 0.3 m/s; returns the program's scan cost and the bench's real-time factor."""
+    import numpy as np
+
+    from host.runtime import percentile
+    from plc.soybean_params import MODEL_CODES, SoybeanParams
+    from plc.soybean_program import SoybeanProgram
+    from sim.plants import WeedStats, draw_plant_population, lay_out_row
+    from sim.soybean_bench import SoybeanBench
+
+    speed = 0.3
+    rng = np.random.default_rng(seed)
+    n_plants = int(seconds * speed * 1000 / 100) + 2
+    plants = draw_plant_population(rng, n_plants)
+    objects = lay_out_row(rng, plants, weed_stats=WeedStats())
+    params = SoybeanParams(model=MODEL_CODES[model])
+    # the real-time factor: the bench as it runs (no timing wrapper)
+    rt = Runtime(SoybeanProgram(params), [SoybeanBench(objects, speed, rng)],
+                 clock=VirtualClock(), keep_samples=False)
+    t0 = time.perf_counter()
+    rt.run(duration_ms=int(seconds * 1000))
+    wall = time.perf_counter() - t0
+    # the program's own cost, scan by scan, on the same row
+    program = _Timed(SoybeanProgram(params))
+    Runtime(program, [SoybeanBench(objects, speed, np.random.default_rng(seed))],
+            clock=VirtualClock(), keep_samples=False).run(duration_ms=int(seconds * 1000))
+    d = sorted(program.samples)
+    return ({"median": round(percentile(d, 50) / 1000.0, 2),
+             "p99": round(percentile(d, 99) / 1000.0, 2)},
+            round(seconds / wall, 1))
+
+
+def bench_soybean() -> dict:
+    cost, rtf = _soybean_run("paper-optimized")
+    cost_a, rtf_a = _soybean_run("adaptive")
+    return {"scan_us": {"soybean": cost, "soybean_adaptive": cost_a},
+            "realtime_factor": {"soybean": rtf, "soybean_adaptive": rtf_a}}
+
+
 PARTS: dict[str, Callable[[], dict]] = {
     "runtime": bench_runtime,
+    "soybean": bench_soybean,
 }
 
 

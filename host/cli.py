@@ -78,6 +78,97 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from host.experiments.calibration import (CalibrationError, fit, read_csv, residual_plot,
+                                              simulate_readings)
+    import os
+
+    try:
+        if args.csv:
+            readings = read_csv(args.csv)
+            name = f"{args.sensor} (csv)"
+        else:
+            readings = simulate_readings(args.sensor, args.seed)
+            name = args.sensor
+        res = fit(readings, args.sensor)
+    except CalibrationError as exc:
+        raise UsageError(str(exc)) from None
+    plot = args.plot or os.path.join("out", f"calibrate-{args.sensor}.png")
+    os.makedirs(os.path.dirname(plot) or ".", exist_ok=True)
+    residual_plot(res, plot)
+    obj = res.as_json()
+    obj["plot"] = plot
+    obj["source"] = args.csv or "simulated"
+    if args.json:
+        _emit_json(obj)
+        return 0
+    from host.console import table
+    paper = {"laser": (0.0007239, 8.005), "ultrasonic": (0.00156, -3.648)}[args.sensor]
+    print(f"{name}: d_cm = {res.slope_cm_per_count:.7f} * raw + {res.intercept_cm:.4f}   "
+          f"R^2 = {res.r2:.6f}   ({len(res.points)} distances, {res.dropped} readings dropped)")
+    print(f"paper formula ({'1' if args.sensor == 'laser' else '2'}): d_cm = {paper[0]} * raw "
+          f"+ {paper[1]}")
+    rows = [[f"{d * 10:.0f}", f"{raw:.1f}", f"{r * 10:+.3f}"]
+            for (raw, d), r in zip(res.points, res.residuals_cm)]
+    table("residuals", ["distance / mm", "mean raw", "residual / mm"], rows)
+    print(f"residual plot: {plot}")
+    return 0
+
+
+def _speeds_table(title: str, data: dict, paper: dict | None, fmt=lambda v: f"{v * 100:.2f} %"):
+    from host.console import table
+    rows = []
+    for model, row in data.items():
+        for speed, v in row.items():
+            p = (paper or {}).get(model, {}).get(speed)
+            rows.append([model, speed, fmt(v), "" if p is None else fmt(p)])
+    table(title, ["model", "speed / m/s", "ours", "paper"], rows)
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from host.console import progress, table
+    from host.experiments import soybean as S
+
+    quiet = args.json or args.quiet
+    if args.name == "soybean-points":
+        total = 4 * 4 * args.repeats
+        with progress(total, "Table 3 passes", not args.quiet) as step:
+            res = S.points_experiment(seed=args.seed, repeats=args.repeats, progress=step)
+        if args.plots:
+            from host.experiments.soybean_plots import write_figures
+            res["plots"] = write_figures(args.plots, seed=args.seed)
+        if args.json:
+            _emit_json(res)
+            return 0
+        rows = []
+        for speed, row in res["points"].items():
+            rows.append([speed] + [f"{sum(c) / len(c):.2f} ({','.join(map(str, c))}) / "
+                                   f"{S.PAPER_TABLE3[speed][d]}" for d, c in row.items()])
+        table("Table 3: points per object, ours mean (repeats) / paper compare",
+              ["speed / m/s", "3 mm", "5 mm", "8 mm", "10 mm"], rows)
+        for p in res.get("plots", []):
+            print(f"plot: {p}")
+        return 0
+    if args.name == "soybean-recognition":
+        if not 1 <= args.passes <= 1000:
+            raise UsageError(f"--passes must be in 1..1000, got {args.passes}")
+        total = S.total_passes(args.passes)
+        with progress(total, "Tables 4-5 passes", not args.quiet) as step:
+            res = S.recognition_experiment(seed=args.seed, passes=args.passes, progress=step)
+        res["bars_missed"] = S.recognition_bars(res)
+        if args.json:
+            _emit_json(res)
+            return 0
+        paper = {**S.PAPER_TABLE4, **S.PAPER_TABLE5}
+        _speeds_table("Tables 4-5: recognition rate (plants that passed the comb safely)",
+                      res["rates"], paper)
+        _speeds_table("weeds taken for plants", res["weeds_as_plants"], None)
+        print("bars missed: " + ("none" if not res["bars_missed"] else
+                                 "; ".join(res["bars_missed"])))
+        return 0
+    raise UsageError(f"unknown experiment {args.name!r}")
+
+
 # -- parser -----------------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
@@ -100,6 +191,26 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_run)
 
+    s = sub.add_parser("calibrate", help="calibrate a ranging sensor (sec. 2.2.1), simulated or "
+                                         "from a CSV of real measurements")
+    s.add_argument("--sensor", choices=("laser", "ultrasonic"), required=True)
+    s.add_argument("--csv", metavar="FILE", help="fit (raw, distance_mm|distance_cm) from FILE")
+    s.add_argument("--seed", type=int, default=1, help="simulation seed (default 1)")
+    s.add_argument("--plot", metavar="PNG", help="residual plot (default out/calibrate-SENSOR.png)")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_calibrate)
+
+    s = sub.add_parser("experiment", help="run an experiment on the simulated bench")
+    s.add_argument("name", choices=("soybean-points", "soybean-recognition"))
+    s.add_argument("--seed", type=int, default=None, help="seed (default fixed)")
+    s.add_argument("--repeats", type=int, default=3, help="soybean-points repeats (default 3)")
+    s.add_argument("--passes", type=int, default=20,
+                   help="soybean-recognition passes of the 8 plants (default 20)")
+    s.add_argument("--plots", metavar="DIR", help="soybean-points: write Figures 18, 19, 23, 24")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_experiment)
+
     s = sub.add_parser("bench", help="measure scan cost, virtual-time speed and more")
     s.add_argument("--only", metavar="PART,...", help="comma-separated parts to run")
     s.add_argument("--json", action="store_true", help="print one JSON object")
@@ -113,6 +224,9 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    if getattr(args, "seed", 0) is None:
+        from host.experiments.soybean import DEFAULT_SEED
+        args.seed = DEFAULT_SEED
     try:
         return args.func(args)
     except UsageError as exc:

@@ -70,8 +70,9 @@ PARAMS: tuple[Param, ...] = (
           "adaptive (ours): timed interrupt 0 period (SMB34) that samples AIW16/AIW18 and HC0"),
     Param("counts_per_m", "counts/m", 10000, 100, 32767,
           "tacho wheel: 500 ppr x4 on a 200 mm wheel = 10000 counts per metre"),
-    Param("stuck_mm", "mm", 80, 10, 2000,
-          "ours: an in-range run longer than this is a blocked or stuck sensor"),
+    Param("stuck_mm", "mm", 45, 10, 2000,
+          "ours: an in-range run longer than this (wider than any leaf) is a blocked or stuck "
+          "sensor; fail-safe up to v = (L - stuck - zone - margin) / (servo_open + scan)"),
     Param("wire_break_raw", "raw", 4976, 0, 27648,
           "ours: raw below 3.6 mA (0-20 mA range) cannot come from a 4-20 mA sensor: broken wire"),
     Param("fault_hold_mm", "mm", 150, 0, 5000,

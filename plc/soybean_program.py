@@ -148,13 +148,16 @@ class SoybeanProgram:
         return raw >= RAW_OVERFLOW or raw < self.wire_break_raw
 
     def _record(self, hc: int, raw_lo: int, raw_up: int, q_cnt: int, enable: bool) -> None:
-        lo_ok = not self._broken(raw_lo)
-        up_ok = not self._broken(raw_up)
+        wb = self.wire_break_raw
+        lo_ok = wb <= raw_lo < RAW_OVERFLOW
+        up_ok = wb <= raw_up < RAW_OVERFLOW
         lower, upper = self.lower, self.upper
-        lower(self.slope * raw_lo + self.intercept, lo_ok, hc)
-        upper(self.slope * raw_up + self.intercept, up_ok, hc)
-        self.lower_stuck = lower.c > 0 and dint_diff(hc, lower.first) > self.stuck_cnt
-        self.upper_stuck = upper.c > 0 and dint_diff(hc, upper.first) > self.stuck_cnt
+        slope, intercept = self.slope, self.intercept
+        lower(slope * raw_lo + intercept, lo_ok, hc)
+        upper(slope * raw_up + intercept, up_ok, hc)
+        stuck = self.stuck_cnt
+        self.lower_stuck = lower.c > 0 and dint_diff(hc, lower.first) > stuck
+        self.upper_stuck = upper.c > 0 and dint_diff(hc, upper.first) > stuck
         ok = enable and lo_ok and up_ok and not self.lower_stuck and not self.upper_stuck
         n = self.classifier(hc, lower, upper, ok, q_cnt)
         if n:

@@ -49,7 +49,8 @@ class LaserSpec:
     law_slope_cm_per_count: float = 0.0007239
     law_intercept_cm: float = 8.005
     cone_half_angle_deg: float = 0.0   # a beam, not a cone
-    outlier_share: float = 0.04        # calibration: readings spoiled by "poor operation"
+    # calibration: a repeat spoiled by "poor operation" (the target misplaced)
+    outlier_share: float = 0.04
     outlier_mm: float = 4.0
 
 
@@ -85,9 +86,10 @@ class RangingSensor:
         self.travel_mm = travel_mm
         self.phase_ms = float(rng.uniform(0.0, spec.sample_ms))
         self._noise_seed = int(rng.integers(0, 2**63 - 1))
-        self._chunks: dict[int, np.ndarray] = {}
+        self._blocks: dict[int, list[float]] = {}
         self._last_j = None
         self._last_ma = spec.out_of_range_ma
+        self._valid_from = self._valid_to = 0.0
         self.fault: str | None = None
         self._stuck_ma: float | None = None
         self.target_mm: float | None = None   # a flat calibration target across the beam
@@ -141,19 +143,12 @@ class RangingSensor:
         return best
 
     # -- electrical output ----------------------------------------------------------------------
-    def _noise(self, j: int) -> float:
-        k, i = divmod(j, 1024)
-        chunk = self._chunks.get(k)
-        if chunk is None:
-            rng = np.random.default_rng([self._noise_seed, k])
-            chunk = np.empty((1024, 3))
-            chunk[:, 0] = rng.standard_normal(1024)
-            chunk[:, 1] = rng.random(1024)
-            chunk[:, 2] = rng.standard_normal(1024)
-            if len(self._chunks) > 4:
-                self._chunks.clear()
-            self._chunks[k] = chunk
-        return chunk[i]
+    BLOCK = 1024
+
+    def _noise_block(self, k: int) -> np.ndarray:
+        """Standard normal noise of measurements k*BLOCK .. (k+1)*BLOCK-1, fixed by the seed
+        and k alone."""
+        return np.random.default_rng([self._noise_seed, k]).standard_normal(self.BLOCK)
 
     def ma_for_distance(self, d_mm: float | None) -> float:
         s = self.spec
@@ -162,21 +157,60 @@ class RangingSensor:
         raw = (d_mm / 10.0 - s.law_intercept_cm) / s.law_slope_cm_per_count
         return raw * 20.0 / 27648.0
 
+    def _block(self, k: int) -> np.ndarray:
+        """Loop currents of a block of measurements, computed with numpy over the footprints
+        the block's travel passes (the same geometry as distance_at_travel)."""
+        s = self.spec
+        n = self.BLOCK
+        j = np.arange(k * n, (k + 1) * n)
+        x = np.asarray(self.travel_mm(self.phase_ms + j * s.sample_ms), dtype=float)
+        best = np.full(n, np.inf)
+        half = s.beam_mm / 2 + s.fringe_mm
+        cone = math.tan(math.radians(s.cone_half_angle_deg))
+        reach = half + cone * s.range_max_mm
+        i0 = bisect.bisect_left(self._los, float(x.min()) - self._max_w - reach)
+        i1 = bisect.bisect_right(self._los, float(x.max()) + reach)
+        for lo, hi, lat, c, r in self._fps[i0:i1]:
+            if c is not None:
+                w = half + cone * (lat - r)
+                y = np.abs(x - c)
+                hit = y <= r + w
+                if not hit.any():
+                    continue
+                yy = np.maximum(0.0, y[hit] - w)
+                d = lat - np.sqrt(np.maximum(r * r - yy * yy, 0.0))
+            else:
+                w = half + cone * lat
+                hit = (x >= lo - w) & (x <= hi + w)
+                if not hit.any():
+                    continue
+                d = np.full(int(hit.sum()), lat)
+            best[hit] = np.minimum(best[hit], d)
+        d = best + s.noise_sd_mm * self._noise_block(k)
+        ok = np.isfinite(best) & (d >= s.range_min_mm) & (d <= s.range_max_mm)
+        raw = (d / 10.0 - s.law_intercept_cm) / s.law_slope_cm_per_count
+        return np.where(ok, raw * 20.0 / 27648.0, s.out_of_range_ma)
+
     def measure(self, j: int) -> float:
         """Loop current of measurement j, taken at time phase + j * sample_ms."""
         s = self.spec
-        t = self.phase_ms + j * s.sample_ms
-        d = self.distance_at_travel(self.travel_mm(t))
-        if d is not None:
-            z = self._noise(j)
-            d = d + s.noise_sd_mm * float(z[0])
-            if self.target_mm is not None and z[1] < s.outlier_share:
-                d += s.outlier_mm * (1.0 if z[2] > 0 else -1.0)
-        return self.ma_for_distance(d)
+        if self.target_mm is not None:
+            d = self.target_mm + s.noise_sd_mm * float(self._noise_block(j // self.BLOCK)[
+                j % self.BLOCK])
+            return self.ma_for_distance(d)
+        k, i = divmod(j, self.BLOCK)
+        block = self._blocks.get(k)
+        if block is None:
+            if len(self._blocks) > 2:
+                self._blocks.clear()
+            block = self._blocks[k] = self._block(k).tolist()
+        return block[i]
 
     def output_ma(self, t_ms: float) -> float:
         """The current on the loop at ``t_ms``: the last measurement whose response time has
         passed, held until the next one."""
+        if self.fault is not None or self.target_mm is not None:
+            self._valid_to = self._valid_from  # no caching across faults and targets
         if self.fault == "wire_break":
             return 0.0
         if self.fault == "overflow":
@@ -186,6 +220,8 @@ class RangingSensor:
                 self._stuck_ma = self._last_ma
             return self._stuck_ma
         self._stuck_ma = None
+        if self._valid_from <= t_ms < self._valid_to:
+            return self._last_ma
         s = self.spec
         j = math.floor((t_ms - s.response_ms - self.phase_ms) / s.sample_ms)
         if j < 0:
@@ -193,6 +229,9 @@ class RangingSensor:
         elif j != self._last_j:
             self._last_j = j
             self._last_ma = self.measure(j)
+        # measurement j is on the output from its time + response until the next one's
+        self._valid_from = self.phase_ms + j * s.sample_ms + s.response_ms
+        self._valid_to = self._valid_from + s.sample_ms
         return self._last_ma
 
 
@@ -207,12 +246,15 @@ class AnalogChannel:
         self.range_ = range_
         self.phase_ms = float(rng.uniform(0.0, period_ms))
         self._last_k = None
+        self._last_ma = None
         self._last_raw = 0
 
     def raw(self, t_ms: float) -> int:
         k = math.floor((t_ms - self.phase_ms) / self.period_ms)
         if k != self._last_k or self.sensor.fault is not None:
             self._last_k = k
-            self._last_raw = ma_to_raw(self.sensor.output_ma(self.phase_ms + k * self.period_ms),
-                                       self.range_)
+            ma = self.sensor.output_ma(self.phase_ms + k * self.period_ms)
+            if ma != self._last_ma:
+                self._last_ma = ma
+                self._last_raw = ma_to_raw(ma, self.range_)
         return self._last_raw

@@ -56,10 +56,10 @@ class SoybeanBench:
         pass
 
     def read_interrupt_inputs(self, image, t_ms: int) -> None:
-        hc = self.encoder.count(self.conveyor.travel_mm(t_ms))
-        image.HC[0] = hc
-        image.AIW[8] = self.ch0.raw(t_ms)
-        image.AIW[9] = self.ch1.raw(t_ms)
+        image.HC[0] = self.encoder.count(self.conveyor.travel_mm(t_ms))
+        aiw = image.AIW
+        aiw[8] = self.ch0.raw(t_ms)
+        aiw[9] = self.ch1.raw(t_ms)
 
     def read_inputs(self, image, now_ms: int) -> None:
         self.read_interrupt_inputs(image, now_ms)

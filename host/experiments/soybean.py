@@ -78,14 +78,17 @@ def _speed_key(v: float) -> str:
 
 
 def run_pass(objects, speed_m_s: float, model: str, seed: int,
-             params: dict | None = None, fault: Callable | None = None
+             params: dict | None = None, fault: Callable | None = None,
+             attach: Callable | None = None, origin: int | None = None
              ) -> tuple[list[Outcome], SoybeanBench, SoybeanProgram, DetectionTap]:
     """One pass of ``objects`` at ``speed_m_s`` with the program running ``model``.
 
-    The encoder origin is drawn from the seed (anywhere in the 32-bit range), so nothing may
-    depend on it. ``fault(bench, now_ms)`` may break a sensor during the run (tests)."""
+    The encoder origin is drawn from the seed (anywhere in the 32-bit range) unless given, so
+    nothing may depend on it. ``fault(bench, now_ms)`` may break a sensor during the run;
+    ``attach(program, drivers)`` may add drivers (traces, logs)."""
     rng = np.random.default_rng(seed)
-    origin = int(rng.integers(-2**31, 2**31))
+    drawn = int(rng.integers(-2**31, 2**31))
+    origin = drawn if origin is None else origin
     bench = SoybeanBench(objects, speed_m_s, rng, encoder=TachoEncoder(origin=origin))
     p = SoybeanParams(model=MODEL_CODES[model], **(params or {}))
     program = SoybeanProgram(p)
@@ -107,6 +110,8 @@ def run_pass(objects, speed_m_s: float, model: str, seed: int,
             def close(self):
                 pass
         drivers.insert(0, _Fault())
+    if attach is not None:
+        attach(program, drivers)
     rt = Runtime(program, drivers, clock=VirtualClock(), keep_samples=False)
     rt.run(duration_ms=bench.end_ms())
     return bench.outcomes(), bench, program, tap
@@ -230,8 +235,9 @@ def recognition_bars(result: dict, tolerance: float = 0.15) -> list[str]:
                 elif abs(ours - paper) > tolerance:
                     fails.append(f"{model} at {speed} m/s: {ours:.4f} vs paper {paper:.4f}")
     r = rates
-    if "diameter" in r and not r["diameter"]["0.4"] < 0.5 * r["diameter"]["0.3"]:
-        fails.append("diameter does not collapse at 0.4 m/s")
+    if "diameter" in r and not (r["diameter"]["0.4"] < 0.4 and
+                                r["diameter"]["0.3"] - r["diameter"]["0.4"] > 0.25):
+        fails.append("diameter does not collapse at 0.4 m/s (below 40 %, 25 points under 0.3)")
     if "paper-optimized" in r and not r["paper-optimized"]["0.4"] > 0.9:
         fails.append(f"paper-optimized at 0.4 m/s is {r['paper-optimized']['0.4']} (<= 0.90)")
     if "paper-optimized" in r and "paper-unoptimized" in r and not (

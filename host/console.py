@@ -1,0 +1,35 @@
+"""Progress bars (stderr) and result tables (stdout) with rich, kept out of the way of --json."""
+
+from __future__ import annotations
+
+import sys
+from contextlib import contextmanager
+from typing import Callable, Iterator
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+err_console = Console(file=sys.stderr, highlight=False)
+out_console = Console(file=sys.stdout, highlight=False)
+
+
+@contextmanager
+def progress(total: int, description: str, enabled: bool = True) -> Iterator[Callable[[], None]]:
+    """A progress bar on stderr; yields the function that advances it by one."""
+    if not enabled or total <= 0:
+        yield lambda: None
+        return
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), console=err_console, transient=False) as p:
+        task = p.add_task(description, total=total)
+        yield lambda: p.advance(task)
+
+
+def table(title: str, columns: list[str], rows: list[list], caption: str | None = None) -> None:
+    t = Table(title=title, caption=caption)
+    for c in columns:
+        t.add_column(c, justify="right" if c != columns[0] else "left")
+    for r in rows:
+        t.add_row(*[str(x) for x in r])
+    out_console.print(t)

@@ -1,0 +1,115 @@
+"""The experiments' shapes (DESIGN.md section 6) and the paper's qualitative findings."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from host.experiments.calibration import (CalibrationError, fit, read_csv, simulate_readings)
+from host.experiments.soybean import (PAPER_TABLE3, points_experiment, recognition_bars,
+                                      recognition_experiment)
+
+
+@pytest.mark.parametrize("seed", [1, 2023])
+def test_table3_every_cell_within_one_of_the_paper(seed):
+    res = points_experiment(seed=seed)["points"]
+    assert set(res) == {"0.2", "0.3", "0.4", "0.5"}
+    for speed, row in res.items():
+        assert set(row) == {"3", "5", "8", "10"}
+        for d, counts in row.items():
+            assert len(counts) == 3
+            mean = sum(counts) / 3
+            assert abs(mean - PAPER_TABLE3[speed][d]) <= 1.0, (speed, d, counts)
+
+
+@pytest.fixture(scope="module")
+def recognition():
+    return recognition_experiment()
+
+
+def test_recognition_shape(recognition):
+    r = recognition
+    assert set(r["rates"]) == {"height", "diameter", "height+diameter", "paper-unoptimized",
+                               "paper-optimized", "adaptive"}
+    for model, row in r["rates"].items():
+        for speed, rate in row.items():
+            assert 0.0 <= rate <= 1.0 and float(speed) > 0
+        assert set(r["weeds_as_plants"][model]) == set(row)
+    assert set(r["rates"]["adaptive"]) >= {"0.2", "0.5", "0.8", "1"}
+
+
+def test_paper_orderings_hold(recognition):
+    r = recognition["rates"]
+    # diameter collapses: below 40 % and at least 25 points below 0.3 m/s
+    assert r["diameter"]["0.4"] < 0.4 and r["diameter"]["0.3"] - r["diameter"]["0.4"] > 0.25
+    assert r["paper-optimized"]["0.4"] > 0.9                       # optimized holds
+    assert r["paper-optimized"]["0.4"] > r["paper-unoptimized"]["0.4"] + 0.4
+    assert r["height"]["0.4"] < r["height"]["0.3"]                 # height starts to fail
+    for model in ("height", "diameter", "height+diameter"):
+        assert r[model]["0.1"] == 1.0
+    w = recognition["weeds_as_plants"]
+    assert w["diameter"]["0.2"] > 0.2                 # diameter alone takes weeds
+    assert w["height"]["0.1"] > w["paper-optimized"]["0.2"]
+
+
+def test_adaptive_bars(recognition):
+    fails = [f for f in recognition_bars(recognition) if f.startswith("adaptive")]
+    assert fails == []
+
+
+def test_calibration_recovers_formulas_1_and_2():
+    for sensor, (slope, intercept) in {"laser": (0.0007239, 8.005),
+                                       "ultrasonic": (0.00156, -3.648)}.items():
+        for seed in (1, 2):
+            res = fit(simulate_readings(sensor, seed), sensor)
+            assert abs(res.slope_cm_per_count / slope - 1) < 0.01
+            assert abs(res.intercept_cm / intercept - 1) < 0.01
+            assert res.r2 > 0.999
+
+
+def test_calibration_from_csv(tmp_path):
+    p = tmp_path / "m.csv"
+    rows = ["raw,distance_mm"] + [f"{(d / 10 - 8.0) / 0.000725:.1f},{d}" for d in range(120, 281, 10)]
+    rows.append("32767,200")   # a wire break reading is dropped
+    p.write_text("\n".join(rows) + "\n")
+    res = fit(read_csv(str(p)), "laser")
+    assert res.slope_cm_per_count == pytest.approx(0.000725, rel=1e-4)
+    assert res.intercept_cm == pytest.approx(8.0, abs=1e-3)
+    assert res.dropped == 1
+
+
+@pytest.mark.parametrize("content, words", [
+    ("", "empty"),
+    ("a,b\n1,2\n", "header must name"),
+    ("raw,distance_mm\n1,x\n", "line 2"),
+    ("raw,distance_cm\n100,12\n", "two distances"),
+])
+def test_calibration_csv_errors(tmp_path, content, words):
+    p = tmp_path / "bad.csv"
+    p.write_text(content)
+    with pytest.raises(CalibrationError, match=words):
+        fit(read_csv(str(p)))
+
+
+def test_calibrate_missing_file_is_a_clear_error():
+    p = subprocess.run([sys.executable, "-m", "host.cli", "calibrate", "--sensor", "laser",
+                        "--csv", "/nonexistent.csv"], capture_output=True, text=True)
+    assert p.returncode == 2
+    assert "cannot read /nonexistent.csv" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_cli_experiment_points_json(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "host.cli", "experiment", "soybean-points",
+                        "--json", "--seed", "5"], capture_output=True, text=True, check=True)
+    obj = json.loads(p.stdout)
+    assert set(obj["points"]["0.2"]) == {"3", "5", "8", "10"}
+
+
+def test_cli_calibrate_json(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "host.cli", "calibrate", "--sensor", "ultrasonic",
+                        "--json", "--plot", str(tmp_path / "u.png")],
+                       capture_output=True, text=True, check=True)
+    obj = json.loads(p.stdout)
+    assert set(obj) >= {"sensor", "slope_cm_per_count", "intercept_cm", "r2"}
+    assert (tmp_path / "u.png").stat().st_size > 1000

@@ -1,0 +1,265 @@
+"""Soybean FBs: record counter, classifier, encoder speed, avoidance scheduler."""
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from plc.soybean import (M_ADAPTIVE, M_DIAMETER, M_HEIGHT, M_OPTIMIZED, M_UNOPTIMIZED,
+                         AvoidanceScheduler, EncoderSpeed, RecordCounter, SoybeanClassifier,
+                         dint_diff)
+from sim.conveyor import wrap_dint
+
+distances = st.one_of(st.floats(50.0, 119.9), st.floats(120.0, 280.0), st.floats(280.1, 400.0))
+
+
+def counter_reference(ds, oks, d_min=120.0, d_max=280.0, n=9.0):
+    """Runs of in-range records, split where the distance jumps by more than n: the list of
+    (c at every record, finished runs as (length, first index, last index))."""
+    cs, runs = [], []
+    c, first, prev, prev_in = 0, 0, None, False
+    for i, (d, ok) in enumerate(zip(ds, oks)):
+        inr = ok and d_min <= d <= d_max
+        if c and (not inr or abs(prev - d) > n):
+            runs.append((c, first, i - 1))
+            c = 0
+        if inr:
+            if c == 0:
+                first = i
+            c += 1
+        cs.append(c)
+        prev, prev_in = d, inr
+    return cs, runs
+
+
+@given(st.lists(st.tuples(distances, st.booleans()), min_size=1, max_size=150))
+@settings(max_examples=300)
+def test_record_counter_matches_reference(trace):
+    ds = [d for d, _ in trace]
+    oks = [ok or (i % 7 != 0) for i, (_, ok) in enumerate(trace)]
+    rc = RecordCounter()
+    got_c, got_runs = [], []
+    for i, (d, ok) in enumerate(zip(ds, oks)):
+        rc(d, ok, i * 10)
+        got_c.append(rc.c)
+        if rc.done:
+            got_runs.append((rc.run_c, rc.run_first // 10, rc.run_last // 10))
+    ref_c, ref_runs = counter_reference(ds, oks)
+    assert got_c == ref_c
+    assert got_runs == ref_runs
+
+
+@given(st.lists(distances, min_size=1, max_size=150))
+def test_record_counter_never_exceeds_the_in_range_run(ds):
+    rc = RecordCounter()
+    run = 0
+    for i, d in enumerate(ds):
+        rc(d, True, i)
+        run = run + 1 if 120 <= d <= 280 else 0
+        assert 0 <= rc.c <= run
+        assert rc.x == (120 <= d <= 280)
+
+
+def test_paper_example_records_1_then_2():
+    """sec. 2.3: in range -> 1; in range again 10 ms later -> 2; out of range -> cleared."""
+    rc = RecordCounter()
+    assert rc(300.0, True, 0) is False and rc.c == 0
+    rc(200.0, True, 10)
+    assert rc.c == 1
+    rc(203.0, True, 20)
+    assert rc.c == 2
+    rc(300.0, True, 30)
+    assert rc.c == 0 and rc.done and rc.run_c == 2
+
+
+def test_jump_larger_than_n_ends_the_run():
+    rc = RecordCounter()
+    for i, d in enumerate([200.0, 201.0, 230.0, 231.0]):
+        rc(d, True, i)
+        if i == 2:
+            assert rc.done and rc.run_c == 2
+    assert rc.c == 2
+
+
+def test_not_ok_sample_is_out_of_range():
+    rc = RecordCounter()
+    rc(200.0, True, 0)
+    rc(200.0, False, 1)
+    assert rc.c == 0 and rc.done
+
+
+# -- classifier ---------------------------------------------------------------------------------
+
+class Feed:
+    """Drives the classifier with lower/upper runs as the record counters would report them."""
+
+    def __init__(self, model, **kw):
+        self.c = SoybeanClassifier(model=model, **kw)
+        self.lo = RecordCounter()
+        self.up = RecordCounter()
+        self.plants = []
+
+    def run(self, lower_runs, upper_runs, end, step=10):
+        """Runs given as (first, last) in counts; walks pos from 0 to end."""
+        pos = 0
+        while pos <= end:
+            d_lo = 200.0 if any(a <= pos <= b for a, b in lower_runs) else 300.0
+            d_up = 200.0 if any(a <= pos <= b for a, b in upper_runs) else 300.0
+            self.lo(d_lo, True, pos)
+            self.up(d_up, True, pos)
+            n = self.c(pos, self.lo, self.up)
+            self.plants += self.c.new_pos[:n]
+            pos += step
+        return self.plants
+
+
+def test_height_needs_both_sensors_within_m():
+    f = Feed(M_HEIGHT, m_cnt=90)
+    plants = f.run([(1000, 1040)], [(1010, 1030)], 3000)
+    assert plants == [1020]
+    f = Feed(M_HEIGHT, m_cnt=90)
+    assert f.run([(1000, 1040)], [(1200, 1220)], 3000) == []
+
+
+def test_diameter_needs_two_records():
+    f = Feed(M_DIAMETER)
+    assert f.run([(1000, 1000)], [], 2000) == []
+    f = Feed(M_DIAMETER)
+    assert f.run([(1000, 1010)], [], 2000) == [1005]
+
+
+def test_spacing_after_first_plant():
+    f = Feed(M_UNOPTIMIZED)
+    lower = [(1000, 1020), (2000, 2020), (2400, 2420), (3000, 3020)]
+    upper = [(1005, 1015), (2005, 2015), (2405, 2415), (3005, 3015)]
+    plants = f.run(lower, upper, 5000)
+    # 1010 first; 2010 at 100 mm ok; 2410 at 40 mm from 2010 refused; 3010 at 100 mm ok
+    assert plants == [1010, 2010, 3010]
+
+
+def test_spacing_bridges_a_missed_plant_but_not_a_gap():
+    f = Feed(M_OPTIMIZED)
+    lower = [(1000, 1010), (3000, 3010), (4500, 4510)]
+    upper = [(1000, 1010), (3000, 3010), (4500, 4510)]
+    plants = f.run(lower, upper, 6000)
+    # 3005 is 200 mm after 1005 (one missed plant); 4505 is 150 mm after: between windows
+    assert plants == [1005, 3005]
+
+
+def test_leaf_restriction_c_below_4():
+    f = Feed(M_OPTIMIZED)
+    assert f.run([(1000, 1040)], [(1000, 1040)], 3000) == []   # 5 records: a leaf
+    f = Feed(M_OPTIMIZED)
+    assert f.run([(1000, 1020)], [(1000, 1020)], 3000) == [1010]
+
+
+def test_optimized_takes_c_equal_1_with_height():
+    f = Feed(M_OPTIMIZED)
+    assert f.run([(1000, 1000)], [(1000, 1000)], 2000) == [1000]
+    f = Feed(M_UNOPTIMIZED)
+    assert f.run([(1000, 1000)], [(1000, 1000)], 2000) == []
+
+
+def test_an_upper_run_vouches_for_the_nearest_candidate_only():
+    f = Feed(M_HEIGHT, m_cnt=90)
+    # a weed 60 counts before the plant; the upper run belongs to the plant
+    plants = f.run([(940, 950), (1000, 1040)], [(1010, 1030)], 3000)
+    assert plants == [1020]
+
+
+@given(st.lists(st.tuples(st.integers(0, 60), st.integers(0, 8), st.booleans()),
+                min_size=1, max_size=12),
+       st.sampled_from([M_HEIGHT, M_DIAMETER, M_UNOPTIMIZED, M_OPTIMIZED, M_ADAPTIVE]))
+@settings(max_examples=150, deadline=None)
+def test_every_plant_is_a_lower_run_or_an_upper_detection(objs, model):
+    lower, upper = [], []
+    x = 500
+    for gap, width, tall in objs:
+        x += 100 + gap * 10
+        lower.append((x, x + width * 10))
+        if tall:
+            upper.append((x + 5, x + 5 + width * 5))
+        x += width * 10
+    f = Feed(model)
+    plants = f.run(lower, upper, x + 2000)
+    centres = {a + (b - a) // 2 for a, b in lower}
+    ups = {a + (b - a) // 2 for a, b in upper}
+    for p in plants:
+        assert p in centres or (model == M_ADAPTIVE and p in ups)
+    assert len(plants) <= len(lower)
+    assert f.c.plants == len(plants)
+    assert f.c.objects == f.c.plants + f.c.rejected
+
+
+def test_disabled_classifier_makes_no_plant():
+    f = Feed(M_HEIGHT)
+    pos = 0
+    for pos in range(0, 3000, 10):
+        on = 1000 <= pos <= 1040
+        f.lo(200.0 if on else 300.0, True, pos)
+        f.up(200.0 if on else 300.0, True, pos)
+        assert f.c(pos, f.lo, f.up, enable=False) == 0
+    assert f.c.plants == 0
+
+
+# -- encoder speed ------------------------------------------------------------------------------
+
+@given(st.integers(-2**31, 2**31 - 1), st.integers(1, 200))
+def test_encoder_speed_is_origin_and_wrap_free(origin, counts_per_scan):
+    s = EncoderSpeed(counts_per_mm=10.0)
+    for k in range(30):
+        s(wrap_dint(origin + k * counts_per_scan), k * 10)
+    assert s.mm_per_s == pytest.approx(counts_per_scan / 10.0 * 100.0)
+
+
+# -- scheduler ----------------------------------------------------------------------------------
+
+@given(st.lists(st.integers(300, 3000), min_size=1, max_size=20), st.integers(-2**31, 2**31 - 1),
+       st.integers(20, 80))
+@settings(max_examples=200)
+def test_scheduler_opens_for_every_plant_in_order(gaps, origin, step):
+    """Every plant gets a window, plants leave in the order they came, and the comb is open
+    over every plant's passage through the comb zone."""
+    sch = AvoidanceScheduler(L_cnt=1000, zone_cnt=100, margin_cnt=100, open_ms=60, lag_ms=0)
+    plants = []
+    x = 0
+    for g in gaps:
+        x += g
+        plants.append(x)
+    pos = 0
+    pending = list(plants)
+    served = []
+    speed = step / 10.0 * 100.0  # mm/s for `step` counts per 10 ms at 10 counts/mm
+    while pos < plants[-1] + 3000:
+        before = sch.served
+        head = [sch.q_plant[(sch.head + j) % sch.SIZE] for j in range(sch.count)]
+        new = []
+        while pending and pending[0] <= pos - 50:   # decided 5 mm after the sensor
+            new.append(pending.pop(0))
+        for i in range(0, len(new), 2):
+            chunk = new[i:i + 2]
+            sch(len(chunk), [wrap_dint(origin + p) for p in chunk] + [0] * (2 - len(chunk)),
+                wrap_dint(origin + pos), speed)
+        comb = sch(0, [0, 0], wrap_dint(origin + pos), speed)
+        queued = head + [wrap_dint(origin + p) for p in new]
+        served += [dint_diff(q, origin) for q in queued[:sch.served - before]]
+        for p in plants:
+            if p + 1000 - 100 <= pos <= p + 1000 + 100 and p <= pos - 50:
+                assert comb, f"comb closed at {pos} while plant {p} passes"
+        assert 0 <= sch.count <= sch.SIZE
+        pos += step
+    assert sch.served == len(plants) and sch.count == 0
+    assert served == plants
+
+
+def test_scheduler_full_queue_sets_overflow():
+    sch = AvoidanceScheduler()
+    for k in range(9):
+        sch(2, [k * 10, k * 10 + 5], 0, 300.0)
+    assert sch.overflow and sch.count == sch.SIZE
+
+
+@given(st.integers(-2**31, 2**31 - 1), st.integers(-2**31, 2**31 - 1))
+def test_dint_diff_is_the_wrapped_difference(a, b):
+    d = dint_diff(a, b)
+    assert -2**31 <= d < 2**31
+    assert wrap_dint(b + d) == a

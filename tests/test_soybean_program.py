@@ -1,0 +1,261 @@
+"""The soybean program (OB1/INT0) on the simulated bench: faults fail safe, parameters are
+validated, results do not depend on the encoder origin, runs repeat bit for bit."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
+
+from host.experiments.soybean import run_pass
+from host.runtime import Runtime
+from plc.image import ProcessImage
+from plc.soybean_params import (PARAM_BASE, PARAMS, STATUS_BASE, STATUS_WORDS, ParameterError,
+                                SoybeanParams)
+from plc.soybean_program import (FAULT_LOWER_BROKEN, FAULT_LOWER_STUCK, FAULT_UPPER_BROKEN,
+                                 SoybeanProgram)
+from sim.plants import PlantStats, draw_plant_population, draw_plants, lay_out_row
+from sim.strategies import RAW_OUT_OF_RANGE, conveyor_scenarios, raw_traces
+
+STATUS = {name: STATUS_BASE + 2 * i for i, (name, _, _) in enumerate(STATUS_WORDS)}
+
+
+def _row(seed=3, n=8, weeds=False):
+    rng = np.random.default_rng(seed)
+    plants = draw_plants(rng, draw_plant_population(rng, 30), n)
+    from sim.plants import WeedStats
+    return lay_out_row(rng, plants, weed_stats=WeedStats() if weeds else None)
+
+
+# -- parameters ---------------------------------------------------------------------------------
+
+def test_parameter_out_of_range_names_parameter_and_range():
+    with pytest.raises(ParameterError, match=r"n_mm = 500 is out of range 0\.\.100 mm"):
+        SoybeanParams(n_mm=500)
+    with pytest.raises(ParameterError, match="unknown soybean parameter 'nope'"):
+        SoybeanParams(nope=1)
+    with pytest.raises(ParameterError, match="d_min_mm = 300 must be below d_max_mm = 280"):
+        SoybeanParams(d_min_mm=300)
+    with pytest.raises(ParameterError, match="model 'fast' is not one of"):
+        SoybeanParams(model="fast")
+    with pytest.raises(ParameterError, match="must be an integer"):
+        SoybeanParams(m_mm=9.5)
+
+
+def test_parameter_block_round_trips_through_v_memory():
+    p = SoybeanParams(model="adaptive", m_mm=12)
+    assert SoybeanParams.from_words(p.to_words()).as_dict() == p.as_dict()
+    assert SoybeanParams.address_of("model") == PARAM_BASE
+    assert SoybeanParams.address_of(PARAMS[-1].name) == PARAM_BASE + 2 * (len(PARAMS) - 1)
+    assert PARAM_BASE + 2 * len(PARAMS) <= STATUS_BASE
+
+
+def test_program_applies_a_valid_v_write_and_refuses_an_invalid_one():
+    prog = SoybeanProgram()
+    img = ProcessImage()
+    rt = Runtime(prog, image=img)
+    rt.run(scans=2)
+    a = SoybeanParams.address_of("m_mm")
+    assert img.read(f"VW{a}") == 9
+    img.write(f"VW{a}", 12)
+    rt.run(scans=1)
+    assert prog.params.m_mm == 12 and prog.classifier.m_cnt == 120
+    img.write(f"VW{a}", 5000)         # out of range: refused, the block goes back
+    rt.run(scans=1)
+    assert prog.params.m_mm == 12 and img.read(f"VW{a}") == 12
+    assert prog.param_errors == 1
+
+
+# -- faults -------------------------------------------------------------------------------------
+
+def _fault_run(kind, sensor="lower", t_on=900, t_off=1500, model="paper-optimized", speed=0.3):
+    objs = _row()
+    log = []
+
+    def fault(bench, now):
+        s = bench.lower if sensor == "lower" else bench.upper
+        if kind == "stuck_target":
+            s.target_mm = 200.0 if t_on <= now < t_off else None
+        else:
+            s.fault = kind if t_on <= now < t_off else None
+
+    def attach(program, drivers):
+        class Watch:
+            name = "watch"
+
+            def open(self, image):
+                pass
+
+            def read_inputs(self, image, now):
+                pass
+
+            def write_outputs(self, image, now):
+                log.append((now, image.Q[0] & 1, image.Q[0] & 2, image.read(f"VW{STATUS['faults']}"),
+                            program.classifier.plants, program.hold_active))
+
+            def close(self):
+                pass
+        drivers.append(Watch())
+
+    outs, bench, prog, tap = run_pass(objs, speed, model, 7, fault=fault, attach=attach)
+    return outs, bench, prog, log
+
+
+@pytest.mark.parametrize("kind, bit", [("wire_break", FAULT_LOWER_BROKEN),
+                                       ("overflow", FAULT_LOWER_BROKEN)])
+def test_broken_lower_sensor_sets_fault_opens_comb_and_makes_no_plant(kind, bit):
+    outs, bench, prog, log = _fault_run(kind)
+    during = [r for r in log if 920 <= r[0] < 1500]
+    assert during and all(r[3] & bit for r in during)
+    assert all(r[1] and r[2] for r in during)            # comb open, fault lamp on
+    plants_at_start = during[0][4]
+    assert all(r[4] == plants_at_start for r in during)  # no plant from a broken channel
+    assert prog.fault_events == 1
+    # after the fault, the comb stays open for fault_hold_mm of travel
+    after = [r for r in log if r[0] >= 1510]
+    hold_ms = prog.params.fault_hold_mm / 0.3
+    assert all(r[1] for r in after if r[0] < 1510 + hold_ms - 20)
+    assert any(not r[5] for r in after)                  # the hold ends
+    # every plant passed safely: nothing is cut because a sensor broke
+    assert all(o.safe for o in outs if o.kind == "plant")
+
+
+def test_wire_break_on_upper_sensor():
+    outs, bench, prog, log = _fault_run("wire_break", sensor="upper")
+    during = [r for r in log if 920 <= r[0] < 1500]
+    assert all(r[3] & FAULT_UPPER_BROKEN and r[1] for r in during)
+    assert all(o.safe for o in outs if o.kind == "plant")
+
+
+def test_blocked_sensor_is_a_stuck_fault():
+    outs, bench, prog, log = _fault_run("stuck_target", t_on=900, t_off=2000)
+    stuck = [r for r in log if r[3] & FAULT_LOWER_STUCK]
+    assert stuck, "an in-range run of more than stuck_mm must set the stuck fault"
+    first = stuck[0][0]
+    assert 900 + prog.params.stuck_mm / 0.3 - 30 <= first <= 900 + prog.params.stuck_mm / 0.3 + 30
+    assert all(r[1] for r in stuck)
+    assert all(o.safe for o in outs if o.kind == "plant")
+
+
+def test_a_frozen_output_while_on_a_stem_is_caught_as_stuck():
+    objs = _row()
+    x0 = objs[0].centre_at(70.0)
+    t_freeze = x0 / 0.3 + 2.0    # ms: the stem is in the lower beam then
+    outs, bench, prog, log = _fault_run("stuck", t_on=t_freeze, t_off=t_freeze + 1200)
+    stuck = [r for r in log if r[3] & FAULT_LOWER_STUCK]
+    assert stuck and all(r[1] for r in stuck)
+    assert all(o.safe for o in outs if o.kind == "plant")
+
+
+def test_fault_bits_show_in_the_process_image():
+    outs, bench, prog, log = _fault_run("wire_break")
+    assert any(r[3] == FAULT_LOWER_BROKEN for r in log)
+    assert log[-1][3] == 0
+
+
+# -- determinism and encoder origin -------------------------------------------------------------
+
+def test_same_seed_same_run_bit_for_bit():
+    objs = _row(weeds=True)
+    a = run_pass(objs, 0.4, "adaptive", 11)
+    b = run_pass(objs, 0.4, "adaptive", 11)
+    assert a[0] == b[0]
+    assert a[1].detections_mm == b[1].detections_mm
+    assert a[1].comb._t == b[1].comb._t
+
+
+@given(st.integers(-2**31, 2**31 - 1), st.sampled_from(["paper-optimized", "adaptive"]))
+@settings(max_examples=8, deadline=None)
+def test_results_do_not_depend_on_the_encoder_origin(origin, model):
+    objs = _row(n=4)
+    ref = run_pass(objs, 0.3, model, 5, origin=0)
+    got = run_pass(objs, 0.3, model, 5, origin=origin)
+    assert got[0] == ref[0]
+    assert got[1].comb._t == ref[1].comb._t
+
+
+def test_origin_just_below_the_wrap():
+    objs = _row(n=4)
+    ref = run_pass(objs, 0.3, "paper-optimized", 5, origin=0)
+    got = run_pass(objs, 0.3, "paper-optimized", 5, origin=2**31 - 3000)
+    assert got[0] == ref[0]
+
+
+@given(conveyor_scenarios(lo=0.1, hi=0.6), st.sampled_from(["paper-optimized", "adaptive",
+                                                            "height"]))
+@settings(max_examples=25, deadline=None)
+def test_every_comb_opening_follows_a_recognised_plant(sc, model):
+    outs, bench, prog, tap = run_pass(sc.objects, sc.speed_m_s, model, sc.seed, origin=sc.origin)
+    assert prog.faults == 0 and prog.fault_events == 0
+    # every open command comes after (and because of) a plant decision
+    assert bench.comb.commands <= len(bench.detections_mm)
+    if not bench.detections_mm:
+        assert bench.comb.commands == 0
+    # the scheduler served every plant it was given, in order
+    assert prog.scheduler.served + prog.scheduler.count == prog.classifier.plants
+
+
+# -- stateful: the program under random raw inputs ---------------------------------------------
+
+class ProgramMachine(RuleBasedStateMachine):
+    """Random AIW traces and encoder steps; a tiny model of the fault logic beside it."""
+
+    @initialize(model=st.sampled_from(["paper-optimized", "adaptive", "diameter"]),
+                origin=st.integers(-2**31, 2**31 - 1))
+    def setup(self, model, origin):
+        self.prog = SoybeanProgram(SoybeanParams(model=model))
+        self.img = ProcessImage()
+        self.now = 0
+        self.hc = origin
+        self.first = True
+        self.plants_seen = 0
+
+    def _scan(self, lo, up, step):
+        self.hc = ((self.hc + step + 2**31) % 2**32) - 2**31
+        self.img.HC[0] = self.hc
+        self.img.AIW[8] = lo
+        self.img.AIW[9] = up
+        self.img.update_system_bits(self.first, self.now)
+        self.first = False
+        if self.prog.interrupt_period_ms:
+            for t in range(self.now - 8, self.now + 1, 2):
+                self.prog.interrupt(self.img, t)
+        before = self.prog.classifier.plants
+        self.prog.scan(self.img, self.now)
+        self.now += 10
+        self.broken = lo >= 32767 or lo < 4976 or up >= 32767 or up < 4976
+        self.new_plants = self.prog.classifier.plants - before
+
+    @rule(trace=raw_traces(max_size=40), step=st.integers(0, 60))
+    def feed(self, trace, step):
+        for raw in trace:
+            self._scan(raw, RAW_OUT_OF_RANGE if raw != 32767 else raw, step)
+            self.check_scan()
+
+    @rule(lo=raw_traces(max_size=30, faults=False), up=raw_traces(max_size=30, faults=False),
+          step=st.integers(10, 40))
+    def objects(self, lo, up, step):
+        for a, b in zip(lo, up):
+            self._scan(a, b, step)
+            self.check_scan()
+
+    def check_scan(self):
+        q0 = self.img.Q[0]
+        faults = self.img.read(f"VW{STATUS['faults']}")
+        if self.broken:
+            assert faults & (FAULT_LOWER_BROKEN | FAULT_UPPER_BROKEN)
+            assert q0 & 1, "a broken sensor must hold the comb open"
+            assert self.new_plants == 0, "a broken sensor must never make a plant"
+        assert bool(q0 & 2) == (faults != 0)
+        assert bool(q0 & 1) == self.prog.comb_open
+        assert self.img.read(f"VW{STATUS['comb_cmd']}") == (1 if q0 & 1 else 0)
+
+    @invariant()
+    def queue_bounded(self):
+        if hasattr(self, "prog"):
+            assert 0 <= self.prog.scheduler.count <= self.prog.scheduler.SIZE
+
+
+ProgramMachine.TestCase.settings = settings(max_examples=40, stateful_step_count=12,
+                                            deadline=None)
+TestProgramMachine = ProgramMachine.TestCase
