@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/fieldplc run
+	$(VENV)/bin/fieldplc run --realtime --seconds 10
 
 test: $(STAMP)
 	$(PY) -m pytest

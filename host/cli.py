@@ -33,15 +33,49 @@ def cmd_version(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    if args.seconds <= 0 or args.seconds > 86400:
+        raise UsageError(f"--seconds must be in (0, 86400], got {args.seconds}")
+    if args.program == "example":
+        return _run_example(args)
+    from host.console import progress, table
+    from host.session import run_session
+
+    mode = "real" if args.realtime else "virtual"
+    if not args.json:
+        print(f"soybean bench: model {args.model}, belt {args.speed:g} m/s, {args.seconds:g} s "
+              f"({mode} time, 10 ms scan)", file=sys.stderr)
+    total = int(args.seconds * 100)
+    with progress(total, "scans", not args.quiet) as step:
+        try:
+            res = run_session(args.seconds, args.speed, args.model, args.seed, args.realtime,
+                              on_scan=lambda now: step())
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+    if args.json:
+        _emit_json(res)
+        return 0
+    rows = [["plants", res["plants"]],
+            ["plants passed safely", f"{res['plants_safe'] * 100:.1f} %"],
+            ["weeds", res["weeds"]],
+            ["weeds taken for plants", f"{res['weeds_as_plants'] * 100:.1f} %"],
+            ["weeds weeded", f"{res['weeds_weeded'] * 100:.1f} %"],
+            ["sensor faults", res["faults"]],
+            ["scans", res["scans"]],
+            ["scan cost median / p99", f"{res['scan_us']['median']} / {res['scan_us']['p99']} us"]]
+    if args.realtime:
+        rows += [["lateness p50 / p99", f"{res['lateness_ms']['p50']} / "
+                                        f"{res['lateness_ms']['p99']} ms"],
+                 ["overruns", res["overruns"]]]
+    table("soybean session", ["", "value"], rows)
+    return 0
+
+
+def _run_example(args: argparse.Namespace) -> int:
     from host.runtime import RealClock, Runtime, VirtualClock, stop_on_signals
     from plc.examples import BlinkCounter
 
-    if args.seconds <= 0 or args.seconds > 86400:
-        raise UsageError(f"--seconds must be in (0, 86400], got {args.seconds}")
     clock = RealClock() if args.realtime else VirtualClock()
     rt = Runtime(BlinkCounter(), clock=clock)
-    print(f"running the example program for {args.seconds:g} s "
-          f"({'real' if args.realtime else 'virtual'} time, 10 ms cycle) ...", file=sys.stderr)
     with stop_on_signals(rt):
         rt.run(duration_ms=int(args.seconds * 1000))
     summary = rt.stats.summary()
@@ -50,16 +84,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.json:
         _emit_json(summary)
     else:
-        print(f"scans            {summary['scans']}")
-        print(f"simulated time   {summary['simulated_s']:.2f} s")
-        print(f"blinks (VW0)     {summary['blinks']}")
-        print(f"scan cost        median {summary['scan_us']['median']} us, "
-              f"p99 {summary['scan_us']['p99']} us")
-        if args.realtime:
-            print(f"lateness         p50 {summary['lateness_ms']['p50']} ms, "
-                  f"p99 {summary['lateness_ms']['p99']} ms")
-            print(f"overruns         {summary['overruns']} "
-                  f"(skipped ticks {summary['skipped_ticks']})")
+        print(f"scans {summary['scans']}, blinks (VW0) {summary['blinks']}, scan median "
+              f"{summary['scan_us']['median']} us, p99 {summary['scan_us']['p99']} us")
     return 0
 
 
@@ -183,11 +209,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_version)
 
-    s = sub.add_parser("run", help="run the example program in the scan runtime and print "
-                                   "its scan statistics")
-    s.add_argument("--seconds", type=float, default=5.0, help="how long (default 5)")
+    s = sub.add_parser("run", help="run a program on the simulated bench and report")
+    s.add_argument("--program", choices=("soybean", "example"), default="soybean")
+    s.add_argument("--seconds", type=float, default=10.0, help="belt time (default 10)")
+    s.add_argument("--speed", type=float, default=0.3, help="belt speed m/s (default 0.3)")
+    s.add_argument("--model", default="paper-optimized",
+                   help="classifier variant (default paper-optimized)")
+    s.add_argument("--seed", type=int, default=None, help="seed (default fixed)")
     s.add_argument("--realtime", action="store_true",
                    help="wait on the wall clock (default: virtual time, as fast as possible)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_run)
 

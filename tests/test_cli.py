@@ -24,13 +24,27 @@ def test_version_json(capsys):
     assert obj["fieldplc"]
 
 
-def test_run_json_is_one_object(capsys):
-    assert main(["run", "--seconds", "2", "--json"]) == 0
+def test_run_example_json_is_one_object(capsys):
+    assert main(["run", "--program", "example", "--seconds", "2", "--json"]) == 0
     out = capsys.readouterr().out
     assert out.count("\n") == 1
     obj = json.loads(out)
     assert obj["scans"] == 200 and obj["simulated_s"] == 2.0
     assert obj["blinks"] >= 1
+
+
+def test_run_soybean_session_json(capsys):
+    assert main(["run", "--seconds", "8", "--json", "--quiet"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert obj["scans"] == 800 and obj["plants"] >= 10
+    assert obj["plants_safe"] >= 0.9 and 0.0 <= obj["weeds_as_plants"] <= 1.0
+
+
+def test_run_refuses_bad_speed_and_model(capsys):
+    assert main(["run", "--speed", "3", "--quiet"]) == 2
+    assert "0.1-2 m/s" in capsys.readouterr().err
+    assert main(["run", "--model", "fast", "--quiet"]) == 2
+    assert "fast" in capsys.readouterr().err
 
 
 def test_run_refuses_bad_seconds(capsys):

@@ -1,0 +1,72 @@
+"""A soybean session on the simulated bench: the main job of ``make run``.
+
+Plants every 100 mm with weeds between them pass the sensors at a set belt speed while the
+program runs in the scan runtime (real or virtual time); afterwards every plant and weed is
+judged (passed safely / weeded) and the scan statistics are reported.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from host.runtime import Driver, RealClock, Runtime, VirtualClock, stop_on_signals
+from plc.soybean_params import MODEL_CODES, SoybeanParams
+from plc.soybean_program import SoybeanProgram
+from sim.conveyor import TachoEncoder
+from sim.plants import WeedStats, draw_plant_population, lay_out_row
+from sim.soybean_bench import SoybeanBench
+
+__all__ = ["run_session"]
+
+
+class _Tap(Driver):
+    name = "session-tap"
+
+    def __init__(self, program, bench, on_scan=None) -> None:
+        self.program, self.bench, self.seen, self.on_scan = program, bench, 0, on_scan
+
+    def write_outputs(self, image, now_ms) -> None:
+        c = self.program.classifier
+        while self.seen < c.plants:
+            self.seen += 1
+            self.bench.record_detection(c.recent_pos[self.seen & 7], image.HC[0], now_ms)
+        if self.on_scan is not None:
+            self.on_scan(now_ms)
+
+
+def run_session(seconds: float, speed_m_s: float, model: str, seed: int, realtime: bool,
+                on_scan=None, extra_drivers=()) -> dict:
+    if not 0.1 <= speed_m_s <= 2.0:
+        raise ValueError(f"--speed {speed_m_s} m/s is outside the conveyor's 0.1-2 m/s")
+    if model not in MODEL_CODES:
+        raise ValueError(f"--model {model!r} is not one of {', '.join(MODEL_CODES)}")
+    rng = np.random.default_rng(seed)
+    length_mm = seconds * speed_m_s * 1000.0
+    n = max(1, int((length_mm - 300.0) / 100.0))
+    plants = draw_plant_population(rng, n)
+    objects = lay_out_row(rng, plants, weed_stats=WeedStats())
+    bench = SoybeanBench(objects, speed_m_s, rng,
+                         encoder=TachoEncoder(origin=int(rng.integers(-2**31, 2**31))))
+    program = SoybeanProgram(SoybeanParams(model=MODEL_CODES[model]))
+    rt = Runtime(program, [bench, _Tap(program, bench, on_scan), *extra_drivers],
+                 clock=RealClock() if realtime else VirtualClock())
+    with stop_on_signals(rt):
+        rt.run(duration_ms=int(seconds * 1000))
+    outs = [o for o in bench.outcomes()
+            if bench.conveyor.time_at_travel(o.x_mm + 130.0) <= rt.now_ms]  # judged ones
+    plants_o = [o for o in outs if o.kind == "plant"]
+    weeds_o = [o for o in outs if o.kind == "weed"]
+    s = rt.stats.summary()
+    return {
+        "model": model, "speed_m_s": speed_m_s, "seconds": rt.now_ms / 1000.0,
+        "realtime": realtime, "seed": seed,
+        "plants": len(plants_o),
+        "plants_safe": round(sum(o.safe for o in plants_o) / max(len(plants_o), 1), 4),
+        "plants_recognised": round(sum(o.recognised for o in plants_o) / max(len(plants_o), 1), 4),
+        "weeds": len(weeds_o),
+        "weeds_as_plants": round(sum(o.recognised for o in weeds_o) / max(len(weeds_o), 1), 4),
+        "weeds_weeded": round(sum(o.weeded for o in weeds_o) / max(len(weeds_o), 1), 4),
+        "faults": program.fault_events,
+        "scans": s["scans"], "scan_us": s["scan_us"], "lateness_ms": s["lateness_ms"],
+        "overruns": s["overruns"], "stopped_early": rt.stop_requested,
+    }
