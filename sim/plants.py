@@ -65,7 +65,7 @@ class Stem:
 class PlantStats:
     # The stem is measured at the lower beam (70 mm); with the taper below it is about 4.2 mm at
     # mid-stem, the paper's "average diameter of about 4 mm" (sec. 3.2).
-    d_lower_mean_mm: float = 4.78   # "4-5 mm" (sec. 2.3)
+    d_lower_mean_mm: float = 4.75   # "4-5 mm" (sec. 2.3)
     d_lower_sd_mm: float = 0.08
     d_lower_min_mm: float = 4.5
     d_lower_max_mm: float = 5.1

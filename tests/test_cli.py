@@ -65,3 +65,8 @@ def test_console_script_bench_runtime():
     obj = json.loads(p.stdout)
     assert obj["scan_us"]["runtime_overhead"]["median"] > 0
     assert obj["realtime_factor"]["example"] > 1
+
+
+def test_generated_parameter_doc_is_current():
+    from host.docs_gen import main as docs_main
+    assert docs_main(["--check"]) == 0
