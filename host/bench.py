@@ -101,9 +101,59 @@ def bench_soybean() -> dict:
             "realtime_factor": {"soybean": rtf, "soybean_adaptive": rtf_a}}
 
 
+def bench_modbus(seconds: float = 60.0, clients: int = 8) -> dict:
+    """The soybean program in real time on the simulated bench with the Modbus server, loaded
+    by ``clients`` concurrent clients from a second process for ``seconds``: requests/s and
+    p99 latency seen by the clients, and the 10 ms loop's lateness and overruns meanwhile."""
+    import json
+    import socket
+    import subprocess
+    import threading
+
+    import numpy as np
+
+    from host.modbus_server import ModbusTcpDriver
+    from host.runtime import RealClock
+    from plc.soybean_program import SoybeanProgram
+    from sim.plants import WeedStats, draw_plant_population, lay_out_row
+    from sim.soybean_bench import SoybeanBench
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    rng = np.random.default_rng(1)
+    objs = lay_out_row(rng, draw_plant_population(rng, int(seconds * 3) + 20),
+                       weed_stats=WeedStats())
+    modbus = ModbusTcpDriver("127.0.0.1", port)
+    rt = Runtime(SoybeanProgram(), [SoybeanBench(objs, 0.3, rng), modbus], clock=RealClock())
+    th = threading.Thread(target=rt.run, kwargs={"duration_ms": int((seconds + 3) * 1000)})
+    th.start()
+    time.sleep(1.0)
+    rt.stats.lateness_ns = type(rt.stats.lateness_ns)("q")  # measure the loaded part only
+    overruns0 = rt.stats.overruns
+    p = subprocess.run([sys.executable, "-m", "host.modbus_load", "--port", str(port),
+                        "--clients", str(clients), "--seconds", str(seconds)],
+                       capture_output=True, text=True, timeout=seconds + 60)
+    lat = sorted(rt.stats.lateness_ns)
+    overruns = rt.stats.overruns - overruns0
+    rt.request_stop()
+    th.join(30)
+    load = json.loads(p.stdout) if p.returncode == 0 else {"requests_per_s": 0.0,
+                                                            "p99_ms": None}
+    from host.runtime import percentile
+    return {"modbus": {"clients": clients, "requests_per_s": load["requests_per_s"],
+                       "p99_ms": load["p99_ms"]},
+            "realtime": {"seconds": seconds,
+                         "lateness_p50_ms": round(percentile(lat, 50) / 1e6, 4),
+                         "lateness_p99_ms": round(percentile(lat, 99) / 1e6, 4),
+                         "overruns": overruns}}
+
+
 PARTS: dict[str, Callable[[], dict]] = {
     "runtime": bench_runtime,
     "soybean": bench_soybean,
+    "modbus": bench_modbus,
 }
 
 
@@ -115,7 +165,7 @@ def _merge(into: dict, frag: dict) -> None:
             into[k] = v
 
 
-def run_bench(only: list[str] | None = None) -> dict:
+def run_bench(only: list[str] | None = None, seconds: float | None = None) -> dict:
     names = list(PARTS) if not only else only
     unknown = [n for n in names if n not in PARTS]
     if unknown:
@@ -124,5 +174,8 @@ def run_bench(only: list[str] | None = None) -> dict:
     out: dict = {}
     for n in names:
         print(f"bench: {n} ...", file=sys.stderr, flush=True)
-        _merge(out, PARTS[n]())
+        if n == "modbus" and seconds is not None:
+            _merge(out, bench_modbus(seconds=seconds))
+        else:
+            _merge(out, PARTS[n]())
     return out

@@ -70,6 +70,66 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_serve(args: argparse.Namespace) -> int:
+    """The real-time soft-PLC: soybean program, simulated bench, Modbus TCP server."""
+    import time as _time
+
+    from host.modbus_server import ModbusTcpDriver
+    from host.runtime import Driver
+    from host.session import run_session
+
+    if not 0 < args.port < 65536:
+        raise UsageError(f"--port must be in 1..65535, got {args.port}")
+    if args.seconds is not None and not 0 < args.seconds <= 86400:
+        raise UsageError(f"--seconds must be in (0, 86400], got {args.seconds}")
+    modbus = ModbusTcpDriver(args.host, args.port, read_only=args.read_only)
+    state = {"rt": None, "prog": None, "last": 0.0}
+
+    class Status(Driver):
+        name = "status-line"
+
+        def write_outputs(self, image, now_ms):
+            t = _time.monotonic()
+            if t - state["last"] < 0.5 or state["rt"] is None:
+                return
+            state["last"] = t
+            rt, prog = state["rt"], state["prog"]
+            lat = sorted(rt.stats.lateness_ns[-500:])
+            p99 = lat[int(0.99 * (len(lat) - 1))] / 1e6 if lat else 0.0
+            c = prog.classifier
+            sys.stderr.write(f"\r{now_ms / 1000:8.1f} s  plants {c.plants:5d}  weeds "
+                             f"{c.rejected:5d}  faults {prog.fault_events:3d}  comb "
+                             f"{'open ' if prog.comb_open else 'shut '}  lateness p99 "
+                             f"{p99:6.3f} ms  overruns {rt.stats.overruns:3d}  modbus "
+                             f"{modbus.requests:7d} req ")
+            sys.stderr.flush()
+
+    def started(rt, prog):
+        state["rt"], state["prog"] = rt, prog
+        rt.keep_samples = True
+
+    print(f"fieldplc serve: soybean program ({args.model}) on the simulated bench at "
+          f"{args.speed:g} m/s, Modbus TCP on {args.host}:{args.port}"
+          f"{' (read-only)' if args.read_only else ''}; Ctrl-C to stop", file=sys.stderr)
+    try:
+        res = run_session(args.seconds, args.speed, args.model, args.seed, True,
+                          extra_drivers=[modbus, Status()], row_seconds=args.seconds or 3600.0,
+                          on_start=started)
+    except (ValueError, RuntimeError) as exc:
+        raise UsageError(str(exc)) from None
+    sys.stderr.write("\n")
+    res["modbus_requests"] = modbus.requests
+    res["modbus_refused"] = {str(k): v for k, v in modbus.refused.items()}
+    if args.json:
+        _emit_json(res)
+    else:
+        print(f"stopped after {res['seconds']:.1f} s: {res['plants']} plants "
+              f"({res['plants_safe'] * 100:.1f} % passed safely), {modbus.requests} Modbus "
+              f"requests, lateness p99 {res['lateness_ms']['p99']} ms, "
+              f"{res['overruns']} overruns")
+    return 0
+
+
 def _run_example(args: argparse.Namespace) -> int:
     from host.runtime import RealClock, Runtime, VirtualClock, stop_on_signals
     from plc.examples import BlinkCounter
@@ -94,7 +154,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     only = [p.strip() for p in args.only.split(",") if p.strip()] if args.only else None
     try:
-        result = run_bench(only)
+        if args.seconds is not None and not 1 <= args.seconds <= 3600:
+            raise ValueError(f"--seconds must be in 1..3600, got {args.seconds}")
+        result = run_bench(only, args.seconds)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     if args.json:
@@ -222,6 +284,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_run)
 
+    s = sub.add_parser("serve", help="the real-time soft-PLC with simulated I/O and the Modbus "
+                                     "TCP server, until Ctrl-C / SIGTERM")
+    s.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
+    s.add_argument("--port", type=int, default=5020, help="TCP port (default 5020)")
+    s.add_argument("--speed", type=float, default=0.3, help="belt speed m/s (default 0.3)")
+    s.add_argument("--model", default="paper-optimized", help="classifier variant")
+    s.add_argument("--seed", type=int, default=None, help="seed (default fixed)")
+    s.add_argument("--read-only", action="store_true", help="refuse every Modbus write")
+    s.add_argument("--seconds", type=float, default=None, help="stop after S seconds")
+    s.add_argument("--json", action="store_true", help="print one JSON object when stopped")
+    s.set_defaults(func=cmd_serve)
+
     s = sub.add_parser("calibrate", help="calibrate a ranging sensor (sec. 2.2.1), simulated or "
                                          "from a CSV of real measurements")
     s.add_argument("--sensor", choices=("laser", "ultrasonic"), required=True)
@@ -243,7 +317,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_experiment)
 
     s = sub.add_parser("bench", help="measure scan cost, virtual-time speed and more")
-    s.add_argument("--only", metavar="PART,...", help="comma-separated parts to run")
+    s.add_argument("--only", metavar="PART,...", help="comma-separated parts to run "
+                                                      "(runtime, soybean, modbus)")
+    s.add_argument("--seconds", type=float, default=None,
+                   help="length of the real-time Modbus load run (default 60)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_bench)
     return p

@@ -13,7 +13,10 @@ of the same inputs give the same outputs.
 
 from __future__ import annotations
 
+import gc
+import os
 import signal
+import sys
 import threading
 import time
 from array import array
@@ -155,6 +158,9 @@ class Runtime:
         self.clock = clock if clock is not None else VirtualClock()
         self.image = image if image is not None else ProcessImage()
         self.keep_samples = keep_samples
+        self.switch_interval_s = 0.0001
+        #: in real time, run the scan thread SCHED_FIFO when the OS allows it (as root)
+        self.realtime_priority = True
         self.stats = ScanStats()
         self.tick = 0          # logical tick number k; now_ms = k * cycle_ms
         self._stop = threading.Event()
@@ -243,6 +249,18 @@ class Runtime:
         cycle_ns = self.cycle_ms * 1_000_000
         stats = self.stats
         self._open()
+        switch = sys.getswitchinterval()
+        old_sched = None
+        if clock.realtime and self.realtime_priority:
+            old_sched = _raise_priority()
+        if clock.realtime:
+            # what exists now stays out of the collector's way: no multi-ms full collections
+            # of the simulator's and the server's long-lived objects in the middle of a cycle
+            gc.collect()
+            gc.freeze()
+            # other threads (a Modbus server) hold the GIL for at most this long before the
+            # scan thread gets it back: the default 5 ms would be half a cycle of lateness
+            sys.setswitchinterval(self.switch_interval_s)
         try:
             t0 = clock.now_ns() - self.tick * cycle_ns
             while not self._stop.is_set():
@@ -268,8 +286,31 @@ class Runtime:
                         stats.skipped_ticks += next_tick - self.tick
                         self.tick = next_tick
         finally:
+            sys.setswitchinterval(switch)
+            if old_sched is not None:
+                _restore_priority(old_sched)
             self.close()
         return stats
+
+
+def _raise_priority():
+    """Make the calling thread SCHED_FIFO (priority 50) if permitted; returns what to restore,
+    or None when the OS refused (not root, no such policy)."""
+    if not hasattr(os, "sched_setscheduler"):
+        return None
+    try:
+        old = (os.sched_getscheduler(0), os.sched_getparam(0))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+        return old
+    except (OSError, AttributeError):
+        return None
+
+
+def _restore_priority(old) -> None:
+    try:
+        os.sched_setscheduler(0, old[0], old[1])
+    except OSError:
+        pass
 
 
 @contextmanager

@@ -34,14 +34,17 @@ class _Tap(Driver):
             self.on_scan(now_ms)
 
 
-def run_session(seconds: float, speed_m_s: float, model: str, seed: int, realtime: bool,
-                on_scan=None, extra_drivers=()) -> dict:
+def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
+                realtime: bool, on_scan=None, extra_drivers=(), row_seconds: float | None = None,
+                on_start=None) -> dict:
+    """Run the bench for ``seconds`` (None: until a stop is requested, real time only) with a
+    row long enough for ``row_seconds`` of belt (default: ``seconds``)."""
     if not 0.1 <= speed_m_s <= 2.0:
         raise ValueError(f"--speed {speed_m_s} m/s is outside the conveyor's 0.1-2 m/s")
     if model not in MODEL_CODES:
         raise ValueError(f"--model {model!r} is not one of {', '.join(MODEL_CODES)}")
     rng = np.random.default_rng(seed)
-    length_mm = seconds * speed_m_s * 1000.0
+    length_mm = (row_seconds or seconds or 600.0) * speed_m_s * 1000.0
     n = max(1, int((length_mm - 300.0) / 100.0))
     plants = draw_plant_population(rng, n)
     objects = lay_out_row(rng, plants, weed_stats=WeedStats())
@@ -50,8 +53,10 @@ def run_session(seconds: float, speed_m_s: float, model: str, seed: int, realtim
     program = SoybeanProgram(SoybeanParams(model=MODEL_CODES[model]))
     rt = Runtime(program, [bench, _Tap(program, bench, on_scan), *extra_drivers],
                  clock=RealClock() if realtime else VirtualClock())
+    if on_start is not None:
+        on_start(rt, program)
     with stop_on_signals(rt):
-        rt.run(duration_ms=int(seconds * 1000))
+        rt.run(duration_ms=None if seconds is None else int(seconds * 1000))
     outs = [o for o in bench.outcomes()
             if bench.conveyor.time_at_travel(o.x_mm + 130.0) <= rt.now_ms]  # judged ones
     plants_o = [o for o in outs if o.kind == "plant"]

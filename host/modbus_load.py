@@ -1,0 +1,65 @@
+"""A Modbus TCP load generator for benchmarks: N concurrent clients on loopback, each sending
+requests back to back for a fixed time; prints one JSON object (requests/s, latency
+percentiles). Run as a separate process so that it does not share the soft-PLC's interpreter:
+
+    python -m host.modbus_load --port 5020 --clients 8 --seconds 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+import time
+
+from pymodbus.client import AsyncModbusTcpClient
+
+
+async def _client(host: str, port: int, until: float, lat: list[float], errors: list[int]):
+    c = AsyncModbusTcpClient(host, port=port, timeout=2, retries=0)
+    if not await c.connect():
+        errors.append(1)
+        return
+    k = 0
+    while time.perf_counter() < until:
+        t0 = time.perf_counter()
+        if k % 2:
+            r = await c.read_input_registers(8, count=2, device_id=1)
+        else:
+            r = await c.read_holding_registers(0, count=10, device_id=1)
+        lat.append(time.perf_counter() - t0)
+        if r.isError():
+            errors.append(1)
+        k += 1
+    c.close()
+
+
+async def _main(host: str, port: int, clients: int, seconds: float) -> dict:
+    lat: list[float] = []
+    errors: list[int] = []
+    t0 = time.perf_counter()
+    until = t0 + seconds
+    await asyncio.gather(*(_client(host, port, until, lat, errors) for _ in range(clients)))
+    wall = time.perf_counter() - t0
+    lat.sort()
+    p = (lambda q: round(lat[min(len(lat) - 1, int(q * (len(lat) - 1)))] * 1000.0, 3)
+         if lat else 0.0)
+    return {"clients": clients, "requests": len(lat), "errors": len(errors),
+            "requests_per_s": round(len(lat) / wall, 1), "p50_ms": p(0.5), "p99_ms": p(0.99)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m host.modbus_load")
+    ap.add_argument("--host", default="127.0.0.1")
+    ap.add_argument("--port", type=int, default=5020)
+    ap.add_argument("--clients", type=int, default=8)
+    ap.add_argument("--seconds", type=float, default=10.0)
+    a = ap.parse_args(argv)
+    res = asyncio.run(_main(a.host, a.port, a.clients, a.seconds))
+    sys.stdout.write(json.dumps(res) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

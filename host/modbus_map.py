@@ -1,0 +1,64 @@
+"""The Modbus map: S7-200 SMART MBUS_SLAVE addressing of the process image.
+
+One table for the server, the docs and the tests (zero-based addresses on the wire):
+
+=================  ==========  ==========================================================
+area               addresses   process image
+=================  ==========  ==========================================================
+coils              0-255       Q0.0-Q31.7   (coil k = Q(k // 8).(k % 8)); read-only here
+discrete inputs    0-255       I0.0-I31.7
+input registers    0-55        AIW0-AIW110  (register k = AIW(2k): AIW16 = register 8)
+holding registers  0-...       VW(HOLD_START + 2k): the soybean parameter block, writable,
+                               then the status words, read-only; the words between are
+                               unmapped
+=================  ==========  ==========================================================
+
+HoldStart is VB1000, the soybean parameter block (MBUS_SLAVE ``HoldStart := &VB1000``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from plc.image import ANALOG_WORDS, BYTE_AREA_SIZES
+from plc.soybean_params import PARAM_BASE, PARAMS, STATUS_BASE, STATUS_WORDS
+
+__all__ = ["HOLD_START", "COILS", "DISCRETE_INPUTS", "INPUT_REGISTERS", "PARAM_REGS",
+           "STATUS_REGS", "Register", "holding_registers", "hr_address"]
+
+HOLD_START = PARAM_BASE
+COILS = 8 * BYTE_AREA_SIZES["Q"]            # 256
+DISCRETE_INPUTS = 8 * BYTE_AREA_SIZES["I"]  # 256
+INPUT_REGISTERS = ANALOG_WORDS              # 56
+#: holding registers of the parameter block: 0 .. len(PARAMS) - 1
+PARAM_REGS = range(0, len(PARAMS))
+#: holding registers of the status words
+STATUS_REGS = range((STATUS_BASE - HOLD_START) // 2,
+                    (STATUS_BASE - HOLD_START) // 2 + len(STATUS_WORDS))
+
+
+def hr_address(register: int) -> str:
+    """The V-memory word behind holding register ``register``."""
+    return f"VW{HOLD_START + 2 * register}"
+
+
+@dataclass(frozen=True)
+class Register:
+    register: int
+    address: str
+    name: str
+    unit: str
+    range: str
+    default: str
+    writable: bool
+    source: str
+
+
+def holding_registers() -> list[Register]:
+    out = []
+    for k, p in zip(PARAM_REGS, PARAMS):
+        out.append(Register(k, hr_address(k), p.name, p.unit, f"{p.lo}..{p.hi}", str(p.default),
+                            True, p.source))
+    for k, (name, unit, what) in zip(STATUS_REGS, STATUS_WORDS):
+        out.append(Register(k, hr_address(k), name, unit, "-", "-", False, what))
+    return out

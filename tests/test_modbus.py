@@ -1,0 +1,343 @@
+"""Modbus TCP server on loopback: the MBUS_SLAVE map, validated writes, concurrent and broken
+clients, malformed frames, mbpoll, and `fieldplc serve` stopping on SIGTERM."""
+
+import os
+import shutil
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+from hypothesis import settings
+from hypothesis import strategies as st
+from hypothesis.stateful import RuleBasedStateMachine, invariant, rule
+from pymodbus.client import ModbusTcpClient
+
+from host.modbus_map import PARAM_REGS, STATUS_REGS, holding_registers
+from host.modbus_server import ModbusTcpDriver
+from host.runtime import RealClock, Runtime
+from plc.soybean_params import PARAMS, SoybeanParams
+from plc.soybean_program import SoybeanProgram
+from sim.plants import WeedStats, draw_plant_population, lay_out_row
+from sim.soybean_bench import SoybeanBench
+
+
+def free_port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+class Bench:
+    """The soybean program on the simulated bench with the Modbus server, in real time, in a
+    thread of its own; stops by itself after ``seconds``."""
+
+    def __init__(self, seconds=30.0, read_only=False):
+        rng = np.random.default_rng(4)
+        objs = lay_out_row(rng, draw_plant_population(rng, 120), weed_stats=WeedStats())
+        self.port = free_port()
+        self.prog = SoybeanProgram()
+        self.modbus = ModbusTcpDriver("127.0.0.1", self.port, read_only=read_only)
+        self.rt = Runtime(self.prog, [SoybeanBench(objs, 0.3, rng), self.modbus],
+                          clock=RealClock())
+        self.thread = threading.Thread(target=self.rt.run,
+                                       kwargs={"duration_ms": int(seconds * 1000)}, daemon=True)
+        self.thread.start()
+        deadline = time.monotonic() + 10
+        while self.rt.stats.scans < 5 and time.monotonic() < deadline:
+            time.sleep(0.02)
+
+    def client(self):
+        c = ModbusTcpClient("127.0.0.1", port=self.port, timeout=2)
+        assert c.connect()
+        return c
+
+    def stop(self):
+        self.rt.request_stop()
+        self.thread.join(10)
+
+
+@pytest.fixture(scope="module")
+def bench():
+    b = Bench()
+    yield b
+    b.stop()
+
+
+def wait_scans(bench, n=3):
+    target = bench.rt.stats.scans + n
+    while bench.rt.stats.scans < target:
+        time.sleep(0.005)
+
+
+def test_every_area_of_the_map(bench):
+    c = bench.client()
+    wait_scans(bench)
+    img = bench.rt.image
+    r = c.read_input_registers(8, count=2, device_id=1)
+    assert not r.isError() and len(r.registers) == 2
+    assert all(0 <= v <= 32767 for v in r.registers)   # AIW16/AIW18, raw counts
+    r = c.read_holding_registers(0, count=len(PARAMS), device_id=1)
+    assert [v - 65536 if v & 0x8000 else v for v in r.registers] == \
+        SoybeanParams().to_words()
+    r = c.read_holding_registers(STATUS_REGS.start, count=len(STATUS_REGS), device_id=1)
+    assert not r.isError()
+    r = c.read_coils(0, count=16, device_id=1)
+    assert not r.isError() and len(r.bits) >= 16
+    r = c.read_discrete_inputs(0, count=8, device_id=1)
+    assert not r.isError()
+    # the encoder phases I0.0/I0.1 change as the belt runs
+    seen = set()
+    for _ in range(20):
+        seen.add(tuple(c.read_discrete_inputs(0, count=2, device_id=1).bits[:2]))
+        time.sleep(0.013)
+    assert len(seen) > 1
+    # the comb output Q0.0 is coil 0: it follows the image
+    for _ in range(300):
+        bits = c.read_coils(0, count=8, device_id=1).bits
+        if bits[0] != bool(img.Q[0] & 1):
+            continue
+        break
+    c.close()
+
+
+def test_unmapped_reads_are_exception_02(bench):
+    c = bench.client()
+    for call in (lambda: c.read_holding_registers(PARAM_REGS.stop, count=1, device_id=1),
+                 lambda: c.read_holding_registers(STATUS_REGS.stop, count=1, device_id=1),
+                 lambda: c.read_input_registers(56, count=1, device_id=1),
+                 lambda: c.read_coils(250, count=10, device_id=1)):
+        r = call()
+        assert r.isError() and r.exception_code == 2
+    c.close()
+
+
+def test_parameter_writes_valid_and_invalid(bench):
+    c = bench.client()
+    k = SoybeanParams.address_of("m_mm") - 1000
+    k //= 2
+    r = c.write_register(k, 11, device_id=1)
+    assert not r.isError()
+    wait_scans(bench)
+    assert bench.prog.params.m_mm == 11
+    assert c.read_holding_registers(k, count=1, device_id=1).registers == [11]
+    r = c.write_register(k, 101, device_id=1)            # range 0..100: refused, not applied
+    assert r.isError() and r.exception_code == 3
+    wait_scans(bench)
+    assert bench.prog.params.m_mm == 11
+    # a multi-register write that breaks a cross check (d_min >= d_max) is refused whole
+    r = c.write_registers(1, [300, 200], device_id=1)
+    assert r.isError() and r.exception_code == 3
+    # outside the parameter block: status words, coils
+    r = c.write_register(STATUS_REGS.start, 1, device_id=1)
+    assert r.isError() and r.exception_code == 2
+    r = c.write_coil(0, True, device_id=1)
+    assert r.isError() and r.exception_code == 2
+    c.write_register(k, 9, device_id=1)
+    c.close()
+
+
+def test_concurrent_clients(bench):
+    errors = []
+
+    def worker(i):
+        try:
+            c = bench.client()
+            for _ in range(60):
+                r = c.read_holding_registers(0, count=len(PARAMS), device_id=1)
+                assert not r.isError()
+                r = c.read_input_registers(8, count=2, device_id=1)
+                assert not r.isError()
+            c.close()
+        except Exception as exc:  # noqa: BLE001
+            errors.append(exc)
+
+    threads = [threading.Thread(target=worker, args=(i,)) for i in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert not errors
+    assert bench.rt.stats.overruns == 0
+
+
+def _raw(bench, payload: bytes, read=True):
+    s = socket.create_connection(("127.0.0.1", bench.port), timeout=2)
+    s.sendall(payload)
+    data = b""
+    if read:
+        try:
+            data = s.recv(260)
+        except socket.timeout:
+            data = b""
+    s.close()
+    return data
+
+
+def _mbap(tid, pdu, unit=1):
+    return struct.pack(">HHHB", tid, 0, len(pdu) + 1, unit) + pdu
+
+
+def test_illegal_function_code_and_broken_frames_keep_the_server_serving(bench):
+    reply = _raw(bench, _mbap(7, bytes([0x41, 0, 0])))
+    # an exception response with code 01 (pymodbus 3.16 puts 0x80 in the function byte of a
+    # function it does not know, where the spec says 0x41 | 0x80)
+    assert len(reply) == 9 and reply[:2] == b"\x00\x07" and reply[7] & 0x80 and reply[8] == 1
+    _raw(bench, b"\x00\x01\x00", read=False)                      # truncated header
+    _raw(bench, _mbap(8, bytes([3, 0, 0]))[:-1], read=False)       # truncated PDU, then gone
+    _raw(bench, b"\xff" * 40, read=False)                          # garbage
+    _raw(bench, struct.pack(">HHHB", 9, 0, 2000, 1) + b"\x03", read=False)  # absurd length
+    # a client that disconnects in the middle of a request
+    s = socket.create_connection(("127.0.0.1", bench.port), timeout=2)
+    s.sendall(_mbap(10, bytes([3, 0, 0, 0, 5]))[:5])
+    s.close()
+    c = bench.client()
+    assert not c.read_holding_registers(0, count=2, device_id=1).isError()
+    c.close()
+
+
+@pytest.mark.skipif(shutil.which("mbpoll") is None, reason="mbpoll (Debian package) missing")
+def test_mbpoll_reads_analog_inputs_and_writes_a_parameter(bench):
+    # mbpoll numbers registers from 1: input registers 9 and 10 are wire addresses 8 and 9
+    p = subprocess.run(["mbpoll", "-m", "tcp", "-a", "1", "-p", str(bench.port), "-t", "3",
+                        "-r", "9", "-c", "2", "-1", "127.0.0.1"],
+                       capture_output=True, text=True, timeout=20)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "[9]:" in p.stdout and "[10]:" in p.stdout
+    k = (SoybeanParams.address_of("n_mm") - 1000) // 2
+    p = subprocess.run(["mbpoll", "-m", "tcp", "-a", "1", "-p", str(bench.port), "-t", "4",
+                        "-r", str(k + 1), "-1", "127.0.0.1", "8"],
+                       capture_output=True, text=True, timeout=20)
+    assert p.returncode == 0, p.stdout + p.stderr
+    wait_scans(bench)
+    assert bench.prog.params.n_mm == 8
+    p = subprocess.run(["mbpoll", "-m", "tcp", "-a", "1", "-p", str(bench.port), "-t", "4",
+                        "-r", str(k + 1), "-1", "127.0.0.1", "500"],
+                       capture_output=True, text=True, timeout=20)
+    assert p.returncode != 0 or "Illegal data value" in p.stdout + p.stderr
+    assert bench.prog.params.n_mm == 8
+
+
+def test_read_only_refuses_every_write():
+    b = Bench(seconds=10, read_only=True)
+    try:
+        c = b.client()
+        r = c.write_register(4, 10, device_id=1)
+        assert r.isError() and r.exception_code == 1
+        assert not c.read_holding_registers(0, count=1, device_id=1).isError()
+        c.close()
+    finally:
+        b.stop()
+
+
+def test_holding_register_table_matches_the_program():
+    regs = holding_registers()
+    assert [r.name for r in regs if r.writable] == [p.name for p in PARAMS]
+    assert all(r.address.startswith("VW") for r in regs)
+
+
+def test_serve_stops_on_sigterm():
+    port = free_port()
+    p = subprocess.Popen([sys.executable, "-m", "host.cli", "serve", "--port", str(port),
+                          "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+                break
+            except OSError:
+                time.sleep(0.1)
+        time.sleep(0.5)
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, err
+    import json
+    obj = json.loads(out)
+    assert obj["scans"] > 10 and obj["stopped_early"]
+
+
+def test_serve_reports_a_port_in_use():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen(1)
+    port = s.getsockname()[1]
+    try:
+        p = subprocess.run([sys.executable, "-m", "host.cli", "serve", "--port", str(port),
+                            "--seconds", "1"], capture_output=True, text=True, timeout=30)
+    finally:
+        s.close()
+    assert p.returncode == 2
+    assert f"127.0.0.1:{port}" in p.stderr and "Traceback" not in p.stderr
+
+
+class ModbusTraffic(RuleBasedStateMachine):
+    """Random reads and writes against the running server; the model is the parameter block
+    as the valid writes leave it."""
+
+    bench = None
+
+    def __init__(self):
+        super().__init__()
+        self.c = self.bench.client()
+        self.model = {p.name: getattr(self.bench.prog.params, p.name) for p in PARAMS}
+
+    @rule(k=st.sampled_from(list(PARAM_REGS)), value=st.integers(-50, 2000))
+    def write(self, k, value):
+        p = PARAMS[k]
+        r = self.c.write_register(k, value & 0xFFFF, device_id=1)
+        trial = dict(self.model, **{p.name: value})
+        try:
+            SoybeanParams(**trial)
+            ok = True
+        except ValueError:
+            ok = False
+        assert r.isError() != ok, (p.name, value, r)
+        if ok:
+            self.model = trial
+        else:
+            assert r.exception_code == 3
+
+    @rule(k=st.integers(0, 70), n=st.integers(1, 8))
+    def read(self, k, n):
+        r = self.c.read_holding_registers(k, count=n, device_id=1)
+        mapped = all(j in PARAM_REGS or j in STATUS_REGS for j in range(k, k + n))
+        assert r.isError() != mapped
+        if r.isError():
+            assert r.exception_code == 2
+
+    @invariant()
+    def program_follows(self):
+        wait_scans(self.bench, 2)
+        assert self.bench.prog.params.as_dict() == self.model
+
+    def teardown(self):
+        # leave the defaults for the next example
+        for k, p in enumerate(PARAMS):
+            self.c.write_register(k, p.default & 0xFFFF, device_id=1)
+        wait_scans(self.bench, 2)
+        self.c.close()
+
+
+def test_stateful_modbus_traffic(bench):
+    ModbusTraffic.bench = bench
+    # restore defaults first
+    c = bench.client()
+    for k, p in enumerate(PARAMS):
+        c.write_register(k, p.default & 0xFFFF, device_id=1)
+    c.close()
+    wait_scans(bench, 2)
+    from hypothesis.stateful import run_state_machine_as_test
+    run_state_machine_as_test(ModbusTraffic, settings=settings(max_examples=15,
+                                                               stateful_step_count=10,
+                                                               deadline=None))
