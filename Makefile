@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/fieldplc run --realtime --seconds 10
+	$(VENV)/bin/fieldplc run --realtime --seconds 30 --modbus-port 5020 --log out/soybean --plots out
 
 test: $(STAMP)
 	$(PY) -m pytest

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from host import __version__
@@ -45,12 +46,30 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"soybean bench: model {args.model}, belt {args.speed:g} m/s, {args.seconds:g} s "
               f"({mode} time, 10 ms scan)", file=sys.stderr)
     total = int(args.seconds * 100)
+    extra = []
+    modbus = None
+    if args.modbus_port:
+        if not 0 < args.modbus_port < 65536:
+            raise UsageError(f"--modbus-port must be in 1..65535, got {args.modbus_port}")
+        if not args.realtime:
+            raise UsageError("--modbus-port needs --realtime (clients see the wall clock)")
+        from host.modbus_server import ModbusTcpDriver
+        modbus = ModbusTcpDriver("127.0.0.1", args.modbus_port)
+        extra.append(modbus)
+        print(f"Modbus TCP server on 127.0.0.1:{args.modbus_port} while the session runs",
+              file=sys.stderr)
     with progress(total, "scans", not args.quiet) as step:
         try:
             res = run_session(args.seconds, args.speed, args.model, args.seed, args.realtime,
-                              on_scan=lambda now: step())
-        except ValueError as exc:
+                              on_scan=lambda now: step(), extra_drivers=extra,
+                              log_prefix=args.log)
+        except (ValueError, RuntimeError) as exc:
             raise UsageError(str(exc)) from None
+    if modbus is not None:
+        res["modbus_requests"] = modbus.requests
+    if args.plots and res["log"]:
+        from host.session_plot import plot_log
+        res["plots"] = [plot_log(res["log"], os.path.join(args.plots, "session.png"))]
     if args.json:
         _emit_json(res)
         return 0
@@ -67,7 +86,29 @@ def cmd_run(args: argparse.Namespace) -> int:
                                         f"{res['lateness_ms']['p99']} ms"],
                  ["overruns", res["overruns"]]]
     table("soybean session", ["", "value"], rows)
+    for f in res["log"]:
+        print(f"data log: {f}")
+    for f in res.get("plots", []):
+        print(f"plot: {f}")
     return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from host.datalog import LogError, replay
+
+    try:
+        rep = replay(args.logs)
+    except LogError as exc:
+        raise UsageError(str(exc)) from None
+    obj = rep.as_json()
+    if args.json:
+        _emit_json(obj)
+    else:
+        print(f"replayed {rep.scans} scans from {len(rep.files)} file(s): "
+              f"{'every output matches' if not rep.mismatches else f'{rep.mismatches} scans differ'}")
+        if rep.first_mismatch:
+            print(f"first difference: {rep.first_mismatch}")
+    return 0 if rep.mismatches == 0 else 1
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -114,7 +155,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     try:
         res = run_session(args.seconds, args.speed, args.model, args.seed, True,
                           extra_drivers=[modbus, Status()], row_seconds=args.seconds or 3600.0,
-                          on_start=started)
+                          on_start=started, log_prefix=args.log)
     except (ValueError, RuntimeError) as exc:
         raise UsageError(str(exc)) from None
     sys.stderr.write("\n")
@@ -280,9 +321,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=None, help="seed (default fixed)")
     s.add_argument("--realtime", action="store_true",
                    help="wait on the wall clock (default: virtual time, as fast as possible)")
+    s.add_argument("--modbus-port", type=int, default=0,
+                   help="serve the image over Modbus TCP on 127.0.0.1:PORT (needs --realtime)")
+    s.add_argument("--log", metavar="PREFIX", help="write the 10 ms data log to PREFIX-NNNN.csv")
+    s.add_argument("--plots", metavar="DIR", help="with --log: plot the session into DIR")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("replay", help="re-run the program on a data log and compare every "
+                                      "output scan by scan")
+    s.add_argument("logs", nargs="+", metavar="LOG", help="log files (parts in order)")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_replay)
 
     s = sub.add_parser("serve", help="the real-time soft-PLC with simulated I/O and the Modbus "
                                      "TCP server, until Ctrl-C / SIGTERM")
@@ -293,6 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=None, help="seed (default fixed)")
     s.add_argument("--read-only", action="store_true", help="refuse every Modbus write")
     s.add_argument("--seconds", type=float, default=None, help="stop after S seconds")
+    s.add_argument("--log", metavar="PREFIX", help="write the 10 ms data log to PREFIX-NNNN.csv")
     s.add_argument("--json", action="store_true", help="print one JSON object when stopped")
     s.set_defaults(func=cmd_serve)
 

@@ -205,6 +205,15 @@ class Runtime:
         self._scan(self.now_ms)
         self.tick += 1
 
+    def scan_at(self, now_ms: int) -> None:
+        """One scan at the logical time ``now_ms`` (not before the last one), no waiting: for
+        replaying a log with its own scan times, skipped ticks included."""
+        if not isinstance(now_ms, int) or now_ms < self.now_ms - self.cycle_ms:
+            raise ValueError(f"scan time {now_ms!r} ms goes back before {self.now_ms} ms")
+        self._open()
+        self._scan(now_ms)
+        self.tick = now_ms // self.cycle_ms + 1
+
     def _scan(self, now_ms: int) -> int:
         image = self.image
         t_start = time.perf_counter_ns()

@@ -36,7 +36,7 @@ class _Tap(Driver):
 
 def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
                 realtime: bool, on_scan=None, extra_drivers=(), row_seconds: float | None = None,
-                on_start=None) -> dict:
+                on_start=None, log_prefix: str | None = None) -> dict:
     """Run the bench for ``seconds`` (None: until a stop is requested, real time only) with a
     row long enough for ``row_seconds`` of belt (default: ``seconds``)."""
     if not 0.1 <= speed_m_s <= 2.0:
@@ -51,8 +51,14 @@ def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
     bench = SoybeanBench(objects, speed_m_s, rng,
                          encoder=TachoEncoder(origin=int(rng.integers(-2**31, 2**31))))
     program = SoybeanProgram(SoybeanParams(model=MODEL_CODES[model]))
-    rt = Runtime(program, [bench, _Tap(program, bench, on_scan), *extra_drivers],
-                 clock=RealClock() if realtime else VirtualClock())
+    drivers = [bench, *extra_drivers]
+    log = None
+    if log_prefix:
+        from host.datalog import DataLog
+        log = DataLog(log_prefix, program)
+        drivers.append(log)       # last: it sees every input and output of the scan
+    drivers.insert(1, _Tap(program, bench, on_scan))
+    rt = Runtime(program, drivers, clock=RealClock() if realtime else VirtualClock())
     if on_start is not None:
         on_start(rt, program)
     with stop_on_signals(rt):
@@ -74,4 +80,5 @@ def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
         "faults": program.fault_events,
         "scans": s["scans"], "scan_us": s["scan_us"], "lateness_ms": s["lateness_ms"],
         "overruns": s["overruns"], "stopped_early": rt.stop_requested,
+        "log": log.files if log is not None else [],
     }

@@ -1,0 +1,236 @@
+"""The 10 ms data log (the paper's PLC record, sec. 2.1.2) and its replay.
+
+:class:`DataLog` is a runtime driver that writes one CSV row per scan: every input the soybean
+program reads (HC0, I0, AIW16, AIW18, the timed-interrupt samples, the parameter block when it
+changed) and its outputs (Q0, faults, plants, record values, distances). Files start with
+``#`` comment lines naming the columns' units, then a CSV header; a part is closed and the next
+one opened when it reaches ``max_bytes``; every row is flushed to the OS, so a killed process
+leaves a readable file.
+
+:func:`replay` re-runs the program on the logged inputs, with the logged scan times, and reports
+scan by scan whether every output matches.
+"""
+
+from __future__ import annotations
+
+import csv
+import glob
+import os
+from dataclasses import dataclass
+
+from host.runtime import Driver, Runtime, VirtualClock
+from plc.image import ProcessImage
+from plc.soybean_params import PARAM_BASE, PARAMS, ParameterError, SoybeanParams
+from plc.soybean_program import SoybeanProgram
+
+__all__ = ["DataLog", "replay", "ReplayReport", "LogError", "COLUMNS", "OUTPUTS"]
+
+COLUMNS = ("t_ms", "HC0", "I0", "AIW16", "AIW18", "isr", "params",
+           "Q0", "faults", "plants", "lower_c", "upper_c", "lower_d_mm", "upper_d_mm")
+OUTPUTS = ("Q0", "faults", "plants", "lower_c", "upper_c", "lower_d_mm", "upper_d_mm")
+UNITS = ("t_ms: ms (logical scan time); HC0: counts (HSC0, 32-bit signed); I0: byte IB0; "
+         "AIW16/AIW18: EM AE04 raw counts, 0-20 mA range (lower/upper sensor); "
+         "isr: timed-interrupt samples 'HC0/AIW16/AIW18' separated by ';'; "
+         "params: the V-memory parameter block VW1000.. as hex when it changed; "
+         "Q0: byte QB0 (bit 0 comb open, bit 1 fault); faults: bits; plants: count; "
+         "lower_c/upper_c: record value c; lower_d_mm/upper_d_mm: mm (formula (1))")
+_PBYTES = 2 * len(PARAMS)
+
+
+class LogError(ValueError):
+    """A log that cannot be read or replayed (missing file, bad header, bad row)."""
+
+
+class DataLog(Driver):
+    """Writes ``<prefix>-0000.csv``, ``<prefix>-0001.csv``, ... ; ``program`` is the soybean
+    program whose state (c, distances, plants) is logged beside the image."""
+
+    name = "data-log"
+
+    def __init__(self, prefix: str, program: SoybeanProgram, max_bytes: int = 8 << 20) -> None:
+        if max_bytes < 4096:
+            raise ValueError(f"max_bytes must be at least 4096, got {max_bytes}")
+        self.prefix = prefix
+        self.program = program
+        self.max_bytes = max_bytes
+        self.part = -1
+        self.files: list[str] = []
+        self.rows = 0
+        self._f = None
+        self._writer = None
+        self._isr: list[str] = []
+        self._params = b""
+        self._in: list = []
+
+    def _next_part(self) -> None:
+        if self._f is not None:
+            self._f.close()
+        self.part += 1
+        path = f"{self.prefix}-{self.part:04d}.csv"
+        d = os.path.dirname(path)
+        if d:
+            os.makedirs(d, exist_ok=True)
+        self._f = open(path, "w", newline="")
+        self._f.write(f"# fieldplc data log, soybean program, 10 ms PLC record, part {self.part}\n")
+        self._f.write(f"# units: {UNITS}\n")
+        words = self.program.params.to_words()
+        self._f.write("# program parameters at start: "
+                      + b"".join((w & 0xFFFF).to_bytes(2, "big") for w in words).hex() + "\n")
+        self._writer = csv.writer(self._f)
+        self._writer.writerow(COLUMNS)
+        self._params = b""  # every part starts with the parameter block
+        self.files.append(path)
+
+    def open(self, image: ProcessImage) -> None:
+        if self._f is None:
+            self._next_part()
+
+    def read_interrupt_inputs(self, image: ProcessImage, t_ms: int) -> None:
+        self._isr.append(f"{image.HC[0]}/{image.AIW[8]}/{image.AIW[9]}")
+
+    def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
+        block = bytes(image.V[PARAM_BASE:PARAM_BASE + _PBYTES])
+        params = block.hex() if block != self._params else ""
+        self._params = block
+        self._in = [now_ms, image.HC[0], image.I[0], image.AIW[8], image.AIW[9],
+                    ";".join(self._isr), params]
+        self._isr = []
+
+    def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
+        p = self.program
+        row = self._in + [image.Q[0], p.faults, p.classifier.plants, p.lower.c, p.upper.c,
+                          f"{p.lower.d_prev:.3f}", f"{p.upper.d_prev:.3f}"]
+        self._writer.writerow(row)
+        self._f.flush()
+        self.rows += 1
+        if self._f.tell() >= self.max_bytes:
+            self._next_part()
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+
+
+# -- replay ----------------------------------------------------------------------------------------
+
+@dataclass
+class ReplayReport:
+    files: list[str]
+    scans: int
+    mismatches: int
+    first_mismatch: dict | None
+
+    def as_json(self) -> dict:
+        return {"files": self.files, "scans": self.scans, "mismatches": self.mismatches,
+                "match": self.mismatches == 0, "first_mismatch": self.first_mismatch}
+
+
+_START = "# program parameters at start: "
+
+
+def _start_params(path: str) -> list[int]:
+    try:
+        with open(path) as f:
+            for ln in f:
+                if not ln.startswith("#"):
+                    break
+                if ln.startswith(_START):
+                    raw = bytes.fromhex(ln[len(_START):].strip())
+                    return [int.from_bytes(raw[2 * i:2 * i + 2], "big", signed=True)
+                            for i in range(len(raw) // 2)]
+    except OSError as exc:
+        raise LogError(f"cannot read {path}: {exc.strerror}") from None
+    except ValueError:
+        raise LogError(f"{path}: the '{_START.strip('# ')}' line is not hex") from None
+    raise LogError(f"{path}: not a fieldplc data log (no '{_START.strip('# ')}' line)")
+
+
+def _rows(paths: list[str]):
+    for path in paths:
+        try:
+            f = open(path, newline="")
+        except OSError as exc:
+            raise LogError(f"cannot read {path}: {exc.strerror}") from None
+        with f:
+            lines = (ln for ln in f if not ln.startswith("#"))
+            reader = csv.reader(lines)
+            header = next(reader, None)
+            if header is None or tuple(header) != COLUMNS:
+                raise LogError(f"{path}: not a fieldplc data log (header {header})")
+            for n, row in enumerate(reader, start=1):
+                if not row:
+                    continue
+                if len(row) != len(COLUMNS):
+                    # a process killed mid-write leaves a short last line: stop there
+                    break
+                yield path, n, dict(zip(COLUMNS, row))
+
+
+class _Feed(Driver):
+    name = "replay-feed"
+
+    def __init__(self) -> None:
+        self.row: dict = {}
+        self.isr: list[tuple[int, int, int]] = []
+        self.isr_used = 0
+
+    def read_interrupt_inputs(self, image, t_ms) -> None:
+        if self.isr_used < len(self.isr):
+            hc, lo, up = self.isr[self.isr_used]
+            image.HC[0], image.AIW[8], image.AIW[9] = hc, lo, up
+        self.isr_used += 1
+
+    def read_inputs(self, image, now_ms) -> None:
+        r = self.row
+        image.HC[0] = int(r["HC0"])
+        image.I[0] = int(r["I0"])
+        image.AIW[8] = int(r["AIW16"])
+        image.AIW[9] = int(r["AIW18"])
+        if r["params"]:
+            image.V[PARAM_BASE:PARAM_BASE + _PBYTES] = bytes.fromhex(r["params"])
+
+
+def replay(paths: list[str]) -> ReplayReport:
+    """Re-run the soybean program on the logged inputs and compare every logged output."""
+    files: list[str] = []
+    for p in paths:
+        found = sorted(glob.glob(p)) if any(c in p for c in "*?[") else [p]
+        if not found:
+            raise LogError(f"no log file matches {p}")
+        files += found
+    feed = _Feed()
+    words = _start_params(files[0])
+    try:
+        params = SoybeanParams.from_words(words)
+    except ParameterError as exc:
+        raise LogError(f"{files[0]}: bad start parameters: {exc}") from None
+    program = SoybeanProgram(params)
+    rt = Runtime(program, [feed], clock=VirtualClock(), keep_samples=False)
+    scans = mismatches = 0
+    first = None
+    for path, n, r in _rows(files):
+        feed.row = r
+        feed.isr = [tuple(int(x) for x in s.split("/")) for s in r["isr"].split(";") if s]
+        feed.isr_used = 0
+        try:
+            rt.scan_at(int(r["t_ms"]))
+        except ValueError as exc:
+            raise LogError(f"{path} row {n}: {exc}") from None
+        got = {"Q0": str(rt.image.Q[0]), "faults": str(program.faults),
+               "plants": str(program.classifier.plants), "lower_c": str(program.lower.c),
+               "upper_c": str(program.upper.c), "lower_d_mm": f"{program.lower.d_prev:.3f}",
+               "upper_d_mm": f"{program.upper.d_prev:.3f}"}
+        bad = {k: (r[k], got[k]) for k in OUTPUTS if r[k] != got[k]}
+        if feed.isr_used != len(feed.isr):
+            bad["isr"] = (len(feed.isr), feed.isr_used)
+        scans += 1
+        if bad:
+            mismatches += 1
+            if first is None:
+                first = {"file": path, "row": n, "t_ms": int(r["t_ms"]),
+                         "differs": {k: {"logged": a, "replayed": b} for k, (a, b) in bad.items()}}
+    rt.close()
+    if scans == 0:
+        raise LogError("the log has no rows")
+    return ReplayReport(files, scans, mismatches, first)

@@ -1,0 +1,101 @@
+"""The 10 ms data log and its replay."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from host.datalog import COLUMNS, DataLog, LogError, replay
+from host.session import run_session
+
+
+@pytest.mark.parametrize("model", ["paper-optimized", "adaptive"])
+def test_a_recorded_log_replays_bit_for_bit(tmp_path, model):
+    res = run_session(4.0, 0.4, model, 3, False, log_prefix=str(tmp_path / "log"))
+    rep = replay(res["log"])
+    assert rep.scans == 400 and rep.mismatches == 0
+
+
+def test_replay_finds_a_changed_output(tmp_path):
+    res = run_session(3.0, 0.3, "paper-optimized", 3, False, log_prefix=str(tmp_path / "log"))
+    path = res["log"][0]
+    lines = open(path).read().splitlines()
+    head = [i for i, ln in enumerate(lines) if ln.startswith("t_ms")][0]
+    cols = lines[head + 50].split(",")
+    cols[COLUMNS.index("plants")] = str(int(cols[COLUMNS.index("plants")]) + 1)
+    lines[head + 50] = ",".join(cols)
+    open(path, "w").write("\n".join(lines) + "\n")
+    rep = replay([path])
+    assert rep.mismatches == 1
+    assert rep.first_mismatch["differs"] == {"plants": {"logged": cols[COLUMNS.index("plants")],
+                                                       "replayed": str(int(cols[COLUMNS.index("plants")]) - 1)}}
+
+
+def test_logs_rotate_by_size_and_replay_across_parts(tmp_path):
+    from host.runtime import Runtime, VirtualClock
+    import numpy as np
+    from plc.soybean_program import SoybeanProgram
+    from sim.plants import draw_plant_population, lay_out_row
+    from sim.soybean_bench import SoybeanBench
+
+    rng = np.random.default_rng(2)
+    objs = lay_out_row(rng, draw_plant_population(rng, 20))
+    prog = SoybeanProgram()
+    log = DataLog(str(tmp_path / "r"), prog, max_bytes=20_000)
+    Runtime(prog, [SoybeanBench(objs, 0.3, rng), log], clock=VirtualClock()).run(scans=1500)
+    assert len(log.files) >= 3
+    for f in log.files:
+        assert os.path.getsize(f) < 20_000 + 400
+        assert open(f).readline().startswith("# fieldplc data log")
+    rep = replay(log.files)
+    assert rep.scans == 1500 and rep.mismatches == 0
+
+
+def test_a_killed_process_leaves_a_readable_log(tmp_path):
+    prefix = str(tmp_path / "k")
+    p = subprocess.Popen([sys.executable, "-m", "host.cli", "run", "--realtime", "--seconds",
+                          "60", "--log", prefix, "--quiet"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        f = prefix + "-0000.csv"
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and (not os.path.exists(f) or
+                                               os.path.getsize(f) < 20_000):
+            time.sleep(0.1)
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    rep = replay([f])
+    assert rep.scans > 50 and rep.mismatches == 0
+
+
+@pytest.mark.parametrize("content, words", [
+    ("t_ms,x\n1,2\n", "not a fieldplc data log"),
+    ("", "not a fieldplc data log"),
+    ("# program parameters at start: zz\n", "not hex"),
+])
+def test_bad_logs_are_named(tmp_path, content, words):
+    p = tmp_path / "bad.csv"
+    p.write_text(content)
+    with pytest.raises(LogError, match=words):
+        replay([str(p)])
+
+
+def test_replay_cli_missing_file():
+    p = subprocess.run([sys.executable, "-m", "host.cli", "replay", "/nonexistent.csv"],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and "/nonexistent.csv" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_replay_cli_json(tmp_path):
+    res = run_session(2.0, 0.3, "paper-optimized", 1, False, log_prefix=str(tmp_path / "c"))
+    p = subprocess.run([sys.executable, "-m", "host.cli", "replay", *res["log"], "--json"],
+                       capture_output=True, text=True, check=True)
+    obj = json.loads(p.stdout)
+    assert obj["match"] and obj["scans"] == 200
