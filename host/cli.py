@@ -124,6 +124,22 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if args.seconds is not None and not 0 < args.seconds <= 86400:
         raise UsageError(f"--seconds must be in (0, 86400], got {args.seconds}")
     modbus = ModbusTcpDriver(args.host, args.port, read_only=args.read_only)
+    extra = [modbus]
+    drive = link = None
+    if args.sim_servo:
+        from sim.servo_drive import SimServoDrive
+        try:
+            drive = SimServoDrive(args.sim_servo).start()
+        except RuntimeError as exc:
+            raise UsageError(str(exc)) from None
+        args.servo = args.servo or f"socket://127.0.0.1:{args.sim_servo}"
+    if args.servo:
+        from host.servo_link import ServoLink
+        try:
+            link = ServoLink(args.servo)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        extra.append(link)
     state = {"rt": None, "prog": None, "last": 0.0}
 
     class Status(Driver):
@@ -154,10 +170,16 @@ def cmd_serve(args: argparse.Namespace) -> int:
           f"{' (read-only)' if args.read_only else ''}; Ctrl-C to stop", file=sys.stderr)
     try:
         res = run_session(args.seconds, args.speed, args.model, args.seed, True,
-                          extra_drivers=[modbus, Status()], row_seconds=args.seconds or 3600.0,
+                          extra_drivers=[*extra, Status()], row_seconds=args.seconds or 3600.0,
                           on_start=started, log_prefix=args.log)
     except (ValueError, RuntimeError) as exc:
         raise UsageError(str(exc)) from None
+    finally:
+        if drive is not None:
+            drive.stop()
+    if link is not None:
+        res["servo"] = {"sent": link.sent, "timeouts": link.timeouts,
+                        "exceptions": link.exceptions, "fault": link.fault}
     sys.stderr.write("\n")
     res["modbus_requests"] = modbus.requests
     res["modbus_refused"] = {str(k): v for k, v in modbus.refused.items()}
@@ -345,6 +367,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--read-only", action="store_true", help="refuse every Modbus write")
     s.add_argument("--seconds", type=float, default=None, help="stop after S seconds")
     s.add_argument("--log", metavar="PREFIX", help="write the 10 ms data log to PREFIX-NNNN.csv")
+    s.add_argument("--servo", metavar="URL",
+                   help="send the comb command to a servo drive (Modbus RTU at socket://HOST:PORT)")
+    s.add_argument("--sim-servo", type=int, metavar="PORT", default=0,
+                   help="also run the simulated servo drive on 127.0.0.1:PORT and link to it")
     s.add_argument("--json", action="store_true", help="print one JSON object when stopped")
     s.set_defaults(func=cmd_serve)
 

@@ -1,0 +1,159 @@
+"""The servo drive link: a Modbus RTU master (pymodbus async client) that sends the comb
+command to the drive and reads its status back, without ever blocking the scan.
+
+The scan only touches two queues: ``write_outputs`` queues a command when Q0.0 changes and
+``read_inputs`` copies the last status the link thread received into the image. The link's own
+asyncio loop (a thread of its own) sends queued commands first, polls the status every
+``poll_ms``, counts timeouts and exception replies, and reconnects by itself.
+
+Image (V memory after the soybean status words, and M0.0):
+
+=========  ==========================================================
+M0.0       link fault: the last request timed out or was refused
+VW1130     drive state (0 closed, 1 opening, 2 open, 3 closing; -1 unknown)
+VW1132     opening, per mille
+VW1134     timeouts (wraps)
+VW1136     exception replies (wraps)
+VW1138     commands sent (wraps)
+=========  ==========================================================
+
+The transport is RTU framing over TCP (``socket://HOST:PORT``, as a serial device server or the
+simulated drive gives it).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import logging
+import threading
+
+from pymodbus import FramerType
+from pymodbus.client import AsyncModbusTcpClient
+from pymodbus.exceptions import ModbusException
+
+from plc.image import ProcessImage
+from sim.servo_drive import REG_COMMAND, REG_STATE
+
+__all__ = ["ServoLink", "LINK_STATUS_BASE"]
+
+LINK_STATUS_BASE = 1130
+
+
+def parse_socket_url(url: str) -> tuple[str, int]:
+    """``socket://127.0.0.1:5021`` -> ("127.0.0.1", 5021); a clear error otherwise."""
+    if not url.startswith("socket://"):
+        raise ValueError(f"servo link {url!r}: expected socket://HOST:PORT")
+    rest = url[len("socket://"):]
+    host, sep, port = rest.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"servo link {url!r}: expected socket://HOST:PORT with a port 1..65535")
+    return host, int(port)
+
+
+class ServoLink:
+    name = "servo-link"
+
+    def __init__(self, url: str, device_id: int = 1, timeout_s: float = 0.05,
+                 poll_ms: int = 50) -> None:
+        self.host, self.port = parse_socket_url(url)
+        self.device_id = device_id
+        self.timeout_s = timeout_s
+        self.poll_ms = poll_ms
+        self._commands: collections.deque[int] = collections.deque()
+        self._last_cmd: int | None = None
+        self.state = -1
+        self.opening = 0
+        self.timeouts = 0
+        self.exceptions = 0
+        self.sent = 0
+        self.reconnects = 0
+        self.fault = False
+        self._stop: asyncio.Event | None = None
+        self._loop = None
+        self._thread: threading.Thread | None = None
+        logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
+
+    # -- link thread ----------------------------------------------------------------------------
+    async def _request(self, coro_fn):
+        try:
+            r = await asyncio.wait_for(coro_fn(), self.timeout_s * 2)
+        except (asyncio.TimeoutError, ModbusException, OSError):
+            self.timeouts += 1
+            self.fault = True
+            return None
+        if r.isError():
+            self.exceptions += 1
+            self.fault = True
+            return False  # the drive answered, and refused: resending will not help
+        self.fault = False
+        return r
+
+    async def _run(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._stop = asyncio.Event()
+        client = AsyncModbusTcpClient(self.host, port=self.port, framer=FramerType.RTU,
+                                      timeout=self.timeout_s, retries=0,
+                                      reconnect_delay=0.1, reconnect_delay_max=1.0)
+        while not self._stop.is_set():
+            if not client.connected:
+                try:
+                    ok = await asyncio.wait_for(client.connect(), 1.0)
+                except (asyncio.TimeoutError, OSError):
+                    ok = False
+                if not ok:
+                    self.timeouts += 1
+                    self.fault = True
+                    await asyncio.sleep(0.1)
+                    continue
+                self.reconnects += 1
+            if self._commands:
+                cmd = self._commands[0]
+                r = await self._request(lambda: client.write_register(
+                    REG_COMMAND, cmd, device_id=self.device_id))
+                if r is None:
+                    client.close()  # no answer: start again on a fresh connection
+                else:
+                    self._commands.popleft()  # delivered, or refused for good
+                    self.sent += 1 if r is not False else 0
+                continue
+            r = await self._request(lambda: client.read_holding_registers(
+                REG_COMMAND, count=5, device_id=self.device_id))
+            if r is not None and r is not False:
+                self.state = r.registers[REG_STATE]
+                self.opening = r.registers[2]
+            elif r is None:
+                client.close()
+            try:
+                await asyncio.wait_for(self._stop.wait(), self.poll_ms / 1000.0)
+            except asyncio.TimeoutError:
+                pass
+        client.close()
+
+    # -- runtime driver -------------------------------------------------------------------------
+    def open(self, image: ProcessImage) -> None:
+        self._thread = threading.Thread(target=lambda: asyncio.run(self._run()),
+                                        name="servo-link", daemon=True)
+        self._thread.start()
+
+    def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
+        image.set_bit("M", 0, 0, self.fault)
+        b = LINK_STATUS_BASE
+        for k, v in enumerate((self.state, self.opening, self.timeouts, self.exceptions,
+                               self.sent)):
+            image.set_word("V", b + 2 * k, v)
+
+    def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
+        cmd = image.Q[0] & 1
+        if cmd != self._last_cmd:
+            self._last_cmd = cmd
+            if len(self._commands) > 8:      # a dead link: only the newest command matters
+                self._commands.clear()
+            self._commands.append(cmd)
+
+    def close(self) -> None:
+        if self._loop is not None and self._stop is not None:
+            self._loop.call_soon_threadsafe(self._stop.set)
+        if self._thread is not None:
+            self._thread.join(5.0)
+            self._thread = None
