@@ -101,10 +101,15 @@ def bench_soybean() -> dict:
             "realtime_factor": {"soybean": rtf, "soybean_adaptive": rtf_a}}
 
 
-def bench_modbus(seconds: float = 60.0, clients: int = 8) -> dict:
+def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
+                 saturate_s: float = 10.0) -> dict:
     """The soybean program in real time on the simulated bench with the Modbus server, loaded
-    by ``clients`` concurrent clients from a second process for ``seconds``: requests/s and
-    p99 latency seen by the clients, and the 10 ms loop's lateness and overruns meanwhile."""
+    from a second process by ``clients`` concurrent clients:
+
+    * for ``seconds`` at ``rate`` requests/s in all (above the 3000/s target): the clients'
+      requests/s and p99 latency, and the 10 ms loop's lateness and overruns meanwhile;
+    * then for ``saturate_s`` back to back: the most the server answers (``max_*`` keys), which
+      saturates both cores of the bench machine."""
     import json
     import socket
     import subprocess
@@ -113,7 +118,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8) -> dict:
     import numpy as np
 
     from host.modbus_server import ModbusTcpDriver
-    from host.runtime import RealClock
+    from host.runtime import RealClock, percentile
     from plc.soybean_program import SoybeanProgram
     from sim.plants import WeedStats, draw_plant_population, lay_out_row
     from sim.soybean_bench import SoybeanBench
@@ -122,32 +127,42 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8) -> dict:
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()
+    total = seconds + saturate_s
     rng = np.random.default_rng(1)
-    objs = lay_out_row(rng, draw_plant_population(rng, int(seconds * 3) + 20),
+    objs = lay_out_row(rng, draw_plant_population(rng, int(total * 3) + 20),
                        weed_stats=WeedStats())
     modbus = ModbusTcpDriver("127.0.0.1", port)
     rt = Runtime(SoybeanProgram(), [SoybeanBench(objs, 0.3, rng), modbus], clock=RealClock())
-    th = threading.Thread(target=rt.run, kwargs={"duration_ms": int((seconds + 3) * 1000)})
+    th = threading.Thread(target=rt.run, kwargs={"duration_ms": int((total + 5) * 1000)})
     th.start()
     time.sleep(1.0)
-    rt.stats.lateness_ns = type(rt.stats.lateness_ns)("q")  # measure the loaded part only
+
+    def load(secs, r):
+        p = subprocess.run([sys.executable, "-m", "host.modbus_load", "--port", str(port),
+                            "--clients", str(clients), "--seconds", str(secs), "--rate", str(r)],
+                           capture_output=True, text=True, timeout=secs + 60)
+        return json.loads(p.stdout) if p.returncode == 0 else {"requests_per_s": 0.0,
+                                                                "p99_ms": None}
+
+    rt.stats.lateness_ns = type(rt.stats.lateness_ns)("q")  # the loaded part only
     overruns0 = rt.stats.overruns
-    p = subprocess.run([sys.executable, "-m", "host.modbus_load", "--port", str(port),
-                        "--clients", str(clients), "--seconds", str(seconds)],
-                       capture_output=True, text=True, timeout=seconds + 60)
+    paced = load(seconds, rate)
     lat = sorted(rt.stats.lateness_ns)
     overruns = rt.stats.overruns - overruns0
+    rt.stats.lateness_ns = type(rt.stats.lateness_ns)("q")
+    sat = load(saturate_s, 0.0) if saturate_s > 0 else {"requests_per_s": None, "p99_ms": None}
+    lat_sat = sorted(rt.stats.lateness_ns)
     rt.request_stop()
     th.join(30)
-    load = json.loads(p.stdout) if p.returncode == 0 else {"requests_per_s": 0.0,
-                                                            "p99_ms": None}
-    from host.runtime import percentile
-    return {"modbus": {"clients": clients, "requests_per_s": load["requests_per_s"],
-                       "p99_ms": load["p99_ms"]},
+    return {"modbus": {"clients": clients, "requests_per_s": paced["requests_per_s"],
+                       "p99_ms": paced["p99_ms"], "offered_per_s": rate,
+                       "max_requests_per_s": sat["requests_per_s"],
+                       "max_p99_ms": sat["p99_ms"]},
             "realtime": {"seconds": seconds,
                          "lateness_p50_ms": round(percentile(lat, 50) / 1e6, 4),
                          "lateness_p99_ms": round(percentile(lat, 99) / 1e6, 4),
-                         "overruns": overruns}}
+                         "overruns": overruns,
+                         "saturated_lateness_p99_ms": round(percentile(lat_sat, 99) / 1e6, 4)}}
 
 
 PARTS: dict[str, Callable[[], dict]] = {

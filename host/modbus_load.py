@@ -16,13 +16,19 @@ import time
 from pymodbus.client import AsyncModbusTcpClient
 
 
-async def _client(host: str, port: int, until: float, lat: list[float], errors: list[int]):
+async def _client(host: str, port: int, until: float, lat: list[float], errors: list[int],
+                  rate: float = 0.0):
     c = AsyncModbusTcpClient(host, port=port, timeout=2, retries=0)
     if not await c.connect():
         errors.append(1)
         return
     k = 0
+    start = time.perf_counter()
     while time.perf_counter() < until:
+        if rate > 0:  # paced: request k goes out at start + k / rate (absolute schedule)
+            delay = start + k / rate - time.perf_counter()
+            if delay > 0:
+                await asyncio.sleep(delay)
         t0 = time.perf_counter()
         if k % 2:
             r = await c.read_input_registers(8, count=2, device_id=1)
@@ -35,17 +41,18 @@ async def _client(host: str, port: int, until: float, lat: list[float], errors: 
     c.close()
 
 
-async def _main(host: str, port: int, clients: int, seconds: float) -> dict:
+async def _main(host: str, port: int, clients: int, seconds: float, rate: float = 0.0) -> dict:
     lat: list[float] = []
     errors: list[int] = []
     t0 = time.perf_counter()
     until = t0 + seconds
-    await asyncio.gather(*(_client(host, port, until, lat, errors) for _ in range(clients)))
+    await asyncio.gather(*(_client(host, port, until, lat, errors, rate / clients)
+                           for _ in range(clients)))
     wall = time.perf_counter() - t0
     lat.sort()
     p = (lambda q: round(lat[min(len(lat) - 1, int(q * (len(lat) - 1)))] * 1000.0, 3)
          if lat else 0.0)
-    return {"clients": clients, "requests": len(lat), "errors": len(errors),
+    return {"clients": clients, "rate": rate, "requests": len(lat), "errors": len(errors),
             "requests_per_s": round(len(lat) / wall, 1), "p50_ms": p(0.5), "p99_ms": p(0.99)}
 
 
@@ -55,8 +62,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", type=int, default=5020)
     ap.add_argument("--clients", type=int, default=8)
     ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--rate", type=float, default=0.0,
+                    help="total requests per second over all clients (0: back to back)")
     a = ap.parse_args(argv)
-    res = asyncio.run(_main(a.host, a.port, a.clients, a.seconds))
+    res = asyncio.run(_main(a.host, a.port, a.clients, a.seconds, a.rate))
     sys.stdout.write(json.dumps(res) + "\n")
     return 0
 

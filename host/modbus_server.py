@@ -1,12 +1,13 @@
 """Modbus TCP server driver: the process image on the S7-200 SMART MBUS_SLAVE map.
 
 Built on pymodbus 3.16's current server API (``SimDevice`` / ``SimData`` with an ``action``
-callback, ``ModbusTcpServer``), no deprecated datastore classes. The server runs its asyncio
-loop in a thread of its own. It meets the scan only between scans:
+callback, ``ModbusTcpServer``), no deprecated datastore classes. The server runs in a process
+of its own, so that its Python work never holds the scan's interpreter lock, and it meets the
+scan only between scans:
 
-* after each scan (``write_outputs``) the driver publishes an immutable snapshot of Q, I, AIW and
-  the holding-register words; every read is answered from the latest snapshot, so a client never
-  sees half a scan;
+* after each scan (``write_outputs``) the driver publishes Q, I, AIW and the holding-register
+  words into shared memory under a sequence lock; every read is answered from the latest
+  complete snapshot, so a client never sees half a scan;
 * a valid write is queued and applied to V memory before the next scan (``read_inputs``);
 * writes are validated in the server: a value out of range is refused with exception 03 and not
   applied; a write outside the parameter block (coils, status words, unmapped registers) with
@@ -16,12 +17,10 @@ loop in a thread of its own. It meets the scan only between scans:
 from __future__ import annotations
 
 import asyncio
-import collections
-import threading
-
-from pymodbus.constants import ExcCodes
-from pymodbus.server import ModbusTcpServer
-from pymodbus.simulator import DataType, SimData, SimDevice
+import multiprocessing as mp
+import queue
+import struct
+from multiprocessing import shared_memory
 
 from host.modbus_map import (COILS, DISCRETE_INPUTS, HOLD_START, INPUT_REGISTERS, PARAM_REGS,
                              STATUS_REGS)
@@ -31,11 +30,189 @@ from plc.soybean_params import PARAMS, ParameterError, SoybeanParams
 __all__ = ["ModbusTcpDriver"]
 
 _N_HR = STATUS_REGS.stop
+# shared memory: seq, applied, requests, refused 01/02/03 (u64 each), then the snapshot
+_HDR = struct.Struct("<6Q")
+_SNAP = struct.Struct(f"<32s32s{INPUT_REGISTERS}h{_N_HR}H")
+_SIZE = _HDR.size + _SNAP.size
 
 
 def _signed(v: int) -> int:
     return v - 65536 if v & 0x8000 else v
 
+
+class _Shared:
+    """The shared block. The scan process is the only writer of the snapshot (and of
+    ``applied``); the server process the only writer of the request counters."""
+
+    def __init__(self, shm: shared_memory.SharedMemory) -> None:
+        self.shm = shm
+        self.buf = shm.buf
+
+    def header(self) -> tuple[int, ...]:
+        return _HDR.unpack_from(self.buf, 0)
+
+    def set_counter(self, index: int, value: int) -> None:
+        struct.pack_into("<Q", self.buf, 8 * index, value)
+
+    def publish(self, applied: int, q: bytes, i: bytes, aiw, hr) -> None:
+        seq = struct.unpack_from("<Q", self.buf, 0)[0]
+        struct.pack_into("<Q", self.buf, 0, seq + 1)          # odd: being written
+        struct.pack_into("<Q", self.buf, 8, applied)
+        _SNAP.pack_into(self.buf, _HDR.size, q, i, *aiw, *hr)
+        struct.pack_into("<Q", self.buf, 0, seq + 2)          # even: complete
+
+    # byte offsets of the snapshot's parts
+    OFF_Q = _HDR.size
+    OFF_I = OFF_Q + 32
+    OFF_AIW = OFF_I + 32
+    OFF_HR = OFF_AIW + 2 * INPUT_REGISTERS
+
+    def read_bytes(self, offset: int, n: int) -> tuple[int, bytes]:
+        """(applied, n bytes at offset) from one complete snapshot."""
+        buf = self.buf
+        while True:
+            s1 = struct.unpack_from("<Q", buf, 0)[0]
+            if s1 & 1:
+                continue
+            applied = struct.unpack_from("<Q", buf, 8)[0]
+            data = bytes(buf[offset:offset + n])
+            if struct.unpack_from("<Q", buf, 0)[0] == s1:
+                return applied, data
+
+    def read(self):
+        while True:
+            s1 = struct.unpack_from("<Q", self.buf, 0)[0]
+            if s1 & 1:
+                continue
+            applied = struct.unpack_from("<Q", self.buf, 8)[0]
+            snap = _SNAP.unpack_from(self.buf, _HDR.size)
+            if struct.unpack_from("<Q", self.buf, 0)[0] == s1:
+                q, i = snap[0], snap[1]
+                aiw = snap[2:2 + INPUT_REGISTERS]
+                hr = snap[2 + INPUT_REGISTERS:]
+                return applied, q, i, aiw, hr
+
+
+# -- the server process ----------------------------------------------------------------------------
+
+class _Server:
+    def __init__(self, shared: _Shared, writes, read_only: bool, device_id: int) -> None:
+        self.shared, self.writes = shared, writes
+        self.read_only, self.device_id = read_only, device_id
+        self.requests = 0
+        self.refused = [0, 0, 0]
+        self.accepted = 0
+        self.pending = [p.default for p in PARAMS]
+
+    def device(self):
+        from pymodbus.simulator import DataType, SimData, SimDevice
+
+        return SimDevice(
+            id=self.device_id,
+            simdata=(
+                [SimData(0, count=COILS, values=False, datatype=DataType.BITS, readonly=True)],
+                [SimData(0, count=DISCRETE_INPUTS, values=False, datatype=DataType.BITS,
+                         readonly=True)],
+                [SimData(0, count=len(PARAMS), values=0, datatype=DataType.REGISTERS),
+                 SimData(STATUS_REGS.start, count=len(STATUS_REGS), values=0,
+                         datatype=DataType.REGISTERS, readonly=True)],
+                [SimData(0, count=INPUT_REGISTERS, values=0, datatype=DataType.REGISTERS,
+                         readonly=True)],
+            ),
+            action=self.action,
+        )
+
+    def _count(self) -> None:
+        self.shared.set_counter(2, self.requests)
+        for k in range(3):
+            self.shared.set_counter(3 + k, self.refused[k])
+
+    async def action(self, fc, start, address, count, registers, values):
+        self.requests += 1
+        sh = self.shared
+        try:
+            if values is not None:
+                applied, raw = sh.read_bytes(sh.OFF_HR + 2 * PARAM_REGS.start,
+                                             2 * len(PARAM_REGS))
+                if applied == self.accepted:   # every accepted write is in the image
+                    self.pending = [_signed(v) for v in
+                                    struct.unpack(f"<{len(PARAM_REGS)}H", raw)]
+                return self.check_write(fc, address, values)
+            if fc in (1, 2):
+                first, last = address // 16, (address + count - 1) // 16
+                _, src = sh.read_bytes((sh.OFF_Q if fc == 1 else sh.OFF_I) + 2 * first,
+                                       2 * (last - first + 1))
+                for r in range(first, last + 1):
+                    j = 2 * (r - first)
+                    registers[r - start] = src[j] | src[j + 1] << 8
+            elif fc == 4:
+                _, raw = sh.read_bytes(sh.OFF_AIW + 2 * address, 2 * count)
+                registers[address - start:address - start + count] = struct.unpack(
+                    f"<{count}H", raw)
+            else:
+                _, raw = sh.read_bytes(sh.OFF_HR + 2 * address, 2 * count)
+                registers[address - start:address - start + count] = struct.unpack(
+                    f"<{count}H", raw)
+            return None
+        finally:
+            self._count()
+
+    def check_write(self, fc, address, values):
+        from pymodbus.constants import ExcCodes
+
+        if self.read_only:
+            self.refused[0] += 1
+            return ExcCodes.ILLEGAL_FUNCTION
+        if fc not in (6, 16) or address < PARAM_REGS.start or \
+                address + len(values) > PARAM_REGS.stop:
+            self.refused[1] += 1
+            return ExcCodes.ILLEGAL_ADDRESS
+        words = list(self.pending)
+        for k, v in enumerate(values):
+            words[address + k] = _signed(int(v))
+        try:
+            SoybeanParams.from_words(words)
+        except ParameterError:
+            self.refused[2] += 1
+            return ExcCodes.ILLEGAL_VALUE
+        self.pending = words
+        self.accepted += 1
+        self.writes.put((address, [int(v) & 0xFFFF for v in values]))
+        return None
+
+
+def _server_main(shm_name, writes, host, port, read_only, device_id, ready, stop, errors,
+                 status):
+    import logging
+
+    from pymodbus.server import ModbusTcpServer
+
+    logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
+    shm = shared_memory.SharedMemory(name=shm_name)
+    try:
+        server = _Server(_Shared(shm), writes, read_only, device_id)
+
+        async def main():
+            srv = ModbusTcpServer(server.device(), address=(host, port))
+            try:
+                await srv.serve_forever(background=True)
+            except BaseException as exc:  # noqa: BLE001 - reported to the parent
+                errors.put(str(exc) or type(exc).__name__)
+                status.value = 2
+                ready.set()
+                return
+            status.value = 1
+            ready.set()
+            while not stop.is_set():
+                await asyncio.sleep(0.05)
+            await srv.shutdown()
+
+        asyncio.run(main())
+    finally:
+        shm.close()
+
+
+# -- the runtime side -------------------------------------------------------------------------------
 
 class ModbusTcpDriver:
     """A runtime driver that serves the image over Modbus TCP on ``host:port``."""
@@ -45,134 +222,84 @@ class ModbusTcpDriver:
     def __init__(self, host: str = "127.0.0.1", port: int = 5020, read_only: bool = False,
                  device_id: int = 0) -> None:
         self.host, self.port, self.read_only, self.device_id = host, port, read_only, device_id
-        self._writes: collections.deque[tuple[int, list[int]]] = collections.deque()
-        self._snapshot: tuple[bytes, bytes, tuple[int, ...], tuple[int, ...]] = (
-            bytes(32), bytes(32), (0,) * INPUT_REGISTERS, (0,) * _N_HR)
-        self._pending = [p.default for p in PARAMS]  # the block as the writes so far leave it
-        self._thread: threading.Thread | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._server: ModbusTcpServer | None = None
-        self._ready = threading.Event()
-        self._error: BaseException | None = None
-        self.requests = 0
-        self.refused = {1: 0, 2: 0, 3: 0}
+        self._ctx = mp.get_context("spawn")
+        self._shm: shared_memory.SharedMemory | None = None
+        self._shared: _Shared | None = None
+        self._proc = None
+        self._writes = None
+        self._stop = None
+        self._applied = 0
 
-    # -- the pymodbus side (server thread) ------------------------------------------------------
-    def _device(self) -> SimDevice:
-        n_par = len(PARAMS)
-        return SimDevice(
-            id=self.device_id,
-            simdata=(
-                [SimData(0, count=COILS, values=False, datatype=DataType.BITS, readonly=True)],
-                [SimData(0, count=DISCRETE_INPUTS, values=False, datatype=DataType.BITS,
-                         readonly=True)],
-                [SimData(0, count=n_par, values=0, datatype=DataType.REGISTERS),
-                 SimData(STATUS_REGS.start, count=len(STATUS_REGS), values=0,
-                         datatype=DataType.REGISTERS, readonly=True)],
-                [SimData(0, count=INPUT_REGISTERS, values=0, datatype=DataType.REGISTERS,
-                         readonly=True)],
-            ),
-            action=self._action,
-        )
+    @property
+    def requests(self) -> int:
+        return self._shared.header()[2] if self._shared is not None else self._final[0]
 
-    async def _action(self, fc: int, start: int, address: int, count: int,
-                      registers: list[int], values) -> ExcCodes | None:
-        self.requests += 1
-        if values is not None:
-            return self._check_write(fc, address, values)
-        q, i, aiw, hr = self._snapshot
-        if fc == 1 or fc == 2:
-            src = q if fc == 1 else i
-            first, last = address // 16, (address + count - 1) // 16
-            for r in range(first, last + 1):
-                registers[r - start] = src[2 * r] | src[2 * r + 1] << 8
-        elif fc == 4:
-            for k in range(address, address + count):
-                registers[k - start] = aiw[k] & 0xFFFF
-        else:
-            for k in range(address, address + count):
-                registers[k - start] = hr[k]
-        return None
+    @property
+    def refused(self) -> dict[int, int]:
+        h = self._shared.header() if self._shared is not None else (0, 0, 0) + self._final[1:]
+        return {1: h[3], 2: h[4], 3: h[5]}
 
-    def _check_write(self, fc: int, address: int, values) -> ExcCodes | None:
-        if self.read_only:
-            self.refused[1] += 1
-            return ExcCodes.ILLEGAL_FUNCTION
-        if fc not in (6, 16) or address < PARAM_REGS.start or \
-                address + len(values) > PARAM_REGS.stop:
-            self.refused[2] += 1
-            return ExcCodes.ILLEGAL_ADDRESS
-        words = list(self._pending)
-        for k, v in enumerate(values):
-            words[address + k] = _signed(int(v))
-        try:
-            SoybeanParams.from_words(words)
-        except ParameterError:
-            self.refused[3] += 1
-            return ExcCodes.ILLEGAL_VALUE
-        self._pending = words
-        self._writes.append((address, [int(v) & 0xFFFF for v in values]))
-        return None
+    _final = (0, 0, 0, 0)
 
-    async def _serve(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._server = ModbusTcpServer(self._device(), address=(self.host, self.port))
-        try:
-            await self._server.serve_forever(background=True)
-        except BaseException as exc:  # report a bind error to the opening thread
-            self._error = exc
-            self._ready.set()
-            return
-        self._ready.set()
-        await self._server.serving
-
-    def _run(self) -> None:
-        try:
-            asyncio.run(self._serve())
-        except BaseException as exc:  # noqa: BLE001 - reported to the runtime thread
-            self._error = exc
-            self._ready.set()
-
-    # -- the runtime side (scan thread) -----------------------------------------------------------
     def open(self, image: ProcessImage) -> None:
-        self._pending = [image.get_word("V", HOLD_START + 2 * k, signed=True) for k in PARAM_REGS]
-        if not any(self._pending):
-            self._pending = [p.default for p in PARAMS]
+        self._shm = shared_memory.SharedMemory(create=True, size=_SIZE)
+        self._shm.buf[:_SIZE] = bytes(_SIZE)
+        self._shared = _Shared(self._shm)
         self.write_outputs(image, 0)
-        self._thread = threading.Thread(target=self._run, name="modbus-tcp", daemon=True)
-        self._thread.start()
-        if not self._ready.wait(10.0) or self._error is not None:
-            err = self._error
+        self._writes = self._ctx.Queue()
+        self._stop = self._ctx.Event()
+        ready = self._ctx.Event()
+        errors = self._ctx.Queue()
+        status = self._ctx.Value("i", 0)
+        self._proc = self._ctx.Process(
+            target=_server_main, name="modbus-tcp", daemon=True,
+            args=(self._shm.name, self._writes, self.host, self.port, self.read_only,
+                  self.device_id, ready, self._stop, errors, status))
+        self._proc.start()
+        if not ready.wait(30.0):
+            self.close()
+            raise RuntimeError(f"Modbus TCP server on {self.host}:{self.port} did not start")
+        if status.value != 1:
+            try:
+                err = errors.get(timeout=5.0)
+            except queue.Empty:
+                err = "unknown error"
             self.close()
             raise RuntimeError(f"Modbus TCP server could not listen on {self.host}:{self.port}: "
                                f"{err}")
 
     def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
         V = image.V
-        while self._writes:
-            address, values = self._writes.popleft()
+        while True:
+            try:
+                address, values = self._writes.get_nowait()
+            except (queue.Empty, OSError, ValueError):
+                break
             for k, v in enumerate(values):
                 a = HOLD_START + 2 * (address + k)
                 V[a] = v >> 8
                 V[a + 1] = v & 0xFF
+            self._applied += 1
 
     def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
         V = image.V
-        hr = tuple((V[HOLD_START + 2 * k] << 8) | V[HOLD_START + 2 * k + 1]
-                   for k in range(_N_HR))
-        self._snapshot = (bytes(image.Q), bytes(image.I), tuple(image.AIW), hr)
-        # the program may refuse a block (it writes the values in force back): follow it
-        if not self._writes:
-            self._pending = [_signed(hr[k]) for k in PARAM_REGS]
+        hr = [(V[HOLD_START + 2 * k] << 8) | V[HOLD_START + 2 * k + 1] for k in range(_N_HR)]
+        self._shared.publish(self._applied, bytes(image.Q), bytes(image.I), image.AIW, hr)
 
     def close(self) -> None:
-        loop, server = self._loop, self._server
-        if loop is not None and server is not None and loop.is_running():
-            fut = asyncio.run_coroutine_threadsafe(server.shutdown(), loop)
-            try:
-                fut.result(5.0)
-            except Exception:  # noqa: BLE001 - closing anyway
-                pass
-        if self._thread is not None:
-            self._thread.join(5.0)
-            self._thread = None
+        if self._stop is not None:
+            self._stop.set()
+        if self._proc is not None:
+            self._proc.join(10.0)
+            if self._proc.is_alive():
+                self._proc.terminate()
+                self._proc.join(5.0)
+            self._proc = None
+        if self._shared is not None:
+            h = self._shared.header()
+            self._final = (h[2], h[3], h[4], h[5])
+            self._shared = None
+        if self._shm is not None:
+            self._shm.close()
+            self._shm.unlink()
+            self._shm = None
