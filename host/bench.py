@@ -146,9 +146,12 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
 
     rt.stats.lateness_ns = type(rt.stats.lateness_ns)("q")  # the loaded part only
     overruns0 = rt.stats.overruns
+    d0 = len(rt.stats.duration_ns)
     paced = load(seconds, rate)
     lat = sorted(rt.stats.lateness_ns)
     overruns = rt.stats.overruns - overruns0
+    worst_scan = max(rt.stats.duration_ns[d0:], default=0)
+    overrun_at = list(rt.stats.overrun_at_ms[overruns0:])
     rt.stats.lateness_ns = type(rt.stats.lateness_ns)("q")
     sat = load(saturate_s, 0.0) if saturate_s > 0 else {"requests_per_s": None, "p99_ms": None}
     lat_sat = sorted(rt.stats.lateness_ns)
@@ -161,7 +164,8 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
             "realtime": {"seconds": seconds,
                          "lateness_p50_ms": round(percentile(lat, 50) / 1e6, 4),
                          "lateness_p99_ms": round(percentile(lat, 99) / 1e6, 4),
-                         "overruns": overruns,
+                         "overruns": overruns, "overrun_at_ms": overrun_at,
+                         "max_scan_ms": round(worst_scan / 1e6, 3),
                          "saturated_lateness_p99_ms": round(percentile(lat_sat, 99) / 1e6, 4)}}
 
 

@@ -10,35 +10,46 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import struct
 import sys
 import time
 
-from pymodbus.client import AsyncModbusTcpClient
 
 
 async def _client(host: str, port: int, until: float, lat: list[float], errors: list[int],
                   rate: float = 0.0):
-    c = AsyncModbusTcpClient(host, port=port, timeout=2, retries=0)
-    if not await c.connect():
+    """One connection sending Modbus TCP requests built once (no client library in the loop:
+    the load generator must not be what limits the measurement)."""
+    try:
+        reader, writer = await asyncio.open_connection(host, port)
+    except OSError:
         errors.append(1)
         return
+    reqs = [struct.pack(">HHHBBHH", 0, 0, 6, 1, 3, 0, 10),   # 10 holding registers
+            struct.pack(">HHHBBHH", 0, 0, 6, 1, 4, 8, 2)]    # AIW16, AIW18
     k = 0
     start = time.perf_counter()
-    while time.perf_counter() < until:
-        if rate > 0:  # paced: request k goes out at start + k / rate (absolute schedule)
-            delay = start + k / rate - time.perf_counter()
-            if delay > 0:
-                await asyncio.sleep(delay)
-        t0 = time.perf_counter()
-        if k % 2:
-            r = await c.read_input_registers(8, count=2, device_id=1)
-        else:
-            r = await c.read_holding_registers(0, count=10, device_id=1)
-        lat.append(time.perf_counter() - t0)
-        if r.isError():
-            errors.append(1)
-        k += 1
-    c.close()
+    try:
+        while time.perf_counter() < until:
+            if rate > 0:  # paced: request k goes out at start + k / rate (absolute schedule)
+                delay = start + k / rate - time.perf_counter()
+                if delay > 0:
+                    await asyncio.sleep(delay)
+            req = bytearray(reqs[k & 1])
+            struct.pack_into(">H", req, 0, k & 0xFFFF)
+            t0 = time.perf_counter()
+            writer.write(req)
+            head = await asyncio.wait_for(reader.readexactly(7), 2.0)
+            tid, _, length, _ = struct.unpack(">HHHB", head)
+            body = await asyncio.wait_for(reader.readexactly(length - 1), 2.0)
+            lat.append(time.perf_counter() - t0)
+            if tid != k & 0xFFFF or body[0] & 0x80:
+                errors.append(1)
+            k += 1
+    except (OSError, asyncio.IncompleteReadError, asyncio.TimeoutError):
+        errors.append(1)
+    finally:
+        writer.close()
 
 
 async def _main(host: str, port: int, clients: int, seconds: float, rate: float = 0.0) -> dict:

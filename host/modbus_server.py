@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import multiprocessing as mp
+import os
 import queue
 import struct
 from multiprocessing import shared_memory
@@ -188,6 +189,10 @@ def _server_main(shm_name, writes, host, port, read_only, device_id, ready, stop
     from pymodbus.server import ModbusTcpServer
 
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
+    try:  # below the scan (50), above ordinary processes: a request is served when it comes
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(40))
+    except (OSError, AttributeError):
+        pass
     shm = shared_memory.SharedMemory(name=shm_name)
     try:
         server = _Server(_Shared(shm), writes, read_only, device_id)

@@ -84,6 +84,7 @@ class ScanStats:
         self.skipped_ticks = 0
         self.duration_ns = array("q")
         self.lateness_ns = array("q")
+        self.overrun_at_ms: list[int] = []   # logical times of the scans that overran (first 100)
 
     def summary(self) -> dict:
         d = sorted(self.duration_ns)
@@ -291,6 +292,8 @@ class Runtime:
                     end = clock.now_ns()
                     if end > t0 + self.tick * cycle_ns:
                         stats.overruns += 1
+                        if len(stats.overrun_at_ms) < 100:
+                            stats.overrun_at_ms.append((self.tick - 1) * self.cycle_ms)
                         next_tick = (end - t0) // cycle_ns + 1
                         stats.skipped_ticks += next_tick - self.tick
                         self.tick = next_tick
