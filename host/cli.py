@@ -61,7 +61,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     with progress(total, "scans", not args.quiet) as step:
         try:
             res = run_session(args.seconds, args.speed, args.model, args.seed, args.realtime,
-                              on_scan=lambda now: step(), extra_drivers=extra,
+                              on_scan=lambda now, prog: step(_live(now, prog)),
+                              extra_drivers=extra,
                               log_prefix=args.log)
         except (ValueError, RuntimeError) as exc:
             raise UsageError(str(exc)) from None
@@ -191,6 +192,15 @@ def cmd_serve(args: argparse.Namespace) -> int:
               f"requests, lateness p99 {res['lateness_ms']['p99']} ms, "
               f"{res['overruns']} overruns")
     return 0
+
+
+def _live(now_ms: int, prog) -> str | None:
+    """Live counts for the progress bar, every half second of scans."""
+    if now_ms % 500:
+        return None
+    c = prog.classifier
+    return (f"plants {c.plants}  rejected {c.rejected}  faults {prog.fault_events}  "
+            f"comb {'open' if prog.comb_open else 'shut'}")
 
 
 def _run_example(args: argparse.Namespace) -> int:

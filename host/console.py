@@ -15,15 +15,24 @@ out_console = Console(file=sys.stdout, highlight=False)
 
 
 @contextmanager
-def progress(total: int, description: str, enabled: bool = True) -> Iterator[Callable[[], None]]:
-    """A progress bar on stderr; yields the function that advances it by one."""
+def progress(total: int, description: str, enabled: bool = True
+             ) -> Iterator[Callable[..., None]]:
+    """A progress bar on stderr; yields ``advance(info=None)``, which moves it by one and, when
+    ``info`` is given, shows that text (live counts) beside it."""
     if not enabled or total <= 0:
-        yield lambda: None
+        yield lambda info=None: None
         return
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), console=err_console, transient=False) as p:
-        task = p.add_task(description, total=total)
-        yield lambda: p.advance(task)
+                  TimeElapsedColumn(), TextColumn("{task.fields[info]}"), console=err_console,
+                  transient=False) as p:
+        task = p.add_task(description, total=total, info="")
+
+        def advance(info: str | None = None) -> None:
+            if info is None:
+                p.advance(task)
+            else:
+                p.update(task, advance=1, info=info)
+        yield advance
 
 
 def table(title: str, columns: list[str], rows: list[list], caption: str | None = None) -> None:

@@ -31,7 +31,7 @@ class _Tap(Driver):
             self.seen += 1
             self.bench.record_detection(c.recent_pos[self.seen & 7], image.HC[0], now_ms)
         if self.on_scan is not None:
-            self.on_scan(now_ms)
+            self.on_scan(now_ms, self.program)
 
 
 def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
