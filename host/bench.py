@@ -111,22 +111,19 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     * then for ``saturate_s`` back to back: the most the server answers (``max_*`` keys), which
       saturates both cores of the bench machine."""
     import json
-    import socket
     import subprocess
     import threading
 
     import numpy as np
 
     from host.modbus_server import ModbusTcpDriver
+    from host.net import free_loopback_port
     from host.runtime import RealClock, percentile
     from plc.soybean_program import SoybeanProgram
     from sim.plants import WeedStats, draw_plant_population, lay_out_row
     from sim.soybean_bench import SoybeanBench
 
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
+    port = free_loopback_port()
     total = seconds + saturate_s
     rng = np.random.default_rng(1)
     objs = lay_out_row(rng, draw_plant_population(rng, int(total * 3) + 20),

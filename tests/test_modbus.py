@@ -27,12 +27,7 @@ from sim.plants import WeedStats, draw_plant_population, lay_out_row
 from sim.soybean_bench import SoybeanBench
 
 
-def free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from host.net import free_loopback_port as free_port
 
 
 class Bench:

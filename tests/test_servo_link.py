@@ -1,6 +1,5 @@
 """The servo RTU link against the simulated drive on loopback."""
 
-import socket
 import time
 
 import pytest
@@ -11,12 +10,7 @@ from plc.image import ProcessImage
 from sim.servo_drive import SimServoDrive
 
 
-def free_port():
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
+from host.net import free_loopback_port as free_port
 
 
 class Toggle:
