@@ -24,12 +24,16 @@ class _Tap(Driver):
 
     def __init__(self, program, bench, on_scan=None) -> None:
         self.program, self.bench, self.seen, self.on_scan = program, bench, 0, on_scan
+        self.withdrawn = 0
 
     def write_outputs(self, image, now_ms) -> None:
         c = self.program.classifier
         while self.seen < c.plants:
             self.seen += 1
             self.bench.record_detection(c.recent_pos[self.seen & 7], image.HC[0], now_ms)
+        while self.withdrawn < c.retracted:
+            self.withdrawn += 1
+            self.bench.withdraw_detection(c.retract_pos[self.withdrawn & 3], image.HC[0], now_ms)
         if self.on_scan is not None:
             self.on_scan(now_ms, self.program)
 

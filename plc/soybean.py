@@ -119,7 +119,8 @@ class SoybeanClassifier:
     VAR_INPUT  model : INT; pos : DINT; enable : BOOL; q_cnt : DINT; lower, upper :
                RecordCounter; END_VAR
     VAR_OUTPUT n_new : INT; new_pos : ARRAY[0..1] OF DINT; objects, plants, rejected : INT;
-               recent_pos : ARRAY[0..7] OF DINT (plant k at recent_pos[k MOD 8]); END_VAR
+               recent_pos : ARRAY[0..7] OF DINT (plant k at recent_pos[k MOD 8]);
+               n_retract, retracted : INT; retract_pos : ARRAY[0..3] OF DINT; END_VAR
     VAR        pend_n : INT; pend_c : ARRAY[0..3] OF INT; pend_first, pend_last, pend_centre :
                ARRAY[0..3] OF DINT; up_centre : ARRAY[0..3] OF DINT; up_valid : ARRAY[0..3]
                OF BOOL; up_i : INT; has_ref : BOOL; ref_pos : DINT; parameters in counts; END_VAR
@@ -130,7 +131,7 @@ class SoybeanClassifier:
                  "stem_min_cnt", "leaf_max_cnt", "n_new", "new_pos", "objects", "plants",
                  "rejected", "pend_n", "pend_c", "pend_centre", "pend_first", "pend_last",
                  "pend_d", "up_centre", "up_d", "up_width", "upper_min_cnt", "dz_mm", "up_valid", "up_i", "has_ref", "ref_pos", "ref_strong", "has_ref2", "ref2_pos",
-                 "recent_pos",
+                 "recent_pos", "retracted", "retract_pos", "n_retract",
                  "last_reason")
 
     def __init__(self, model: int = M_OPTIMIZED, m_cnt: int = 90, a_cnt: int = 700,
@@ -166,6 +167,9 @@ class SoybeanClassifier:
         self.has_ref2 = False
         self.ref2_pos = 0
         self.recent_pos = [0] * 8
+        self.retracted = 0          # plants withdrawn (adaptive), retract_pos[k MOD 4]
+        self.retract_pos = [0] * 4
+        self.n_retract = 0
         self.last_reason = ""
 
     def reset(self) -> None:
@@ -235,6 +239,7 @@ class SoybeanClassifier:
         c = self.pend_c[0]
         centre = self.pend_centre[0]
         model = self.model
+        retract = False
         spacing = self._spacing_ok(centre)
         if model == M_HEIGHT:
             plant = height
@@ -252,13 +257,14 @@ class SoybeanClassifier:
             if leaf and height:
                 centre = self.up_centre[up_idx]   # the stem is where the upper beam saw it
                 spacing = self._spacing_ok(centre)
-            # D = v t (formula (4)): the run's travel; it is known to about one sensor period
-            # of travel q, so a run is surely thinner than a stem only below stem_min - q / 2
-            thin = not leaf and width + q_cnt // 2 < self.stem_min_cnt
+            # D = v t (formula (4)): the run's travel; it is known to one sensor period of
+            # travel q (a run of n samples spans n * q), so a run is surely thinner than a stem
+            # only below stem_min - q
+            thin = not leaf and width + q_cnt < self.stem_min_cnt
             if height:
                 # the stem thins with height, but a weed's stalk at the upper beam is thinner
                 # still: the upper run's width is a second diameter condition
-                thin = thin or self.up_width[up_idx] + q_cnt + q_cnt // 2 < self.upper_min_cnt
+                thin = thin or self.up_width[up_idx] + 2 * q_cnt < self.upper_min_cnt
             too_close = self.has_ref and dint_diff(centre, self.ref_pos) < self.a_cnt
             in_chain = self.has_ref and spacing
             # this one fits the grid of the plant before the previous one better than the
@@ -275,13 +281,21 @@ class SoybeanClassifier:
                 # evidence) or this one fits the chain of the plant before it, keep both (the
                 # comb opens for both: a weed let through beats a seedling cut)
                 plant = too_close and not leaf and (not self.ref_strong or chain2)
+                # the previous one sits off the grid that this one continues: it was a weed
+                # just ahead of the plant; withdraw it (its comb window, if not open yet)
+                retract = plant and chain2
             strong = (in_chain or chain2) and not leaf
         self.objects += 1
         if plant:
             if model == M_ADAPTIVE:
                 self.ref_strong = strong
-            self.has_ref2 = self.has_ref
-            self.ref2_pos = self.ref_pos
+            if retract:
+                self.retracted += 1
+                self.retract_pos[self.retracted & 3] = self.ref_pos
+                self.n_retract += 1
+            else:
+                self.has_ref2 = self.has_ref
+                self.ref2_pos = self.ref_pos
             self.has_ref = True
             self.ref_pos = centre
             self.plants += 1
@@ -310,6 +324,7 @@ class SoybeanClassifier:
     def __call__(self, pos: int, lower: RecordCounter, upper: RecordCounter,
                  enable: bool = True, q_cnt: int = 0) -> int:
         self.n_new = 0
+        self.n_retract = 0
         if not enable:
             self.reset()
             return 0
@@ -406,7 +421,8 @@ class AvoidanceScheduler:
 
     SIZE = 16
     __slots__ = ("L_cnt", "zone_cnt", "margin_cnt", "open_ms", "lag_ms", "scan_ms", "counts_per_mm", "q_open",
-                 "q_close", "q_plant", "head", "count", "comb_open", "overflow", "served")
+                 "q_close", "q_plant", "q_id", "head", "count", "comb_open", "overflow", "served",
+                 "cancelled")
 
     def __init__(self, L_cnt: int = 1000, zone_cnt: int = 200, margin_cnt: int = 80,
                  open_ms: int = 60, lag_ms: int = 5, counts_per_mm: float = 10.0,
@@ -419,11 +435,26 @@ class AvoidanceScheduler:
         self.q_open = [0] * self.SIZE
         self.q_close = [0] * self.SIZE
         self.q_plant = [0] * self.SIZE
+        self.q_id = [0] * self.SIZE
+        self.cancelled = 0
         self.head = 0
         self.count = 0
         self.comb_open = False
         self.overflow = False
         self.served = 0
+
+    def cancel(self, plant_pos: int, pos: int) -> bool:
+        """Withdraw the queued plant recognised at ``plant_pos`` if its window has not opened
+        yet (an opened window is left to run: the comb never closes on a plant)."""
+        j = 0
+        while j < self.count:
+            i = (self.head + j) % self.SIZE
+            if self.q_id[i] == plant_pos and dint_diff(pos, self.q_open[i]) < 0:
+                self.q_open[i] = self.q_close[i]   # an empty window: it never opens
+                self.cancelled += 1
+                return True
+            j += 1
+        return False
 
     def __call__(self, n_new: int, new_pos: list[int], pos: int, speed_mm_s: float) -> bool:
         k = 0
@@ -438,6 +469,7 @@ class AvoidanceScheduler:
                     v_cnt_ms * (self.open_ms + self.scan_ms))
                 tail = (self.head + self.count) % self.SIZE
                 self.q_plant[tail] = p
+                self.q_id[tail] = new_pos[k]
                 self.q_open[tail] = p + self.L_cnt - lead
                 self.q_close[tail] = p + self.L_cnt + self.zone_cnt + self.margin_cnt
                 self.count += 1

@@ -159,9 +159,12 @@ class SoybeanProgram:
         self.lower_stuck = lower.c > 0 and dint_diff(hc, lower.first) > stuck
         self.upper_stuck = upper.c > 0 and dint_diff(hc, upper.first) > stuck
         ok = enable and lo_ok and up_ok and not self.lower_stuck and not self.upper_stuck
-        n = self.classifier(hc, lower, upper, ok, q_cnt)
+        c = self.classifier
+        n = c(hc, lower, upper, ok, q_cnt)
+        if c.n_retract:
+            self.scheduler.cancel(c.retract_pos[c.retracted & 3], hc)
         if n:
-            self.scheduler(n, self.classifier.new_pos, hc, self.speed.mm_per_s)
+            self.scheduler(n, c.new_pos, hc, self.speed.mm_per_s)
 
     def scan(self, image: ProcessImage, now_ms: int) -> None:
         if image.SM[0] & 0x02:          # SM0.1 first scan: publish the parameter block

@@ -83,6 +83,14 @@ class SoybeanBench:
     def record_detection(self, count: int, now_count: int, now_ms: float) -> None:
         self.detections_mm.append(self.belt_mm_of_count(count, now_count, now_ms))
 
+    def withdraw_detection(self, count: int, now_count: int, now_ms: float) -> None:
+        """The PLC withdrew the plant it recognised at ``count``: forget that detection."""
+        x = self.belt_mm_of_count(count, now_count, now_ms)
+        if self.detections_mm:
+            i = min(range(len(self.detections_mm)), key=lambda k: abs(self.detections_mm[k] - x))
+            if abs(self.detections_mm[i] - x) < 1.0:
+                del self.detections_mm[i]
+
     def end_ms(self, tail_mm: float = 150.0) -> int:
         last = self.objects[-1].x_mm if self.objects else 0.0
         spec = self.comb.spec

@@ -51,6 +51,7 @@ class DetectionTap:
         self.program = program
         self.bench = bench
         self.seen = 0
+        self.withdrawn = 0
         self.lower_runs: list[tuple[int, int]] = []   # (run_c, centre count)
 
     def open(self, image) -> None:
@@ -65,6 +66,9 @@ class DetectionTap:
         while self.seen < c.plants:
             self.seen += 1
             self.bench.record_detection(c.recent_pos[self.seen & 7], hc, now_ms)
+        while self.withdrawn < c.retracted:
+            self.withdrawn += 1
+            self.bench.withdraw_detection(c.retract_pos[self.withdrawn & 3], hc, now_ms)
         lo = self.program.lower
         if lo.done:
             self.lower_runs.append((lo.run_c, lo.run_first))
