@@ -263,3 +263,24 @@ def test_dint_diff_is_the_wrapped_difference(a, b):
     d = dint_diff(a, b)
     assert -2**31 <= d < 2**31
     assert wrap_dint(b + d) == a
+
+
+def test_cancel_withdraws_a_window_that_has_not_opened():
+    sch = AvoidanceScheduler(L_cnt=1000, zone_cnt=100, margin_cnt=100, open_ms=60, lag_ms=0)
+    sch(2, [500, 700], 520, 300.0)
+    assert sch.cancel(700, 530)                 # 700's window opens at about 1000
+    for pos in range(530, 2500, 10):
+        open_ = sch(0, [0, 0], pos, 300.0)
+        if 1300 <= pos < 1700:                  # 500 passes the comb: open
+            assert open_
+        if 1750 <= pos <= 1950:                 # 700 would have passed here: withdrawn
+            assert not open_
+    assert sch.cancelled == 1 and sch.count == 0
+
+
+def test_cancel_never_closes_an_open_window():
+    sch = AvoidanceScheduler(L_cnt=1000, zone_cnt=100, margin_cnt=100, open_ms=60, lag_ms=0)
+    sch(1, [500, 0], 520, 300.0)
+    assert sch(0, [0, 0], 1400, 300.0)
+    assert not sch.cancel(500, 1400)
+    assert sch(0, [0, 0], 1410, 300.0)
