@@ -103,11 +103,12 @@ class DelayLine:
 
     VAR_INPUT push : BOOL; target_mm : REAL; travel_mm : REAL; speed_mm_s : REAL; now : TIME;
     VAR_OUTPUT target : REAL; released : BOOL; too_fast : BOOL; END_VAR
-    VAR q_due, q_target : ARRAY[0..31]; head, count : INT; END_VAR"""
+    VAR q_due, q_target : ARRAY[0..127]; head, count : INT; END_VAR"""
 
-    SIZE = 32
+    SIZE = 128
+    MIN_SPEED_MM_S = 20.0
     __slots__ = ("l1_mm", "by_travel", "t_theory", "q_due", "q_target", "head", "count",
-                 "target", "released", "too_fast", "dropped")
+                 "target", "released", "too_fast", "dropped", "has_target")
 
     def __init__(self, l1_mm: float = 1000.0, by_travel: bool = False,
                  t_theory: float = t_theory_ms()) -> None:
@@ -121,6 +122,7 @@ class DelayLine:
         self.head = 0
         self.count = 0
         self.target = 0.0
+        self.has_target = False     # a target has been released at least once
         self.released = False
         self.too_fast = False
         self.dropped = 0
@@ -128,20 +130,21 @@ class DelayLine:
     def __call__(self, push: bool, target_mm: float, travel_mm: float, speed_mm_s: float,
                  now: int) -> float:
         self.too_fast = speed_mm_s >= speed_boundary_mm_s(self.l1_mm, self.t_theory)
-        if push:
+        if push and (self.by_travel or speed_mm_s >= self.MIN_SPEED_MM_S):
+            # (standing still, t = l1 / v is undefined: a time-based target is not queued)
             if self.by_travel:
                 due = travel_mm + self.l1_mm
             else:
-                v = max(speed_mm_s, 1.0)
-                due = now + self.l1_mm / v * 1000.0
-            if self.count == self.SIZE:      # full: the oldest target is stale anyway
-                self.head = (self.head + 1) % self.SIZE
-                self.count -= 1
+                due = now + self.l1_mm / speed_mm_s * 1000.0
+            if self.count == self.SIZE:
+                # full: the newest entry gives way (the ones near the front are due soonest)
+                tail = (self.head + self.count - 1) % self.SIZE
                 self.dropped += 1
-            tail = (self.head + self.count) % self.SIZE
+            else:
+                tail = (self.head + self.count) % self.SIZE
+                self.count += 1
             self.q_due[tail] = due
             self.q_target[tail] = target_mm
-            self.count += 1
         clock = travel_mm if self.by_travel else float(now)
         self.released = False
         while self.count > 0 and self.q_due[self.head] <= clock:
@@ -149,6 +152,7 @@ class DelayLine:
             self.head = (self.head + 1) % self.SIZE
             self.count -= 1
             self.released = True
+            self.has_target = True
         return self.target
 
 

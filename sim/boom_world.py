@@ -171,3 +171,58 @@ class GuidanceCamera:
         out = [(h, o, c) for t, h, o, c in self._pending if t <= now_ms]
         self._pending = [p for p in self._pending if p[0] > now_ms]
         return out
+
+
+class BoomBench:
+    """The boom's world as one runtime driver: HC1 (actuator Hall encoder), HC2 (vehicle
+    encoder), I0.4/I0.5 (end limits) in; Q0.0/Q0.2/Q0.3 (PWM, left, right) out. Camera frames go
+    to ``on_frame(heading_deg, offset_cm, counter)`` (the host sends them over CAN). After each
+    scan it records the deviation between the nozzle and the row at the nozzle."""
+
+    name = "boom-bench"
+
+    def __init__(self, rows: RowLayout, vehicle: Vehicle, camera: GuidanceCamera,
+                 actuator: LinearActuator, on_frame=None, record_from_mm: float = 2000.0) -> None:
+        self.rows, self.vehicle, self.camera, self.actuator = rows, vehicle, camera, actuator
+        self.on_frame = on_frame
+        self.record_from_mm = record_from_mm
+        self.deviation_mm: list[float] = []
+        self.track: list[tuple[float, float, float]] = []   # (x, row y, nozzle y)
+        self._last_ms: int | None = None
+
+    def nozzle_y_mm(self) -> float:
+        a = self.actuator
+        return self.vehicle.y_mm + (a.pos_mm - a.spec.stroke_mm / 2)
+
+    def open(self, image) -> None:
+        pass
+
+    def read_inputs(self, image, now_ms: int) -> None:
+        image.HC[1] = self.actuator.counts
+        image.HC[2] = self.vehicle.counts
+        i0 = image.I[0] & ~0x30 & 0xFF
+        if self.actuator.limit_left:
+            i0 |= 0x10
+        if self.actuator.limit_right:
+            i0 |= 0x20
+        image.I[0] = i0
+
+    def write_outputs(self, image, now_ms: int) -> None:
+        dt = 10.0 if self._last_ms is None else float(now_ms - self._last_ms)
+        self._last_ms = now_ms
+        q = image.Q[0]
+        self.actuator.step(bool(q & 0x04), bool(q & 0x08), 100 if q & 0x01 else 0, dt)
+        self.vehicle.step(dt)
+        for heading, offset, counter in self.camera.poll(now_ms):
+            if self.on_frame is not None:
+                self.on_frame(heading, offset, counter)
+        x = self.vehicle.x_mm
+        row = self.rows.y_mm(x)
+        noz = self.nozzle_y_mm()
+        if x >= self.record_from_mm:
+            self.deviation_mm.append(noz - row)
+            if len(self.track) < 100000:
+                self.track.append((x, row, noz))
+
+    def close(self) -> None:
+        pass

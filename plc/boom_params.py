@@ -1,0 +1,83 @@
+"""The boom program's parameter block (V memory from VW1300), one table for the program, the
+docs and the Modbus map, with the paper's values where it gives them (Zheng et al. 2023)."""
+
+from __future__ import annotations
+
+from plc.soybean_params import Param, ParameterError
+
+__all__ = ["BOOM_PARAMS", "BOOM_PARAM_BASE", "BOOM_STATUS_BASE", "BOOM_STATUS_WORDS",
+           "BoomParams", "CONTROLLERS"]
+
+CONTROLLERS = ("paper", "improved")
+BOOM_PARAM_BASE = 1300
+BOOM_STATUS_BASE = 1400
+
+BOOM_PARAMS: tuple[Param, ...] = (
+    Param("controller", "code", 0, 0, 1, "0 paper (sec. 2.3.2-2.3.3), 1 improved (ours)"),
+    Param("stroke_mm", "mm", 500, 100, 2000, "linear actuator stroke 500 mm (sec. 2.3.2)"),
+    Param("actuator_mm_s", "mm/s", 240, 10, 2000, "actuator speed 240 mm/s (sec. 2.3.2)"),
+    Param("l1_mm", "mm", 1000, 100, 5000,
+          "l1: aiming point to nozzle, formula (7) (ours: 1 m on the simulated vehicle)"),
+    Param("t1_ms", "ms", 32, 0, 1000, "identification and localisation time t1 = 32 ms"),
+    Param("t2_ms", "ms", 1, 0, 1000, "CAN communication time t2 = 1 ms"),
+    Param("tolerance_x10_mm", "mm x10", 20, 1, 500, "ours: target reached within this"),
+    Param("soft_margin_mm", "mm", 2, 0, 100, "ours: soft stroke limit from either end"),
+    Param("max_heading_x10_deg", "deg x10", 50, 1, 900,
+          "frames beyond 5 deg are distorted (sec. 2.4.3)"),
+    Param("max_offset_cm", "cm", 20, 1, 100, "frames beyond 20 cm are distorted (sec. 2.4.3)"),
+    Param("hold_ms", "ms", 300, 10, 10000, "ours: no valid frame this long: hold the boom"),
+    Param("lost_ms", "ms", 2000, 10, 60000, "ours: no valid frame this long: back to mid-stroke"),
+    Param("boom_counts_per_mm_x10", "counts/mm x10", 40, 1, 10000,
+          "Hall encoder of the actuator (HC1)"),
+    Param("wheel_counts_per_m", "counts/m", 1000, 1, 32767, "vehicle speed encoder (HC2)"),
+)
+
+BOOM_STATUS_WORDS = (
+    ("position_x10_mm", "mm x10", "boom position from the Hall encoder"),
+    ("target_x10_mm", "mm x10", "position the loop drives to"),
+    ("state", "code", "0 init, 1 tracking, 2 holding, 3 returning, 4 fault"),
+    ("faults", "bits", "1 end limit switch, 2 guidance lost, 4 vehicle beyond the speed boundary"),
+    ("speed_mm_s", "mm/s", "vehicle speed from its encoder"),
+    ("accepted", "count", "guidance frames accepted"),
+    ("replaced", "count", "distorted frames replaced by the previous one"),
+    ("skipped", "count", "frame counters skipped"),
+    ("repeated", "count", "frame counters repeated"),
+)
+
+_BY_NAME = {p.name: p for p in BOOM_PARAMS}
+
+
+class BoomParams:
+    __slots__ = tuple(p.name for p in BOOM_PARAMS)
+
+    def __init__(self, **values) -> None:
+        for p in BOOM_PARAMS:
+            object.__setattr__(self, p.name, p.default)
+        for k, v in values.items():
+            p = _BY_NAME.get(k)
+            if p is None:
+                raise ParameterError(f"unknown boom parameter {k!r}")
+            if k == "controller" and isinstance(v, str):
+                if v not in CONTROLLERS:
+                    raise ParameterError(f"controller {v!r} is not one of "
+                                         f"{', '.join(CONTROLLERS)}")
+                v = CONTROLLERS.index(v)
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise ParameterError(f"parameter {k} must be an integer ({p.unit}), got {v!r}")
+            if not p.lo <= v <= p.hi:
+                raise ParameterError(f"parameter {k} = {v} is out of range {p.lo}..{p.hi} "
+                                     f"{p.unit}")
+            object.__setattr__(self, k, v)
+        if self.hold_ms > self.lost_ms:
+            raise ParameterError(f"parameter hold_ms = {self.hold_ms} must not exceed "
+                                 f"lost_ms = {self.lost_ms}")
+
+    def __setattr__(self, name, value):
+        raise AttributeError("BoomParams are read-only; build a new one")
+
+    def to_words(self) -> list[int]:
+        return [getattr(self, p.name) for p in BOOM_PARAMS]
+
+    @classmethod
+    def from_words(cls, words) -> "BoomParams":
+        return cls(**{p.name: w for p, w in zip(BOOM_PARAMS, words)})

@@ -1,0 +1,122 @@
+"""OB1 of the row-oriented boom program, wired to S7-200 SMART I/O.
+
+==========  ===============================================================
+HC1         linear actuator's Hall encoder (boom position)
+HC2         vehicle speed encoder (travel)
+I0.4, I0.5  end limit switches, left / right
+Q0.0        PWM enable (full speed, sec. 2.3.3)
+Q0.2, Q0.3  shift left / shift right
+VW1200...   guidance from the CAN receiver (host/can_link.py GUIDANCE_BASE)
+VW1300...   parameter block (plc/boom_params.py)
+VW1400...   status words (plc/boom_params.py BOOM_STATUS_WORDS)
+==========  ===============================================================
+
+Controller ``paper``: a valid frame's offset becomes a target ``mid + 10 * offset_cm`` that the
+delay line applies t = l1 / v later (formula (7)); the position loop shifts left / right at full
+PWM until the target is reached. Controller ``improved`` (ours): targets are queued by encoder
+travel rather than time (a speed change between frame and nozzle does not shift them), released
+early by the time the actuator needs to get there (lead compensation), and the loop only starts
+moving for an error above twice the tolerance (hysteresis: no chatter around the target).
+"""
+
+from __future__ import annotations
+
+from plc.boom import BOOM_TRACKING, BoomLoop, DelayLine, GuidanceFilter, t_theory_ms
+from plc.boom_params import BOOM_PARAM_BASE, BOOM_STATUS_BASE, BoomParams
+from plc.image import ProcessImage
+from plc.soybean import EncoderSpeed, dint_diff
+
+__all__ = ["BoomProgram", "GUIDANCE_BASE", "FAULT_LIMIT", "FAULT_LOST", "FAULT_TOO_FAST"]
+
+GUIDANCE_BASE = 1200
+FAULT_LIMIT, FAULT_LOST, FAULT_TOO_FAST = 1, 2, 4
+
+
+class BoomProgram:
+    """VAR filter : GuidanceFilter; delay : DelayLine; loop : BoomLoop; speed : EncoderSpeed;
+    travel0 : DINT; END_VAR"""
+
+    def __init__(self, params: BoomParams | None = None) -> None:
+        self.params = params if params is not None else BoomParams()
+        p = self.params
+        self.filter = GuidanceFilter(p.max_heading_x10_deg / 10.0, float(p.max_offset_cm),
+                                     p.hold_ms, p.lost_ms)
+        t_th = t_theory_ms(p.t1_ms, p.t2_ms, p.stroke_mm, p.actuator_mm_s)
+        self.improved = p.controller == 1
+        self.delay = DelayLine(float(p.l1_mm), by_travel=self.improved, t_theory=t_th)
+        self.loop = BoomLoop(float(p.stroke_mm), p.tolerance_x10_mm / 10.0,
+                             float(p.soft_margin_mm))
+        self.speed = EncoderSpeed(counts_per_mm=p.wheel_counts_per_m / 1000.0)
+        self.boom_cpm = p.boom_counts_per_mm_x10 / 10.0
+        self.wheel_cpm = p.wheel_counts_per_m / 1000.0
+        self.travel0 = 0
+        self.have_travel0 = False
+        self.faults = 0
+        self.moving = False
+        self.target_mm = p.stroke_mm / 2
+
+    def scan(self, image: ProcessImage, now_ms: int) -> None:
+        p = self.params
+        if image.SM[0] & 0x02:
+            for i, w in enumerate(self.params.to_words()):
+                image.set_word("V", BOOM_PARAM_BASE + 2 * i, w)
+        hc_boom = image.HC[1]
+        hc_wheel = image.HC[2]
+        if not self.have_travel0:
+            self.travel0, self.have_travel0 = hc_wheel, True
+        travel_mm = dint_diff(hc_wheel, self.travel0) / self.wheel_cpm
+        speed = self.speed(hc_wheel, now_ms)
+        pos_mm = hc_boom / self.boom_cpm
+        limit_left = image.I[0] & 0x10 != 0
+        limit_right = image.I[0] & 0x20 != 0
+        # guidance from the CAN receiver
+        b = GUIDANCE_BASE
+        flags = image.V[b + 7]
+        heading = image.get_word("V", b, signed=True) / 100.0
+        offset = image.get_word("V", b + 2, signed=True) / 100.0
+        counter = image.V[b + 6]
+        f = self.filter
+        fresh = f(flags & 0x02 != 0, flags & 0x01 != 0, heading, offset, counter, now_ms)
+        mid = p.stroke_mm / 2
+        push_target = mid + 10.0 * f.offset
+        d = self.delay
+        if self.improved and fresh:
+            # released early by the vehicle's travel during the actuator's move to the target
+            # (lead compensation): queued at travel - lead, it is due at travel - lead + l1
+            lead_mm = abs(push_target - pos_mm) / p.actuator_mm_s * max(speed, 0.0)
+            d(True, push_target, travel_mm - lead_mm, speed, now_ms)
+            d(False, 0.0, travel_mm, speed, now_ms)
+        else:
+            d(fresh, push_target, travel_mm, speed, now_ms)
+        self.target_mm = d.target if d.has_target else mid
+        loop = self.loop
+        tol = loop.tolerance_mm
+        if self.improved:
+            # hysteresis: start only beyond twice the tolerance, then run to the tolerance
+            err = abs(self.target_mm - pos_mm)
+            if not self.moving and err <= 2 * tol and loop.state == BOOM_TRACKING:
+                loop.tolerance_mm = 2 * tol
+        loop(True, pos_mm, self.target_mm, limit_left, limit_right,
+             hold=f.holding and not f.lost, return_mid=f.lost)
+        loop.tolerance_mm = tol
+        self.moving = loop.left or loop.right
+        faults = 0
+        if limit_left or limit_right:
+            faults |= FAULT_LIMIT
+        if f.lost:
+            faults |= FAULT_LOST
+        if d.too_fast:
+            faults |= FAULT_TOO_FAST
+        self.faults = faults
+        q0 = image.Q[0] & ~0x0D & 0xFF
+        if loop.pwm:
+            q0 |= 0x01
+        if loop.left:
+            q0 |= 0x04
+        if loop.right:
+            q0 |= 0x08
+        image.Q[0] = q0
+        base = BOOM_STATUS_BASE
+        for k, v in enumerate((int(pos_mm * 10), int(loop.goal * 10), loop.state, faults,
+                               int(speed), f.accepted, f.replaced, f.skipped, f.repeated)):
+            image.set_word("V", base + 2 * k, v)
