@@ -3,7 +3,7 @@ docs and the Modbus map, with the paper's values where it gives them (Zheng et a
 
 from __future__ import annotations
 
-from plc.soybean_params import Param, ParameterError
+from plc.params import Param, ParamBlock
 
 __all__ = ["BOOM_PARAMS", "BOOM_PARAM_BASE", "BOOM_STATUS_BASE", "BOOM_STATUS_WORDS",
            "BoomParams", "CONTROLLERS"]
@@ -44,40 +44,14 @@ BOOM_STATUS_WORDS = (
     ("repeated", "count", "frame counters repeated"),
 )
 
-_BY_NAME = {p.name: p for p in BOOM_PARAMS}
+class BoomParams(ParamBlock):
+    """Validated boom parameter values (stored integers, as in V memory)."""
 
-
-class BoomParams:
+    TABLE = BOOM_PARAMS
+    BASE = BOOM_PARAM_BASE
+    KIND = "boom"
+    CHOICES = {"controller": CONTROLLERS}
     __slots__ = tuple(p.name for p in BOOM_PARAMS)
 
-    def __init__(self, **values) -> None:
-        for p in BOOM_PARAMS:
-            object.__setattr__(self, p.name, p.default)
-        for k, v in values.items():
-            p = _BY_NAME.get(k)
-            if p is None:
-                raise ParameterError(f"unknown boom parameter {k!r}")
-            if k == "controller" and isinstance(v, str):
-                if v not in CONTROLLERS:
-                    raise ParameterError(f"controller {v!r} is not one of "
-                                         f"{', '.join(CONTROLLERS)}")
-                v = CONTROLLERS.index(v)
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise ParameterError(f"parameter {k} must be an integer ({p.unit}), got {v!r}")
-            if not p.lo <= v <= p.hi:
-                raise ParameterError(f"parameter {k} = {v} is out of range {p.lo}..{p.hi} "
-                                     f"{p.unit}")
-            object.__setattr__(self, k, v)
-        if self.hold_ms > self.lost_ms:
-            raise ParameterError(f"parameter hold_ms = {self.hold_ms} must not exceed "
-                                 f"lost_ms = {self.lost_ms}")
-
-    def __setattr__(self, name, value):
-        raise AttributeError("BoomParams are read-only; build a new one")
-
-    def to_words(self) -> list[int]:
-        return [getattr(self, p.name) for p in BOOM_PARAMS]
-
-    @classmethod
-    def from_words(cls, words) -> "BoomParams":
-        return cls(**{p.name: w for p, w in zip(BOOM_PARAMS, words)})
+    def check_consistency(self) -> None:
+        self._require(self.hold_ms <= self.lost_ms, "hold_ms", "not exceed", "lost_ms")

@@ -9,29 +9,10 @@ one; the source column says where each comes from.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from plc.params import Param, ParamBlock, ParameterError
 
 __all__ = ["Param", "PARAMS", "PARAM_BASE", "ParameterError", "SoybeanParams", "MODELS",
            "MODEL_CODES", "STATUS_BASE", "STATUS_WORDS"]
-
-
-class ParameterError(ValueError):
-    """A parameter value outside its documented range."""
-
-
-@dataclass(frozen=True)
-class Param:
-    name: str
-    unit: str
-    default: int
-    lo: int
-    hi: int
-    source: str
-    scale: int = 1  # stored value = physical value * scale
-
-    @property
-    def value(self) -> float:
-        return self.default / self.scale
 
 
 #: the classifier variants; the INT code selects one in V memory
@@ -88,13 +69,6 @@ PARAMS: tuple[Param, ...] = (
           "adaptive (ours): wider than this on the lower beam is a leaf, not a stem"),
 )
 
-_BY_NAME = {p.name: p for p in PARAMS}
-
-
-def _address(i: int) -> int:
-    return PARAM_BASE + 2 * i
-
-
 #: status words the program writes after the parameter block (read-only to clients)
 STATUS_BASE = 1100  # VW1100: first status word
 STATUS_WORDS = (
@@ -114,65 +88,21 @@ STATUS_WORDS = (
 )
 
 
-class SoybeanParams:
-    """Validated parameter values (stored integers, as in V memory)."""
+class SoybeanParams(ParamBlock):
+    """Validated soybean parameter values (stored integers, as in V memory)."""
 
+    TABLE = PARAMS
+    BASE = PARAM_BASE
+    KIND = "soybean"
+    CHOICES = {"model": MODELS}
     __slots__ = tuple(p.name for p in PARAMS)
 
-    def __init__(self, **values: int) -> None:
-        for p in PARAMS:
-            object.__setattr__(self, p.name, p.default)
-        for k, v in values.items():
-            self.set(k, v)
-        self.check_consistency()
-
-    def set(self, name: str, value: int) -> None:
-        p = _BY_NAME.get(name)
-        if p is None:
-            raise ParameterError(f"unknown soybean parameter {name!r}")
-        if isinstance(value, str) and name == "model":
-            if value not in MODEL_CODES:
-                raise ParameterError(f"model {value!r} is not one of {', '.join(MODELS)}")
-            value = MODEL_CODES[value]
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ParameterError(f"parameter {name} must be an integer ({p.unit}), got {value!r}")
-        if not p.lo <= value <= p.hi:
-            raise ParameterError(f"parameter {name} = {value} is out of range "
-                                 f"{p.lo}..{p.hi} {p.unit}")
-        object.__setattr__(self, name, value)
-
-    def __setattr__(self, name, value):
-        self.set(name, value)
-
     def check_consistency(self) -> None:
-        if self.d_min_mm >= self.d_max_mm:
-            raise ParameterError(f"parameter d_min_mm = {self.d_min_mm} must be below "
-                                 f"d_max_mm = {self.d_max_mm}")
-        if self.spacing_a_mm > self.spacing_b_mm:
-            raise ParameterError(f"parameter spacing_a_mm = {self.spacing_a_mm} must not exceed "
-                                 f"spacing_b_mm = {self.spacing_b_mm}")
-        if self.c_min >= self.c_leaf:
-            raise ParameterError(f"parameter c_min = {self.c_min} must be below "
-                                 f"c_leaf = {self.c_leaf}")
+        self._require(self.d_min_mm < self.d_max_mm, "d_min_mm", "be below", "d_max_mm")
+        self._require(self.spacing_a_mm <= self.spacing_b_mm, "spacing_a_mm", "not exceed",
+                      "spacing_b_mm")
+        self._require(self.c_min < self.c_leaf, "c_min", "be below", "c_leaf")
 
     @property
     def model_name(self) -> str:
         return MODELS[self.model]
-
-    def as_dict(self) -> dict:
-        return {p.name: getattr(self, p.name) for p in PARAMS}
-
-    # -- V memory -----------------------------------------------------------------------------
-    @staticmethod
-    def address_of(name: str) -> int:
-        for i, p in enumerate(PARAMS):
-            if p.name == name:
-                return _address(i)
-        raise ParameterError(f"unknown soybean parameter {name!r}")
-
-    def to_words(self) -> list[int]:
-        return [getattr(self, p.name) for p in PARAMS]
-
-    @classmethod
-    def from_words(cls, words: list[int]) -> "SoybeanParams":
-        return cls(**{p.name: w for p, w in zip(PARAMS, words)})

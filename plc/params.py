@@ -1,0 +1,97 @@
+"""Parameter blocks in V memory: a table of INT parameters (name, unit, default, range,
+source) and a validated block of values built from it. The soybean and boom programs each
+declare one table; the program, the Modbus server and the docs all read that same table."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["Param", "ParameterError", "ParamBlock"]
+
+
+class ParameterError(ValueError):
+    """A parameter value outside its documented range (or an unknown parameter)."""
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    unit: str
+    default: int
+    lo: int
+    hi: int
+    source: str
+    scale: int = 1  # stored value = physical value * scale
+
+    @property
+    def value(self) -> float:
+        return self.default / self.scale
+
+
+class ParamBlock:
+    """Validated parameter values (stored INTs, as in V memory). Subclasses set ``TABLE``,
+    ``BASE`` (VW address of the first word), ``KIND`` (for messages), ``CHOICES`` (parameters
+    that also take a name: ``{"model": ("height", ...)}``) and may override
+    :meth:`check_consistency`."""
+
+    TABLE: tuple[Param, ...] = ()
+    BASE = 0
+    KIND = "block"
+    CHOICES: dict[str, tuple[str, ...]] = {}
+    __slots__ = ()
+
+    def __init__(self, **values) -> None:
+        for p in self.TABLE:
+            object.__setattr__(self, p.name, p.default)
+        for k, v in values.items():
+            self.set(k, v)
+        self.check_consistency()
+
+    @classmethod
+    def _param(cls, name: str) -> Param:
+        for p in cls.TABLE:
+            if p.name == name:
+                return p
+        raise ParameterError(f"unknown {cls.KIND} parameter {name!r}")
+
+    def set(self, name: str, value) -> None:
+        p = self._param(name)
+        names = self.CHOICES.get(name)
+        if names is not None and isinstance(value, str):
+            if value not in names:
+                raise ParameterError(f"{name} {value!r} is not one of {', '.join(names)}")
+            value = names.index(value)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParameterError(f"parameter {name} must be an integer ({p.unit}), got {value!r}")
+        if not p.lo <= value <= p.hi:
+            raise ParameterError(f"parameter {name} = {value} is out of range "
+                                 f"{p.lo}..{p.hi} {p.unit}")
+        object.__setattr__(self, name, value)
+
+    def __setattr__(self, name, value) -> None:
+        self.set(name, value)
+
+    def check_consistency(self) -> None:
+        """Cross checks between parameters; raise ParameterError naming both."""
+
+    def _require(self, ok: bool, a: str, relation: str, b: str) -> None:
+        if not ok:
+            raise ParameterError(f"parameter {a} = {getattr(self, a)} must {relation} "
+                                 f"{b} = {getattr(self, b)}")
+
+    def as_dict(self) -> dict:
+        return {p.name: getattr(self, p.name) for p in self.TABLE}
+
+    @classmethod
+    def address_of(cls, name: str) -> int:
+        for i, p in enumerate(cls.TABLE):
+            if p.name == name:
+                return cls.BASE + 2 * i
+        raise ParameterError(f"unknown {cls.KIND} parameter {name!r}")
+
+    def to_words(self) -> list[int]:
+        return [getattr(self, p.name) for p in self.TABLE]
+
+    @classmethod
+    def from_words(cls, words):
+        return cls(**{p.name: w for p, w in zip(cls.TABLE, words)})
