@@ -124,6 +124,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(f"--port must be in 1..65535, got {args.port}")
     if args.seconds is not None and not 0 < args.seconds <= 86400:
         raise UsageError(f"--seconds must be in (0, 86400], got {args.seconds}")
+    if args.program == "boom":
+        return _serve_boom(args)
     modbus = ModbusTcpDriver(args.host, args.port, read_only=args.read_only)
     extra = [modbus]
     drive = link = None
@@ -201,6 +203,58 @@ def _live(now_ms: int, prog) -> str | None:
     c = prog.classifier
     return (f"plants {c.plants}  rejected {c.rejected}  faults {prog.fault_events}  "
             f"comb {'open' if prog.comb_open else 'shut'}")
+
+
+def _serve_boom(args: argparse.Namespace) -> int:
+    """The boom program in real time on the simulated field, guidance over a virtual CAN bus,
+    the image on Modbus TCP with the boom's holding-register map."""
+    import time as _time
+
+    from host.boom_session import run_tracking
+    from host.modbus_server import ModbusTcpDriver
+    from host.runtime import Driver
+
+    if args.layout not in ("parallel", "oblique", "s-shape", "field"):
+        raise UsageError(f"--layout {args.layout!r} is not parallel, oblique, s-shape or field")
+    if args.controller not in ("paper", "improved"):
+        raise UsageError(f"--controller {args.controller!r} is not paper or improved")
+    modbus = ModbusTcpDriver(args.host, args.port, read_only=args.read_only, program="boom")
+    last = [0.0]
+
+    class Status(Driver):
+        name = "status-line"
+
+        def write_outputs(self, image, now_ms):
+            t = _time.monotonic()
+            if t - last[0] < 0.5:
+                return
+            last[0] = t
+            st = 1400
+            sys.stderr.write(f"\r{now_ms / 1000:8.1f} s  boom {image.get_word('V', st) / 10:6.1f}"
+                             f" mm  target {image.get_word('V', st + 2) / 10:6.1f} mm  state "
+                             f"{image.get_word('V', st + 4)}  frames "
+                             f"{image.get_word('V', st + 10):6d}  replaced "
+                             f"{image.get_word('V', st + 12):4d}  modbus {modbus.requests:6d} ")
+            sys.stderr.flush()
+
+    print(f"fieldplc serve: boom program ({args.controller}) on the simulated field "
+          f"({args.layout}, {args.speed:g} m/s), guidance over a virtual CAN bus, Modbus TCP on "
+          f"{args.host}:{args.port}; Ctrl-C to stop", file=sys.stderr)
+    seconds = args.seconds or 86400.0
+    try:
+        m, bench, prog = run_tracking(args.layout, args.controller, args.speed,
+                                      seconds * args.speed, args.seed, realtime=True,
+                                      extra_drivers=[modbus, Status()])
+    except (ValueError, RuntimeError) as exc:
+        raise UsageError(str(exc)) from None
+    sys.stderr.write("\n")
+    m["modbus_requests"] = modbus.requests
+    if args.json:
+        _emit_json(m)
+    else:
+        print(f"stopped: mean deviation {m['mean_abs_cm']} cm, within 15 cm "
+              f"{m['within_15cm']}, {modbus.requests} Modbus requests")
+    return 0
 
 
 def _run_example(args: argparse.Namespace) -> int:
@@ -290,7 +344,6 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from host.console import progress, table
     from host.experiments import soybean as S
 
-    quiet = args.json or args.quiet
     if args.name == "soybean-points":
         total = 4 * 4 * args.repeats
         with progress(total, "Table 3 passes", not args.quiet) as step:
@@ -371,8 +424,13 @@ def build_parser() -> argparse.ArgumentParser:
                                      "TCP server, until Ctrl-C / SIGTERM")
     s.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
     s.add_argument("--port", type=int, default=5020, help="TCP port (default 5020)")
-    s.add_argument("--speed", type=float, default=0.3, help="belt speed m/s (default 0.3)")
-    s.add_argument("--model", default="paper-optimized", help="classifier variant")
+    s.add_argument("--program", choices=("soybean", "boom"), default="soybean")
+    s.add_argument("--speed", type=float, default=0.3,
+                   help="belt (soybean) or vehicle (boom) speed m/s (default 0.3)")
+    s.add_argument("--model", default="paper-optimized", help="soybean classifier variant")
+    s.add_argument("--controller", default="paper", help="boom controller: paper or improved")
+    s.add_argument("--layout", default="s-shape", help="boom crop rows: parallel, oblique, "
+                                                       "s-shape or field")
     s.add_argument("--seed", type=int, default=None, help="seed (default fixed)")
     s.add_argument("--read-only", action="store_true", help="refuse every Modbus write")
     s.add_argument("--seconds", type=float, default=None, help="stop after S seconds")

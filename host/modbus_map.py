@@ -20,11 +20,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from plc.boom_params import BOOM_STATUS_BASE, BOOM_STATUS_WORDS, BoomParams
 from plc.image import ANALOG_WORDS, BYTE_AREA_SIZES
-from plc.soybean_params import PARAM_BASE, PARAMS, STATUS_BASE, STATUS_WORDS
+from plc.params import ParamBlock
+from plc.soybean_params import PARAM_BASE, PARAMS, STATUS_BASE, STATUS_WORDS, SoybeanParams
 
 __all__ = ["HOLD_START", "COILS", "DISCRETE_INPUTS", "INPUT_REGISTERS", "PARAM_REGS",
-           "STATUS_REGS", "Register", "holding_registers", "hr_address"]
+           "STATUS_REGS", "Register", "holding_registers", "hr_address", "HoldingMap", "MAPS"]
 
 HOLD_START = PARAM_BASE
 COILS = 8 * BYTE_AREA_SIZES["Q"]            # 256
@@ -35,6 +37,38 @@ PARAM_REGS = range(0, len(PARAMS))
 #: holding registers of the status words
 STATUS_REGS = range((STATUS_BASE - HOLD_START) // 2,
                     (STATUS_BASE - HOLD_START) // 2 + len(STATUS_WORDS))
+
+
+@dataclass(frozen=True)
+class HoldingMap:
+    """The holding registers of one program: its parameter block from HoldStart (writable,
+    validated by the block's class), then its status words (read-only)."""
+
+    block: type[ParamBlock]
+    status_base: int
+    status_words: tuple
+
+    @property
+    def hold_start(self) -> int:
+        return self.block.BASE
+
+    @property
+    def param_regs(self) -> range:
+        return range(0, len(self.block.TABLE))
+
+    @property
+    def status_regs(self) -> range:
+        first = (self.status_base - self.hold_start) // 2
+        return range(first, first + len(self.status_words))
+
+    @property
+    def n_hr(self) -> int:
+        return self.status_regs.stop
+
+
+#: the holding-register map of each program (MBUS_SLAVE HoldStart = the block's VB address)
+MAPS = {"soybean": HoldingMap(SoybeanParams, STATUS_BASE, STATUS_WORDS),
+        "boom": HoldingMap(BoomParams, BOOM_STATUS_BASE, BOOM_STATUS_WORDS)}
 
 
 def hr_address(register: int) -> str:
@@ -54,11 +88,12 @@ class Register:
     source: str
 
 
-def holding_registers() -> list[Register]:
+def holding_registers(program: str = "soybean") -> list[Register]:
+    m = MAPS[program]
     out = []
-    for k, p in zip(PARAM_REGS, PARAMS):
-        out.append(Register(k, hr_address(k), p.name, p.unit, f"{p.lo}..{p.hi}", str(p.default),
-                            True, p.source))
-    for k, (name, unit, what) in zip(STATUS_REGS, STATUS_WORDS):
-        out.append(Register(k, hr_address(k), name, unit, "-", "-", False, what))
+    for k, p in zip(m.param_regs, m.block.TABLE):
+        out.append(Register(k, f"VW{m.hold_start + 2 * k}", p.name, p.unit, f"{p.lo}..{p.hi}",
+                            str(p.default), True, p.source))
+    for k, (name, unit, what) in zip(m.status_regs, m.status_words):
+        out.append(Register(k, f"VW{m.hold_start + 2 * k}", name, unit, "-", "-", False, what))
     return out

@@ -23,18 +23,18 @@ import queue
 import struct
 from multiprocessing import shared_memory
 
-from host.modbus_map import (COILS, DISCRETE_INPUTS, HOLD_START, INPUT_REGISTERS, PARAM_REGS,
-                             STATUS_REGS)
+from host.modbus_map import COILS, DISCRETE_INPUTS, INPUT_REGISTERS, MAPS, HoldingMap
 from plc.image import ProcessImage
-from plc.soybean_params import PARAMS, ParameterError, SoybeanParams
+from plc.params import ParameterError
 
 __all__ = ["ModbusTcpDriver"]
 
-_N_HR = STATUS_REGS.stop
 # shared memory: seq, applied, requests, refused 01/02/03 (u64 each), then the snapshot
 _HDR = struct.Struct("<6Q")
-_SNAP = struct.Struct(f"<32s32s{INPUT_REGISTERS}h{_N_HR}H")
-_SIZE = _HDR.size + _SNAP.size
+
+
+def _snap_struct(n_hr: int) -> struct.Struct:
+    return struct.Struct(f"<32s32s{INPUT_REGISTERS}h{n_hr}H")
 
 
 def _signed(v: int) -> int:
@@ -45,9 +45,10 @@ class _Shared:
     """The shared block. The scan process is the only writer of the snapshot (and of
     ``applied``); the server process the only writer of the request counters."""
 
-    def __init__(self, shm: shared_memory.SharedMemory) -> None:
+    def __init__(self, shm: shared_memory.SharedMemory, n_hr: int) -> None:
         self.shm = shm
         self.buf = shm.buf
+        self.snap = _snap_struct(n_hr)
 
     def header(self) -> tuple[int, ...]:
         return _HDR.unpack_from(self.buf, 0)
@@ -59,7 +60,7 @@ class _Shared:
         seq = struct.unpack_from("<Q", self.buf, 0)[0]
         struct.pack_into("<Q", self.buf, 0, seq + 1)          # odd: being written
         struct.pack_into("<Q", self.buf, 8, applied)
-        _SNAP.pack_into(self.buf, _HDR.size, q, i, *aiw, *hr)
+        self.snap.pack_into(self.buf, _HDR.size, q, i, *aiw, *hr)
         struct.pack_into("<Q", self.buf, 0, seq + 2)          # even: complete
 
     # byte offsets of the snapshot's parts
@@ -86,7 +87,7 @@ class _Shared:
             if s1 & 1:
                 continue
             applied = struct.unpack_from("<Q", self.buf, 8)[0]
-            snap = _SNAP.unpack_from(self.buf, _HDR.size)
+            snap = self.snap.unpack_from(self.buf, _HDR.size)
             if struct.unpack_from("<Q", self.buf, 0)[0] == s1:
                 q, i = snap[0], snap[1]
                 aiw = snap[2:2 + INPUT_REGISTERS]
@@ -97,13 +98,16 @@ class _Shared:
 # -- the server process ----------------------------------------------------------------------------
 
 class _Server:
-    def __init__(self, shared: _Shared, writes, read_only: bool, device_id: int) -> None:
+    def __init__(self, shared: _Shared, writes, read_only: bool, device_id: int,
+                 hmap: HoldingMap) -> None:
         self.shared, self.writes = shared, writes
         self.read_only, self.device_id = read_only, device_id
+        self.hmap = hmap
+        self.params = hmap.param_regs
         self.requests = 0
         self.refused = [0, 0, 0]
         self.accepted = 0
-        self.pending = [p.default for p in PARAMS]
+        self.pending = [p.default for p in hmap.block.TABLE]
 
     def device(self):
         from pymodbus.simulator import DataType, SimData, SimDevice
@@ -114,9 +118,9 @@ class _Server:
                 [SimData(0, count=COILS, values=False, datatype=DataType.BITS, readonly=True)],
                 [SimData(0, count=DISCRETE_INPUTS, values=False, datatype=DataType.BITS,
                          readonly=True)],
-                [SimData(0, count=len(PARAMS), values=0, datatype=DataType.REGISTERS),
-                 SimData(STATUS_REGS.start, count=len(STATUS_REGS), values=0,
-                         datatype=DataType.REGISTERS, readonly=True)],
+                [SimData(0, count=len(self.params), values=0, datatype=DataType.REGISTERS),
+                 SimData(self.hmap.status_regs.start, count=len(self.hmap.status_regs),
+                         values=0, datatype=DataType.REGISTERS, readonly=True)],
                 [SimData(0, count=INPUT_REGISTERS, values=0, datatype=DataType.REGISTERS,
                          readonly=True)],
             ),
@@ -133,11 +137,10 @@ class _Server:
         sh = self.shared
         try:
             if values is not None:
-                applied, raw = sh.read_bytes(sh.OFF_HR + 2 * PARAM_REGS.start,
-                                             2 * len(PARAM_REGS))
+                n = len(self.params)
+                applied, raw = sh.read_bytes(sh.OFF_HR, 2 * n)
                 if applied == self.accepted:   # every accepted write is in the image
-                    self.pending = [_signed(v) for v in
-                                    struct.unpack(f"<{len(PARAM_REGS)}H", raw)]
+                    self.pending = [_signed(v) for v in struct.unpack(f"<{n}H", raw)]
                 return self.check_write(fc, address, values)
             if fc in (1, 2):
                 first, last = address // 16, (address + count - 1) // 16
@@ -164,15 +167,15 @@ class _Server:
         if self.read_only:
             self.refused[0] += 1
             return ExcCodes.ILLEGAL_FUNCTION
-        if fc not in (6, 16) or address < PARAM_REGS.start or \
-                address + len(values) > PARAM_REGS.stop:
+        if fc not in (6, 16) or address < self.params.start or \
+                address + len(values) > self.params.stop:
             self.refused[1] += 1
             return ExcCodes.ILLEGAL_ADDRESS
         words = list(self.pending)
         for k, v in enumerate(values):
             words[address + k] = _signed(int(v))
         try:
-            SoybeanParams.from_words(words)
+            self.hmap.block.from_words(words)
         except ParameterError:
             self.refused[2] += 1
             return ExcCodes.ILLEGAL_VALUE
@@ -183,7 +186,7 @@ class _Server:
 
 
 def _server_main(shm_name, writes, host, port, read_only, device_id, ready, stop, errors,
-                 status):
+                 status, program):
     import logging
 
     from pymodbus.server import ModbusTcpServer
@@ -195,7 +198,8 @@ def _server_main(shm_name, writes, host, port, read_only, device_id, ready, stop
         pass
     shm = shared_memory.SharedMemory(name=shm_name)
     try:
-        server = _Server(_Shared(shm), writes, read_only, device_id)
+        hmap = MAPS[program]
+        server = _Server(_Shared(shm, hmap.n_hr), writes, read_only, device_id, hmap)
 
         async def main():
             srv = ModbusTcpServer(server.device(), address=(host, port))
@@ -225,8 +229,13 @@ class ModbusTcpDriver:
     name = "modbus-tcp"
 
     def __init__(self, host: str = "127.0.0.1", port: int = 5020, read_only: bool = False,
-                 device_id: int = 0) -> None:
+                 device_id: int = 0, program: str = "soybean") -> None:
+        if program not in MAPS:
+            raise ValueError(f"no Modbus map for program {program!r}; known: {', '.join(MAPS)}")
         self.host, self.port, self.read_only, self.device_id = host, port, read_only, device_id
+        self.program = program
+        self.hmap = MAPS[program]
+        self._size = _HDR.size + _snap_struct(self.hmap.n_hr).size
         self._ctx = mp.get_context("spawn")
         self._shm: shared_memory.SharedMemory | None = None
         self._shared: _Shared | None = None
@@ -247,9 +256,9 @@ class ModbusTcpDriver:
     _final = (0, 0, 0, 0)
 
     def open(self, image: ProcessImage) -> None:
-        self._shm = shared_memory.SharedMemory(create=True, size=_SIZE)
-        self._shm.buf[:_SIZE] = bytes(_SIZE)
-        self._shared = _Shared(self._shm)
+        self._shm = shared_memory.SharedMemory(create=True, size=self._size)
+        self._shm.buf[:self._size] = bytes(self._size)
+        self._shared = _Shared(self._shm, self.hmap.n_hr)
         self.write_outputs(image, 0)
         self._writes = self._ctx.Queue()
         self._stop = self._ctx.Event()
@@ -259,7 +268,7 @@ class ModbusTcpDriver:
         self._proc = self._ctx.Process(
             target=_server_main, name="modbus-tcp", daemon=True,
             args=(self._shm.name, self._writes, self.host, self.port, self.read_only,
-                  self.device_id, ready, self._stop, errors, status))
+                  self.device_id, ready, self._stop, errors, status, self.program))
         self._proc.start()
         if not ready.wait(30.0):
             self.close()
@@ -281,14 +290,15 @@ class ModbusTcpDriver:
             except (queue.Empty, OSError, ValueError):
                 break
             for k, v in enumerate(values):
-                a = HOLD_START + 2 * (address + k)
+                a = self.hmap.hold_start + 2 * (address + k)
                 V[a] = v >> 8
                 V[a + 1] = v & 0xFF
             self._applied += 1
 
     def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
         V = image.V
-        hr = [(V[HOLD_START + 2 * k] << 8) | V[HOLD_START + 2 * k + 1] for k in range(_N_HR)]
+        h0 = self.hmap.hold_start
+        hr = [(V[h0 + 2 * k] << 8) | V[h0 + 2 * k + 1] for k in range(self.hmap.n_hr)]
         self._shared.publish(self._applied, bytes(image.Q), bytes(image.I), image.AIW, hr)
 
     def close(self) -> None:

@@ -22,7 +22,8 @@ moving for an error above twice the tolerance (hysteresis: no chatter around the
 from __future__ import annotations
 
 from plc.boom import BOOM_TRACKING, BoomLoop, DelayLine, GuidanceFilter, t_theory_ms
-from plc.boom_params import BOOM_PARAM_BASE, BOOM_STATUS_BASE, BoomParams
+from plc.boom_params import BOOM_PARAM_BASE, BOOM_PARAMS, BOOM_STATUS_BASE, BoomParams
+from plc.params import ParameterError
 from plc.image import ProcessImage
 from plc.soybean import EncoderSpeed, dint_diff
 
@@ -37,29 +38,66 @@ class BoomProgram:
     travel0 : DINT; END_VAR"""
 
     def __init__(self, params: BoomParams | None = None) -> None:
-        self.params = params if params is not None else BoomParams()
-        p = self.params
+        p = params if params is not None else BoomParams()
         self.filter = GuidanceFilter(p.max_heading_x10_deg / 10.0, float(p.max_offset_cm),
                                      p.hold_ms, p.lost_ms)
-        t_th = t_theory_ms(p.t1_ms, p.t2_ms, p.stroke_mm, p.actuator_mm_s)
-        self.improved = p.controller == 1
-        self.delay = DelayLine(float(p.l1_mm), by_travel=self.improved, t_theory=t_th)
+        self.delay = DelayLine(float(p.l1_mm))
         self.loop = BoomLoop(float(p.stroke_mm), p.tolerance_x10_mm / 10.0,
                              float(p.soft_margin_mm))
-        self.speed = EncoderSpeed(counts_per_mm=p.wheel_counts_per_m / 1000.0)
-        self.boom_cpm = p.boom_counts_per_mm_x10 / 10.0
-        self.wheel_cpm = p.wheel_counts_per_m / 1000.0
+        self.speed = EncoderSpeed()
         self.travel0 = 0
         self.have_travel0 = False
         self.faults = 0
         self.moving = False
+        self.param_errors = 0
+        self._pblock = b""
+        self._apply(p)
         self.target_mm = p.stroke_mm / 2
 
+    def _apply(self, p: BoomParams) -> None:
+        """Take a parameter block into the FBs (their state, queues and counters stay)."""
+        self.params = p
+        f = self.filter
+        f.max_heading_deg, f.max_offset_cm = p.max_heading_x10_deg / 10.0, float(p.max_offset_cm)
+        f.hold_ms, f.lost_ms = p.hold_ms, p.lost_ms
+        self.improved = p.controller == 1
+        d = self.delay
+        d.l1_mm, d.by_travel = float(p.l1_mm), self.improved
+        d.t_theory = t_theory_ms(p.t1_ms, p.t2_ms, p.stroke_mm, p.actuator_mm_s)
+        lp = self.loop
+        lp.stroke_mm, lp.tolerance_mm = float(p.stroke_mm), p.tolerance_x10_mm / 10.0
+        lp.soft_margin_mm = float(p.soft_margin_mm)
+        self.boom_cpm = p.boom_counts_per_mm_x10 / 10.0
+        self.wheel_cpm = p.wheel_counts_per_m / 1000.0
+        self.speed.counts_per_mm = self.wheel_cpm
+
+    def _check_params(self, image: ProcessImage) -> None:
+        n = 2 * len(BOOM_PARAMS)
+        block = bytes(image.V[BOOM_PARAM_BASE:BOOM_PARAM_BASE + n])
+        if block == self._pblock:
+            return
+        words = [image.get_word("V", BOOM_PARAM_BASE + 2 * i, signed=True)
+                 for i in range(len(BOOM_PARAMS))]
+        try:
+            p = BoomParams.from_words(words)
+        except ParameterError:
+            self.param_errors += 1
+            self._write_params(image)   # refused: the values in force go back
+            return
+        self._apply(p)
+        self._pblock = block
+
+    def _write_params(self, image: ProcessImage) -> None:
+        for i, w in enumerate(self.params.to_words()):
+            image.set_word("V", BOOM_PARAM_BASE + 2 * i, w)
+        self._pblock = bytes(image.V[BOOM_PARAM_BASE:BOOM_PARAM_BASE + 2 * len(BOOM_PARAMS)])
+
     def scan(self, image: ProcessImage, now_ms: int) -> None:
+        if image.SM[0] & 0x02:           # SM0.1: publish the parameter block
+            self._write_params(image)
+        else:
+            self._check_params(image)
         p = self.params
-        if image.SM[0] & 0x02:
-            for i, w in enumerate(self.params.to_words()):
-                image.set_word("V", BOOM_PARAM_BASE + 2 * i, w)
         hc_boom = image.HC[1]
         hc_wheel = image.HC[2]
         if not self.have_travel0:

@@ -13,7 +13,7 @@ dataclasses below, the one place for them; nothing depends on the belt speed.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from hypothesis import strategies as st
 
 from plc.analog import RAW_OVERFLOW
-from sim.plants import LOWER_BEAM_MM, UPPER_BEAM_MM, Leaf, Stem
+from sim.plants import LOWER_BEAM_MM, Leaf, Stem
 
 __all__ = ["speeds", "encoder_origins", "stems", "rows", "ConveyorScenario",
            "conveyor_scenarios", "raw_traces", "RAW_OUT_OF_RANGE"]

@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plc.boom import (BOOM_HOLDING, BOOM_INIT, BOOM_RETURNING, BOOM_TRACKING, BoomLoop,
+from plc.boom import (BOOM_HOLDING, BOOM_RETURNING, BOOM_TRACKING, BoomLoop,
                       DelayLine, GuidanceFilter, speed_boundary_mm_s, t_theory_ms)
 
 

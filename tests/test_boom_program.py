@@ -34,3 +34,21 @@ def test_boom_parameters_are_validated():
         BoomParams(controller="pid")
     with pytest.raises(ParameterError, match="hold_ms"):
         BoomParams(hold_ms=5000, lost_ms=1000)
+
+
+def test_boom_parameters_in_v_memory_are_applied_or_refused():
+    from host.runtime import Runtime
+    from plc.boom_program import BoomProgram
+
+    prog = BoomProgram()
+    rt = Runtime(prog)
+    rt.run(scans=2)
+    a = BoomParams.address_of("l1_mm")
+    assert rt.image.read(f"VW{a}") == 1000
+    rt.image.write(f"VW{a}", 1500)
+    rt.run(scans=1)
+    assert prog.params.l1_mm == 1500 and prog.delay.l1_mm == 1500.0
+    rt.image.write(f"VW{a}", 10)               # out of range: refused, block restored
+    rt.run(scans=1)
+    assert prog.params.l1_mm == 1500 and rt.image.read(f"VW{a}") == 1500
+    assert prog.param_errors == 1

@@ -1,7 +1,6 @@
 """Modbus TCP server on loopback: the MBUS_SLAVE map, validated writes, concurrent and broken
 clients, malformed frames, mbpoll, and `fieldplc serve` stopping on SIGTERM."""
 
-import os
 import shutil
 import signal
 import socket
@@ -336,3 +335,37 @@ def test_stateful_modbus_traffic(bench):
     run_state_machine_as_test(ModbusTraffic, settings=settings(max_examples=15,
                                                                stateful_step_count=10,
                                                                deadline=None))
+
+
+def test_serve_boom_maps_the_boom_parameter_block():
+    import json as _json
+
+    from plc.boom_params import BOOM_PARAMS, BoomParams
+    port = free_port()
+    p = subprocess.Popen([sys.executable, "-m", "host.cli", "serve", "--program", "boom",
+                          "--port", str(port), "--seconds", "6", "--json"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 20
+        c = None
+        while time.monotonic() < deadline:
+            c = ModbusTcpClient("127.0.0.1", port=port, timeout=2)
+            if c.connect():
+                break
+            time.sleep(0.2)
+        time.sleep(0.5)
+        r = c.read_holding_registers(0, count=len(BOOM_PARAMS), device_id=1)
+        assert r.registers == BoomParams().to_words()
+        k = (BoomParams.address_of("l1_mm") - 1300) // 2
+        assert not c.write_register(k, 1200, device_id=1).isError()
+        bad = c.write_register(k, 50, device_id=1)
+        assert bad.isError() and bad.exception_code == 3
+        time.sleep(0.1)
+        assert c.read_holding_registers(k, count=1, device_id=1).registers == [1200]
+        c.close()
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, err
+    assert _json.loads(out)["modbus_requests"] >= 4

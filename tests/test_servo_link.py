@@ -6,7 +6,6 @@ import pytest
 
 from host.runtime import RealClock, Runtime
 from host.servo_link import LINK_STATUS_BASE, ServoLink, parse_socket_url
-from plc.image import ProcessImage
 from sim.servo_drive import SimServoDrive
 
 

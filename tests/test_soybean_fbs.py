@@ -16,7 +16,7 @@ def counter_reference(ds, oks, d_min=120.0, d_max=280.0, n=9.0):
     """Runs of in-range records, split where the distance jumps by more than n: the list of
     (c at every record, finished runs as (length, first index, last index))."""
     cs, runs = [], []
-    c, first, prev, prev_in = 0, 0, None, False
+    c, first, prev = 0, 0, None
     for i, (d, ok) in enumerate(zip(ds, oks)):
         inr = ok and d_min <= d <= d_max
         if c and (not inr or abs(prev - d) > n):
@@ -27,7 +27,7 @@ def counter_reference(ds, oks, d_min=120.0, d_max=280.0, n=9.0):
                 first = i
             c += 1
         cs.append(c)
-        prev, prev_in = d, inr
+        prev = d
     return cs, runs
 
 

@@ -14,7 +14,7 @@ from plc.soybean_params import (PARAM_BASE, PARAMS, STATUS_BASE, STATUS_WORDS, P
                                 SoybeanParams)
 from plc.soybean_program import (FAULT_LOWER_BROKEN, FAULT_LOWER_STUCK, FAULT_UPPER_BROKEN,
                                  SoybeanProgram)
-from sim.plants import PlantStats, draw_plant_population, draw_plants, lay_out_row
+from sim.plants import draw_plant_population, draw_plants, lay_out_row
 from sim.strategies import RAW_OUT_OF_RANGE, conveyor_scenarios, raw_traces
 
 STATUS = {name: STATUS_BASE + 2 * i for i, (name, _, _) in enumerate(STATUS_WORDS)}
