@@ -23,22 +23,14 @@ from dataclasses import dataclass
 from plc.boom_params import BOOM_STATUS_BASE, BOOM_STATUS_WORDS, BoomParams
 from plc.image import ANALOG_WORDS, BYTE_AREA_SIZES
 from plc.params import ParamBlock
-from plc.soybean_params import PARAM_BASE, PARAMS, STATUS_BASE, STATUS_WORDS, SoybeanParams
+from plc.soybean_params import STATUS_BASE, STATUS_WORDS, SoybeanParams
 
 __all__ = ["HOLD_START", "COILS", "DISCRETE_INPUTS", "INPUT_REGISTERS", "PARAM_REGS",
-           "STATUS_REGS", "Register", "holding_registers", "hr_address", "HoldingMap", "MAPS"]
+           "STATUS_REGS", "Register", "holding_registers", "HoldingMap", "MAPS"]
 
-HOLD_START = PARAM_BASE
 COILS = 8 * BYTE_AREA_SIZES["Q"]            # 256
 DISCRETE_INPUTS = 8 * BYTE_AREA_SIZES["I"]  # 256
 INPUT_REGISTERS = ANALOG_WORDS              # 56
-#: holding registers of the parameter block: 0 .. len(PARAMS) - 1
-PARAM_REGS = range(0, len(PARAMS))
-#: holding registers of the status words
-STATUS_REGS = range((STATUS_BASE - HOLD_START) // 2,
-                    (STATUS_BASE - HOLD_START) // 2 + len(STATUS_WORDS))
-
-
 @dataclass(frozen=True)
 class HoldingMap:
     """The holding registers of one program: its parameter block from HoldStart (writable,
@@ -69,11 +61,10 @@ class HoldingMap:
 #: the holding-register map of each program (MBUS_SLAVE HoldStart = the block's VB address)
 MAPS = {"soybean": HoldingMap(SoybeanParams, STATUS_BASE, STATUS_WORDS),
         "boom": HoldingMap(BoomParams, BOOM_STATUS_BASE, BOOM_STATUS_WORDS)}
-
-
-def hr_address(register: int) -> str:
-    """The V-memory word behind holding register ``register``."""
-    return f"VW{HOLD_START + 2 * register}"
+#: the soybean program's map, the default of ``fieldplc serve``
+HOLD_START = MAPS["soybean"].hold_start
+PARAM_REGS = MAPS["soybean"].param_regs
+STATUS_REGS = MAPS["soybean"].status_regs
 
 
 @dataclass(frozen=True)

@@ -81,19 +81,6 @@ class _Shared:
             if struct.unpack_from("<Q", buf, 0)[0] == s1:
                 return applied, data
 
-    def read(self):
-        while True:
-            s1 = struct.unpack_from("<Q", self.buf, 0)[0]
-            if s1 & 1:
-                continue
-            applied = struct.unpack_from("<Q", self.buf, 8)[0]
-            snap = self.snap.unpack_from(self.buf, _HDR.size)
-            if struct.unpack_from("<Q", self.buf, 0)[0] == s1:
-                q, i = snap[0], snap[1]
-                aiw = snap[2:2 + INPUT_REGISTERS]
-                hr = snap[2 + INPUT_REGISTERS:]
-                return applied, q, i, aiw, hr
-
 
 # -- the server process ----------------------------------------------------------------------------
 

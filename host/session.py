@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from host.runtime import Driver, RealClock, Runtime, VirtualClock, stop_on_signals
+from host.experiments.soybean import DetectionTap
+from host.runtime import RealClock, Runtime, VirtualClock, stop_on_signals
 from plc.soybean_params import MODEL_CODES, SoybeanParams
 from plc.soybean_program import SoybeanProgram
 from sim.conveyor import TachoEncoder
@@ -17,25 +18,6 @@ from sim.plants import WeedStats, draw_plant_population, lay_out_row
 from sim.soybean_bench import SoybeanBench
 
 __all__ = ["run_session"]
-
-
-class _Tap(Driver):
-    name = "session-tap"
-
-    def __init__(self, program, bench, on_scan=None) -> None:
-        self.program, self.bench, self.seen, self.on_scan = program, bench, 0, on_scan
-        self.withdrawn = 0
-
-    def write_outputs(self, image, now_ms) -> None:
-        c = self.program.classifier
-        while self.seen < c.plants:
-            self.seen += 1
-            self.bench.record_detection(c.recent_pos[self.seen & 7], image.HC[0], now_ms)
-        while self.withdrawn < c.retracted:
-            self.withdrawn += 1
-            self.bench.withdraw_detection(c.retract_pos[self.withdrawn & 3], image.HC[0], now_ms)
-        if self.on_scan is not None:
-            self.on_scan(now_ms, self.program)
 
 
 def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
@@ -61,7 +43,7 @@ def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
         from host.datalog import DataLog
         log = DataLog(log_prefix, program)
         drivers.append(log)       # last: it sees every input and output of the scan
-    drivers.insert(1, _Tap(program, bench, on_scan))
+    drivers.insert(1, DetectionTap(program, bench, on_scan, keep_runs=False))
     rt = Runtime(program, drivers, clock=RealClock() if realtime else VirtualClock())
     if on_start is not None:
         on_start(rt, program)

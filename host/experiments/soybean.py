@@ -43,13 +43,17 @@ ADAPTIVE_SPEEDS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0)
 class DetectionTap:
     """A driver that, after each scan, hands every new plant decision of the program to the
     bench (so that the bench can tell which object it fell on) and keeps the lower sensor's
-    finished runs (record values c)."""
+    finished runs (record values c) when ``keep_runs``; ``on_scan(now_ms, program)`` is called
+    after each scan (progress bars, live counts)."""
 
     name = "detection-tap"
 
-    def __init__(self, program: SoybeanProgram, bench: SoybeanBench) -> None:
+    def __init__(self, program: SoybeanProgram, bench: SoybeanBench, on_scan=None,
+                 keep_runs: bool = True) -> None:
         self.program = program
         self.bench = bench
+        self.on_scan = on_scan
+        self.keep_runs = keep_runs
         self.seen = 0
         self.withdrawn = 0
         self.lower_runs: list[tuple[int, int]] = []   # (run_c, centre count)
@@ -70,8 +74,10 @@ class DetectionTap:
             self.withdrawn += 1
             self.bench.withdraw_detection(c.retract_pos[self.withdrawn & 3], hc, now_ms)
         lo = self.program.lower
-        if lo.done:
+        if self.keep_runs and lo.done:
             self.lower_runs.append((lo.run_c, lo.run_first))
+        if self.on_scan is not None:
+            self.on_scan(now_ms, self.program)
 
     def close(self) -> None:
         pass
