@@ -101,6 +101,36 @@ def bench_soybean() -> dict:
             "realtime_factor": {"soybean": rtf, "soybean_adaptive": rtf_a}}
 
 
+def bench_boom() -> dict:
+    """The boom program's scan cost (paper and improved controllers) while tracking the S-shaped
+    sand track with guidance over the virtual CAN bus, and the tracking experiment's speed in
+    virtual time (simulated seconds per wall second, the whole run: field, camera, CAN, OB1)."""
+    from host.experiments.boom import FIELD_RUNS, sand_track
+    from host.boom_session import run_tracking
+    from host.runtime import percentile
+
+    out: dict = {"scan_us": {}, "realtime_factor": {}}
+    for ctl, key in (("paper", "boom"), ("improved", "boom_improved")):
+        timed: list = []
+
+        def wrap(program):
+            timed.append(_Timed(program))
+            return timed[-1]
+
+        run_tracking(sand_track("s-shape"), ctl, seed=1, wrap=wrap)
+        d = sorted(timed[0].samples)
+        out["scan_us"][key] = {"median": round(percentile(d, 50) / 1000.0, 2),
+                               "p99": round(percentile(d, 99) / 1000.0, 2)}
+        sim = wall = 0.0
+        for scenario in (sand_track("oblique"), FIELD_RUNS[4][2]):
+            t0 = time.perf_counter()
+            m, _, _ = run_tracking(scenario, ctl, seed=2)
+            wall += time.perf_counter() - t0
+            sim += m["simulated_s"]
+        out["realtime_factor"][key] = round(sim / wall, 1)
+    return out
+
+
 def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                  saturate_s: float = 10.0) -> dict:
     """The soybean program in real time on the simulated bench with the Modbus server, loaded
@@ -169,6 +199,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
 PARTS: dict[str, Callable[[], dict]] = {
     "runtime": bench_runtime,
     "soybean": bench_soybean,
+    "boom": bench_boom,
     "modbus": bench_modbus,
 }
 

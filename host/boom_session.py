@@ -4,6 +4,7 @@ bus, the PLC side receives it as a driver, the boom program tracks the row."""
 from __future__ import annotations
 
 import itertools
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -11,59 +12,92 @@ from host.can_link import GuidanceReceiver, GuidanceSender, open_bus
 from host.runtime import RealClock, Runtime, VirtualClock, stop_on_signals
 from plc.boom_params import BoomParams
 from plc.boom_program import BoomProgram
-from sim.boom_world import (ActuatorSpec, BoomBench, GuidanceCamera, LinearActuator, RowLayout,
-                            Vehicle)
+from sim.boom_world import (ActuatorSpec, BoomBench, CameraSpec, GuidanceCamera, LinearActuator,
+                            RowLayout, Vehicle, WobbleSpec)
 
-__all__ = ["run_tracking", "tracking_metrics"]
+__all__ = ["Scenario", "run_tracking", "tracking_metrics"]
 
 _channels = itertools.count()
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One tracking run's world: the row layout (and its RowLayout options), the vehicle's
+    steering wobble, the camera, the run-in before the recorded section and its length."""
+
+    layout: str = "parallel"
+    speed_m_s: float = 0.5
+    record_m: float = 10.0
+    run_in_m: float = 3.0
+    wobble: WobbleSpec = WobbleSpec()
+    camera: CameraSpec = CameraSpec()
+    rows: dict = field(default_factory=dict)
 
 
 def tracking_metrics(deviation_mm: list[float]) -> dict:
     d = np.abs(np.asarray(deviation_mm, dtype=float)) / 10.0
     if d.size == 0:
-        return {"mean_abs_cm": None, "std_cm": None, "within_15cm": None, "within_30cm": None}
+        return {"mean_abs_cm": None, "std_cm": None, "within_15cm": None, "within_30cm": None,
+                "max_abs_cm": None, "points": 0}
     return {"mean_abs_cm": round(float(d.mean()), 3),
             "std_cm": round(float(np.std(np.asarray(deviation_mm) / 10.0)), 3),
             "within_15cm": round(float((d <= 15.0).mean()), 4),
-            "within_30cm": round(float((d <= 30.0).mean()), 4)}
+            "within_30cm": round(float((d <= 30.0).mean()), 4),
+            "max_abs_cm": round(float(d.max()), 3), "points": int(d.size)}
 
 
-def run_tracking(layout: str, controller: str, speed_m_s: float, length_m: float, seed: int,
-                 wobble_sd_mm: float = 0.0, realtime: bool = False, l1_mm: int = 1000,
-                 extra_drivers=(), camera_off_ms: int | None = None
-                 ) -> tuple[dict, BoomBench, BoomProgram]:
-    """One run of ``length_m`` of ``layout`` at ``speed_m_s``; ``camera_off_ms`` silences the
-    camera from that time on (a broken camera: the guidance times out)."""
+def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | None = None,
+                 length_m: float | None = None, seed: int = 1, realtime: bool = False,
+                 l1_mm: int | None = None, extra_drivers=(), camera_off_ms: int | None = None,
+                 params: dict | None = None, wrap=None) -> tuple[dict, BoomBench, BoomProgram]:
+    """One run of ``scenario`` (or a layout name with ``speed_m_s`` and ``length_m`` recorded)
+    with ``controller``; ``camera_off_ms`` silences the camera from that time on (a broken
+    camera: the guidance times out); ``wrap(program)`` may wrap the program for the runtime
+    (timing). Returns the metrics, the bench and the program."""
+    if isinstance(scenario, str):
+        scenario = Scenario(layout=scenario)
+    if speed_m_s is not None or length_m is not None:
+        scenario = Scenario(scenario.layout,
+                            speed_m_s if speed_m_s is not None else scenario.speed_m_s,
+                            length_m if length_m is not None else scenario.record_m,
+                            scenario.run_in_m, scenario.wobble, scenario.camera, scenario.rows)
+    sc = scenario
+    p = BoomParams(controller=controller, **({"l1_mm": l1_mm} if l1_mm else {}),
+                   **(params or {}))
     rng = np.random.default_rng(seed)
-    rows = RowLayout(layout, np.random.default_rng(rng.integers(2**32)))
-    vehicle = Vehicle(speed_m_s, np.random.default_rng(rng.integers(2**32)),
-                      wobble_sd_mm=wobble_sd_mm)
+    rec0 = sc.run_in_m * 1000.0
+    rec1 = rec0 + sc.record_m * 1000.0
+    rows = RowLayout(sc.layout, np.random.default_rng(rng.integers(2**32)),
+                     length_mm=rec1 + 3000.0 + p.l1_mm, **sc.rows)
+    vehicle = Vehicle(sc.speed_m_s, np.random.default_rng(rng.integers(2**32)),
+                      wobble=sc.wobble)
     camera = GuidanceCamera(rows, vehicle, np.random.default_rng(rng.integers(2**32)),
-                            l1_mm=l1_mm)
+                            l1_mm=float(p.l1_mm), spec=sc.camera)
     actuator = LinearActuator(ActuatorSpec(), start_mm=float(rng.uniform(0.0, 500.0)))
     channel = f"boom-{next(_channels)}"
     tx, rx = open_bus("virtual", channel), open_bus("virtual", channel)
     sender = GuidanceSender(tx)
 
     def on_frame(heading, offset, counter):
-        if camera_off_ms is not None and vehicle.x_mm / speed_m_s >= camera_off_ms:
+        if camera_off_ms is not None and vehicle.x_mm / sc.speed_m_s >= camera_off_ms:
             return
         h = max(-90.0, min(90.0, heading))
         o = max(-100.0, min(100.0, offset))
-        sender.send(h, o, l1_mm / 10.0, valid=True)
+        sender.send(h, o, p.l1_mm / 10.0, valid=True)
 
-    bench = BoomBench(rows, vehicle, camera, actuator, on_frame)
-    program = BoomProgram(BoomParams(controller=controller, l1_mm=l1_mm))
+    bench = BoomBench(rows, vehicle, camera, actuator, on_frame, record_from_mm=rec0,
+                      record_to_mm=rec1)
+    program = BoomProgram(p)
     # receiver first: the guidance that arrived before a scan is in V memory for it
-    rt = Runtime(program, [GuidanceReceiver(rx), bench, *extra_drivers],
+    rt = Runtime(wrap(program) if wrap else program, [GuidanceReceiver(rx), bench, *extra_drivers],
                  clock=RealClock() if realtime else VirtualClock(), keep_samples=realtime)
     try:
         with stop_on_signals(rt):
-            rt.run(duration_ms=int(length_m / speed_m_s * 1000))
+            rt.run(duration_ms=int((rec1 + 200.0) / sc.speed_m_s))
     finally:
         tx.shutdown()
         rx.shutdown()
     m = tracking_metrics(bench.deviation_mm)
     m["both_commanded"] = actuator.both_commanded
+    m["simulated_s"] = rt.now_ms / 1000.0
     return m, bench, program

@@ -242,7 +242,11 @@ def _serve_boom(args: argparse.Namespace) -> int:
           f"{args.host}:{args.port}; Ctrl-C to stop", file=sys.stderr)
     seconds = args.seconds or 86400.0
     try:
-        m, bench, prog = run_tracking(args.layout, args.controller, args.speed,
+        from host.experiments.boom import field_scenario, sand_track
+        # the experiment's worlds: the sand track's layouts, or the field with navigation on
+        scenario = (field_scenario("on", args.speed, 0.46, 1.23) if args.layout == "field"
+                    else sand_track(args.layout, args.speed))
+        m, bench, prog = run_tracking(scenario, args.controller, args.speed,
                                       seconds * args.speed, args.seed, realtime=True,
                                       extra_drivers=[modbus, Status()])
     except (ValueError, RuntimeError) as exc:
@@ -380,7 +384,60 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         print("bars missed: " + ("none" if not res["bars_missed"] else
                                  "; ".join(res["bars_missed"])))
         return 0
+    if args.name == "boom-tracking":
+        return _boom_tracking(args)
     raise UsageError(f"unknown experiment {args.name!r}")
+
+
+def _boom_tracking(args: argparse.Namespace) -> int:
+    from host.console import progress, table
+    from host.experiments import boom as B
+
+    passes = args.passes if args.passes_given else 8
+    if not 1 <= passes <= 200 or not 1 <= args.field_passes <= 200:
+        raise UsageError(f"--passes ({passes}) and --field-passes ({args.field_passes}) must "
+                         f"be in 1..200")
+    seed = B.DEFAULT_SEED if args.seed_default else args.seed
+    tracks: dict = {}
+    with progress(B.total_runs(passes, args.field_passes), "boom-tracking runs",
+                  not args.quiet) as step:
+        res = B.tracking_experiment(seed=seed, passes=passes, field_passes=args.field_passes,
+                                    progress=step, tracks=tracks)
+    res["bars_missed"] = B.tracking_bars(res)
+    if args.plots:
+        from host.experiments.boom_plots import write_tracks
+        res["plots"] = write_tracks(tracks, args.plots)
+    if args.json:
+        _emit_json(res)
+        return 0
+    rows = [[layout, f"{c['paper']['mean_abs_cm']:.2f}", f"{B.PAPER_SAND_TRACK[layout]}",
+             f"{c['improved']['mean_abs_cm']:.2f}", f"{c['paper']['within_15cm'] * 100:.1f} %",
+             f"{c['improved']['within_15cm'] * 100:.1f} %"]
+            for layout, c in res["layouts"].items()]
+    table("Sand track at 0.5 m/s: mean |deviation| / cm",
+          ["layout", "paper ctl", "paper (sec. 3.4)", "improved", "paper within 15",
+           "improved within 15"], rows)
+    rows = []
+    for r, p in zip(res["field"][::2], B.PAPER_TABLE3):
+        imp = next(x for x in res["field"] if x["controller"] == "improved"
+                   and x["speed_m_s"] == r["speed_m_s"] and x["navigation"] == r["navigation"])
+        rows.append([r["navigation"], f"{r['speed_m_s']}", f"{r['mean_abs_cm']:.2f} / {p[4]}",
+                     f"{r['std_cm']:.2f} / {p[5]}",
+                     f"{r['within_15cm'] * 100:.1f} / {p[6] * 100:.1f}",
+                     f"{r['within_30cm'] * 100:.1f} / {p[7] * 100:.1f}",
+                     f"{imp['mean_abs_cm']:.2f}"])
+    table("Field (Table 3): paper controller ours / paper; improved mean",
+          ["navigation", "speed m/s", "mean cm", "std cm", "within 15 %", "within 30 %",
+           "improved mean cm"], rows)
+    rows = [[speed] + [f"{m['mean_abs_cm']:.2f} cm, {m['within_15cm'] * 100:.1f} %"
+                       for m in cells.values()]
+            for speed, cells in res["improved_speed_sweep"].items()]
+    table("Improved controller by speed (sand track)", ["speed m/s", *B.LAYOUTS], rows)
+    print("bars missed: " + ("none" if not res["bars_missed"] else
+                             "; ".join(res["bars_missed"])))
+    for p in res.get("plots", []):
+        print(f"plot: {p}")
+    return 0
 
 
 # -- parser -----------------------------------------------------------------------------------
@@ -452,19 +509,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_calibrate)
 
     s = sub.add_parser("experiment", help="run an experiment on the simulated bench")
-    s.add_argument("name", choices=("soybean-points", "soybean-recognition"))
+    s.add_argument("name", choices=("soybean-points", "soybean-recognition", "boom-tracking"))
     s.add_argument("--seed", type=int, default=None, help="seed (default fixed)")
     s.add_argument("--repeats", type=int, default=3, help="soybean-points repeats (default 3)")
-    s.add_argument("--passes", type=int, default=20,
-                   help="soybean-recognition passes of the 8 plants (default 20)")
-    s.add_argument("--plots", metavar="DIR", help="soybean-points: write Figures 18, 19, 23, 24")
+    s.add_argument("--passes", type=int, default=None,
+                   help="soybean-recognition passes of the 8 plants (default 20); "
+                        "boom-tracking runs a sand-track cell (default 8)")
+    s.add_argument("--field-passes", type=int, default=3,
+                   help="boom-tracking runs a field cell (default 3)")
+    s.add_argument("--plots", metavar="DIR", help="soybean-points: write Figures 18, 19, 23, "
+                                                  "24; boom-tracking: boom tracks (Figure 19)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_experiment)
 
     s = sub.add_parser("bench", help="measure scan cost, virtual-time speed and more")
     s.add_argument("--only", metavar="PART,...", help="comma-separated parts to run "
-                                                      "(runtime, soybean, modbus)")
+                                                      "(runtime, soybean, boom, modbus)")
     s.add_argument("--seconds", type=float, default=None,
                    help="length of the real-time Modbus load run (default 60)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
@@ -478,7 +539,12 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
-    if getattr(args, "seed", 0) is None:
+    if hasattr(args, "passes"):
+        args.passes_given = args.passes is not None
+        if args.passes is None:
+            args.passes = 20
+    args.seed_default = getattr(args, "seed", 0) is None
+    if args.seed_default:
         from host.experiments.soybean import DEFAULT_SEED
         args.seed = DEFAULT_SEED
     try:

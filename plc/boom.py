@@ -6,9 +6,11 @@ Function blocks:
   or whose offset exceeds 20 cm is distorted and replaced by the previous frame (sec. 2.4.3);
   skipped and repeated frame counters are counted; no valid frame for ``hold_ms`` -> hold the
   boom, for ``lost_ms`` -> return to mid-stroke;
-* :class:`DelayLine` - the row-oriented delay compensation, formula (7): a target measured at
-  the camera's aiming point applies when the nozzle has travelled l1 to it, t = l1 / v later;
-  t_theory = t1 + t2 + t3 and the speed safety boundary v < l1 / t_theory;
+* :class:`DelayCycle` - the paper's row-oriented delay compensation, formula (7), as its
+  control cycle runs: one frame's target applies t = l1 / v after it was measured (the nozzle
+  has travelled l1 to the ground point the camera aimed at), the boom moves, then the next frame
+  is taken; t_theory = t1 + t2 + t3 and the speed safety boundary v < l1 / t_theory;
+* :class:`TravelWindow` - ours: every frame queued by encoder travel and averaged over ground;
 * :class:`BoomLoop` - the position loop of sec. 2.3.3: at start move to mid-stroke, then each
   scan compare the Hall-encoder position with the target and shift left / right at full PWM or
   stop when reached; never both directions, never past either end of the stroke.
@@ -20,7 +22,9 @@ mid-stroke. A guidance offset (cm, positive to the right) becomes the target
 
 from __future__ import annotations
 
-__all__ = ["GuidanceFilter", "DelayLine", "BoomLoop", "BOOM_INIT", "BOOM_TRACKING",
+from plc.iec import TON
+
+__all__ = ["GuidanceFilter", "DelayCycle", "TravelWindow", "BoomLoop", "BOOM_INIT", "BOOM_TRACKING",
            "BOOM_HOLDING", "BOOM_RETURNING", "BOOM_FAULT", "t_theory_ms", "speed_boundary_mm_s"]
 
 BOOM_INIT, BOOM_TRACKING, BOOM_HOLDING, BOOM_RETURNING, BOOM_FAULT = range(5)
@@ -95,63 +99,140 @@ class GuidanceFilter:
         return self.fresh
 
 
-class DelayLine:
-    """Targets wait until the nozzle has travelled l1 (formula (7): t = l1 / v).
+class DelayCycle:
+    """The paper's row-orientation cycle (sec. 2.3.2-2.3.3, Figure 12), one guidance at a time:
+    take the next valid frame's target, wait t = l1 / v (formula (7)) with a TON, then drive
+    the boom to it; when it is reached (or the move outlasts ``move_timeout_ms``), take the
+    next frame. Frames arriving during the wait and the move are not used: the cycle's period
+    is l1 / v plus the move, which is why formula (7) bounds the speed by l1 / t_theory.
 
-    Entries are queued by travel (the vehicle encoder's distance) rather than by time when
-    ``by_travel``; the paper's model converts with the speed at the moment of measurement.
+    VAR_INPUT fresh : BOOL; target_mm, speed_mm_s : REAL; reached : BOOL; now : TIME; END_VAR
+    VAR_OUTPUT target : REAL; has_target, too_fast : BOOL; state : INT; END_VAR
+    VAR latched : REAL; delay : TON; move_start : TIME; END_VAR"""
 
-    VAR_INPUT push : BOOL; target_mm : REAL; travel_mm : REAL; speed_mm_s : REAL; now : TIME;
-    VAR_OUTPUT target : REAL; released : BOOL; too_fast : BOOL; END_VAR
-    VAR q_due, q_target : ARRAY[0..127]; head, count : INT; END_VAR"""
-
-    SIZE = 128
+    WAIT, DELAY, MOVE = 0, 1, 2
     MIN_SPEED_MM_S = 20.0
-    __slots__ = ("l1_mm", "by_travel", "t_theory", "q_due", "q_target", "head", "count",
-                 "target", "released", "too_fast", "dropped", "has_target")
+    __slots__ = ("l1_mm", "t_theory", "move_timeout_ms", "state", "latched", "delay",
+                 "move_start", "target", "has_target", "too_fast", "cycles", "move_timeouts")
 
-    def __init__(self, l1_mm: float = 1000.0, by_travel: bool = False,
-                 t_theory: float = t_theory_ms()) -> None:
+    def __init__(self, l1_mm: float = 2000.0, t_theory: float = t_theory_ms(),
+                 move_timeout_ms: int = 3000) -> None:
         if l1_mm <= 0:
             raise ValueError(f"l1_mm must be positive, got {l1_mm}")
         self.l1_mm = l1_mm
-        self.by_travel = by_travel
         self.t_theory = t_theory
+        self.move_timeout_ms = move_timeout_ms
+        self.state = self.WAIT
+        self.latched = 0.0
+        self.delay = TON()
+        self.move_start = 0
+        self.target = 0.0
+        self.has_target = False
+        self.too_fast = False
+        self.cycles = 0
+        self.move_timeouts = 0
+
+    def __call__(self, fresh: bool, target_mm: float, speed_mm_s: float, reached: bool,
+                 now: int) -> float:
+        self.too_fast = speed_mm_s >= speed_boundary_mm_s(self.l1_mm, self.t_theory)
+        if self.state == self.MOVE:
+            if reached:
+                self.state = self.WAIT
+                self.cycles += 1
+            elif now - self.move_start >= self.move_timeout_ms:
+                self.state = self.WAIT          # the actuator did not get there: next frame
+                self.move_timeouts += 1
+        if self.state == self.WAIT:
+            # (standing still, t = l1 / v is undefined: no cycle starts)
+            if fresh and speed_mm_s >= self.MIN_SPEED_MM_S:
+                self.latched = target_mm
+                pt = int(self.l1_mm / speed_mm_s * 1000.0 + 0.5)
+                self.delay(now=now, IN=False, PT=min(pt, 0x7FFFFFFF))
+                self.state = self.DELAY
+        if self.state == self.DELAY:
+            if self.delay(now=now, IN=True):
+                self.delay(now=now, IN=False)
+                self.target = self.latched
+                self.has_target = True
+                self.state = self.MOVE
+                self.move_start = now
+        return self.target
+
+
+class TravelWindow:
+    """Our targets by travel: every valid frame's target is queued at the travel where the
+    nozzle reaches the ground point it measured (l1 ahead when the image was taken, less the
+    travel during the vision's latency and its Kalman filter's lag); each scan the target is a
+    least-squares line through the queued targets within ``half_window_mm`` of the nozzle's
+    travel plus ``lead_mm``, evaluated there (frames averaged over ground, not over time, and
+    a speed change between frame and nozzle does not shift them).
+
+    VAR_INPUT push : BOOL; target_mm, travel_mm, speed_mm_s : REAL; END_VAR
+    VAR_OUTPUT target : REAL; has_target : BOOL; n : INT; END_VAR
+    VAR q_due, q_target : ARRAY[0..SIZE-1] OF REAL; head, count : INT; END_VAR"""
+
+    SIZE = 512
+    __slots__ = ("l1_mm", "half_window_mm", "vision_lag_ms", "lead_ms", "q_due", "q_target",
+                 "head", "count", "target", "has_target", "n", "dropped")
+
+    def __init__(self, l1_mm: float = 2000.0, half_window_mm: float = 300.0,
+                 vision_lag_ms: float = 358.0, lead_ms: float = 30.0) -> None:
+        if l1_mm <= 0 or half_window_mm <= 0:
+            raise ValueError(f"l1_mm ({l1_mm}) and half_window_mm ({half_window_mm}) must be "
+                             f"positive")
+        self.l1_mm, self.half_window_mm = l1_mm, half_window_mm
+        self.vision_lag_ms, self.lead_ms = vision_lag_ms, lead_ms
         self.q_due = [0.0] * self.SIZE
         self.q_target = [0.0] * self.SIZE
         self.head = 0
         self.count = 0
         self.target = 0.0
-        self.has_target = False     # a target has been released at least once
-        self.released = False
-        self.too_fast = False
+        self.has_target = False
+        self.n = 0
         self.dropped = 0
 
-    def __call__(self, push: bool, target_mm: float, travel_mm: float, speed_mm_s: float,
-                 now: int) -> float:
-        self.too_fast = speed_mm_s >= speed_boundary_mm_s(self.l1_mm, self.t_theory)
-        if push and (self.by_travel or speed_mm_s >= self.MIN_SPEED_MM_S):
-            # (standing still, t = l1 / v is undefined: a time-based target is not queued)
-            if self.by_travel:
-                due = travel_mm + self.l1_mm
-            else:
-                due = now + self.l1_mm / speed_mm_s * 1000.0
+    def __call__(self, push: bool, target_mm: float, travel_mm: float,
+                 speed_mm_s: float) -> float:
+        v = max(speed_mm_s, 0.0)
+        if push:
+            due = travel_mm + self.l1_mm - v * self.vision_lag_ms / 1000.0
+            if self.count > 0 and due < self.q_due[(self.head + self.count - 1) % self.SIZE]:
+                due = self.q_due[(self.head + self.count - 1) % self.SIZE]   # keep the order
             if self.count == self.SIZE:
-                # full: the newest entry gives way (the ones near the front are due soonest)
-                tail = (self.head + self.count - 1) % self.SIZE
+                self.head = (self.head + 1) % self.SIZE      # full: the oldest gives way
+                self.count -= 1
                 self.dropped += 1
-            else:
-                tail = (self.head + self.count) % self.SIZE
-                self.count += 1
+            tail = (self.head + self.count) % self.SIZE
             self.q_due[tail] = due
             self.q_target[tail] = target_mm
-        clock = travel_mm if self.by_travel else float(now)
-        self.released = False
-        while self.count > 0 and self.q_due[self.head] <= clock:
-            self.target = self.q_target[self.head]
+            self.count += 1
+        c = travel_mm + v * self.lead_ms / 1000.0
+        w = self.half_window_mm
+        while self.count > 0 and self.q_due[self.head] < c - w:
             self.head = (self.head + 1) % self.SIZE
             self.count -= 1
-            self.released = True
+        # least squares through the entries due within c +- w (they are at the queue's head)
+        n = 0
+        sx = sy = sxx = sxy = 0.0
+        for k in range(self.count):
+            i = (self.head + k) % self.SIZE
+            dx = self.q_due[i] - c
+            if dx > w:
+                break
+            y = self.q_target[i]
+            n += 1
+            sx += dx
+            sy += y
+            sxx += dx * dx
+            sxy += dx * y
+        self.n = n
+        if n > 0:
+            den = n * sxx - sx * sx
+            if n >= 3 and den > (0.1 * w) ** 2 * n * n:
+                slope = (n * sxy - sx * sy) / den
+                self.target = (sy - slope * sx) / n
+            else:
+                self.target = sy / n
             self.has_target = True
         return self.target
 

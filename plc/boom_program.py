@@ -11,17 +11,20 @@ VW1300...   parameter block (plc/boom_params.py)
 VW1400...   status words (plc/boom_params.py BOOM_STATUS_WORDS)
 ==========  ===============================================================
 
-Controller ``paper``: a valid frame's offset becomes a target ``mid + 10 * offset_cm`` that the
-delay line applies t = l1 / v later (formula (7)); the position loop shifts left / right at full
-PWM until the target is reached. Controller ``improved`` (ours): targets are queued by encoder
-travel rather than time (a speed change between frame and nozzle does not shift them), released
-early by the time the actuator needs to get there (lead compensation), and the loop only starts
-moving for an error above twice the tolerance (hysteresis: no chatter around the target).
+Controller ``paper``: the cycle of sec. 2.3.3 (plc.boom.DelayCycle): a valid frame's offset
+becomes a target ``mid + 10 * offset_cm`` that applies t = l1 / v later (formula (7)); the
+position loop shifts left / right at full PWM until the target is reached, then the next frame is
+taken. Controller ``improved`` (ours, plc.boom.TravelWindow): every frame's target is queued by
+encoder travel at the ground point it measured (latency and the vision's Kalman lag taken off),
+the target is a least-squares line through the frames within ``half_window_mm`` of the nozzle,
+taken ``lead_ms`` ahead, and the loop only starts moving for an error above twice the tolerance
+(hysteresis: no chatter around the target).
 """
 
 from __future__ import annotations
 
-from plc.boom import BOOM_TRACKING, BoomLoop, DelayLine, GuidanceFilter, t_theory_ms
+from plc.boom import (BOOM_TRACKING, BoomLoop, DelayCycle, GuidanceFilter, TravelWindow,
+                       speed_boundary_mm_s, t_theory_ms)
 from plc.boom_params import BOOM_PARAM_BASE, BOOM_PARAMS, BOOM_STATUS_BASE, BoomParams
 from plc.params import ParameterError
 from plc.image import ProcessImage
@@ -34,14 +37,15 @@ FAULT_LIMIT, FAULT_LOST, FAULT_TOO_FAST = 1, 2, 4
 
 
 class BoomProgram:
-    """VAR filter : GuidanceFilter; delay : DelayLine; loop : BoomLoop; speed : EncoderSpeed;
-    travel0 : DINT; END_VAR"""
+    """VAR filter : GuidanceFilter; cycle : DelayCycle; window : TravelWindow; loop : BoomLoop;
+    speed : EncoderSpeed; travel0 : DINT; END_VAR"""
 
     def __init__(self, params: BoomParams | None = None) -> None:
         p = params if params is not None else BoomParams()
         self.filter = GuidanceFilter(p.max_heading_x10_deg / 10.0, float(p.max_offset_cm),
                                      p.hold_ms, p.lost_ms)
-        self.delay = DelayLine(float(p.l1_mm))
+        self.cycle = DelayCycle(float(p.l1_mm))
+        self.window = TravelWindow(float(p.l1_mm))
         self.loop = BoomLoop(float(p.stroke_mm), p.tolerance_x10_mm / 10.0,
                              float(p.soft_margin_mm))
         self.speed = EncoderSpeed()
@@ -61,9 +65,13 @@ class BoomProgram:
         f.max_heading_deg, f.max_offset_cm = p.max_heading_x10_deg / 10.0, float(p.max_offset_cm)
         f.hold_ms, f.lost_ms = p.hold_ms, p.lost_ms
         self.improved = p.controller == 1
-        d = self.delay
-        d.l1_mm, d.by_travel = float(p.l1_mm), self.improved
-        d.t_theory = t_theory_ms(p.t1_ms, p.t2_ms, p.stroke_mm, p.actuator_mm_s)
+        c = self.cycle
+        c.l1_mm = float(p.l1_mm)
+        c.t_theory = t_theory_ms(p.t1_ms, p.t2_ms, p.stroke_mm, p.actuator_mm_s)
+        c.move_timeout_ms = int(p.stroke_mm / p.actuator_mm_s * 1000.0) + 500
+        w = self.window
+        w.l1_mm, w.half_window_mm = float(p.l1_mm), float(p.half_window_mm)
+        w.vision_lag_ms, w.lead_ms = float(p.vision_lag_ms), float(p.lead_ms)
         lp = self.loop
         lp.stroke_mm, lp.tolerance_mm = float(p.stroke_mm), p.tolerance_x10_mm / 10.0
         lp.soft_margin_mm = float(p.soft_margin_mm)
@@ -117,17 +125,20 @@ class BoomProgram:
         fresh = f(flags & 0x02 != 0, flags & 0x01 != 0, heading, offset, counter, now_ms)
         mid = p.stroke_mm / 2
         push_target = mid + 10.0 * f.offset
-        d = self.delay
-        if self.improved and fresh:
-            # released early by the vehicle's travel during the actuator's move to the target
-            # (lead compensation): queued at travel - lead, it is due at travel - lead + l1
-            lead_mm = abs(push_target - pos_mm) / p.actuator_mm_s * max(speed, 0.0)
-            d(True, push_target, travel_mm - lead_mm, speed, now_ms)
-            d(False, 0.0, travel_mm, speed, now_ms)
-        else:
-            d(fresh, push_target, travel_mm, speed, now_ms)
-        self.target_mm = d.target if d.has_target else mid
         loop = self.loop
+        c = self.cycle
+        if self.improved:
+            w = self.window
+            w(fresh, push_target, travel_mm, speed)
+            self.target_mm = w.target if w.has_target else mid
+        else:
+            lo, hi = loop.soft_margin_mm, loop.stroke_mm - loop.soft_margin_mm
+            reached = abs(min(max(c.target, lo), hi) - pos_mm) <= loop.tolerance_mm
+            c(fresh, push_target, speed, reached, now_ms)
+            self.target_mm = c.target if c.has_target else mid
+        # formula (7)'s boundary binds the paper's cycle; ours queues by travel
+        too_fast = not self.improved and speed >= speed_boundary_mm_s(float(p.l1_mm),
+                                                                      c.t_theory)
         tol = loop.tolerance_mm
         if self.improved:
             # hysteresis: start only beyond twice the tolerance, then run to the tolerance
@@ -143,7 +154,7 @@ class BoomProgram:
             faults |= FAULT_LIMIT
         if f.lost:
             faults |= FAULT_LOST
-        if d.too_fast:
+        if too_fast:
             faults |= FAULT_TOO_FAST
         self.faults = faults
         q0 = image.Q[0] & ~0x0D & 0xFF

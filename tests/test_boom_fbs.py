@@ -1,16 +1,19 @@
-"""Boom FBs: guidance validation, delay line (formula 7), position loop."""
+"""Boom FBs: guidance validation, the paper's delay cycle (formula 7), our travel window,
+position loop."""
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plc.boom import (BOOM_HOLDING, BOOM_RETURNING, BOOM_TRACKING, BoomLoop,
-                      DelayLine, GuidanceFilter, speed_boundary_mm_s, t_theory_ms)
+from plc.boom import (BOOM_HOLDING, BOOM_RETURNING, BOOM_TRACKING, BoomLoop, DelayCycle,
+                      GuidanceFilter, TravelWindow, speed_boundary_mm_s, t_theory_ms)
 
 
 def test_formula_7_numbers():
     assert t_theory_ms() == pytest.approx(32 + 1 + 2083.33, abs=0.01)
     assert speed_boundary_mm_s(1000.0, t_theory_ms()) == pytest.approx(1000.0 / 2.11633, rel=1e-4)
+    # the default l1 = 2 m keeps the paper's fastest run (0.71 m/s) inside the boundary
+    assert 710.0 < speed_boundary_mm_s(2000.0, t_theory_ms()) < 1000.0
 
 
 def test_distorted_frames_are_replaced_by_the_previous_one():
@@ -47,19 +50,88 @@ def test_bad_filter_parameters():
         GuidanceFilter(hold_ms=500, lost_ms=100)
 
 
-def test_delay_line_releases_after_l1_over_v():
-    d = DelayLine(l1_mm=1000.0)
-    d(True, 42.0, 0.0, 500.0, 0)             # 1 m at 0.5 m/s: 2 s later
-    assert d(False, 0, 0, 500.0, 1990) == 0.0 and not d.released
-    assert d(False, 0, 0, 500.0, 2000) == 42.0 and d.released
-    assert d.too_fast  # 500 mm/s is beyond l1 / t_theory = 472 mm/s
+def test_delay_cycle_applies_one_frame_after_l1_over_v_then_takes_the_next():
+    c = DelayCycle(l1_mm=2000.0)
+    c(True, 42.0, 500.0, False, 0)            # 2 m at 0.5 m/s: 4 s later
+    assert c.state == DelayCycle.DELAY and not c.has_target
+    for now in range(10, 4000, 10):           # frames during the delay are not used
+        c(True, 99.0, 500.0, False, now)
+    assert not c.has_target
+    assert c(True, 99.0, 500.0, False, 4000) == 42.0 and c.state == DelayCycle.MOVE
+    c(True, 99.0, 500.0, False, 4010)         # still moving: the next frame waits
+    assert c.state == DelayCycle.MOVE and c.target == 42.0
+    c(True, 77.0, 500.0, True, 4020)          # reached: the next frame starts a new cycle
+    assert c.state == DelayCycle.DELAY and c.latched == 77.0 and c.cycles == 1
+    assert not c.too_fast                     # 500 mm/s is inside l1 / t_theory = 945 mm/s
+    c(False, 0.0, 1000.0, False, 4030)
+    assert c.too_fast
 
 
-def test_delay_line_by_travel():
-    d = DelayLine(l1_mm=1000.0, by_travel=True)
-    d(True, 7.0, 100.0, 500.0, 0)
-    assert d(False, 0, 1099.0, 500.0, 10) == 0.0
-    assert d(False, 0, 1100.0, 500.0, 20) == 7.0
+def test_delay_cycle_standing_still_and_move_timeout():
+    c = DelayCycle(l1_mm=2000.0, move_timeout_ms=500)
+    c(True, 1.0, 0.0, False, 0)               # standing: t = l1 / v undefined, no cycle
+    assert c.state == DelayCycle.WAIT
+    c(True, 1.0, 1000.0, False, 0)
+    c(False, 0.0, 1000.0, False, 2000)
+    assert c.state == DelayCycle.MOVE
+    c(False, 0.0, 1000.0, False, 2500)        # never reached (a stalled actuator)
+    assert c.state == DelayCycle.WAIT and c.move_timeouts == 1
+
+
+@given(st.lists(st.tuples(st.booleans(), st.floats(0, 500), st.floats(0, 2000), st.booleans()),
+                min_size=1, max_size=300))
+@settings(max_examples=200)
+def test_delay_cycle_only_ever_applies_a_latched_frame(steps):
+    c = DelayCycle()
+    pushed = set()
+    for k, (fresh, target, speed, reached) in enumerate(steps):
+        if fresh and c.state == DelayCycle.WAIT and speed >= DelayCycle.MIN_SPEED_MM_S:
+            pushed.add(target)
+        c(fresh, target, speed, reached, 10 * k)
+        assert c.state in (DelayCycle.WAIT, DelayCycle.DELAY, DelayCycle.MOVE)
+        assert not c.has_target or c.target in pushed
+
+
+def test_travel_window_places_frames_at_their_ground_point_and_averages():
+    w = TravelWindow(l1_mm=2000.0, half_window_mm=100.0, vision_lag_ms=0.0, lead_ms=0.0)
+    w(True, 7.0, 0.0, 500.0)                  # taken at travel 0: it measured ground 2000
+    assert w(False, 0.0, 1899.0, 500.0) == 0.0 and not w.has_target
+    assert w(False, 0.0, 1900.0, 500.0) == 7.0 and w.n == 1
+    w1 = TravelWindow(l1_mm=2000.0, half_window_mm=100.0, vision_lag_ms=0.0, lead_ms=0.0)
+    for k in range(200):                      # 50 +- 10 alternating: the window's mean is 50
+        w1(True, 50.0 + (10.0 if k % 2 else -10.0), float(k * 20), 500.0)
+    assert w1(False, 0.0, 4000.0, 500.0) == pytest.approx(50.0, abs=2.0)
+    assert w1.n == 11                         # due 3900..4100 inclusive
+    w2 = TravelWindow(l1_mm=2000.0, half_window_mm=100.0, vision_lag_ms=0.0, lead_ms=0.0)
+    for k in range(300):                      # a ramp: the line through the window is exact
+        x = float(k * 20)
+        w2(True, 0.5 * (x + 2000.0), x, 500.0)
+    assert w2(False, 0.0, 6000.0, 500.0) == pytest.approx(0.5 * 6000.0, abs=1e-6)
+    assert w2.n == 11
+
+
+def test_travel_window_takes_the_vision_lag_off():
+    w = TravelWindow(l1_mm=2000.0, half_window_mm=50.0, vision_lag_ms=400.0, lead_ms=0.0)
+    w(True, 123.0, 0.0, 500.0)                # due at 0 + 2000 - 0.5 * 400 = 1800
+    assert w(False, 0.0, 1740.0, 500.0) == 0.0 and not w.has_target
+    assert w(False, 0.0, 1760.0, 500.0) == 123.0
+
+
+@given(st.lists(st.tuples(st.booleans(), st.floats(-1e4, 1e4), st.floats(0, 50),
+                          st.floats(0, 3000)), min_size=1, max_size=400))
+@settings(max_examples=150)
+def test_travel_window_never_overflows_and_stays_in_the_range_of_its_targets(steps):
+    w = TravelWindow()
+    travel = 0.0
+    seen = []
+    for push, target, dx, speed in steps:
+        travel += dx
+        if push:
+            seen.append(target)
+        w(push, target, travel, speed)
+        assert 0 <= w.count <= TravelWindow.SIZE
+        if w.has_target and w.n > 0 and w.n < 3:
+            assert min(seen) - 1e-6 <= w.target <= max(seen) + 1e-6
 
 
 def _actuator(loop, pos, speed_mm_s=240.0, dt_ms=10):

@@ -44,11 +44,66 @@ def test_boom_parameters_in_v_memory_are_applied_or_refused():
     rt = Runtime(prog)
     rt.run(scans=2)
     a = BoomParams.address_of("l1_mm")
-    assert rt.image.read(f"VW{a}") == 1000
+    assert rt.image.read(f"VW{a}") == 2000
     rt.image.write(f"VW{a}", 1500)
     rt.run(scans=1)
-    assert prog.params.l1_mm == 1500 and prog.delay.l1_mm == 1500.0
+    assert prog.params.l1_mm == 1500 and prog.cycle.l1_mm == prog.window.l1_mm == 1500.0
     rt.image.write(f"VW{a}", 10)               # out of range: refused, block restored
     rt.run(scans=1)
     assert prog.params.l1_mm == 1500 and rt.image.read(f"VW{a}") == 1500
     assert prog.param_errors == 1
+
+
+# -- the whole program under random guidance, speeds and limit switches ---------------------------
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_frame = st.one_of(
+    st.none(),                                                     # no frame this scan
+    st.tuples(st.floats(-90, 90), st.floats(-100, 100), st.integers(0, 255), st.booleans()))
+
+
+@given(st.sampled_from(["paper", "improved"]), st.floats(0, 500),
+       st.lists(st.tuples(_frame, st.floats(0, 2000), st.booleans(), st.booleans()),
+                min_size=1, max_size=400))
+@settings(max_examples=80, deadline=None)
+def test_program_never_both_ways_never_past_the_stroke(controller, start, steps):
+    """Any guidance (out of range, repeated counters, invalid), any speed, limit switches that
+    close anywhere: the boom is never commanded both ways and never driven past an end."""
+    from host.runtime import Runtime
+    from plc.boom_program import GUIDANCE_BASE, BoomProgram
+    from sim.boom_world import LinearActuator
+
+    prog = BoomProgram(BoomParams(controller=controller))
+    act = LinearActuator(start_mm=start)
+    rt = Runtime(prog)
+    travel = 0.0
+    img = rt.image
+    for frame, speed, ll, lr in steps:
+        travel += speed * 0.01
+        img.HC[1] = act.counts
+        img.HC[2] = int(travel)
+        img.I[0] = (0x10 if (ll or act.limit_left) else 0) | (0x20 if (lr or act.limit_right)
+                                                                else 0)
+        b = GUIDANCE_BASE
+        if frame is None:
+            img.V[b + 7] = 0
+        else:
+            h, o, counter, valid = frame
+            img.set_word("V", b, int(round(h * 100)))
+            img.set_word("V", b + 2, int(round(o * 100)))
+            img.V[b + 6] = counter
+            img.V[b + 7] = (1 if valid else 0) | 2
+        rt.run(scans=1)
+        q = img.Q[0]
+        left, right = bool(q & 0x04), bool(q & 0x08)
+        assert not (left and right)
+        pos = act.counts / 4.0                 # what the Hall encoder told the program
+        if right:                              # never toward an end it is at (soft limit 2 mm)
+            assert not (lr or act.limit_right) and pos < 498.0
+        if left:
+            assert not (ll or act.limit_left) and pos > 2.0
+        act.step(left, right, 100 if q & 0x01 else 0, 10)
+    assert act.both_commanded == 0
+    assert prog.filter.accepted + prog.filter.replaced <= len(steps)
