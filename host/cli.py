@@ -393,7 +393,7 @@ def _boom_tracking(args: argparse.Namespace) -> int:
     from host.console import progress, table
     from host.experiments import boom as B
 
-    passes = args.passes if args.passes_given else 8
+    passes = args.passes if args.passes_given else 12
     if not 1 <= passes <= 200 or not 1 <= args.field_passes <= 200:
         raise UsageError(f"--passes ({passes}) and --field-passes ({args.field_passes}) must "
                          f"be in 1..200")
@@ -514,9 +514,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--repeats", type=int, default=3, help="soybean-points repeats (default 3)")
     s.add_argument("--passes", type=int, default=None,
                    help="soybean-recognition passes of the 8 plants (default 20); "
-                        "boom-tracking runs a sand-track cell (default 8)")
-    s.add_argument("--field-passes", type=int, default=3,
-                   help="boom-tracking runs a field cell (default 3)")
+                        "boom-tracking runs a sand-track cell (default 12)")
+    s.add_argument("--field-passes", type=int, default=6,
+                   help="boom-tracking runs a field cell (default 6)")
     s.add_argument("--plots", metavar="DIR", help="soybean-points: write Figures 18, 19, 23, "
                                                   "24; boom-tracking: boom tracks (Figure 19)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")

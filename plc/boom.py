@@ -175,7 +175,7 @@ class TravelWindow:
     __slots__ = ("l1_mm", "half_window_mm", "vision_lag_ms", "lead_ms", "q_due", "q_target",
                  "head", "count", "target", "has_target", "n", "dropped")
 
-    def __init__(self, l1_mm: float = 2000.0, half_window_mm: float = 300.0,
+    def __init__(self, l1_mm: float = 2000.0, half_window_mm: float = 450.0,
                  vision_lag_ms: float = 358.0, lead_ms: float = 30.0) -> None:
         if l1_mm <= 0 or half_window_mm <= 0:
             raise ValueError(f"l1_mm ({l1_mm}) and half_window_mm ({half_window_mm}) must be "

@@ -28,7 +28,7 @@ BOOM_PARAMS: tuple[Param, ...] = (
     Param("max_offset_cm", "cm", 20, 1, 100, "frames beyond 20 cm are distorted (sec. 2.4.3)"),
     Param("hold_ms", "ms", 300, 10, 10000, "ours: no valid frame this long: hold the boom"),
     Param("lost_ms", "ms", 2000, 10, 60000, "ours: no valid frame this long: back to mid-stroke"),
-    Param("half_window_mm", "mm", 300, 10, 2000,
+    Param("half_window_mm", "mm", 450, 10, 2000,
           "improved: frames averaged over this much ground either side of the nozzle"),
     Param("vision_lag_ms", "ms", 358, 0, 5000,
           "improved: image to guidance, 42 ms latency + the Kalman filter's lag "

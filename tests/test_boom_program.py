@@ -21,8 +21,9 @@ def test_same_seed_same_run(controller):
     assert a[0] == b[0] and a[1].deviation_mm == b[1].deviation_mm
 
 
-def test_guidance_lost_returns_to_mid_stroke():
-    m, bench, prog = run_tracking("parallel", "paper", 0.5, 5.0, 2, camera_off_ms=3000)
+@pytest.mark.parametrize("controller", ["paper", "improved"])
+def test_guidance_lost_returns_to_mid_stroke(controller):
+    m, bench, prog = run_tracking("parallel", controller, 0.5, 5.0, 2, camera_off_ms=3000)
     assert prog.filter.lost and prog.loop.state == 3
     assert abs(bench.actuator.pos_mm - 250.0) <= 2.0 + 2.4 + 0.5
 
@@ -107,3 +108,41 @@ def test_program_never_both_ways_never_past_the_stroke(controller, start, steps)
         act.step(left, right, 100 if q & 0x01 else 0, 10)
     assert act.both_commanded == 0
     assert prog.filter.accepted + prog.filter.replaced <= len(steps)
+
+
+@given(st.sampled_from(["paper", "improved"]), st.floats(0, 500), st.floats(-20, 20),
+       st.floats(0.2, 1.5))
+@settings(max_examples=40, deadline=None)
+def test_constant_guidance_settles_within_the_deadband_and_stays(controller, start, offset, v):
+    """Frames of one offset at 30 fps while the vehicle drives: the boom ends within the
+    tolerance of mid + 10 * offset (inside the soft limits) and then does not move again."""
+    from host.runtime import Runtime
+    from plc.boom_program import GUIDANCE_BASE, BoomProgram
+    from sim.boom_world import LinearActuator
+
+    prog = BoomProgram(BoomParams(controller=controller))
+    act = LinearActuator(start_mm=start)
+    rt = Runtime(prog)
+    img = rt.image
+    goal = min(max(250.0 + 10.0 * round(offset, 2), 2.0), 498.0)
+    tol = prog.loop.tolerance_mm
+    settle = int((2000.0 / v + 2 * 2500.0 + 3000.0) / 10)   # l1 / v, two moves, margin
+    moves_after = 0
+    for k in range(settle + 300):
+        img.HC[1] = act.counts
+        img.HC[2] = int(k * 10 * v)                           # 1 count per mm
+        b = GUIDANCE_BASE
+        if k % 3 == 0:
+            img.set_word("V", b, 0)
+            img.set_word("V", b + 2, int(round(offset * 100)))
+            img.V[b + 6] = (k // 3) & 0xFF
+            img.V[b + 7] = 3
+        else:
+            img.V[b + 7] = 0
+        rt.run(scans=1)
+        q = img.Q[0]
+        if k >= settle and q & 0x0C:
+            moves_after += 1
+        act.step(bool(q & 0x04), bool(q & 0x08), 100 if q & 0x01 else 0, 10)
+    assert abs(act.pos_mm - goal) <= 2 * tol + 2.4 + act.spec.coast_mm
+    assert moves_after == 0

@@ -20,7 +20,7 @@ import numpy as np
 from host.boom_session import Scenario, run_tracking, tracking_metrics
 from sim.boom_world import CameraSpec, WobbleSpec
 
-__all__ = ["SAND_TRACK", "FIELD_RUNS", "PAPER_SAND_TRACK", "PAPER_TABLE3", "SWEEP_SPEEDS",
+__all__ = ["SAND_ROWS", "FIELD_RUNS", "PAPER_SAND_TRACK", "PAPER_TABLE3", "SWEEP_SPEEDS",
            "DEFAULT_SEED", "sand_track", "field_scenario", "tracking_experiment",
            "tracking_bars", "total_runs"]
 
@@ -58,12 +58,13 @@ SAND_CAMERA = CameraSpec(visual_sd_cm=2.3, visual_ms=100.0)
 # -- the field (sec. 2.4.5, Table 3) ------------------------------------------------------------
 # A 20 m section after a 5 m run-in, maize sown by a seeder (1 cm scatter about a gently
 # wandering row). The camera's visual deviation (mean, sd) is the paper's for each run (Table
-# 3). Steering (ours): by hand (navigation off) the path wobbles by 100 mm per m/s of speed
-# (sd) over 8 m, the paper's "adjustment angle range of the steering wheel was enlarged" with
-# speed; on the navigation system's A-B line by 60 mm per m/s over 10 m on the field's ruts.
+# 3). Steering (ours): by hand (navigation off) the path wobbles by 20 mm + 70 mm per m/s of
+# speed (sd) over 8 m, the paper's "adjustment angle range of the steering wheel was enlarged"
+# with speed; on the navigation system's A-B line by 70 mm per m/s over 10 m on the field's ruts.
 FIELD_RECORD_M, FIELD_RUN_IN_M = 20.0, 5.0
 FIELD_ROWS = {"scatter_mm": 10.0}
-WOBBLE_MM_PER_M_S = {"off": (100.0, 8000.0), "on": (60.0, 10000.0)}
+# navigation: (sd at standstill mm, sd growth mm per m/s, wavelength mm)
+WOBBLE = {"off": (20.0, 70.0, 8000.0), "on": (0.0, 70.0, 10000.0)}
 
 
 def sand_track(layout: str, speed_m_s: float = 0.5) -> Scenario:
@@ -73,9 +74,9 @@ def sand_track(layout: str, speed_m_s: float = 0.5) -> Scenario:
 
 def field_scenario(navigation: str, speed_m_s: float, visual_mean_cm: float,
                    visual_sd_cm: float) -> Scenario:
-    k, wl = WOBBLE_MM_PER_M_S[navigation]
+    sd0, k, wl = WOBBLE[navigation]
     return Scenario("field", speed_m_s, FIELD_RECORD_M, FIELD_RUN_IN_M,
-                    WobbleSpec(sd_mm=k * speed_m_s, wavelength_mm=wl),
+                    WobbleSpec(sd_mm=sd0 + k * speed_m_s, wavelength_mm=wl),
                     CameraSpec(visual_sd_cm=visual_sd_cm, visual_bias_cm=visual_mean_cm,
                                visual_ms=100.0), FIELD_ROWS)
 
@@ -102,13 +103,13 @@ def _pool(scenario: Scenario, controller: str, seeds: list[int],
     return out
 
 
-def total_runs(passes: int = 8, field_passes: int = 3) -> int:
+def total_runs(passes: int = 12, field_passes: int = 6) -> int:
     return (len(LAYOUTS) * len(CONTROLLERS) * passes
             + len(FIELD_RUNS) * len(CONTROLLERS) * field_passes
             + len(LAYOUTS) * (len(SWEEP_SPEEDS) - 1) * passes)
 
 
-def tracking_experiment(seed: int = DEFAULT_SEED, passes: int = 8, field_passes: int = 3,
+def tracking_experiment(seed: int = DEFAULT_SEED, passes: int = 12, field_passes: int = 6,
                         progress: Callable[[], None] | None = None,
                         tracks: dict | None = None) -> dict:
     """The whole boom-tracking experiment as DESIGN.md sec. 6 gives its JSON. ``tracks``, when
