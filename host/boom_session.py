@@ -49,11 +49,13 @@ def tracking_metrics(deviation_mm: list[float]) -> dict:
 def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | None = None,
                  length_m: float | None = None, seed: int = 1, realtime: bool = False,
                  l1_mm: int | None = None, extra_drivers=(), camera_off_ms: int | None = None,
-                 params: dict | None = None, wrap=None) -> tuple[dict, BoomBench, BoomProgram]:
+                 params: dict | None = None, wrap=None, duration_ms: int | None = None
+                 ) -> tuple[dict, BoomBench, BoomProgram]:
     """One run of ``scenario`` (or a layout name with ``speed_m_s`` and ``length_m`` recorded)
     with ``controller``; ``camera_off_ms`` silences the camera from that time on (a broken
     camera: the guidance times out); ``wrap(program)`` may wrap the program for the runtime
-    (timing). Returns the metrics, the bench and the program."""
+    (timing); ``duration_ms`` runs that long instead of to the end of the recorded section.
+    Returns the metrics, the bench and the program."""
     if isinstance(scenario, str):
         scenario = Scenario(layout=scenario)
     if speed_m_s is not None or length_m is not None:
@@ -93,7 +95,8 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
                  clock=RealClock() if realtime else VirtualClock(), keep_samples=realtime)
     try:
         with stop_on_signals(rt):
-            rt.run(duration_ms=int((rec1 + 200.0) / sc.speed_m_s))
+            rt.run(duration_ms=duration_ms if duration_ms is not None
+                   else int((rec1 + 200.0) / sc.speed_m_s))
     finally:
         tx.shutdown()
         rx.shutdown()

@@ -248,6 +248,7 @@ def _serve_boom(args: argparse.Namespace) -> int:
                     else sand_track(args.layout, args.speed))
         m, bench, prog = run_tracking(scenario, args.controller, args.speed,
                                       seconds * args.speed, args.seed, realtime=True,
+                                      duration_ms=int(seconds * 1000),
                                       extra_drivers=[modbus, Status()])
     except (ValueError, RuntimeError) as exc:
         raise UsageError(str(exc)) from None
