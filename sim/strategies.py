@@ -1,4 +1,4 @@
-"""Hypothesis strategies for property-testing scan logic on the soybean bench.
+"""Hypothesis strategies for property-testing scan logic on the soybean bench and the boom.
 
 Public, so that users can property-test their own variants of the scan logic:
 
@@ -8,7 +8,11 @@ Public, so that users can property-test their own variants of the scan logic:
   along the belt (seeded by hypothesis, so failures shrink to small rows);
 * :func:`conveyor_scenarios` - a row, a speed, an encoder origin and a seed for the sensors;
 * :func:`raw_traces` - AIW sequences of in-range runs, out-of-range gaps and faults (32767,
-  wire break), in EM AE04 counts.
+  wire break), in EM AE04 counts;
+* :func:`guidance_streams` - what the boom program finds in VW1200... scan by scan: no frame,
+  valid and invalid frames, headings and offsets inside and far outside the +-5 deg / +-20 cm
+  filter, frame counters that step, repeat, skip and wrap; :func:`write_guidance` puts one into
+  a process image as the CAN receiver does.
 """
 
 from __future__ import annotations
@@ -21,7 +25,8 @@ from plc.analog import RAW_OVERFLOW
 from sim.plants import LOWER_BEAM_MM, Leaf, Stem
 
 __all__ = ["speeds", "encoder_origins", "stems", "rows", "ConveyorScenario",
-           "conveyor_scenarios", "raw_traces", "RAW_OUT_OF_RANGE"]
+           "conveyor_scenarios", "raw_traces", "RAW_OUT_OF_RANGE", "GuidanceFrame",
+           "guidance_streams", "write_guidance"]
 
 #: raw of the laser's out-of-range output (21 mA in the 0-20 mA range)
 RAW_OUT_OF_RANGE = 29024
@@ -121,3 +126,56 @@ def raw_traces(draw, min_size: int = 1, max_size: int = 300, faults: bool = True
         else:
             out += [draw(st.sampled_from([RAW_OVERFLOW, 0, 1000]))] * k
     return out[:n]
+
+
+# -- the boom ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class GuidanceFrame:
+    """One decoded GUIDANCE message as the receiver leaves it in V memory."""
+
+    heading_deg: float
+    offset_cm: float
+    counter: int
+    valid: bool = True
+
+
+@st.composite
+def guidance_streams(draw, min_size: int = 1, max_size: int = 400
+                     ) -> list[GuidanceFrame | None]:
+    """Scan-by-scan guidance: None where no frame arrived before the scan. Counters mostly step
+    by one (wrapping at 256), sometimes repeat or skip; values mostly near a slowly drifting row,
+    sometimes anywhere in the DBC's range (distorted frames)."""
+    n = draw(st.integers(min_size, max_size))
+    counter = draw(st.integers(0, 255))
+    offset = draw(st.floats(-18.0, 18.0))
+    out: list[GuidanceFrame | None] = []
+    for _ in range(n):
+        if draw(st.integers(0, 2)) > 0:          # about one scan in three has a frame
+            out.append(None)
+            continue
+        counter = (counter + draw(st.sampled_from((1, 1, 1, 1, 0, 2, 7)))) & 0xFF
+        if draw(st.integers(0, 9)) == 0:
+            h = draw(st.floats(-90.0, 90.0))
+            o = draw(st.floats(-100.0, 100.0))
+        else:
+            offset = max(-20.0, min(20.0, offset + draw(st.floats(-0.5, 0.5))))
+            h = draw(st.floats(-4.0, 4.0))
+            o = offset
+        out.append(GuidanceFrame(round(h, 2), round(o, 2), counter,
+                                 draw(st.integers(0, 19)) > 0))
+    return out
+
+
+def write_guidance(image, frame: GuidanceFrame | None, base: int = 1200) -> None:
+    """Leave ``frame`` in the image the way host.can_link.GuidanceReceiver does (VW base:
+    heading 0.01 deg, VW base+2: offset 0.01 cm, VB base+6: counter, VB base+7: bit 0 valid,
+    bit 1 new frame)."""
+    if frame is None:
+        image.V[base + 7] = 0
+        return
+    image.set_word("V", base, int(round(frame.heading_deg * 100)))
+    image.set_word("V", base + 2, int(round(frame.offset_cm * 100)))
+    image.V[base + 6] = frame.counter & 0xFF
+    image.V[base + 7] = (1 if frame.valid else 0) | 2
+

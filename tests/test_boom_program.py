@@ -60,16 +60,12 @@ def test_boom_parameters_in_v_memory_are_applied_or_refused():
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-_frame = st.one_of(
-    st.none(),                                                     # no frame this scan
-    st.tuples(st.floats(-90, 90), st.floats(-100, 100), st.integers(0, 255), st.booleans()))
+from sim.strategies import guidance_streams, write_guidance  # noqa: E402
 
-
-@given(st.sampled_from(["paper", "improved"]), st.floats(0, 500),
-       st.lists(st.tuples(_frame, st.floats(0, 2000), st.booleans(), st.booleans()),
-                min_size=1, max_size=400))
+@given(st.sampled_from(["paper", "improved"]), st.floats(0, 500), guidance_streams(),
+       st.data())
 @settings(max_examples=80, deadline=None)
-def test_program_never_both_ways_never_past_the_stroke(controller, start, steps):
+def test_program_never_both_ways_never_past_the_stroke(controller, start, stream, data):
     """Any guidance (out of range, repeated counters, invalid), any speed, limit switches that
     close anywhere: the boom is never commanded both ways and never driven past an end."""
     from host.runtime import Runtime
@@ -81,21 +77,15 @@ def test_program_never_both_ways_never_past_the_stroke(controller, start, steps)
     rt = Runtime(prog)
     travel = 0.0
     img = rt.image
-    for frame, speed, ll, lr in steps:
+    for frame in stream:
+        speed = data.draw(st.floats(0, 2000))
+        ll, lr = data.draw(st.booleans()), data.draw(st.booleans())
         travel += speed * 0.01
         img.HC[1] = act.counts
         img.HC[2] = int(travel)
         img.I[0] = (0x10 if (ll or act.limit_left) else 0) | (0x20 if (lr or act.limit_right)
                                                                 else 0)
-        b = GUIDANCE_BASE
-        if frame is None:
-            img.V[b + 7] = 0
-        else:
-            h, o, counter, valid = frame
-            img.set_word("V", b, int(round(h * 100)))
-            img.set_word("V", b + 2, int(round(o * 100)))
-            img.V[b + 6] = counter
-            img.V[b + 7] = (1 if valid else 0) | 2
+        write_guidance(img, frame, GUIDANCE_BASE)
         rt.run(scans=1)
         q = img.Q[0]
         left, right = bool(q & 0x04), bool(q & 0x08)
@@ -107,7 +97,10 @@ def test_program_never_both_ways_never_past_the_stroke(controller, start, steps)
             assert not (ll or act.limit_left) and pos > 2.0
         act.step(left, right, 100 if q & 0x01 else 0, 10)
     assert act.both_commanded == 0
-    assert prog.filter.accepted + prog.filter.replaced <= len(steps)
+    frames = [f for f in stream if f is not None]
+    assert prog.filter.accepted + prog.filter.replaced <= len(frames)
+    assert prog.filter.accepted <= sum(1 for f in frames if f.valid and abs(f.heading_deg) <= 5
+                                       and abs(f.offset_cm) <= 20)
 
 
 @given(st.sampled_from(["paper", "improved"]), st.floats(0, 500), st.floats(-20, 20),
@@ -146,3 +139,19 @@ def test_constant_guidance_settles_within_the_deadband_and_stays(controller, sta
         act.step(bool(q & 0x04), bool(q & 0x08), 100 if q & 0x01 else 0, 10)
     assert abs(act.pos_mm - goal) <= 2 * tol + 2.4 + act.spec.coast_mm
     assert moves_after == 0
+
+
+def test_guidance_streams_cover_what_they_promise():
+    from hypothesis import find
+
+    from sim.strategies import guidance_streams
+
+    def has(pred):
+        return find(guidance_streams(min_size=20, max_size=60), pred)
+
+    has(lambda s: any(f and not f.valid for f in s))
+    has(lambda s: any(f and (abs(f.heading_deg) > 5 or abs(f.offset_cm) > 20) for f in s))
+    has(lambda s: any(a and b and a.counter == b.counter
+                      for a, b in zip([f for f in s if f], [f for f in s if f][1:])))
+    has(lambda s: any(a and b and (b.counter - a.counter) & 0xFF > 1
+                      for a, b in zip([f for f in s if f], [f for f in s if f][1:])))
