@@ -60,13 +60,20 @@ class _Timed:
         self.samples.append(self._acc + time.perf_counter_ns() - t0)
         self._acc = 0
 
+    def summary_us(self) -> dict:
+        """Median and p99 of the timed scans, in µs."""
+        from host.runtime import percentile
+
+        d = sorted(self.samples)
+        return {"median": round(percentile(d, 50) / 1000.0, 2),
+                "p99": round(percentile(d, 99) / 1000.0, 2)}
+
 
 def _soybean_run(model: str, seconds: float = 60.0, seed: int = 1) -> tuple[dict, float]:
     """The soybean program on the simulated bench with plants and weeds for ``seconds`` of
     belt time at 0.3 m/s; returns the program's scan cost and the bench's real-time factor."""
     import numpy as np
 
-    from host.runtime import percentile
     from plc.soybean_params import MODEL_CODES, SoybeanParams
     from plc.soybean_program import SoybeanProgram
     from sim.plants import WeedStats, draw_plant_population, lay_out_row
@@ -88,10 +95,7 @@ def _soybean_run(model: str, seconds: float = 60.0, seed: int = 1) -> tuple[dict
     program = _Timed(SoybeanProgram(params))
     Runtime(program, [SoybeanBench(objects, speed, np.random.default_rng(seed))],
             clock=VirtualClock(), keep_samples=False).run(duration_ms=int(seconds * 1000))
-    d = sorted(program.samples)
-    return ({"median": round(percentile(d, 50) / 1000.0, 2),
-             "p99": round(percentile(d, 99) / 1000.0, 2)},
-            round(seconds / wall, 1))
+    return program.summary_us(), round(seconds / wall, 1)
 
 
 def bench_soybean() -> dict:
@@ -107,7 +111,6 @@ def bench_boom() -> dict:
     virtual time (simulated seconds per wall second, the whole run: field, camera, CAN, OB1)."""
     from host.experiments.boom import FIELD_RUNS, sand_track
     from host.boom_session import run_tracking
-    from host.runtime import percentile
 
     out: dict = {"scan_us": {}, "realtime_factor": {}}
     for ctl, key in (("paper", "boom"), ("improved", "boom_improved")):
@@ -118,9 +121,7 @@ def bench_boom() -> dict:
             return timed[-1]
 
         run_tracking(sand_track("s-shape"), ctl, seed=1, wrap=wrap)
-        d = sorted(timed[0].samples)
-        out["scan_us"][key] = {"median": round(percentile(d, 50) / 1000.0, 2),
-                               "p99": round(percentile(d, 99) / 1000.0, 2)}
+        out["scan_us"][key] = timed[0].summary_us()
         sim = wall = 0.0
         for scenario in (sand_track("oblique"), FIELD_RUNS[4][2]):
             t0 = time.perf_counter()

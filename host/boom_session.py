@@ -4,7 +4,7 @@ bus, the PLC side receives it as a driver, the boom program tracks the row."""
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -58,11 +58,10 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
     Returns the metrics, the bench and the program."""
     if isinstance(scenario, str):
         scenario = Scenario(layout=scenario)
-    if speed_m_s is not None or length_m is not None:
-        scenario = Scenario(scenario.layout,
-                            speed_m_s if speed_m_s is not None else scenario.speed_m_s,
-                            length_m if length_m is not None else scenario.record_m,
-                            scenario.run_in_m, scenario.wobble, scenario.camera, scenario.rows)
+    if speed_m_s is not None:
+        scenario = replace(scenario, speed_m_s=speed_m_s)
+    if length_m is not None:
+        scenario = replace(scenario, record_m=length_m)
     sc = scenario
     p = BoomParams(controller=controller, **({"l1_mm": l1_mm} if l1_mm else {}),
                    **(params or {}))

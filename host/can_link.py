@@ -18,6 +18,7 @@ from pathlib import Path
 import can
 import cantools
 
+from plc.boom_program import GUIDANCE_BASE, put_guidance
 from plc.image import ProcessImage
 
 __all__ = ["DBC_PATH", "load_dbc", "open_bus", "Guidance", "encode_guidance", "decode_guidance",
@@ -25,10 +26,9 @@ __all__ = ["DBC_PATH", "load_dbc", "open_bus", "Guidance", "encode_guidance", "d
            "replay_log"]
 
 DBC_PATH = Path(__file__).resolve().parent / "can" / "fieldplc.dbc"
-#: V-memory block the receiver fills: VW+0 heading (0.01 deg), VW+2 offset (0.01 cm),
-#: VW+4 aim distance (0.1 cm), VB+6 frame counter, VB+7 flags (bit0 valid, bit1 new frame),
-#: VW+8 quality (%), VW+10 bad frames (wraps)
-GUIDANCE_BASE = 1200
+# The V-memory block the receiver fills (GUIDANCE_BASE, plc.boom_program.put_guidance):
+# VW+0 heading (0.01 deg), VW+2 offset (0.01 cm), VW+4 aim distance (0.1 cm), VB+6 frame
+# counter, VB+7 flags (bit0 valid, bit1 new frame), VW+8 quality (%), VW+10 bad frames (wraps)
 
 _DB = None
 
@@ -150,12 +150,8 @@ class GuidanceReceiver:
         b = GUIDANCE_BASE
         g = self.latest
         if g is not None:
-            image.set_word("V", b, int(round(g.heading_deg * 100)))
-            image.set_word("V", b + 2, int(round(g.offset_cm * 100)))
-            image.set_word("V", b + 4, int(round(g.aim_distance_cm * 10)))
-            image.V[b + 6] = g.frame_counter
-            image.V[b + 7] = (1 if g.valid else 0) | (2 if new else 0)
-            image.set_word("V", b + 8, g.quality_pct)
+            put_guidance(image, g.heading_deg, g.offset_cm, g.frame_counter, g.valid, new,
+                         g.aim_distance_cm, g.quality_pct)
         else:
             image.V[b + 7] = 0
         image.set_word("V", b + 10, self.bad_frames)

@@ -369,11 +369,12 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             print(f"plot: {p}")
         return 0
     if args.name == "soybean-recognition":
-        if not 1 <= args.passes <= 1000:
-            raise UsageError(f"--passes must be in 1..1000, got {args.passes}")
-        total = S.total_passes(args.passes)
+        passes = 20 if args.passes is None else args.passes
+        if not 1 <= passes <= 1000:
+            raise UsageError(f"--passes must be in 1..1000, got {passes}")
+        total = S.total_passes(passes)
         with progress(total, "Tables 4-5 passes", not args.quiet) as step:
-            res = S.recognition_experiment(seed=args.seed, passes=args.passes, progress=step)
+            res = S.recognition_experiment(seed=args.seed, passes=passes, progress=step)
         res["bars_missed"] = S.recognition_bars(res)
         if args.json:
             _emit_json(res)
@@ -394,7 +395,7 @@ def _boom_tracking(args: argparse.Namespace) -> int:
     from host.console import progress, table
     from host.experiments import boom as B
 
-    passes = args.passes if args.passes_given else 12
+    passes = 12 if args.passes is None else args.passes
     if not 1 <= passes <= 200 or not 1 <= args.field_passes <= 200:
         raise UsageError(f"--passes ({passes}) and --field-passes ({args.field_passes}) must "
                          f"be in 1..200")
@@ -419,9 +420,8 @@ def _boom_tracking(args: argparse.Namespace) -> int:
           ["layout", "paper ctl", "paper (sec. 3.4)", "improved", "paper within 15",
            "improved within 15"], rows)
     rows = []
-    for r, p in zip(res["field"][::2], B.PAPER_TABLE3):
-        imp = next(x for x in res["field"] if x["controller"] == "improved"
-                   and x["speed_m_s"] == r["speed_m_s"] and x["navigation"] == r["navigation"])
+    # the field rows come in pairs, paper then improved, in Table 3's order
+    for r, imp, p in zip(res["field"][::2], res["field"][1::2], B.PAPER_TABLE3):
         rows.append([r["navigation"], f"{r['speed_m_s']}", f"{r['mean_abs_cm']:.2f} / {p[4]}",
                      f"{r['std_cm']:.2f} / {p[5]}",
                      f"{r['within_15cm'] * 100:.1f} / {p[6] * 100:.1f}",
@@ -540,10 +540,6 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
-    if hasattr(args, "passes"):
-        args.passes_given = args.passes is not None
-        if args.passes is None:
-            args.passes = 20
     args.seed_default = getattr(args, "seed", 0) is None
     if args.seed_default:
         from host.experiments.soybean import DEFAULT_SEED

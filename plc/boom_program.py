@@ -6,7 +6,7 @@ HC2         vehicle speed encoder (travel)
 I0.4, I0.5  end limit switches, left / right
 Q0.0        PWM enable (full speed, sec. 2.3.3)
 Q0.2, Q0.3  shift left / shift right
-VW1200...   guidance from the CAN receiver (host/can_link.py GUIDANCE_BASE)
+VW1200...   guidance from the CAN receiver (GUIDANCE_BASE, put_guidance)
 VW1300...   parameter block (plc/boom_params.py)
 VW1400...   status words (plc/boom_params.py BOOM_STATUS_WORDS)
 ==========  ===============================================================
@@ -24,16 +24,33 @@ taken ``lead_ms`` ahead, and the loop only starts moving for an error above twic
 from __future__ import annotations
 
 from plc.boom import (BOOM_TRACKING, BoomLoop, DelayCycle, GuidanceFilter, TravelWindow,
-                       speed_boundary_mm_s, t_theory_ms)
+                       t_theory_ms)
 from plc.boom_params import BOOM_PARAM_BASE, BOOM_PARAMS, BOOM_STATUS_BASE, BoomParams
 from plc.params import ParameterError
 from plc.image import ProcessImage
 from plc.soybean import EncoderSpeed, dint_diff
 
-__all__ = ["BoomProgram", "GUIDANCE_BASE", "FAULT_LIMIT", "FAULT_LOST", "FAULT_TOO_FAST"]
+__all__ = ["BoomProgram", "GUIDANCE_BASE", "FAULT_LIMIT", "FAULT_LOST", "FAULT_TOO_FAST",
+           "put_guidance"]
 
 GUIDANCE_BASE = 1200
 FAULT_LIMIT, FAULT_LOST, FAULT_TOO_FAST = 1, 2, 4
+
+
+def put_guidance(image: ProcessImage, heading_deg: float, offset_cm: float, counter: int,
+                 valid: bool, new: bool = True, aim_distance_cm: float = 0.0,
+                 quality_pct: int = 0) -> None:
+    """The guidance block as the program reads it (docs/can.md): VW1200 heading 0.01 deg,
+    VW1202 offset 0.01 cm, VW1204 aiming distance 0.1 cm, VB1206 frame counter, VB1207 bit 0
+    valid and bit 1 a new frame before this scan, VW1208 quality %. Written by the CAN receiver
+    (and by tests that feed the program directly)."""
+    b = GUIDANCE_BASE
+    image.set_word("V", b, int(round(heading_deg * 100)))
+    image.set_word("V", b + 2, int(round(offset_cm * 100)))
+    image.set_word("V", b + 4, int(round(aim_distance_cm * 10)))
+    image.V[b + 6] = counter & 0xFF
+    image.V[b + 7] = (1 if valid else 0) | (2 if new else 0)
+    image.set_word("V", b + 8, quality_pct)
 
 
 class BoomProgram:
@@ -137,8 +154,7 @@ class BoomProgram:
             c(fresh, push_target, speed, reached, now_ms)
             self.target_mm = c.target if c.has_target else mid
         # formula (7)'s boundary binds the paper's cycle; ours queues by travel
-        too_fast = not self.improved and speed >= speed_boundary_mm_s(float(p.l1_mm),
-                                                                      c.t_theory)
+        too_fast = not self.improved and c.too_fast
         tol = loop.tolerance_mm
         if self.improved:
             # hysteresis: start only beyond twice the tolerance, then run to the tolerance

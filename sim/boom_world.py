@@ -20,6 +20,7 @@ gives none of them) and are the same for both controllers.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -227,7 +228,7 @@ class GuidanceCamera:
         self.period_ms = 1000.0 / spec.fps
         self.next_frame_ms = 0.0
         self.counter = 0
-        self._pending: list[tuple[float, float, float, int]] = []
+        self._pending: deque[tuple[float, float, float, int]] = deque()
         self._kf: list[float] | None = None   # heading, offset, P heading, P offset
         self._prev_raw: tuple[float, float] | None = None
         self._slow = float(rng.normal(0.0, spec.visual_sd_cm))
@@ -280,8 +281,11 @@ class GuidanceCamera:
             self.counter = (self.counter + 1) & 0xFF
             self.frames += 1
             self.next_frame_ms += self.period_ms
-        out = [(h, o, c) for t, h, o, c in self._pending if t <= now_ms]
-        self._pending = [p for p in self._pending if p[0] > now_ms]
+        # one latency for every frame: the queue is in delivery order
+        out = []
+        while self._pending and self._pending[0][0] <= now_ms:
+            _, h, o, c = self._pending.popleft()
+            out.append((h, o, c))
         return out
 
 

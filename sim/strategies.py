@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from hypothesis import strategies as st
 
 from plc.analog import RAW_OVERFLOW
+from plc.boom_program import GUIDANCE_BASE, put_guidance
 from sim.plants import LOWER_BEAM_MM, Leaf, Stem
 
 __all__ = ["speeds", "encoder_origins", "stems", "rows", "ConveyorScenario",
@@ -167,15 +168,11 @@ def guidance_streams(draw, min_size: int = 1, max_size: int = 400
     return out
 
 
-def write_guidance(image, frame: GuidanceFrame | None, base: int = 1200) -> None:
-    """Leave ``frame`` in the image the way host.can_link.GuidanceReceiver does (VW base:
-    heading 0.01 deg, VW base+2: offset 0.01 cm, VB base+6: counter, VB base+7: bit 0 valid,
-    bit 1 new frame)."""
+def write_guidance(image, frame: GuidanceFrame | None) -> None:
+    """Leave ``frame`` in the image the way host.can_link.GuidanceReceiver does
+    (plc.boom_program.put_guidance); None: no new frame before this scan."""
     if frame is None:
-        image.V[base + 7] = 0
+        image.V[GUIDANCE_BASE + 7] &= 0xFD
         return
-    image.set_word("V", base, int(round(frame.heading_deg * 100)))
-    image.set_word("V", base + 2, int(round(frame.offset_cm * 100)))
-    image.V[base + 6] = frame.counter & 0xFF
-    image.V[base + 7] = (1 if frame.valid else 0) | 2
+    put_guidance(image, frame.heading_deg, frame.offset_cm, frame.counter, frame.valid)
 

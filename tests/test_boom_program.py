@@ -60,7 +60,7 @@ def test_boom_parameters_in_v_memory_are_applied_or_refused():
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from sim.strategies import guidance_streams, write_guidance  # noqa: E402
+from sim.strategies import GuidanceFrame, guidance_streams, write_guidance  # noqa: E402
 
 @given(st.sampled_from(["paper", "improved"]), st.floats(0, 500), guidance_streams(),
        st.data())
@@ -69,7 +69,7 @@ def test_program_never_both_ways_never_past_the_stroke(controller, start, stream
     """Any guidance (out of range, repeated counters, invalid), any speed, limit switches that
     close anywhere: the boom is never commanded both ways and never driven past an end."""
     from host.runtime import Runtime
-    from plc.boom_program import GUIDANCE_BASE, BoomProgram
+    from plc.boom_program import BoomProgram
     from sim.boom_world import LinearActuator
 
     prog = BoomProgram(BoomParams(controller=controller))
@@ -85,7 +85,7 @@ def test_program_never_both_ways_never_past_the_stroke(controller, start, stream
         img.HC[2] = int(travel)
         img.I[0] = (0x10 if (ll or act.limit_left) else 0) | (0x20 if (lr or act.limit_right)
                                                                 else 0)
-        write_guidance(img, frame, GUIDANCE_BASE)
+        write_guidance(img, frame)
         rt.run(scans=1)
         q = img.Q[0]
         left, right = bool(q & 0x04), bool(q & 0x08)
@@ -110,7 +110,7 @@ def test_constant_guidance_settles_within_the_deadband_and_stays(controller, sta
     """Frames of one offset at 30 fps while the vehicle drives: the boom ends within the
     tolerance of mid + 10 * offset (inside the soft limits) and then does not move again."""
     from host.runtime import Runtime
-    from plc.boom_program import GUIDANCE_BASE, BoomProgram
+    from plc.boom_program import BoomProgram
     from sim.boom_world import LinearActuator
 
     prog = BoomProgram(BoomParams(controller=controller))
@@ -124,14 +124,7 @@ def test_constant_guidance_settles_within_the_deadband_and_stays(controller, sta
     for k in range(settle + 300):
         img.HC[1] = act.counts
         img.HC[2] = int(k * 10 * v)                           # 1 count per mm
-        b = GUIDANCE_BASE
-        if k % 3 == 0:
-            img.set_word("V", b, 0)
-            img.set_word("V", b + 2, int(round(offset * 100)))
-            img.V[b + 6] = (k // 3) & 0xFF
-            img.V[b + 7] = 3
-        else:
-            img.V[b + 7] = 0
+        write_guidance(img, GuidanceFrame(0.0, offset, k // 3) if k % 3 == 0 else None)
         rt.run(scans=1)
         q = img.Q[0]
         if k >= settle and q & 0x0C:
