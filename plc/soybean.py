@@ -203,6 +203,13 @@ class SoybeanClassifier:
         return (self.model == M_ADAPTIVE and
                 dint_diff(self.pend_last[i], self.pend_first[i]) > self.leaf_max_cnt)
 
+    def _too_thin(self, i: int) -> bool:
+        """Candidate i cannot meet a model that needs the diameter condition (c >= c_min): it is
+        rejected without taking an upper detection (a stray point beside a stem, for instance,
+        must not take the stem's upper detection away from it)."""
+        return (self.model in (M_DIAMETER, M_HEIGHT_DIAMETER, M_UNOPTIMIZED) and
+                self.pend_c[i] < self.c_min)
+
     def _distance_to(self, i: int, u: int, leaf: bool) -> int:
         """How far upper detection u lies from candidate i (0 inside a leaf-wide run)."""
         if leaf and dint_diff(u, self.pend_first[i]) >= 0 and dint_diff(self.pend_last[i], u) >= 0:
@@ -229,6 +236,9 @@ class SoybeanClassifier:
             u = self.up_centre[best]
             j = 1
             while j < self.pend_n:
+                if self._too_thin(j):
+                    j += 1
+                    continue
                 if self._distance_to(j, u, self._is_leaf(j, q_cnt)) < best_d:
                     return -1
                 j += 1
@@ -351,7 +361,7 @@ class SoybeanClassifier:
             self.pend_d[n] = lower.run_d_mm
             self.pend_n = n + 1
         while self.pend_n > 0:
-            if self.model == M_DIAMETER:
+            if self.model == M_DIAMETER or self._too_thin(0):
                 self._decide(False, -1, q_cnt)
                 continue
             reach = self.pend_last[0] if self._is_leaf(0, q_cnt) else self.pend_centre[0]

@@ -63,7 +63,7 @@ PARAMS: tuple[Param, ...] = (
     Param("cal_intercept_x1000", "cm x1000", 8005, -32768, 32767, "formula (1) intercept"),
     Param("stem_min_x10_mm", "mm x10", 42, 0, 500,
           "adaptive (ours): run width (D = v t) between a weed stalk (< 3 mm + beam) and a stem"),
-    Param("upper_min_x10_mm", "mm x10", 33, 0, 500,
+    Param("upper_min_x10_mm", "mm x10", 37, 0, 500,
           "adaptive (ours): upper-beam run width between a weed's stalk and a soybean stem"),
     Param("leaf_max_x10_mm", "mm x10", 150, 10, 2000,
           "adaptive (ours): wider than this on the lower beam is a leaf, not a stem"),

@@ -63,7 +63,7 @@ class Stem:
 
 @dataclass(frozen=True)
 class PlantStats:
-    # The stem is measured at the lower beam (70 mm); with the taper below it is about 4.2 mm at
+    # The stem is measured at the lower beam (70 mm); with the taper below it is about 4.4 mm at
     # mid-stem, the paper's "average diameter of about 4 mm" (sec. 3.2).
     d_lower_mean_mm: float = 4.75   # "4-5 mm" (sec. 2.3)
     d_lower_sd_mm: float = 0.08
@@ -72,8 +72,8 @@ class PlantStats:
     thin_share: float = 0.02        # "some about 3 mm" (at mid-stem)
     thin_mean_mm: float = 4.0
     thin_sd_mm: float = 0.15
-    taper_lo: float = 0.72          # d_upper / d_lower: the stem thins with height
-    taper_hi: float = 0.82
+    taper_lo: float = 0.80          # d_upper / d_lower: the stem thins with height
+    taper_hi: float = 0.90
     height_mean_mm: float = 250.0   # "height average of about 250 mm"
     height_sd_mm: float = 18.0
     lean_sd_deg: float = 1.5
