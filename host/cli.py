@@ -349,10 +349,14 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from host.console import progress, table
     from host.experiments import soybean as S
 
+    if args.seeds is not None:
+        return _seed_sweep(args)
     if args.name == "soybean-points":
         total = 4 * 4 * args.repeats
         with progress(total, "Table 3 passes", not args.quiet) as step:
-            res = S.points_experiment(seed=args.seed, repeats=args.repeats, progress=step)
+            res = S.points_experiment(seed=args.seed, repeats=args.repeats, progress=step,
+                                      ai_model=args.ai)
+        res["bars_missed"] = S.points_bars(res)
         if args.plots:
             from host.experiments.soybean_plots import write_figures
             res["plots"] = write_figures(args.plots, seed=args.seed)
@@ -365,6 +369,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                                    f"{S.PAPER_TABLE3[speed][d]}" for d, c in row.items()])
         table("Table 3: points per object, ours mean (repeats) / paper compare",
               ["speed / m/s", "3 mm", "5 mm", "8 mm", "10 mm"], rows)
+        print("bars missed: " + ("none" if not res["bars_missed"] else
+                                 "; ".join(res["bars_missed"])))
         for p in res.get("plots", []):
             print(f"plot: {p}")
         return 0
@@ -374,7 +380,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             raise UsageError(f"--passes must be in 1..1000, got {passes}")
         total = S.total_passes(passes)
         with progress(total, "Tables 4-5 passes", not args.quiet) as step:
-            res = S.recognition_experiment(seed=args.seed, passes=passes, progress=step)
+            res = S.recognition_experiment(seed=args.seed, passes=passes, progress=step,
+                                           ai_model=args.ai)
         res["bars_missed"] = S.recognition_bars(res)
         if args.json:
             _emit_json(res)
@@ -389,6 +396,84 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.name == "boom-tracking":
         return _boom_tracking(args)
     raise UsageError(f"unknown experiment {args.name!r}")
+
+
+def _seed_sweep(args: argparse.Namespace) -> int:
+    """``--seeds``: the experiment once per seed, every cell across the seeds."""
+    from host.console import progress, table
+    from host.experiments import seeds as K
+
+    if not args.seed_default:
+        raise UsageError("give --seed N or --seeds A-B, not both")
+    if args.plots:
+        raise UsageError("--plots draws one run: use it with --seed, not --seeds")
+    try:
+        seeds = K.parse_seeds(args.seeds)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    jobs = K.default_jobs() if args.jobs is None else args.jobs
+    if not 1 <= jobs <= 64:
+        raise UsageError(f"--jobs must be in 1..64, got {jobs}")
+    with progress(len(seeds), f"{args.name} seeds", not args.quiet) as step:
+        if args.name == "soybean-points":
+            res = K.points_sweep(seeds, repeats=args.repeats, jobs=jobs, progress=step,
+                                 ai_model=args.ai)
+        elif args.name == "soybean-recognition":
+            passes = 20 if args.passes is None else args.passes
+            if not 1 <= passes <= 1000:
+                raise UsageError(f"--passes must be in 1..1000, got {passes}")
+            res = K.recognition_sweep(seeds, passes=passes, jobs=jobs, progress=step,
+                                      ai_model=args.ai)
+        else:
+            passes = 12 if args.passes is None else args.passes
+            if not 1 <= passes <= 200 or not 1 <= args.field_passes <= 200:
+                raise UsageError(f"--passes ({passes}) and --field-passes "
+                                 f"({args.field_passes}) must be in 1..200")
+            res = K.boom_sweep(seeds, passes=passes, field_passes=args.field_passes,
+                               jobs=jobs, progress=step)
+    if args.json:
+        _emit_json(res)
+        return 0
+    n = len(seeds)
+
+    def pct(v):
+        return f"{v * 100:.2f} %"
+    if args.name == "soybean-points":
+        rows = [[speed, d, c["paper"], f"{c['min']:.2f}", f"{c['mean']:.2f}", f"{c['max']:.2f}",
+                 f"{c['seeds_within_bar']}/{n}"]
+                for speed, row in res["cells"].items() for d, c in row.items()]
+        table("Table 3 across seeds: mean points per object",
+              ["speed m/s", "object mm", "paper", "min", "mean", "max", "seeds within ±1"], rows)
+    elif args.name == "soybean-recognition":
+        rows = []
+        for model, row in res["cells"].items():
+            for speed, c in row.items():
+                bar = ("" if c.get("seeds_within_bar") is None else
+                       f"{c['seeds_within_bar']}/{n}")
+                paper = f"{c['paper'] * 100:.2f}" if c["paper"] is not None else (
+                    f">={c['bar'] * 100:.0f}" if "bar" in c else "")
+                w = res["weeds_as_plants"][model][speed]
+                rows.append([model, speed, paper, f"{c['min'] * 100:.2f}",
+                             f"{c['mean'] * 100:.2f}", f"{c['max'] * 100:.2f}", bar,
+                             f"{w['mean'] * 100:.2f}", f"{w['max'] * 100:.2f}"])
+        table("Tables 4-5 across seeds (%)",
+              ["model", "m/s", "paper", "min", "mean", "max", "in bar", "weeds", "max"], rows,
+              caption="weeds: share of weeds taken for plants, mean and max over the seeds")
+        w = res["diameter_window"]
+        print(f"diameter: the bars at 0.3 and 0.4 m/s leave the expected 0.3 m/s rate "
+              f"{pct(w['p03_window'][0])}..{pct(w['p03_window'][1])}; "
+              f"{w['plants']} plants scatter a rate by {pct(w['binomial_sd'])} (binomial sd)")
+    else:
+        rows = [[layout, ctl, f"{c['mean_abs_cm']['min']:.2f}", f"{c['mean_abs_cm']['mean']:.2f}",
+                 f"{c['mean_abs_cm']['max']:.2f}", pct(c["within_15cm"]["min"])]
+                for layout, ctls in res["layouts"].items() for ctl, c in ctls.items()]
+        table("Sand track across seeds: mean |deviation| / cm",
+              ["layout", "controller", "min", "mean", "max", "within 15 cm, lowest"], rows)
+    for p in res["per_seed"]:
+        print(f"seed {p['seed']}: " + ("all bars met" if not p["bars_missed"] else
+                                       "; ".join(p["bars_missed"])))
+    print(f"seeds meeting every bar: {res['seeds_meeting_all_bars']}/{n}")
+    return 0
 
 
 def _boom_tracking(args: argparse.Namespace) -> int:
@@ -512,6 +597,15 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("experiment", help="run an experiment on the simulated bench")
     s.add_argument("name", choices=("soybean-points", "soybean-recognition", "boom-tracking"))
     s.add_argument("--seed", type=int, default=None, help="seed (default fixed)")
+    s.add_argument("--seeds", metavar="A-B,...", default=None,
+                   help="run once per seed (e.g. 1-24 or 1,5,9) and report every cell across "
+                        "the seeds")
+    s.add_argument("--jobs", type=int, default=None,
+                   help="--seeds: worker processes (default: the CPU count, at most 8)")
+    s.add_argument("--ai", choices=("instant", "integrating"), default="instant",
+                   help="soybean experiments: the EM AE04 as an instant conversion every 2.5 ms "
+                        "(default) or as its manual gives it (2.5 ms integration, 0.625 ms "
+                        "update)")
     s.add_argument("--repeats", type=int, default=3, help="soybean-points repeats (default 3)")
     s.add_argument("--passes", type=int, default=None,
                    help="soybean-recognition passes of the 8 plants (default 20); "
@@ -552,6 +646,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of stdout went away (``| head``): stop quietly, as a Unix tool does
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

@@ -11,7 +11,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 err_console = Console(file=sys.stderr, highlight=False)
-out_console = Console(file=sys.stdout, highlight=False)
+# a table piped to a file or another program keeps its columns (rich would fold it to 80)
+out_console = Console(file=sys.stdout, highlight=False,
+                      width=None if sys.stdout.isatty() else 132)
 
 
 @contextmanager

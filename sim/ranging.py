@@ -12,7 +12,8 @@ stem shows as a long plateau whose length says nothing about its diameter (sec. 
 Figure 16); its law is formula (2).
 
 The EM AE04 (sec. 2.2; analog filter off, 400 Hz) converts every 2.5 ms; the PLC reads the last
-conversion. Conversion, quantisation and overflow are ``plc.analog.ma_to_raw``.
+conversion (or, with the ``integrating`` model, the module as its manual gives it: a 2.5 ms
+integration updated every 0.625 ms; see :class:`AnalogChannel`). Conversion, quantisation and overflow are ``plc.analog.ma_to_raw``.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import numpy as np
 from plc.analog import ma_to_raw
 from sim.plants import Stem
 
-__all__ = ["LaserSpec", "UltrasonicSpec", "RangingSensor", "AnalogChannel", "FAULTS"]
+__all__ = ["LaserSpec", "UltrasonicSpec", "RangingSensor", "AnalogChannel", "AI_MODELS", "FAULTS"]
 
 FAULTS = (None, "wire_break", "stuck", "overflow")
 
@@ -235,25 +236,81 @@ class RangingSensor:
         return self._last_ma
 
 
+AI_MODELS = ("instant", "integrating")
+
+
 class AnalogChannel:
-    """One EM AE04 current channel in the 0-20 mA range: a conversion every ``period_ms``
-    (400 Hz, analog filter off), the PLC reading the latest one."""
+    """One EM AE04 current channel in the 0-20 mA range; the PLC reads the latest update.
+
+    Two models of the conversion:
+
+    * ``instant`` (the default, what the experiments are calibrated with): a conversion every
+      ``period_ms`` (2.5 ms, the 400 Hz acquisition of sec. 2.2) samples the loop current at one
+      instant;
+    * ``integrating``: the module as the S7-200 SMART system manual specifies it (table "Sample
+      time and update times for the analog inputs"): the rejection frequency sets an integration
+      time (400 Hz: 2.5 ms; 50 Hz: 20 ms) and a 4-channel module updates each channel every
+      0.625 ms at 400 Hz; each update is the mean loop current over the integration time
+      before it. A conversion that straddles the edge of a stem then mixes the stem's current
+      with the out-of-range current and reads a distance between the two (which formula (3)'s
+      n-test rejects), and a 20 ms window (50 Hz, the paper's first setting, sec. 3.1) smears a
+      stem into its surroundings. ``fieldplc experiment soybean-* --ai integrating`` runs the
+      experiments with it (docs/results.md gives what it changes).
+    """
 
     def __init__(self, sensor: RangingSensor, rng: np.random.Generator,
-                 period_ms: float = 2.5, range_: str = "0-20") -> None:
+                 period_ms: float = 2.5, range_: str = "0-20",
+                 integration_ms: float = 0.0) -> None:
+        if not period_ms > 0.0 or integration_ms < 0.0:
+            raise ValueError(f"AnalogChannel: period_ms {period_ms} must be > 0 and "
+                             f"integration_ms {integration_ms} >= 0")
         self.sensor = sensor
         self.period_ms = period_ms
+        self.integration_ms = integration_ms
         self.range_ = range_
         self.phase_ms = float(rng.uniform(0.0, period_ms))
         self._last_k = None
         self._last_ma = None
         self._last_raw = 0
 
+    @classmethod
+    def for_model(cls, model: str, sensor: RangingSensor, rng: np.random.Generator,
+                  range_: str = "0-20") -> "AnalogChannel":
+        """The channel of one of :data:`AI_MODELS` at the 400 Hz setting."""
+        if model == "instant":
+            return cls(sensor, rng, period_ms=2.5, range_=range_)
+        if model == "integrating":
+            return cls(sensor, rng, period_ms=0.625, range_=range_, integration_ms=2.5)
+        raise ValueError(f"analog input model {model!r}: expected one of {', '.join(AI_MODELS)}")
+
+    def mean_ma(self, t_end_ms: float) -> float:
+        """The loop current a conversion ending at ``t_end_ms`` reports: the instant value, or
+        the mean over the integration window. The sensor's output is constant between its
+        updates (measurement + response, held one sample period), so the mean is exact: a sum
+        over the pieces the window covers."""
+        sensor = self.sensor
+        if self.integration_ms <= 0.0 or sensor.fault is not None:
+            return sensor.output_ma(t_end_ms)
+        s = sensor.spec
+        lag = s.response_ms + sensor.phase_ms
+        total = 0.0
+        t = t_end_ms - self.integration_ms
+        while t < t_end_ms:
+            j = math.floor((t - lag) / s.sample_ms)
+            nxt = min(lag + (j + 1) * s.sample_ms, t_end_ms)
+            if nxt <= t:            # rounding at a piece boundary
+                nxt = min(t + 1e-9, t_end_ms)
+            # the piece's value, taken inside it (at a boundary rounding could pick its
+            # neighbour)
+            total += sensor.output_ma(0.5 * (t + nxt)) * (nxt - t)
+            t = nxt
+        return total / self.integration_ms
+
     def raw(self, t_ms: float) -> int:
         k = math.floor((t_ms - self.phase_ms) / self.period_ms)
         if k != self._last_k or self.sensor.fault is not None:
             self._last_k = k
-            ma = self.sensor.output_ma(self.phase_ms + k * self.period_ms)
+            ma = self.mean_ma(self.phase_ms + k * self.period_ms)
             if ma != self._last_ma:
                 self._last_ma = ma
                 self._last_raw = ma_to_raw(ma, self.range_)

@@ -39,15 +39,15 @@ class SoybeanBench:
                  laser: LaserSpec = LaserSpec(), comb: CombSpec = CombSpec(),
                  encoder: TachoEncoder | None = None, start_mm: float = 0.0,
                  lower_beam_mm: float = LOWER_BEAM_MM,
-                 upper_beam_mm: float = UPPER_BEAM_MM) -> None:
+                 upper_beam_mm: float = UPPER_BEAM_MM, ai_model: str = "instant") -> None:
         self.objects = sorted(objects, key=lambda o: o.x_mm)
         self.conveyor = Conveyor(speed_m_s, start_mm=start_mm)
         self.encoder = encoder if encoder is not None else TachoEncoder()
         travel = self.conveyor.travel_mm
         self.lower = RangingSensor(laser, lower_beam_mm, self.objects, travel, rng)
         self.upper = RangingSensor(laser, upper_beam_mm, self.objects, travel, rng)
-        self.ch0 = AnalogChannel(self.lower, rng)
-        self.ch1 = AnalogChannel(self.upper, rng)
+        self.ch0 = AnalogChannel.for_model(ai_model, self.lower, rng)
+        self.ch1 = AnalogChannel.for_model(ai_model, self.upper, rng)
         self.comb = ServoComb(comb)
         self.detections_mm: list[float] = []
 

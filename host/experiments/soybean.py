@@ -22,8 +22,8 @@ from sim.plants import (PlantStats, WeedStats, draw_plant_population, draw_plant
                         rod)
 from sim.soybean_bench import Outcome, SoybeanBench
 
-__all__ = ["run_pass", "points_experiment", "recognition_experiment", "PAPER_TABLE3",
-           "PAPER_TABLE4", "PAPER_TABLE5", "DEFAULT_SEED", "DetectionTap"]
+__all__ = ["run_pass", "points_experiment", "points_bars", "recognition_experiment",
+           "PAPER_TABLE3", "PAPER_TABLE4", "PAPER_TABLE5", "DEFAULT_SEED", "DetectionTap"]
 
 DEFAULT_SEED = 20231101
 
@@ -89,9 +89,11 @@ def _speed_key(v: float) -> str:
 
 def run_pass(objects, speed_m_s: float, model: str, seed: int,
              params: dict | None = None, fault: Callable | None = None,
-             attach: Callable | None = None, origin: int | None = None
+             attach: Callable | None = None, origin: int | None = None,
+             ai_model: str = "instant"
              ) -> tuple[list[Outcome], SoybeanBench, SoybeanProgram, DetectionTap]:
-    """One pass of ``objects`` at ``speed_m_s`` with the program running ``model``.
+    """One pass of ``objects`` at ``speed_m_s`` with the program running ``model``; the EM AE04
+    converts as ``ai_model`` says (sim.ranging.AI_MODELS).
 
     The encoder origin is drawn from the seed (anywhere in the 32-bit range) unless given, so
     nothing may depend on it. ``fault(bench, now_ms)`` may break a sensor during the run;
@@ -99,7 +101,8 @@ def run_pass(objects, speed_m_s: float, model: str, seed: int,
     rng = np.random.default_rng(seed)
     drawn = int(rng.integers(-2**31, 2**31))
     origin = drawn if origin is None else origin
-    bench = SoybeanBench(objects, speed_m_s, rng, encoder=TachoEncoder(origin=origin))
+    bench = SoybeanBench(objects, speed_m_s, rng, encoder=TachoEncoder(origin=origin),
+                         ai_model=ai_model)
     p = SoybeanParams(model=MODEL_CODES[model], **(params or {}))
     program = SoybeanProgram(p)
     tap = DetectionTap(program, bench)
@@ -131,7 +134,8 @@ def run_pass(objects, speed_m_s: float, model: str, seed: int,
 
 def points_experiment(seed: int = DEFAULT_SEED, repeats: int = 3,
                       speeds=(0.2, 0.3, 0.4, 0.5), diameters=(3, 5, 8, 10),
-                      progress: Callable[[], None] | None = None) -> dict:
+                      progress: Callable[[], None] | None = None,
+                      ai_model: str = "instant") -> dict:
     ss = np.random.SeedSequence(seed)
     out: dict = {}
     for v in speeds:
@@ -142,13 +146,30 @@ def points_experiment(seed: int = DEFAULT_SEED, repeats: int = 3,
                 child = ss.spawn(1)[0]
                 s = int(child.generate_state(1)[0])
                 x = 150.0 + float(np.random.default_rng(s).uniform(0.0, 10.0))
-                _, bench, program, tap = run_pass([rod(float(d), x)], v, "paper-optimized", s)
+                _, bench, program, tap = run_pass([rod(float(d), x)], v, "paper-optimized", s,
+                                                  ai_model=ai_model)
                 counts.append(max((c for c, _ in tap.lower_runs), default=0))
                 if progress:
                     progress()
             row[str(d)] = counts
         out[_speed_key(v)] = row
     return {"points": out}
+
+
+def points_bars(result: dict, tolerance: float = 1.0) -> list[str]:
+    """Every Table 3 cell whose mean count is more than ``tolerance`` from the paper's compare
+    row. Empty when all hold."""
+    fails = []
+    for speed, row in PAPER_TABLE3.items():
+        for d, paper in row.items():
+            counts = result["points"].get(speed, {}).get(d)
+            if not counts:
+                fails.append(f"{d} mm at {speed} m/s: not measured")
+                continue
+            mean = sum(counts) / len(counts)
+            if abs(mean - paper) > tolerance + 1e-9:
+                fails.append(f"{d} mm at {speed} m/s: {mean:.2f} points vs paper {paper}")
+    return fails
 
 
 # -- Tables 4 and 5 --------------------------------------------------------------------------------
@@ -158,7 +179,8 @@ def recognition_experiment(seed: int = DEFAULT_SEED, passes: int = 20, n_plants:
                            adaptive_speeds=ADAPTIVE_SPEEDS,
                            plant_stats: PlantStats = PlantStats(),
                            weed_stats: WeedStats = WeedStats(),
-                           progress: Callable[[], None] | None = None) -> dict:
+                           progress: Callable[[], None] | None = None,
+                           ai_model: str = "instant") -> dict:
     """Recognition rate of every model at its speeds, and the share of weeds taken for plants.
 
     The 8 plants are drawn once from a population of 30; each pass lays them out anew (planting
@@ -186,7 +208,7 @@ def recognition_experiment(seed: int = DEFAULT_SEED, passes: int = 20, n_plants:
             safe = seen = 0
             rec = 0
             for k in range(passes):
-                outs, *_ = run_pass(layouts[k], v, model, pass_seeds[k])
+                outs, *_ = run_pass(layouts[k], v, model, pass_seeds[k], ai_model=ai_model)
                 for o in outs:
                     seen += 1
                     safe += o.safe
@@ -195,7 +217,7 @@ def recognition_experiment(seed: int = DEFAULT_SEED, passes: int = 20, n_plants:
                     progress()
             w_total = w_taken = w_weeded = p_total = p_safe = 0
             for k in range(passes):
-                outs, *_ = run_pass(weedy[k], v, model, weed_seeds[k])
+                outs, *_ = run_pass(weedy[k], v, model, weed_seeds[k], ai_model=ai_model)
                 for o in outs:
                     if o.kind == "weed":
                         w_total += 1
@@ -217,7 +239,7 @@ def recognition_experiment(seed: int = DEFAULT_SEED, passes: int = 20, n_plants:
             "plants": [{"ident": p.ident, "d_lower_mm": round(p.d_lower_mm, 2),
                         "d_upper_mm": round(p.d_upper_mm, 2), "height_mm": round(p.height_mm, 1),
                         "low_leaf": bool(p.leaves)} for p in plants],
-            "passes": passes, "seed": seed}
+            "passes": passes, "seed": seed, "ai_model": ai_model}
 
 
 def total_passes(passes: int = 20, models=MODELS) -> int:

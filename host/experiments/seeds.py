@@ -1,0 +1,206 @@
+"""Seed sweeps: one experiment run for many seeds, every cell summarised across them.
+
+DESIGN.md sec. 6: a different seed must give the same conclusions. ``fieldplc experiment NAME
+--seeds 1-24`` runs the experiment once per seed (in worker processes, ``--jobs``) and reports,
+for every cell, the lowest, mean and highest value over the seeds and on how many seeds it meets
+its bar, plus each seed's ``bars_missed``. Each seed's run is exactly the run ``--seed N`` gives,
+whatever the number of workers.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from typing import Callable
+
+__all__ = ["parse_seeds", "run_seeds", "recognition_sweep", "points_sweep", "boom_sweep",
+           "diameter_window", "MAX_SEEDS"]
+
+MAX_SEEDS = 1000
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"1-24"``, ``"3,7,11"`` or ``"1-4,10"`` -> the seeds, in order, without repeats.
+
+    Raises ValueError naming the part that is not a seed or a range of seeds."""
+    seeds: list[int] = []
+    for part in str(text).split(","):
+        part = part.strip()
+        if not part:
+            raise ValueError(f"--seeds {text!r}: an empty item")
+        lo_s, sep, hi_s = part.partition("-")
+        try:
+            lo = int(lo_s)
+            hi = int(hi_s) if sep else lo
+        except ValueError:
+            raise ValueError(f"--seeds {text!r}: {part!r} is not a seed N or a range A-B "
+                             f"of non-negative integers") from None
+        if lo < 0 or hi < lo or hi >= 2**63:
+            raise ValueError(f"--seeds {text!r}: range {part!r} must satisfy 0 <= A <= B < 2^63")
+        if hi - lo + 1 > MAX_SEEDS:
+            raise ValueError(f"--seeds {text!r}: more than {MAX_SEEDS} seeds")
+        for s in range(lo, hi + 1):
+            if s not in seeds:
+                seeds.append(s)
+        if len(seeds) > MAX_SEEDS:
+            raise ValueError(f"--seeds {text!r}: more than {MAX_SEEDS} seeds")
+    return seeds
+
+
+def run_seeds(fn: Callable[[int], dict], seeds: list[int], jobs: int = 1,
+              progress: Callable[..., None] | None = None) -> list[dict]:
+    """``fn(seed)`` for every seed, results in the order of ``seeds``. ``fn`` must be a
+    module-level function (it is sent to worker processes when ``jobs`` > 1)."""
+    if jobs < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    if jobs == 1 or len(seeds) == 1:
+        out = []
+        for s in seeds:
+            out.append(fn(s))
+            if progress:
+                progress()
+        return out
+    with ProcessPoolExecutor(max_workers=min(jobs, len(seeds))) as pool:
+        futures = [pool.submit(fn, s) for s in seeds]
+        out = []
+        for f in futures:
+            out.append(f.result())
+            if progress:
+                progress()
+        return out
+
+
+def default_jobs() -> int:
+    return max(1, min(os.cpu_count() or 1, 8))
+
+
+def _stats(values: list[float]) -> dict:
+    return {"min": min(values), "mean": round(sum(values) / len(values), 4),
+            "max": max(values)}
+
+
+# -- soybean recognition (Tables 4 and 5) ----------------------------------------------------------
+
+def _recognition_job(spec: str) -> dict:
+    from host.experiments import soybean as S
+    seed, passes, ai_model = spec.split(":")
+    r = S.recognition_experiment(seed=int(seed), passes=int(passes), ai_model=ai_model)
+    return {"seed": int(seed), "rates": r["rates"], "weeds_as_plants": r["weeds_as_plants"],
+            "bars_missed": S.recognition_bars(r)}
+
+
+def diameter_window(plants: int = 160, tolerance: float = 0.15) -> dict:
+    """What the diameter condition's bars at 0.3 and 0.4 m/s leave for the expected 0.3 m/s
+    rate, when a stem seen over a travel w gives c >= 2 with probability w / (10 v) - 1 (a random
+    phase between stem and 10 ms record; v in mm per ms): then P(0.4) = 0.75 P(0.3) - 0.25 for
+    every stem in the linear range, so the bars P(0.3) >= p3 - tol and P(0.4) <= p4 + tol leave
+    P(0.3) in [p3 - tol, (p4 + tol + 0.25) / 0.75], and ``plants`` plants scatter a rate near
+    the window by the binomial standard deviation."""
+    from host.experiments import soybean as S
+    p3 = S.PAPER_TABLE4["diameter"]["0.3"]
+    p4 = S.PAPER_TABLE4["diameter"]["0.4"]
+    lo = p3 - tolerance
+    hi = (p4 + tolerance + 0.25) / 0.75
+    mid = (lo + hi) / 2
+    return {"p03_window": [round(lo, 4), round(hi, 4)],
+            "window_width": round(hi - lo, 4),
+            "plants": plants,
+            "binomial_sd": round(math.sqrt(mid * (1 - mid) / plants), 4)}
+
+
+def recognition_sweep(seeds: list[int], passes: int = 20, jobs: int = 1,
+                      progress: Callable[..., None] | None = None,
+                      ai_model: str = "instant") -> dict:
+    from host.experiments import soybean as S
+    per = run_seeds(_recognition_job, [f"{s}:{passes}:{ai_model}" for s in seeds], jobs,
+                    progress)
+    paper = {**S.PAPER_TABLE4, **S.PAPER_TABLE5}
+    cells: dict = {}
+    weeds: dict = {}
+    for model, row in per[0]["rates"].items():
+        for speed in row:
+            vals = [p["rates"][model][speed] for p in per]
+            cell = {"paper": paper.get(model, {}).get(speed), **_stats(vals)}
+            if cell["paper"] is not None:
+                cell["seeds_within_bar"] = sum(abs(v - cell["paper"]) <= 0.15 + 1e-9
+                                               for v in vals)
+            elif model == "adaptive":
+                need = 0.99 if float(speed) <= 0.5 else (0.97 if float(speed) <= 0.8 else None)
+                if need is not None:
+                    cell["bar"] = need
+                    cell["seeds_within_bar"] = sum(v >= need for v in vals)
+            cells.setdefault(model, {})[speed] = cell
+            w = [p["weeds_as_plants"][model][speed] for p in per]
+            weeds.setdefault(model, {})[speed] = _stats(w)
+    return {"seeds": seeds, "passes": passes, "ai_model": ai_model, "cells": cells,
+            "weeds_as_plants": weeds,
+            "seeds_meeting_all_bars": sum(not p["bars_missed"] for p in per),
+            "diameter_window": diameter_window(plants=8 * passes),
+            "per_seed": [{"seed": p["seed"], "bars_missed": p["bars_missed"]} for p in per]}
+
+
+# -- soybean points (Table 3) ------------------------------------------------------------------------
+
+def _points_job(spec: str) -> dict:
+    from host.experiments import soybean as S
+    seed, repeats, ai_model = spec.split(":")
+    r = S.points_experiment(seed=int(seed), repeats=int(repeats), ai_model=ai_model)
+    return {"seed": int(seed), "points": r["points"], "bars_missed": S.points_bars(r)}
+
+
+def points_sweep(seeds: list[int], repeats: int = 3, jobs: int = 1,
+                 progress: Callable[..., None] | None = None,
+                 ai_model: str = "instant") -> dict:
+    from host.experiments import soybean as S
+    per = run_seeds(_points_job, [f"{s}:{repeats}:{ai_model}" for s in seeds], jobs,
+                    progress)
+    cells: dict = {}
+    for speed, row in per[0]["points"].items():
+        for d in row:
+            means = [sum(p["points"][speed][d]) / len(p["points"][speed][d]) for p in per]
+            paper = S.PAPER_TABLE3[speed][d]
+            cells.setdefault(speed, {})[d] = {
+                "paper": paper, **{k: round(v, 4) for k, v in _stats(means).items()},
+                "seeds_within_bar": sum(abs(m - paper) <= 1.0 + 1e-9 for m in means)}
+    return {"seeds": seeds, "repeats": repeats, "ai_model": ai_model, "cells": cells,
+            "seeds_meeting_all_bars": sum(not p["bars_missed"] for p in per),
+            "per_seed": [{"seed": p["seed"], "bars_missed": p["bars_missed"]} for p in per]}
+
+
+# -- boom tracking -------------------------------------------------------------------------------------
+
+def _boom_job(spec: str) -> dict:
+    from host.experiments import boom as B
+    seed, passes, field_passes = (int(x) for x in spec.split(":"))
+    r = B.tracking_experiment(seed=seed, passes=passes, field_passes=field_passes)
+    return {"seed": seed, "layouts": r["layouts"], "field": r["field"],
+            "improved_speed_sweep": r["improved_speed_sweep"],
+            "bars_missed": B.tracking_bars(r)}
+
+
+def boom_sweep(seeds: list[int], passes: int = 12, field_passes: int = 6, jobs: int = 1,
+               progress: Callable[..., None] | None = None) -> dict:
+    per = run_seeds(_boom_job, [f"{s}:{passes}:{field_passes}" for s in seeds], jobs, progress)
+    layouts: dict = {}
+    for layout, ctl in per[0]["layouts"].items():
+        for c in ctl:
+            layouts.setdefault(layout, {})[c] = {
+                k: _stats([p["layouts"][layout][c][k] for p in per])
+                for k in ("mean_abs_cm", "within_15cm")}
+    field = []
+    for i, row in enumerate(per[0]["field"]):
+        field.append({"navigation": row["navigation"], "speed_m_s": row["speed_m_s"],
+                      "controller": row["controller"],
+                      "mean_abs_cm": _stats([p["field"][i]["mean_abs_cm"] for p in per]),
+                      "within_15cm": _stats([p["field"][i]["within_15cm"] for p in per])})
+    sweep: dict = {}
+    for speed, cells in per[0]["improved_speed_sweep"].items():
+        for layout in cells:
+            sweep.setdefault(speed, {})[layout] = {
+                k: _stats([p["improved_speed_sweep"][speed][layout][k] for p in per])
+                for k in ("mean_abs_cm", "within_15cm")}
+    return {"seeds": seeds, "passes": passes, "field_passes": field_passes,
+            "layouts": layouts, "field": field, "improved_speed_sweep": sweep,
+            "seeds_meeting_all_bars": sum(not p["bars_missed"] for p in per),
+            "per_seed": [{"seed": p["seed"], "bars_missed": p["bars_missed"]} for p in per]}
