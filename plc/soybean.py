@@ -39,18 +39,31 @@ class RecordCounter:
     and the record after the jump starts the next run at c = 1. When a run ends, ``done`` pulses
     for one call with the run's final c, first and last positions and nearest distance.
 
+    ``settle`` (ours, for the adaptive model fed at the interrupt rate): a single record that
+    jumps by more than n from its neighbour run, with nothing in range on its other side, is a
+    settling point of that run's edge (an integrating EM AE04 conversion that straddles the edge
+    reads a distance between the stem and the out-of-range output): it extends the run instead
+    of making a run of its own, and its distance is not the run's. A record after a jump is held
+    for one call to see which it is, so a run reports ``done`` one call later; a burst of records
+    that all jump from each other is one run. ``run_d_ok`` is FALSE when a run took in settling
+    points and has fewer than two consistent records (its distance is not known).
+
     VAR_INPUT  d_mm : REAL; ok : BOOL; pos : DINT; END_VAR
     VAR_OUTPUT x : BOOL; c : INT; done : BOOL; run_c : INT; run_first, run_last : DINT;
-               run_d_mm : REAL; END_VAR
+               run_d_mm : REAL; run_d_ok : BOOL; END_VAR
     VAR        d_prev : REAL; prev_in : BOOL; first, last : DINT; d_near : REAL;
-               d_min, d_max, n : REAL (parameters); END_VAR
+               lone, absorbed, held : BOOL; held_pos : DINT; held_d : REAL;
+               d_min, d_max, n : REAL; settle : BOOL (parameters); END_VAR
     """
 
-    __slots__ = ("d_min", "d_max", "n", "x", "c", "done", "run_c", "run_first", "run_last",
-                 "run_d_mm", "d_prev", "prev_in", "first", "last", "d_near")
+    __slots__ = ("d_min", "d_max", "n", "settle", "x", "c", "done", "run_c", "run_first",
+                 "run_last", "run_d_mm", "run_d_ok", "d_prev", "prev_in", "first", "last",
+                 "d_near", "lone", "absorbed", "held", "held_pos", "held_d")
 
-    def __init__(self, d_min: float = 120.0, d_max: float = 280.0, n: float = 9.0) -> None:
+    def __init__(self, d_min: float = 120.0, d_max: float = 280.0, n: float = 9.0,
+                 settle: bool = False) -> None:
         self.d_min, self.d_max, self.n = d_min, d_max, n
+        self.settle = settle
         self.x = False
         self.c = 0
         self.done = False
@@ -58,35 +71,89 @@ class RecordCounter:
         self.run_first = 0
         self.run_last = 0
         self.run_d_mm = 0.0
+        self.run_d_ok = True
         self.d_prev = 0.0
         self.prev_in = False
         self.first = 0
         self.last = 0
         self.d_near = 0.0
+        self.lone = False       # the run is one record that followed an out-of-range record
+        self.absorbed = False   # the run took in settling points
+        self.held = False
+        self.held_pos = 0
+        self.held_d = 0.0
+
+    def _finish(self, d_ok: bool = True) -> None:
+        self.done = True
+        self.run_c = self.c
+        self.run_first = self.first
+        self.run_last = self.last
+        self.run_d_mm = self.d_near
+        self.run_d_ok = d_ok
+        self.c = 0
+
+    def _start(self, pos: int, d_mm: float) -> None:
+        self.first = pos
+        self.last = pos
+        self.d_near = d_mm
+        self.c = 1
+        self.absorbed = False
 
     def __call__(self, d_mm: float, ok: bool, pos: int) -> bool:
         in_range = ok and self.d_min <= d_mm <= self.d_max
         jump = in_range and self.prev_in and abs(self.d_prev - d_mm) > self.n
         self.x = in_range
         self.done = False
-        if self.c > 0 and (not in_range or jump):
-            # the run ends: out of range, or a jump larger than n (a stray point or another
-            # object); a record after a jump starts the next run
-            self.done = True
-            self.run_c = self.c
-            self.run_first = self.first
-            self.run_last = self.last
-            self.run_d_mm = self.d_near
-            self.c = 0
-        if in_range:
+        if self.held:
+            # the record after a jump decides what the held record was
+            self.held = False
+            if not in_range:
+                # the trailing settling point of the run before it
+                self.last = self.held_pos
+                self.absorbed = True
+                self._finish(d_ok=self.c >= 2)
+            elif abs(self.held_d - d_mm) <= self.n:
+                # a new object begins at the held record; a lone record just before it was
+                # its leading settling point
+                first = self.first
+                if not self.lone:
+                    self._finish(d_ok=self.c >= 2 or not self.absorbed)
+                    first = self.held_pos
+                self._start(first, min(self.held_d, d_mm))
+                self.c = 2
+                self.last = pos
+            else:
+                # another jump: the held record belongs to the run before it, and this one is
+                # held in its turn (a burst of settling points around a narrow object)
+                self.last = self.held_pos
+                self.absorbed = True
+                self.held = True
+                self.held_pos = pos
+                self.held_d = d_mm
+            self.lone = False
+        elif self.c > 0 and (not in_range or jump):
+            if not in_range:
+                self._finish()
+            elif self.settle:
+                self.held = True
+                self.held_pos = pos
+                self.held_d = d_mm
+            else:
+                # a jump larger than n (a stray point or another object) ends the run; this
+                # record starts the next one
+                self._finish()
+                self._start(pos, d_mm)
+        elif in_range:
             if self.c == 0:
-                self.first = pos
-                self.d_near = d_mm
-            if self.c < 32767:
-                self.c += 1
-            self.last = pos
-            if d_mm < self.d_near:
-                self.d_near = d_mm
+                self._start(pos, d_mm)
+                self.lone = True
+            else:
+                self.lone = False
+                if self.c < 32767:
+                    self.c += 1
+                self.last = pos
+                if d_mm < self.d_near:
+                    self.d_near = d_mm
         self.prev_in = in_range
         self.d_prev = d_mm
         return self.x
@@ -122,15 +189,17 @@ class SoybeanClassifier:
                recent_pos : ARRAY[0..7] OF DINT (plant k at recent_pos[k MOD 8]);
                n_retract, retracted : INT; retract_pos : ARRAY[0..3] OF DINT; END_VAR
     VAR        pend_n : INT; pend_c : ARRAY[0..3] OF INT; pend_first, pend_last, pend_centre :
-               ARRAY[0..3] OF DINT; up_centre : ARRAY[0..3] OF DINT; up_valid : ARRAY[0..3]
-               OF BOOL; up_i : INT; has_ref : BOOL; ref_pos : DINT; parameters in counts; END_VAR
+               ARRAY[0..3] OF DINT; pend_d : ARRAY[0..3] OF REAL; pend_dok : ARRAY[0..3] OF
+               BOOL; up_centre : ARRAY[0..3] OF DINT; up_d : ARRAY[0..3] OF REAL; up_dok,
+               up_valid : ARRAY[0..3] OF BOOL; up_i : INT; has_ref : BOOL; ref_pos : DINT;
+               parameters in counts; END_VAR
     """
 
     PEND = 4
     __slots__ = ("model", "m_cnt", "a_cnt", "b_cnt", "s_cnt", "skips", "c_min", "c_leaf",
                  "stem_min_cnt", "leaf_max_cnt", "n_new", "new_pos", "objects", "plants",
                  "rejected", "pend_n", "pend_c", "pend_centre", "pend_first", "pend_last",
-                 "pend_d", "up_centre", "up_d", "up_width", "upper_min_cnt", "dz_mm", "up_valid", "up_i", "has_ref", "ref_pos", "ref_strong", "has_ref2", "ref2_pos",
+                 "pend_d", "pend_dok", "up_centre", "up_d", "up_dok", "up_width", "upper_min_cnt", "dz_mm", "up_valid", "up_i", "has_ref", "ref_pos", "ref_strong", "has_ref2", "ref2_pos",
                  "recent_pos", "retracted", "retract_pos", "n_retract",
                  "last_reason")
 
@@ -154,8 +223,10 @@ class SoybeanClassifier:
         self.pend_first = [0] * self.PEND
         self.pend_last = [0] * self.PEND
         self.pend_d = [0.0] * self.PEND
+        self.pend_dok = [True] * self.PEND
         self.up_centre = [0, 0, 0, 0]
         self.up_d = [0.0, 0.0, 0.0, 0.0]
+        self.up_dok = [True, True, True, True]
         self.up_width = [0, 0, 0, 0]
         self.upper_min_cnt = 33
         self.dz_mm = 9.0
@@ -218,18 +289,24 @@ class SoybeanClassifier:
 
     def _height_match(self, m: int, q_cnt: int) -> int:
         """The upper detection that vouches for the oldest candidate, else -1: the nearest one
-        within m, unless a newer candidate is nearer to it. The adaptive model lets an upper
-        detection vouch for every candidate within m (two objects that close are one opening of
-        the comb, and the ambiguity must not cost the plant)."""
+        within m, unless a newer candidate is nearer to it. The adaptive model takes the widest
+        upper detection within m and lets it vouch for every candidate within m (two objects
+        that close are one opening of the comb, and the ambiguity must not cost the plant)."""
         leaf = self._is_leaf(0, q_cnt)
         adaptive = self.model == M_ADAPTIVE
         best, best_d = -1, m + 1
         i = 0
         while i < 4:
             if self.up_valid[i] and (not adaptive or leaf or
+                                     not (self.up_dok[i] and self.pend_dok[0]) or
                                      abs(self.up_d[i] - self.pend_d[0]) <= self.dz_mm):
                 d = self._distance_to(0, self.up_centre[i], leaf)
-                if d < best_d:
+                if adaptive:
+                    # the widest upper run within m: a settling point or a weed beside the
+                    # stem must not stand in for the stem's own upper run
+                    if d <= m and (best < 0 or self.up_width[i] > self.up_width[best]):
+                        best, best_d = i, d
+                elif d < best_d:
                     best, best_d = i, d
             i += 1
         if best >= 0 and self.model != M_ADAPTIVE:
@@ -327,6 +404,7 @@ class SoybeanClassifier:
             self.pend_first[k] = self.pend_first[k + 1]
             self.pend_last[k] = self.pend_last[k + 1]
             self.pend_d[k] = self.pend_d[k + 1]
+            self.pend_dok[k] = self.pend_dok[k + 1]
             k += 1
         self.pend_n = n
 
@@ -343,6 +421,7 @@ class SoybeanClassifier:
             i = self.up_i
             self.up_centre[i] = upper.run_first + dint_diff(upper.run_last, upper.run_first) // 2
             self.up_d[i] = upper.run_d_mm
+            self.up_dok[i] = upper.run_d_ok
             self.up_width[i] = dint_diff(upper.run_last, upper.run_first)
             self.up_valid[i] = True
             self.up_i = (i + 1) & 3
@@ -359,6 +438,7 @@ class SoybeanClassifier:
             self.pend_last[n] = lower.run_last
             self.pend_centre[n] = lower.run_first + dint_diff(lower.run_last, lower.run_first) // 2
             self.pend_d[n] = lower.run_d_mm
+            self.pend_dok[n] = lower.run_d_ok
             self.pend_n = n + 1
         while self.pend_n > 0:
             if self.model == M_DIAMETER or self._too_thin(0):

@@ -82,6 +82,7 @@ class SoybeanProgram:
         self.intercept = p.cal_intercept_x1000 * 1e-3 * 10.0  # mm
         for rc in (self.lower, self.upper):
             rc.d_min, rc.d_max, rc.n = float(p.d_min_mm), float(p.d_max_mm), float(p.n_mm)
+            rc.settle = p.model == M_ADAPTIVE   # settling points extend a run (ours)
         c = self.classifier
         c.model = p.model
         c.m_cnt = int(p.m_mm * cpm)

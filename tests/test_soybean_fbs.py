@@ -80,6 +80,68 @@ def test_jump_larger_than_n_ends_the_run():
     assert rc.c == 2
 
 
+def _runs(rc, ds, step=1):
+    """Feed ``ds`` (then two out-of-range records that flush a held one) and collect the
+    finished runs as (c, first, last, d_ok)."""
+    out = []
+    for i, d in enumerate(list(ds) + [400.0, 400.0]):
+        rc(d, True, i * step)
+        if rc.done:
+            out.append((rc.run_c, rc.run_first // step, rc.run_last // step, rc.run_d_ok))
+    return out
+
+
+@given(st.lists(st.one_of(st.floats(196.0, 204.0), st.floats(281.0, 400.0)), max_size=120))
+def test_settle_changes_nothing_without_jumps(ds):
+    """Without a jump larger than n (in-range neighbours within 8 mm) settling points do not
+    occur, and the adaptive model's counter is the paper's."""
+    plain, settled = RecordCounter(), RecordCounter(settle=True)
+    for i, d in enumerate(ds):
+        plain(d, True, i)
+        settled(d, True, i)
+        assert (plain.c, plain.done, plain.x) == (settled.c, settled.done, settled.x)
+        if plain.done:
+            assert (plain.run_c, plain.run_first, plain.run_last) == (
+                settled.run_c, settled.run_first, settled.run_last)
+
+
+@given(st.lists(distances, max_size=150))
+@settings(max_examples=300)
+def test_settle_runs_cover_every_in_range_record_once(ds):
+    """With settling points every in-range record still lands in exactly one finished run, the
+    runs are in order and do not overlap, and c never exceeds the in-range records of a run."""
+    runs = _runs(RecordCounter(settle=True), ds)
+    inr = [120.0 <= d <= 280.0 for d in ds]
+    covered = [0] * len(ds)
+    prev_last = -1
+    for c, first, last, _ in runs:
+        assert prev_last < first <= last
+        assert all(inr[first:last + 1])
+        assert 1 <= c <= last - first + 1
+        for k in range(first, last + 1):
+            covered[k] += 1
+        prev_last = last
+    assert covered == [1 if x else 0 for x in inr]
+
+
+def test_settling_points_extend_the_stem_run():
+    # a leading settling point (a conversion straddling the edge) joins the run: one run from
+    # it, c counting the stem's records
+    assert _runs(RecordCounter(settle=True), [250.0, 200.0, 201.0, 200.5]) == [
+        (3, 0, 3, True)]
+    # the paper's counter makes the straddling record a run of its own
+    assert _runs(RecordCounter(), [250.0, 200.0, 201.0, 200.5]) == [
+        (1, 0, 0, True), (3, 1, 3, True)]
+    # a trailing one too
+    assert _runs(RecordCounter(settle=True), [200.0, 201.0, 240.0]) == [(2, 0, 2, True)]
+    # a narrow stem at speed: settling point, one clean record, settling point: one run whose
+    # distance is not known
+    assert _runs(RecordCounter(settle=True), [260.0, 200.0, 235.0]) == [(1, 0, 2, False)]
+    # two objects at different distances stay two runs
+    assert _runs(RecordCounter(settle=True), [200.0, 201.0, 230.0, 231.0]) == [
+        (2, 0, 1, True), (2, 2, 3, True)]
+
+
 def test_not_ok_sample_is_out_of_range():
     rc = RecordCounter()
     rc(200.0, True, 0)
