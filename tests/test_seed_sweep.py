@@ -72,3 +72,19 @@ def test_cli_seeds_json_and_refusals(capsys):
     assert "'a' is not a seed" in capsys.readouterr().err
     assert main(["experiment", "soybean-points", "--seeds", "1", "--jobs", "0"]) == 2
     assert "--jobs" in capsys.readouterr().err
+
+
+def test_boom_sweep_summarises_the_seeds_runs():
+    from host.experiments.boom import tracking_bars, tracking_experiment
+    res = K.boom_sweep([1, 2], passes=1, field_passes=1, jobs=2)
+    runs = [tracking_experiment(seed=s, passes=1, field_passes=1) for s in (1, 2)]
+    assert [p["bars_missed"] for p in res["per_seed"]] == [tracking_bars(r) for r in runs]
+    for layout, ctls in res["layouts"].items():
+        for ctl, c in ctls.items():
+            vals = [r["layouts"][layout][ctl]["mean_abs_cm"] for r in runs]
+            assert (c["mean_abs_cm"]["min"], c["mean_abs_cm"]["max"]) == (min(vals), max(vals))
+    for i, row in enumerate(res["field"]):
+        vals = [r["field"][i]["within_15cm"] for r in runs]
+        assert row["controller"] == runs[0]["field"][i]["controller"]
+        assert row["within_15cm"]["min"] == min(vals)
+    assert set(res["improved_speed_sweep"]) == set(runs[0]["improved_speed_sweep"])

@@ -182,24 +182,17 @@ def _boom_job(spec: str) -> dict:
 def boom_sweep(seeds: list[int], passes: int = 12, field_passes: int = 6, jobs: int = 1,
                progress: Callable[..., None] | None = None) -> dict:
     per = run_seeds(_boom_job, [f"{s}:{passes}:{field_passes}" for s in seeds], jobs, progress)
-    layouts: dict = {}
-    for layout, ctl in per[0]["layouts"].items():
-        for c in ctl:
-            layouts.setdefault(layout, {})[c] = {
-                k: _stats([p["layouts"][layout][c][k] for p in per])
-                for k in ("mean_abs_cm", "within_15cm")}
-    field = []
-    for i, row in enumerate(per[0]["field"]):
-        field.append({"navigation": row["navigation"], "speed_m_s": row["speed_m_s"],
-                      "controller": row["controller"],
-                      "mean_abs_cm": _stats([p["field"][i]["mean_abs_cm"] for p in per]),
-                      "within_15cm": _stats([p["field"][i]["within_15cm"] for p in per])})
-    sweep: dict = {}
-    for speed, cells in per[0]["improved_speed_sweep"].items():
-        for layout in cells:
-            sweep.setdefault(speed, {})[layout] = {
-                k: _stats([p["improved_speed_sweep"][speed][layout][k] for p in per])
-                for k in ("mean_abs_cm", "within_15cm")}
+    keys = ("mean_abs_cm", "within_15cm")
+
+    def across(key: str) -> dict:
+        """{A: {B: {k: stats}}} of the two-level table ``key`` of every seed's result."""
+        return {a: {b: {k: _stats([p[key][a][b][k] for p in per]) for k in keys} for b in row}
+                for a, row in per[0][key].items()}
+    field = [{"navigation": row["navigation"], "speed_m_s": row["speed_m_s"],
+              "controller": row["controller"],
+              **{k: _stats([p["field"][i][k] for p in per]) for k in keys}}
+             for i, row in enumerate(per[0]["field"])]
+    layouts, sweep = across("layouts"), across("improved_speed_sweep")
     return {"seeds": seeds, "passes": passes, "field_passes": field_passes,
             "layouts": layouts, "field": field, "improved_speed_sweep": sweep,
             "seeds_meeting_all_bars": sum(not p["bars_missed"] for p in per),
