@@ -164,12 +164,13 @@ def test_same_seed_same_run_bit_for_bit():
     assert a[1].comb._t == b[1].comb._t
 
 
-@given(st.integers(-2**31, 2**31 - 1), st.sampled_from(["paper-optimized", "adaptive"]))
-@settings(max_examples=8, deadline=None)
-def test_results_do_not_depend_on_the_encoder_origin(origin, model):
+@given(st.integers(-2**31, 2**31 - 1), st.sampled_from(["paper-optimized", "adaptive"]),
+       st.sampled_from(["instant", "integrating"]))
+@settings(max_examples=12, deadline=None)
+def test_results_do_not_depend_on_the_encoder_origin(origin, model, ai):
     objs = _row(n=4)
-    ref = run_pass(objs, 0.3, model, 5, origin=0)
-    got = run_pass(objs, 0.3, model, 5, origin=origin)
+    ref = run_pass(objs, 0.3, model, 5, origin=0, ai_model=ai)
+    got = run_pass(objs, 0.3, model, 5, origin=origin, ai_model=ai)
     assert got[0] == ref[0]
     assert got[1].comb._t == ref[1].comb._t
 
@@ -182,10 +183,12 @@ def test_origin_just_below_the_wrap():
 
 
 @given(conveyor_scenarios(lo=0.1, hi=0.6), st.sampled_from(["paper-optimized", "adaptive",
-                                                            "height"]))
+                                                            "height"]),
+       st.sampled_from(["instant", "integrating"]))
 @settings(max_examples=25, deadline=None)
-def test_every_comb_opening_follows_a_recognised_plant(sc, model):
-    outs, bench, prog, tap = run_pass(sc.objects, sc.speed_m_s, model, sc.seed, origin=sc.origin)
+def test_every_comb_opening_follows_a_recognised_plant(sc, model, ai):
+    outs, bench, prog, tap = run_pass(sc.objects, sc.speed_m_s, model, sc.seed, origin=sc.origin,
+                                      ai_model=ai)
     assert prog.faults == 0 and prog.fault_events == 0
     # every open command comes after (and because of) a plant decision
     assert bench.comb.commands <= len(bench.detections_mm)
