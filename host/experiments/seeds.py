@@ -80,7 +80,7 @@ def _stats(values: list[float]) -> dict:
             "max": max(values)}
 
 
-# -- soybean recognition (Tables 4 and 5) ----------------------------------------------------------
+# -- soybean recognition (Tables 4 and 5) ---------------------------------------------------------
 
 def _recognition_job(spec: str) -> dict:
     from host.experiments import soybean as S
@@ -140,7 +140,7 @@ def recognition_sweep(seeds: list[int], passes: int = 20, jobs: int = 1,
             "per_seed": [{"seed": p["seed"], "bars_missed": p["bars_missed"]} for p in per]}
 
 
-# -- soybean points (Table 3) ------------------------------------------------------------------------
+# -- soybean points (Table 3) ---------------------------------------------------------------------
 
 def _points_job(spec: str) -> dict:
     from host.experiments import soybean as S
@@ -168,7 +168,7 @@ def points_sweep(seeds: list[int], repeats: int = 3, jobs: int = 1,
             "per_seed": [{"seed": p["seed"], "bars_missed": p["bars_missed"]} for p in per]}
 
 
-# -- boom tracking -------------------------------------------------------------------------------------
+# -- boom tracking --------------------------------------------------------------------------------
 
 def _boom_job(spec: str) -> dict:
     from host.experiments import boom as B
