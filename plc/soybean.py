@@ -52,13 +52,13 @@ class RecordCounter:
     VAR_OUTPUT x : BOOL; c : INT; done : BOOL; run_c : INT; run_first, run_last : DINT;
                run_d_mm : REAL; run_d_ok : BOOL; END_VAR
     VAR        d_prev : REAL; prev_in : BOOL; first, last : DINT; d_near : REAL;
-               lone, absorbed, held : BOOL; held_pos : DINT; held_d : REAL;
+               absorbed, held : BOOL; held_pos : DINT; held_d : REAL;
                d_min, d_max, n : REAL; settle : BOOL (parameters); END_VAR
     """
 
     __slots__ = ("d_min", "d_max", "n", "settle", "x", "c", "done", "run_c", "run_first",
                  "run_last", "run_d_mm", "run_d_ok", "d_prev", "prev_in", "first", "last",
-                 "d_near", "lone", "absorbed", "held", "held_pos", "held_d")
+                 "d_near", "absorbed", "held", "held_pos", "held_d")
 
     def __init__(self, d_min: float = 120.0, d_max: float = 280.0, n: float = 9.0,
                  settle: bool = False) -> None:
@@ -77,7 +77,6 @@ class RecordCounter:
         self.first = 0
         self.last = 0
         self.d_near = 0.0
-        self.lone = False       # the run is one record that followed an out-of-range record
         self.absorbed = False   # the run took in settling points
         self.held = False
         self.held_pos = 0
@@ -113,10 +112,10 @@ class RecordCounter:
                 self.absorbed = True
                 self._finish(d_ok=self.c >= 2)
             elif abs(self.held_d - d_mm) <= self.n:
-                # a new object begins at the held record; a lone record just before it was
-                # its leading settling point
+                # a new object begins at the held record; a lone record just before it (a run
+                # of one that took in nothing) was its leading settling point
                 first = self.first
-                if not self.lone:
+                if self.c > 1 or self.absorbed:
                     self._finish(d_ok=self.c >= 2 or not self.absorbed)
                     first = self.held_pos
                 self._start(first, min(self.held_d, d_mm))
@@ -130,7 +129,6 @@ class RecordCounter:
                 self.held = True
                 self.held_pos = pos
                 self.held_d = d_mm
-            self.lone = False
         elif self.c > 0 and (not in_range or jump):
             if not in_range:
                 self._finish()
@@ -146,9 +144,7 @@ class RecordCounter:
         elif in_range:
             if self.c == 0:
                 self._start(pos, d_mm)
-                self.lone = True
             else:
-                self.lone = False
                 if self.c < 32767:
                     self.c += 1
                 self.last = pos
@@ -199,7 +195,9 @@ class SoybeanClassifier:
     __slots__ = ("model", "m_cnt", "a_cnt", "b_cnt", "s_cnt", "skips", "c_min", "c_leaf",
                  "stem_min_cnt", "leaf_max_cnt", "n_new", "new_pos", "objects", "plants",
                  "rejected", "pend_n", "pend_c", "pend_centre", "pend_first", "pend_last",
-                 "pend_d", "pend_dok", "up_centre", "up_d", "up_dok", "up_width", "upper_min_cnt", "dz_mm", "up_valid", "up_i", "has_ref", "ref_pos", "ref_strong", "has_ref2", "ref2_pos",
+                 "pend_d", "pend_dok", "up_centre", "up_d", "up_dok", "up_width",
+                 "upper_min_cnt", "dz_mm", "up_valid", "up_i", "has_ref", "ref_pos",
+                 "ref_strong", "has_ref2", "ref2_pos",
                  "recent_pos", "retracted", "retract_pos", "n_retract",
                  "last_reason")
 
