@@ -45,8 +45,12 @@ def test_recognition_sweep_summarises_the_seeds_runs():
             assert c["min"] == min(vals) and c["max"] == max(vals)
             assert c["min"] <= c["mean"] <= c["max"]
             if c["paper"] is not None:
-                assert c["seeds_within_bar"] == sum(abs(v - c["paper"]) <= 0.15 + 1e-9
-                                                    for v in vals)
+                # the sweep counts a seed within the bar exactly when recognition_bars does
+                # not name that cell
+                named = f"{model} at {speed} m/s:"
+                assert c["seeds_within_bar"] == sum(
+                    not any(b.startswith(named) for b in recognition_bars(r)) for r in runs)
+                assert c["seeds_within_bar"] == sum(abs(v - c["paper"]) <= 0.15 for v in vals)
     assert res["cells"]["adaptive"]["0.2"]["bar"] == 0.99
     assert res["diameter_window"]["plants"] == 8
 

@@ -90,7 +90,7 @@ def _recognition_job(spec: str) -> dict:
             "bars_missed": S.recognition_bars(r)}
 
 
-def diameter_window(plants: int = 160, tolerance: float = 0.15) -> dict:
+def diameter_window(plants: int = 160, tolerance: float | None = None) -> dict:
     """What the diameter condition's bars at 0.3 and 0.4 m/s leave for the expected 0.3 m/s
     rate, when a stem seen over a travel w gives c >= 2 with probability w / (10 v) - 1 (a random
     phase between stem and 10 ms record; v in mm per ms): then P(0.4) = 0.75 P(0.3) - 0.25 for
@@ -98,6 +98,8 @@ def diameter_window(plants: int = 160, tolerance: float = 0.15) -> dict:
     P(0.3) in [p3 - tol, (p4 + tol + 0.25) / 0.75], and ``plants`` plants scatter a rate near
     the window by the binomial standard deviation."""
     from host.experiments import soybean as S
+    if tolerance is None:
+        tolerance = S.RATE_TOLERANCE
     p3 = S.PAPER_TABLE4["diameter"]["0.3"]
     p4 = S.PAPER_TABLE4["diameter"]["0.4"]
     lo = p3 - tolerance
@@ -123,10 +125,9 @@ def recognition_sweep(seeds: list[int], passes: int = 20, jobs: int = 1,
             vals = [p["rates"][model][speed] for p in per]
             cell = {"paper": paper.get(model, {}).get(speed), **_stats(vals)}
             if cell["paper"] is not None:
-                cell["seeds_within_bar"] = sum(abs(v - cell["paper"]) <= 0.15 + 1e-9
-                                               for v in vals)
+                cell["seeds_within_bar"] = sum(S.rate_within(v, cell["paper"]) for v in vals)
             elif model == "adaptive":
-                need = 0.99 if float(speed) <= 0.5 else (0.97 if float(speed) <= 0.8 else None)
+                need = S.adaptive_bar(speed)
                 if need is not None:
                     cell["bar"] = need
                     cell["seeds_within_bar"] = sum(v >= need for v in vals)
@@ -162,7 +163,7 @@ def points_sweep(seeds: list[int], repeats: int = 3, jobs: int = 1,
             paper = S.PAPER_TABLE3[speed][d]
             cells.setdefault(speed, {})[d] = {
                 "paper": paper, **{k: round(v, 4) for k, v in _stats(means).items()},
-                "seeds_within_bar": sum(abs(m - paper) <= 1.0 + 1e-9 for m in means)}
+                "seeds_within_bar": sum(S.points_within(m, paper) for m in means)}
     return {"seeds": seeds, "repeats": repeats, "ai_model": ai_model, "cells": cells,
             "seeds_meeting_all_bars": sum(not p["bars_missed"] for p in per),
             "per_seed": [{"seed": p["seed"], "bars_missed": p["bars_missed"]} for p in per]}

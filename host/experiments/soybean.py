@@ -23,7 +23,9 @@ from sim.plants import (PlantStats, WeedStats, draw_plant_population, draw_plant
 from sim.soybean_bench import Outcome, SoybeanBench
 
 __all__ = ["run_pass", "points_experiment", "points_bars", "recognition_experiment",
-           "PAPER_TABLE3", "PAPER_TABLE4", "PAPER_TABLE5", "DEFAULT_SEED", "DetectionTap"]
+           "recognition_bars", "rate_within", "points_within", "adaptive_bar", "RATE_TOLERANCE",
+           "POINTS_TOLERANCE", "PAPER_TABLE3", "PAPER_TABLE4", "PAPER_TABLE5", "DEFAULT_SEED",
+           "DetectionTap"]
 
 DEFAULT_SEED = 20231101
 
@@ -156,7 +158,31 @@ def points_experiment(seed: int = DEFAULT_SEED, repeats: int = 3,
     return {"points": out}
 
 
-def points_bars(result: dict, tolerance: float = 1.0) -> list[str]:
+# -- the issue's bars ------------------------------------------------------------------------------
+
+RATE_TOLERANCE = 0.15    # Tables 4 and 5: each paper cell within +-15 percentage points
+POINTS_TOLERANCE = 1.0   # Table 3: each cell's mean count within +-1 of the compare row
+
+
+def rate_within(ours: float, paper: float, tolerance: float = RATE_TOLERANCE) -> bool:
+    """A Table 4/5 rate meets its paper cell (the one test recognition_bars and the seed sweep
+    share)."""
+    return not abs(ours - paper) > tolerance
+
+
+def points_within(mean: float, paper: float, tolerance: float = POINTS_TOLERANCE) -> bool:
+    """A Table 3 mean count meets the paper's compare row."""
+    return not abs(mean - paper) > tolerance + 1e-9
+
+
+def adaptive_bar(speed: str) -> float | None:
+    """The adaptive model's lowest rate at ``speed``: 99 % to 0.5 m/s, 97 % to 0.8 m/s, none
+    above."""
+    v = float(speed)
+    return 0.99 if v <= 0.5 else (0.97 if v <= 0.8 else None)
+
+
+def points_bars(result: dict, tolerance: float = POINTS_TOLERANCE) -> list[str]:
     """Every Table 3 cell whose mean count is more than ``tolerance`` from the paper's compare
     row. Empty when all hold."""
     fails = []
@@ -167,7 +193,7 @@ def points_bars(result: dict, tolerance: float = 1.0) -> list[str]:
                 fails.append(f"{d} mm at {speed} m/s: not measured")
                 continue
             mean = sum(counts) / len(counts)
-            if abs(mean - paper) > tolerance + 1e-9:
+            if not points_within(mean, paper, tolerance):
                 fails.append(f"{d} mm at {speed} m/s: {mean:.2f} points vs paper {paper}")
     return fails
 
@@ -249,9 +275,7 @@ def total_passes(passes: int = 20, models=MODELS) -> int:
     return n
 
 
-# -- the issue's bars ------------------------------------------------------------------------------
-
-def recognition_bars(result: dict, tolerance: float = 0.15) -> list[str]:
+def recognition_bars(result: dict, tolerance: float = RATE_TOLERANCE) -> list[str]:
     """Every way ``result`` (of recognition_experiment) misses the bars: each paper cell within
     ``tolerance``, the paper's ordering (diameter collapses at 0.4 m/s, the optimized model stays
     above 90 % there), adaptive >= 99 % at 0.2-0.5 m/s and >= 97 % at 0.8 m/s, and at most 3 % of
@@ -264,7 +288,7 @@ def recognition_bars(result: dict, tolerance: float = 0.15) -> list[str]:
                 ours = rates.get(model, {}).get(speed)
                 if ours is None:
                     fails.append(f"{model} at {speed} m/s: not measured")
-                elif abs(ours - paper) > tolerance:
+                elif not rate_within(ours, paper, tolerance):
                     fails.append(f"{model} at {speed} m/s: {ours:.4f} vs paper {paper:.4f}")
     r = rates
     if "diameter" in r and not (r["diameter"]["0.4"] < 0.4 and
@@ -277,7 +301,7 @@ def recognition_bars(result: dict, tolerance: float = 0.15) -> list[str]:
         fails.append("paper-optimized is not above paper-unoptimized at 0.4 m/s")
     if "adaptive" in r:
         for speed, rate in r["adaptive"].items():
-            need = 0.99 if float(speed) <= 0.5 else (0.97 if float(speed) <= 0.8 else None)
+            need = adaptive_bar(speed)
             if need is not None and rate < need:
                 fails.append(f"adaptive at {speed} m/s: {rate:.4f} < {need}")
         for speed, share in result["weeds_as_plants"]["adaptive"].items():
