@@ -375,9 +375,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             print(f"plot: {p}")
         return 0
     if args.name == "soybean-recognition":
-        passes = 20 if args.passes is None else args.passes
-        if not 1 <= passes <= 1000:
-            raise UsageError(f"--passes must be in 1..1000, got {passes}")
+        passes = _recognition_passes(args)
         total = S.total_passes(passes)
         with progress(total, "Tables 4-5 passes", not args.quiet) as step:
             res = S.recognition_experiment(seed=args.seed, passes=passes, progress=step,
@@ -396,6 +394,23 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.name == "boom-tracking":
         return _boom_tracking(args)
     raise UsageError(f"unknown experiment {args.name!r}")
+
+
+def _recognition_passes(args: argparse.Namespace) -> int:
+    """soybean-recognition: passes of the 8 plants (default 20, the paper's)."""
+    passes = 20 if args.passes is None else args.passes
+    if not 1 <= passes <= 1000:
+        raise UsageError(f"--passes must be in 1..1000, got {passes}")
+    return passes
+
+
+def _boom_passes(args: argparse.Namespace) -> int:
+    """boom-tracking: runs of a sand-track cell (default 12); checks --field-passes too."""
+    passes = 12 if args.passes is None else args.passes
+    if not 1 <= passes <= 200 or not 1 <= args.field_passes <= 200:
+        raise UsageError(f"--passes ({passes}) and --field-passes ({args.field_passes}) must "
+                         f"be in 1..200")
+    return passes
 
 
 def _seed_sweep(args: argparse.Namespace) -> int:
@@ -419,17 +434,10 @@ def _seed_sweep(args: argparse.Namespace) -> int:
             res = K.points_sweep(seeds, repeats=args.repeats, jobs=jobs, progress=step,
                                  ai_model=args.ai)
         elif args.name == "soybean-recognition":
-            passes = 20 if args.passes is None else args.passes
-            if not 1 <= passes <= 1000:
-                raise UsageError(f"--passes must be in 1..1000, got {passes}")
-            res = K.recognition_sweep(seeds, passes=passes, jobs=jobs, progress=step,
-                                      ai_model=args.ai)
+            res = K.recognition_sweep(seeds, passes=_recognition_passes(args), jobs=jobs,
+                                      progress=step, ai_model=args.ai)
         else:
-            passes = 12 if args.passes is None else args.passes
-            if not 1 <= passes <= 200 or not 1 <= args.field_passes <= 200:
-                raise UsageError(f"--passes ({passes}) and --field-passes "
-                                 f"({args.field_passes}) must be in 1..200")
-            res = K.boom_sweep(seeds, passes=passes, field_passes=args.field_passes,
+            res = K.boom_sweep(seeds, passes=_boom_passes(args), field_passes=args.field_passes,
                                jobs=jobs, progress=step)
     if args.json:
         _emit_json(res)
@@ -480,10 +488,7 @@ def _boom_tracking(args: argparse.Namespace) -> int:
     from host.console import progress, table
     from host.experiments import boom as B
 
-    passes = 12 if args.passes is None else args.passes
-    if not 1 <= passes <= 200 or not 1 <= args.field_passes <= 200:
-        raise UsageError(f"--passes ({passes}) and --field-passes ({args.field_passes}) must "
-                         f"be in 1..200")
+    passes = _boom_passes(args)
     seed = B.DEFAULT_SEED if args.seed_default else args.seed
     tracks: dict = {}
     with progress(B.total_runs(passes, args.field_passes), "boom-tracking runs",

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 from typing import Callable
 
 __all__ = ["parse_seeds", "run_seeds", "recognition_sweep", "points_sweep", "boom_sweep",
@@ -51,7 +52,8 @@ def parse_seeds(text: str) -> list[int]:
 def run_seeds(fn: Callable[[int], dict], seeds: list[int], jobs: int = 1,
               progress: Callable[..., None] | None = None) -> list[dict]:
     """``fn(seed)`` for every seed, results in the order of ``seeds``. ``fn`` must be a
-    module-level function (it is sent to worker processes when ``jobs`` > 1)."""
+    module-level function or a ``partial`` of one (it is sent to worker processes when
+    ``jobs`` > 1)."""
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     if jobs == 1 or len(seeds) == 1:
@@ -82,11 +84,10 @@ def _stats(values: list[float]) -> dict:
 
 # -- soybean recognition (Tables 4 and 5) ---------------------------------------------------------
 
-def _recognition_job(spec: str) -> dict:
+def _recognition_job(seed: int, passes: int, ai_model: str) -> dict:
     from host.experiments import soybean as S
-    seed, passes, ai_model = spec.split(":")
-    r = S.recognition_experiment(seed=int(seed), passes=int(passes), ai_model=ai_model)
-    return {"seed": int(seed), "rates": r["rates"], "weeds_as_plants": r["weeds_as_plants"],
+    r = S.recognition_experiment(seed=seed, passes=passes, ai_model=ai_model)
+    return {"seed": seed, "rates": r["rates"], "weeds_as_plants": r["weeds_as_plants"],
             "bars_missed": S.recognition_bars(r)}
 
 
@@ -115,7 +116,7 @@ def recognition_sweep(seeds: list[int], passes: int = 20, jobs: int = 1,
                       progress: Callable[..., None] | None = None,
                       ai_model: str = "instant") -> dict:
     from host.experiments import soybean as S
-    per = run_seeds(_recognition_job, [f"{s}:{passes}:{ai_model}" for s in seeds], jobs,
+    per = run_seeds(partial(_recognition_job, passes=passes, ai_model=ai_model), seeds, jobs,
                     progress)
     paper = {**S.PAPER_TABLE4, **S.PAPER_TABLE5}
     cells: dict = {}
@@ -143,18 +144,17 @@ def recognition_sweep(seeds: list[int], passes: int = 20, jobs: int = 1,
 
 # -- soybean points (Table 3) ---------------------------------------------------------------------
 
-def _points_job(spec: str) -> dict:
+def _points_job(seed: int, repeats: int, ai_model: str) -> dict:
     from host.experiments import soybean as S
-    seed, repeats, ai_model = spec.split(":")
-    r = S.points_experiment(seed=int(seed), repeats=int(repeats), ai_model=ai_model)
-    return {"seed": int(seed), "points": r["points"], "bars_missed": S.points_bars(r)}
+    r = S.points_experiment(seed=seed, repeats=repeats, ai_model=ai_model)
+    return {"seed": seed, "points": r["points"], "bars_missed": S.points_bars(r)}
 
 
 def points_sweep(seeds: list[int], repeats: int = 3, jobs: int = 1,
                  progress: Callable[..., None] | None = None,
                  ai_model: str = "instant") -> dict:
     from host.experiments import soybean as S
-    per = run_seeds(_points_job, [f"{s}:{repeats}:{ai_model}" for s in seeds], jobs,
+    per = run_seeds(partial(_points_job, repeats=repeats, ai_model=ai_model), seeds, jobs,
                     progress)
     cells: dict = {}
     for speed, row in per[0]["points"].items():
@@ -171,9 +171,8 @@ def points_sweep(seeds: list[int], repeats: int = 3, jobs: int = 1,
 
 # -- boom tracking --------------------------------------------------------------------------------
 
-def _boom_job(spec: str) -> dict:
+def _boom_job(seed: int, passes: int, field_passes: int) -> dict:
     from host.experiments import boom as B
-    seed, passes, field_passes = (int(x) for x in spec.split(":"))
     r = B.tracking_experiment(seed=seed, passes=passes, field_passes=field_passes)
     return {"seed": seed, "layouts": r["layouts"], "field": r["field"],
             "improved_speed_sweep": r["improved_speed_sweep"],
@@ -182,7 +181,8 @@ def _boom_job(spec: str) -> dict:
 
 def boom_sweep(seeds: list[int], passes: int = 12, field_passes: int = 6, jobs: int = 1,
                progress: Callable[..., None] | None = None) -> dict:
-    per = run_seeds(_boom_job, [f"{s}:{passes}:{field_passes}" for s in seeds], jobs, progress)
+    per = run_seeds(partial(_boom_job, passes=passes, field_passes=field_passes), seeds, jobs,
+                    progress)
     keys = ("mean_abs_cm", "within_15cm")
 
     def across(key: str) -> dict:
