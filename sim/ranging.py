@@ -13,7 +13,8 @@ Figure 16); its law is formula (2).
 
 The EM AE04 (sec. 2.2; analog filter off, 400 Hz) converts every 2.5 ms; the PLC reads the last
 conversion (or, with the ``integrating`` model, the module as its manual gives it: a 2.5 ms
-integration updated every 0.625 ms; see :class:`AnalogChannel`). Conversion, quantisation and overflow are ``plc.analog.ma_to_raw``.
+integration updated every 0.625 ms; see :class:`AnalogChannel`). Conversion, quantisation and
+overflow are ``plc.analog.ma_to_raw``.
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ import numpy as np
 from plc.analog import ma_to_raw
 from sim.plants import Stem
 
-__all__ = ["LaserSpec", "UltrasonicSpec", "RangingSensor", "AnalogChannel", "AI_MODELS", "FAULTS"]
+__all__ = ["LaserSpec", "UltrasonicSpec", "RangingSensor", "AnalogChannel", "AI_MODELS",
+           "FAULTS"]
 
 FAULTS = (None, "wire_break", "stuck", "overflow")
 
@@ -223,17 +225,27 @@ class RangingSensor:
         self._stuck_ma = None
         if self._valid_from <= t_ms < self._valid_to:
             return self._last_ma
-        s = self.spec
-        j = math.floor((t_ms - s.response_ms - self.phase_ms) / s.sample_ms)
+        j = self.measurement_at(t_ms)
         if j < 0:
-            self._last_ma = s.out_of_range_ma
+            self._last_ma = self.spec.out_of_range_ma
         elif j != self._last_j:
             self._last_j = j
             self._last_ma = self.measure(j)
-        # measurement j is on the output from its time + response until the next one's
-        self._valid_from = self.phase_ms + j * s.sample_ms + s.response_ms
-        self._valid_to = self._valid_from + s.sample_ms
+        self._valid_from, self._valid_to = self.measurement_span_ms(j)
         return self._last_ma
+
+    def measurement_at(self, t_ms: float) -> int:
+        """The index of the measurement on the output at ``t_ms`` (negative before the
+        first)."""
+        s = self.spec
+        return math.floor((t_ms - s.response_ms - self.phase_ms) / s.sample_ms)
+
+    def measurement_span_ms(self, j: int) -> tuple[float, float]:
+        """When measurement j is on the output: from its time + response until the next
+        one's."""
+        s = self.spec
+        start = self.phase_ms + j * s.sample_ms + s.response_ms
+        return start, start + s.sample_ms
 
 
 AI_MODELS = ("instant", "integrating")
@@ -291,13 +303,10 @@ class AnalogChannel:
         sensor = self.sensor
         if self.integration_ms <= 0.0 or sensor.fault is not None:
             return sensor.output_ma(t_end_ms)
-        s = sensor.spec
-        lag = s.response_ms + sensor.phase_ms
         total = 0.0
         t = t_end_ms - self.integration_ms
         while t < t_end_ms:
-            j = math.floor((t - lag) / s.sample_ms)
-            nxt = min(lag + (j + 1) * s.sample_ms, t_end_ms)
+            nxt = min(sensor.measurement_span_ms(sensor.measurement_at(t))[1], t_end_ms)
             if nxt <= t:            # rounding at a piece boundary
                 nxt = min(t + 1e-9, t_end_ms)
             # the piece's value, taken inside it (at a boundary rounding could pick its
