@@ -130,7 +130,10 @@ class _Server:
                     self.pending = [_signed(v) for v in struct.unpack(f"<{n}H", raw)]
                 return self.check_write(fc, address, values)
             if fc in (1, 2):
-                first, last = address // 16, (address + count - 1) // 16
+                # for a bit block pymodbus hands in the bit address and the number of 16-bit
+                # words that hold the requested bits (not the number of bits)
+                first = address // 16
+                last = first + count - 1
                 _, src = sh.read_bytes((sh.OFF_Q if fc == 1 else sh.OFF_I) + 2 * first,
                                        2 * (last - first + 1))
                 for r in range(first, last + 1):

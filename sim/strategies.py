@@ -3,7 +3,8 @@
 Public, so that users can property-test their own variants of the scan logic:
 
 * :func:`speeds` - belt speeds the conveyor can run (0.1-2 m/s in 0.05 m/s steps);
-* :func:`encoder_origins` - HSC0 start values anywhere in the DINT range, wrap-around included;
+* :func:`encoder_origins` - HSC0 start values anywhere in the DINT range, and as often just
+  below the wrap (and just above -2**31), so that a run's travel crosses it;
 * :func:`stems` / :func:`rows` - plants and weeds with physically sensible geometry, laid out
   along the belt (seeded by hypothesis, so failures shrink to small rows);
 * :func:`conveyor_scenarios` - a row, a speed, an encoder origin and a seed for the sensors;
@@ -37,9 +38,17 @@ def speeds(lo: float = 0.1, hi: float = 2.0) -> st.SearchStrategy[float]:
     return st.integers(round(lo / 0.05), round(hi / 0.05)).map(lambda k: round(k * 0.05, 2))
 
 
-def encoder_origins() -> st.SearchStrategy[int]:
-    near_wrap = st.integers(2**31 - 200_000, 2**31 - 1)
-    return st.one_of(st.integers(-2**31, 2**31 - 1), near_wrap, st.just(0))
+def encoder_origins(travel_counts: int = 5_000) -> st.SearchStrategy[int]:
+    """HSC0 start values: anywhere in the DINT range, and as often within ``travel_counts`` of
+    either end of it, so that a run of at least that much travel up (or down) crosses the
+    wrap from 2**31 - 1 to -2**31 (or back). Give the least travel of the runs the property
+    drives: an origin that never meets the wrap proves nothing about it."""
+    if travel_counts < 1:
+        raise ValueError(f"travel_counts must be at least 1, got {travel_counts}")
+    near_top = st.integers(2**31 - travel_counts, 2**31 - 1)
+    near_bottom = st.integers(-2**31, -2**31 + travel_counts - 1)
+    return st.one_of(near_top, st.integers(-2**31, 2**31 - 1), near_top, near_bottom,
+                     st.just(0))
 
 
 @st.composite

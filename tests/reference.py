@@ -113,23 +113,30 @@ def ctd_ref(cd: list[bool], ld: list[bool], pv: int) -> list[tuple[bool, int]]:
 
 def ctud_ref(cu: list[bool], cd: list[bool], r: list[bool], ld: list[bool],
              pv: int) -> list[tuple[bool, bool, int]]:
-    """Edges that come together cancel; reset beats load beats counting; CV saturates at PV
-    going up and at 0 going down (it is never pushed past them)."""
+    """IEC 61131-3 (2nd ed.), the up-down counter CTUD in words: R resets CV to 0, LD loads
+    PV (R wins when both are TRUE); otherwise a rising edge of CU counts CV up unless CV has
+    reached PV, a rising edge of CD counts it down unless CV has reached 0, and when both
+    edges come in the same scan nothing happens. QU is CV >= PV, QD is CV <= 0.
+
+    Told over the trace: CV at scan k starts from the last scan j <= k at which R or LD was
+    TRUE (0 or PV; 0 before any) and walks the lone edges after j, each step stopping at its
+    bound."""
     up, down = _rising(cu), _rising(cd)
-    out = []
-    cv = 0
-    for k in range(len(cu)):
-        if r[k]:
-            cv = 0
-        elif ld[k]:
-            cv = pv
-        else:
-            delta = int(up[k]) - int(down[k]) if not (up[k] and down[k]) else 0
-            if delta > 0 and cv < pv:
-                cv += 1
-            elif delta < 0 and cv > 0:
-                cv -= 1
-        out.append((cv >= pv, cv <= 0, cv))
+    n = len(cu)
+    anchors = [j for j in range(n) if r[j] or ld[j]]
+    # the trace in segments: before the first anchor (from 0), then one from each anchor on
+    starts = ([0] if not anchors or anchors[0] > 0 else []) + anchors
+    ends = starts[1:] + [n]
+    out: list[tuple[bool, bool, int]] = []
+    for a, b in zip(starts, ends):
+        anchored = r[a] or ld[a]
+        value = 0 if not anchored or r[a] else pv
+        for i in range(a, b):
+            if i > a or not anchored:
+                step = int(up[i]) - int(down[i])      # a lone edge: +1 or -1; both: 0
+                ceiling, floor = max(value, pv), min(value, 0)   # a bound is never crossed
+                value = min(value + step, ceiling) if step >= 0 else max(value + step, floor)
+            out.append((value >= pv, value <= 0, value))
     return out
 
 

@@ -5,8 +5,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plc.boom import (BOOM_HOLDING, BOOM_RETURNING, BOOM_TRACKING, BoomLoop, DelayCycle,
-                      GuidanceFilter, TravelWindow, speed_boundary_mm_s, t_theory_ms)
+from plc.boom import (BOOM_FAULT, BOOM_HOLDING, BOOM_INIT, BOOM_RETURNING, BOOM_TRACKING,
+                      BoomLoop, DelayCycle, GuidanceFilter, TravelWindow, speed_boundary_mm_s,
+                      t_theory_ms)
 
 
 def test_formula_7_numbers():
@@ -78,18 +79,37 @@ def test_delay_cycle_standing_still_and_move_timeout():
     assert c.state == DelayCycle.WAIT and c.move_timeouts == 1
 
 
-@given(st.lists(st.tuples(st.booleans(), st.floats(0, 500), st.floats(0, 2000), st.booleans()),
-                min_size=1, max_size=300))
-@settings(max_examples=200)
+@given(st.lists(st.tuples(st.booleans(), st.floats(0, 500), st.floats(0, 2000),
+                          st.booleans()), min_size=60, max_size=150))
+@settings(max_examples=300)
 def test_delay_cycle_only_ever_applies_a_latched_frame(steps):
-    c = DelayCycle()
+    """Only latched frames are applied, and each latched frame is applied: a fresh frame
+    while waiting (or at the end of a move) is latched, and exactly t = l1 / v later (formula
+    (7), v at the latch, rounded to the ms; the first scan at or past it) it becomes the
+    target and the boom moves to it."""
+    c = DelayCycle(l1_mm=300.0, move_timeout_ms=300)      # short: delays end within a trace
     pushed = set()
+    latched = None            # (target, due time) of the frame waiting for its delay
     for k, (fresh, target, speed, reached) in enumerate(steps):
-        if fresh and c.state == DelayCycle.WAIT and speed >= DelayCycle.MIN_SPEED_MM_S:
+        now = 10 * k
+        before, move_start = c.state, c.move_start
+        idle = before == DelayCycle.WAIT or (before == DelayCycle.MOVE and (
+            reached or now - move_start >= 300))
+        if fresh and idle and speed >= DelayCycle.MIN_SPEED_MM_S:
             pushed.add(target)
-        c(fresh, target, speed, reached, 10 * k)
+        c(fresh, target, speed, reached, now)
         assert c.state in (DelayCycle.WAIT, DelayCycle.DELAY, DelayCycle.MOVE)
         assert not c.has_target or c.target in pushed
+        if fresh and idle and speed >= DelayCycle.MIN_SPEED_MM_S:
+            assert c.state == DelayCycle.DELAY and c.latched == target
+            latched = (target, now + int(300.0 / speed * 1000.0 + 0.5))
+        elif latched is not None:
+            if now >= latched[1]:
+                assert c.state == DelayCycle.MOVE and c.target == latched[0]
+                assert c.move_start == now
+                latched = None
+            else:
+                assert c.state == DelayCycle.DELAY
 
 
 def test_travel_window_places_frames_at_their_ground_point_and_averages():
@@ -203,10 +223,21 @@ def test_guidance_lost_always_ends_at_mid_stroke(start):
 
 def test_disabled_loop_stops():
     b = BoomLoop()
+    b(False, 100.0, 300.0)                  # disabled before it ever ran: still at init
+    assert b.state == BOOM_INIT and not (b.left or b.right) and b.pwm == 0
     b(True, 100.0, 300.0)
-    assert b.right
-    b(False, 100.0, 300.0)
-    assert not (b.left or b.right) and b.pwm == 0
+    assert b.right and b.state == BOOM_INIT  # to mid-stroke first
+    b(False, 100.0, 300.0)                  # disabled on the way: stops, init not done
+    assert not (b.left or b.right) and b.pwm == 0 and b.state == BOOM_INIT
+    b(True, 250.0, 300.0)                   # mid-stroke reached: tracking from now on
+    assert b.state == BOOM_TRACKING
+    b(True, 260.0, 300.0)
+    assert b.right and b.pwm == 100
+    b(False, 260.0, 300.0)                  # disabled while tracking: the fault state
+    assert not (b.left or b.right) and b.pwm == 0 and not b.at_target
+    assert b.state == BOOM_FAULT
+    b(True, 260.0, 300.0)                   # enabled again: it tracks the target
+    assert b.state == BOOM_TRACKING and b.right and b.pwm == 100
 
 
 def test_hold_keeps_position():

@@ -135,12 +135,15 @@ def test_constant_guidance_settles_within_the_deadband_and_stays(controller, sta
 
 
 def test_guidance_streams_cover_what_they_promise():
-    from hypothesis import find
+    from hypothesis import Phase, find
 
     from sim.strategies import guidance_streams
 
     def has(pred):
-        return find(guidance_streams(min_size=20, max_size=60), pred)
+        # the first stream that has it: shrinking it to the smallest one would only cost time
+        return find(guidance_streams(min_size=20, max_size=60), pred,
+                    settings=settings(phases=[Phase.generate], max_examples=2000,
+                                      database=None, derandomize=True))
 
     has(lambda s: any(f and not f.valid for f in s))
     has(lambda s: any(f and (abs(f.heading_deg) > 5 or abs(f.offset_cm) > 20) for f in s))
@@ -148,3 +151,120 @@ def test_guidance_streams_cover_what_they_promise():
                       for a, b in zip([f for f in s if f], [f for f in s if f][1:])))
     has(lambda s: any(a and b and (b.counter - a.counter) & 0xFF > 1
                       for a, b in zip([f for f in s if f], [f for f in s if f][1:])))
+
+
+# -- the status words (VW1400...) -------------------------------------------------------------------
+
+from plc.boom_params import BOOM_STATUS_BASE, BOOM_STATUS_WORDS  # noqa: E402
+from plc.boom_program import FAULT_LIMIT, FAULT_LOST, FAULT_TOO_FAST  # noqa: E402
+
+BOOM_STATUS = {name: BOOM_STATUS_BASE + 2 * i for i, (name, _, _) in enumerate(BOOM_STATUS_WORDS)}
+
+
+class BoomFeed:
+    """BoomProgram on a bare process image: the vehicle drives ``speed_mm_s`` (HC2 at 1 count
+    per mm), the boom stands at ``boom_mm`` (HC1 at 4 counts per mm) unless moved."""
+
+    def __init__(self, controller="paper", boom_mm=250.0):
+        from plc.boom_program import BoomProgram
+
+        self.prog = BoomProgram(BoomParams(controller=controller))
+        self.img = ProcessImage()
+        self.now = 0
+        self.travel = 0.0
+        self.boom_mm = boom_mm
+        self.first = True
+
+    def scan(self, speed_mm_s=500.0, frame=None, limit_left=False, limit_right=False):
+        img = self.img
+        self.travel += speed_mm_s * 0.01
+        img.HC[1] = int(self.boom_mm * 4)
+        img.HC[2] = int(self.travel)
+        img.I[0] = (0x10 if limit_left else 0) | (0x20 if limit_right else 0)
+        write_guidance(img, frame)
+        img.update_system_bits(self.first, self.now)
+        self.first = False
+        self.prog.scan(img, self.now)
+        self.now += 10
+
+    def word(self, name):
+        return self.img.read(f"VW{BOOM_STATUS[name]}")
+
+
+from plc.image import ProcessImage  # noqa: E402
+
+
+def test_status_words_show_position_speed_and_frame_counters():
+    f = BoomFeed(boom_mm=123.5)
+    for k, frame in enumerate([GuidanceFrame(1.0, 2.0, 10), None, GuidanceFrame(9.0, 2.0, 11),
+                               GuidanceFrame(1.0, 3.0, 11), GuidanceFrame(1.0, 3.0, 15)]):
+        f.scan(600.0, frame)
+    for _ in range(20):
+        f.scan(600.0)
+    assert f.word("position_x10_mm") == 1235
+    assert f.word("speed_mm_s") == 600
+    assert (f.word("accepted"), f.word("replaced"), f.word("repeated"), f.word("skipped")) == (
+        3, 1, 1, 3)
+    assert f.word("state") == f.prog.loop.state
+
+
+def test_an_end_limit_switch_sets_bit_1_while_it_is_closed():
+    f = BoomFeed()
+    f.scan(500.0, GuidanceFrame(0.0, 0.0, 1))
+    assert f.word("faults") & FAULT_LIMIT == 0
+    f.scan(500.0, GuidanceFrame(0.0, 0.0, 2), limit_left=True)
+    assert f.word("faults") & FAULT_LIMIT
+    f.scan(500.0, GuidanceFrame(0.0, 0.0, 3), limit_right=True)
+    assert f.word("faults") & FAULT_LIMIT
+    f.scan(500.0, GuidanceFrame(0.0, 0.0, 4))
+    assert f.word("faults") == 0
+
+
+def test_guidance_lost_sets_bit_2_until_a_valid_frame_and_after_lost_ms():
+    f = BoomFeed()
+    f.scan(500.0)
+    assert f.word("faults") == FAULT_LOST        # no frame yet: nothing to steer by
+    f.scan(500.0, GuidanceFrame(0.0, 5.0, 1))
+    assert f.word("faults") == 0
+    lost_ms = f.prog.params.lost_ms
+    t_frame = f.now - 10
+    while f.now - t_frame <= lost_ms:
+        assert f.word("faults") == 0
+        f.scan(500.0, GuidanceFrame(0.0, 5.0, 2, valid=False))   # frames with no line
+    assert f.word("faults") == FAULT_LOST and f.now - 10 - t_frame == lost_ms
+    assert f.prog.loop.state == 3                # returning to mid-stroke
+
+
+@pytest.mark.parametrize("l1_mm", [2000, 1000])
+def test_beyond_the_speed_boundary_the_paper_program_sets_bit_4(l1_mm):
+    """Formula (7): the delay compensation holds only while v < l1 / t_theory. At or beyond it
+    the paper's program raises its too-fast bit (VW1406 bit 2, for the HMI and the driver); it
+    goes on applying each frame t = l1 / v after it was taken. Our controller queues frames by
+    travel and does not have that boundary."""
+    from plc.boom import speed_boundary_mm_s, t_theory_ms
+
+    boundary = speed_boundary_mm_s(float(l1_mm), t_theory_ms())
+    for controller in ("paper", "improved"):
+        f = BoomFeed(controller)
+        a = BoomParams.address_of("l1_mm")
+        f.scan(0.0)
+        f.img.write(f"VW{a}", l1_mm)
+        for speed in (boundary - 30.0, boundary + 30.0, boundary - 30.0):
+            for _ in range(15):                  # the encoder's speed window fills
+                f.scan(speed)
+            too_fast = bool(f.word("faults") & FAULT_TOO_FAST)
+            assert too_fast == (controller == "paper" and speed > boundary), (controller, speed)
+    # beyond the boundary the cycle still runs: a frame applies l1 / v after it was latched
+    f = BoomFeed("paper")
+    v = speed_boundary_mm_s(2000.0, t_theory_ms()) + 100.0
+    for _ in range(15):
+        f.scan(v)
+    f.scan(v, GuidanceFrame(0.0, 10.0, 1))
+    t_latch = f.now - 10
+    assert f.prog.cycle.state == f.prog.cycle.DELAY and f.word("faults") & FAULT_TOO_FAST
+    k = 1
+    while not f.prog.cycle.has_target:           # frames go on at 30 fps (not used meanwhile)
+        k += 1
+        f.scan(v, GuidanceFrame(0.0, -10.0, k) if k % 3 == 0 else None)
+    assert f.now - 10 - t_latch == pytest.approx(2000.0 / v * 1000.0, abs=10)
+    assert f.prog.target_mm == 350.0 and f.word("target_x10_mm") == 3500

@@ -71,35 +71,71 @@ def wait_scans(bench, n=3):
         time.sleep(0.005)
 
 
-def test_every_area_of_the_map(bench):
+def test_every_area_of_the_map_on_a_known_image():
+    """Every address of every area reads what the image holds there, by the MBUS_SLAVE map:
+    coil k = Q(k // 8).(k % 8), discrete input k = I(k // 8).(k % 8), input register k =
+    AIW(2k), holding register k = VW(HoldStart + 2k)."""
+    from plc.image import ProcessImage
+
+    rng = np.random.default_rng(11)
+    img = ProcessImage()
+    img.Q[:] = bytes(rng.integers(0, 256, len(img.Q), dtype=np.uint8))
+    img.I[:] = bytes(rng.integers(0, 256, len(img.I), dtype=np.uint8))
+    aiw = [int(v) for v in rng.integers(-32768, 32768, len(img.AIW))]
+    img.AIW[:] = aiw
+    words = SoybeanParams(model="adaptive", m_mm=12, c_leaf=5).to_words()
+    for k, w in enumerate(words):
+        img.set_word("V", PARAM_REGS.start * 2 + 1000 + 2 * k, w)
+    status = [int(v) for v in rng.integers(0, 65536, len(STATUS_REGS))]
+    for k, w in zip(STATUS_REGS, status):
+        img.set_word("V", 1000 + 2 * k, w)
+    port = free_port()
+    drv = ModbusTcpDriver("127.0.0.1", port)
+    drv.open(img)
+    try:
+        c = ModbusTcpClient("127.0.0.1", port=port, timeout=2)
+        assert c.connect()
+        coils = c.read_coils(0, count=256, device_id=1).bits[:256]
+        assert coils == [bool(img.Q[k // 8] >> (k % 8) & 1) for k in range(256)]
+        inputs = c.read_discrete_inputs(0, count=256, device_id=1).bits[:256]
+        assert inputs == [bool(img.I[k // 8] >> (k % 8) & 1) for k in range(256)]
+        regs = c.read_input_registers(0, count=56, device_id=1).registers
+        assert [v - 65536 if v & 0x8000 else v for v in regs] == aiw
+        assert regs[8] == aiw[8] & 0xFFFF and img.read("AIW16") == aiw[8]  # AIW16 = register 8
+        hr = c.read_holding_registers(0, count=len(PARAMS), device_id=1).registers
+        assert [v - 65536 if v & 0x8000 else v for v in hr] == words
+        st_ = c.read_holding_registers(STATUS_REGS.start, count=len(STATUS_REGS),
+                                       device_id=1).registers
+        assert st_ == status
+        c.close()
+    finally:
+        drv.close()
+
+
+def test_the_live_map_follows_the_scan(bench):
     c = bench.client()
     wait_scans(bench)
-    img = bench.rt.image
     r = c.read_input_registers(8, count=2, device_id=1)
     assert not r.isError() and len(r.registers) == 2
     assert all(0 <= v <= 32767 for v in r.registers)   # AIW16/AIW18, raw counts
     r = c.read_holding_registers(0, count=len(PARAMS), device_id=1)
     assert [v - 65536 if v & 0x8000 else v for v in r.registers] == \
         SoybeanParams().to_words()
-    r = c.read_holding_registers(STATUS_REGS.start, count=len(STATUS_REGS), device_id=1)
-    assert not r.isError()
-    r = c.read_coils(0, count=16, device_id=1)
-    assert not r.isError() and len(r.bits) >= 16
-    r = c.read_discrete_inputs(0, count=8, device_id=1)
-    assert not r.isError()
-    # the encoder phases I0.0/I0.1 change as the belt runs
-    seen = set()
-    for _ in range(20):
-        seen.add(tuple(c.read_discrete_inputs(0, count=2, device_id=1).bits[:2]))
+    # the encoder phases I0.0/I0.1 change as the belt runs, the comb (coil 0 = Q0.0) opens
+    # and closes for the plants, and the plant counter (first status word) counts up
+    seen_i, seen_q, plants = set(), set(), []
+    deadline = time.monotonic() + 20.0
+    while time.monotonic() < deadline and not (len(seen_i) > 1 and len(seen_q) == 2 and
+                                               len(set(plants)) > 1):
+        seen_i.add(tuple(c.read_discrete_inputs(0, count=2, device_id=1).bits[:2]))
+        seen_q.add(c.read_coils(0, count=8, device_id=1).bits[0])
+        plants.append(c.read_holding_registers(STATUS_REGS.start, count=1,
+                                               device_id=1).registers[0])
         time.sleep(0.013)
-    assert len(seen) > 1
-    # the comb output Q0.0 is coil 0: it follows the image
-    for _ in range(300):
-        bits = c.read_coils(0, count=8, device_id=1).bits
-        if bits[0] != bool(img.Q[0] & 1):
-            continue
-        break
     c.close()
+    assert len(seen_i) > 1 and seen_q == {False, True}
+    assert plants == sorted(plants) and plants[-1] > plants[0]
+    assert plants[-1] <= bench.prog.classifier.plants
 
 
 def test_unmapped_reads_are_exception_02(bench):

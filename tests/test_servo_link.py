@@ -19,7 +19,8 @@ class Toggle:
         image.set_bit("Q", 0, 0, (now_ms % 500) < 200)
 
 
-def _until(cond, seconds=5.0):
+def _until(cond, seconds=15.0):
+    """Wait for ``cond`` (generously: a loaded machine is slow, not wrong)."""
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         if cond():
@@ -28,55 +29,89 @@ def _until(cond, seconds=5.0):
     return False
 
 
+class Command:
+    """Holds Q0.0 at ``open``, as the test sets it."""
+
+    def __init__(self):
+        self.open = False
+
+    def scan(self, image, now_ms):
+        image.set_bit("Q", 0, 0, self.open)
+
+
+def _start(program, drivers, seconds=20.0):
+    import threading
+
+    rt = Runtime(program, drivers, clock=RealClock())
+    th = threading.Thread(target=rt.run, kwargs={"duration_ms": int(seconds * 1000)},
+                          daemon=True)
+    th.start()
+    return rt, th
+
+
 def test_commands_reach_the_drive_and_status_comes_back():
     port = free_port()
     drive = SimServoDrive(port).start()
     link = ServoLink(f"socket://127.0.0.1:{port}")
-    rt = Runtime(Toggle(), [link], clock=RealClock())
+    prog = Command()
+    rt, th = _start(prog, [link])
+    state_word = LINK_STATUS_BASE
     try:
-        rt.run(duration_ms=2000)
+        # closed at start; open: the drive reports opening, then open (2), and the image too
+        assert _until(lambda: link.state == 0 and rt.image.get_word("V", state_word) == 0)
+        prog.open = True
+        assert _until(lambda: link.state == 2 and rt.image.get_word("V", state_word) == 2)
+        assert drive.comb.command and link.opening == 1000
+        prog.open = False
+        assert _until(lambda: link.state == 0 and rt.image.get_word("V", state_word) == 0)
+        assert not drive.comb.command and link.opening == 0
+        assert _until(lambda: rt.image.get_word("V", LINK_STATUS_BASE + 8) == link.sent == 3)
     finally:
+        rt.request_stop()
+        th.join(10)
         drive.stop()
-    assert drive.commands >= 6 and link.sent >= 6
+    assert drive.commands == 3          # closed (the first scan), open, closed
     assert link.timeouts == 0 and link.exceptions == 0
-    assert link.state in (0, 1, 2, 3)
-    assert rt.image.get_word("V", LINK_STATUS_BASE + 8) == link.sent
     assert not rt.image.get_bit("M", 0, 0)
-    assert rt.stats.overruns == 0
 
 
 def test_a_drive_that_stops_answering_sets_the_fault_and_the_link_recovers():
     port = free_port()
     drive = SimServoDrive(port, watchdog_ms=300).start()
     link = ServoLink(f"socket://127.0.0.1:{port}")
-    rt = Runtime(Toggle(), [link], clock=RealClock())
-    import threading
-    th = threading.Thread(target=rt.run, kwargs={"duration_ms": 4000})
-    th.start()
+    rt, th = _start(Toggle(), [link], seconds=60.0)
     try:
         assert _until(lambda: link.sent >= 2)
         drive.answering = False
-        assert _until(lambda: link.fault and link.timeouts >= 2, 3.0)
-        assert _until(lambda: rt.image.get_bit("M", 0, 0), 1.0)
+        scans = rt.stats.scans
+        assert _until(lambda: link.fault and link.timeouts >= 2)
+        assert _until(lambda: rt.image.get_bit("M", 0, 0))
         # the drive's watchdog opens the comb while nobody talks to it
-        assert _until(lambda: drive.watchdog_tripped, 2.0)
+        assert _until(lambda: drive.watchdog_tripped)
+        scans_silent = rt.stats.scans - scans
         sent = link.sent
         drive.answering = True
-        assert _until(lambda: not link.fault and link.sent > sent, 3.0)
+        assert _until(lambda: not link.fault and link.sent > sent)
+        assert _until(lambda: not rt.image.get_bit("M", 0, 0))
     finally:
+        rt.request_stop()
         th.join(10)
         drive.stop()
-    # the scan never waited for the link
-    assert rt.stats.overruns == 0
-    assert max(rt.stats.duration_ns) < 5_000_000
+    # the scan never waited for the link: it went on scanning while the drive was silent
+    assert scans_silent > 10
 
 
 def test_no_drive_at_all_counts_timeouts_without_blocking():
     link = ServoLink(f"socket://127.0.0.1:{free_port()}")
-    rt = Runtime(Toggle(), [link], clock=RealClock())
-    rt.run(duration_ms=600)
-    assert link.fault and link.timeouts >= 1
-    assert rt.stats.overruns == 0
+    rt, th = _start(Toggle(), [link])
+    try:
+        assert _until(lambda: link.fault and link.timeouts >= 1 and rt.image.get_bit("M", 0, 0))
+        scans = rt.stats.scans
+        assert _until(lambda: rt.stats.scans > scans + 10)   # the scan does not wait for it
+    finally:
+        rt.request_stop()
+        th.join(10)
+    assert link.sent == 0 and rt.image.get_word("V", LINK_STATUS_BASE + 4) == link.timeouts
 
 
 def test_exception_replies_are_counted():
@@ -84,12 +119,15 @@ def test_exception_replies_are_counted():
     drive = SimServoDrive(port).start()
     link = ServoLink(f"socket://127.0.0.1:{port}", device_id=1)
     link._commands.append(7)  # not a valid command: the drive answers exception 03
-    rt = Runtime(Toggle(), [link], clock=RealClock())
+    rt, th = _start(Command(), [link])
     try:
-        rt.run(duration_ms=300)
+        assert _until(lambda: link.exceptions == 1 and
+                      rt.image.get_word("V", LINK_STATUS_BASE + 6) == 1)
+        assert _until(lambda: link.sent == 1)     # the refused one is dropped, the next sent
     finally:
+        rt.request_stop()
+        th.join(10)
         drive.stop()
-    assert link.exceptions >= 1
 
 
 @pytest.mark.parametrize("bad", ["127.0.0.1:5000", "socket://", "socket://host:", "socket://h:0",

@@ -8,6 +8,7 @@ from plc.soybean import (M_ADAPTIVE, M_DIAMETER, M_HEIGHT, M_OPTIMIZED, M_UNOPTI
                          AvoidanceScheduler, EncoderSpeed, RecordCounter, SoybeanClassifier,
                          dint_diff)
 from sim.conveyor import wrap_dint
+from sim.strategies import encoder_origins
 
 distances = st.one_of(st.floats(50.0, 119.9), st.floats(120.0, 280.0), st.floats(280.1, 400.0))
 
@@ -78,6 +79,21 @@ def test_jump_larger_than_n_ends_the_run():
         if i == 2:
             assert rc.done and rc.run_c == 2
     assert rc.c == 2
+
+
+@pytest.mark.parametrize("settle", [False, True])
+def test_a_jump_of_exactly_n_keeps_the_run(settle):
+    """Formula (3): a record counts when |d_prev - d| <= n: a change of exactly n (9 mm) is
+    not a jump, one just above it is."""
+    rc = RecordCounter(n=9.0, settle=settle)
+    for i, d in enumerate([200.0, 209.0, 200.0, 209.0]):
+        rc(d, True, i)
+        assert not rc.done and rc.c == i + 1
+    rc(218.0 + 1e-3, True, 4)                 # 9.001 mm: a jump
+    if settle:
+        assert rc.held and rc.c == 4          # held one record to see what it is
+    else:
+        assert rc.done and rc.run_c == 4 and rc.c == 1
 
 
 def _runs(rc, ds, step=1):
@@ -250,6 +266,26 @@ def test_every_plant_is_a_lower_run_or_an_upper_detection(objs, model):
     assert len(plants) <= len(lower)
     assert f.c.plants == len(plants)
     assert f.c.objects == f.c.plants + f.c.rejected
+    # and the other way: what each model must take. Records fall every 10 counts, so an
+    # object of width w gives w + 1 lower records (c), and a tall one with w >= 1 an upper
+    # run within m of its own centre and 100 counts or more nearer to it than to any other
+    tall = [a + (b - a) // 2 for (a, b), (_, w, t) in zip(lower, objs) if t and w >= 1]
+    wide = [a + (b - a) // 2 for (a, b), (_, w, _) in zip(lower, objs) if w >= 1]
+    if model == M_HEIGHT:
+        assert plants == tall
+    elif model == M_DIAMETER:
+        assert plants == wide
+    elif model in (M_UNOPTIMIZED, M_OPTIMIZED):
+        # before the first plant there is no spacing to meet: the first object that meets the
+        # other conditions is a plant
+        c_ok = [a + (b - a) // 2 for (a, b), (_, w, t) in zip(lower, objs)
+                if t and w >= 1 and (w + 1 >= 2 if model == M_UNOPTIMIZED else w + 1 < 4)]
+        assert set(plants) <= set(c_ok)
+        assert plants[:1] == c_ok[:1]
+    else:
+        # every upper run here is narrower than a stem at the upper beam (upper_min_cnt = 33
+        # counts; the records 10 counts apart span at most 30): the adaptive model takes none
+        assert all(b // 10 * 10 - -(-a // 10) * 10 < 33 for a, b in upper) and plants == []
 
 
 def test_disabled_classifier_makes_no_plant():
@@ -265,7 +301,8 @@ def test_disabled_classifier_makes_no_plant():
 
 # -- encoder speed ------------------------------------------------------------------------------
 
-@given(st.integers(-2**31, 2**31 - 1), st.integers(1, 200))
+@given(encoder_origins(travel_counts=29 * 20), st.integers(20, 200))
+@settings(max_examples=200)
 def test_encoder_speed_is_origin_and_wrap_free(origin, counts_per_scan):
     s = EncoderSpeed(counts_per_mm=10.0)
     for k in range(30):
@@ -275,8 +312,8 @@ def test_encoder_speed_is_origin_and_wrap_free(origin, counts_per_scan):
 
 # -- scheduler ----------------------------------------------------------------------------------
 
-@given(st.lists(st.integers(300, 3000), min_size=1, max_size=20), st.integers(-2**31, 2**31 - 1),
-       st.integers(20, 80))
+@given(st.lists(st.integers(300, 3000), min_size=1, max_size=20),
+       encoder_origins(travel_counts=3300), st.integers(20, 80))
 @settings(max_examples=200)
 def test_scheduler_opens_for_every_plant_in_order(gaps, origin, step):
     """Every plant gets a window, plants leave in the order they came, and the comb is open
@@ -311,6 +348,28 @@ def test_scheduler_opens_for_every_plant_in_order(gaps, origin, step):
         pos += step
     assert sch.served == len(plants) and sch.count == 0
     assert served == plants
+
+
+@pytest.mark.parametrize("lag_ms, speed_mm_s", [(5, 500.0), (20, 300.0), (0, 800.0)])
+def test_the_comb_opens_at_the_stems_true_position(lag_ms, speed_mm_s):
+    """A record is ``lag_ms`` old when the scan reads it (sensor response, sampling, AD
+    conversion): the stem was at the sensor line v * lag before the belt position the record
+    carries. Its window spans [true + L - lead, true + L + zone + margin) with lead = zone +
+    margin + v * (t_open + one scan)."""
+    L, zone, margin, open_ms = 1000, 100, 80, 60
+    sch = AvoidanceScheduler(L_cnt=L, zone_cnt=zone, margin_cnt=margin, open_ms=open_ms,
+                             lag_ms=lag_ms, counts_per_mm=10.0, scan_ms=10)
+    recorded_at = 5000
+    v_cnt_ms = speed_mm_s / 1000.0 * 10.0
+    true_pos = recorded_at - int(v_cnt_ms * lag_ms)
+    lead = zone + margin + int(v_cnt_ms * (open_ms + 10))
+    sch(1, [recorded_at, 0], recorded_at, speed_mm_s)
+    assert sch.q_plant[sch.head] == true_pos
+    opened = [pos for pos in range(recorded_at, recorded_at + 2000)
+              if sch(0, [0, 0], pos, speed_mm_s)]
+    assert opened[0] == true_pos + L - lead
+    assert opened[-1] == true_pos + L + zone + margin - 1
+    assert len(opened) == opened[-1] - opened[0] + 1          # one unbroken window
 
 
 def test_scheduler_full_queue_sets_overflow():

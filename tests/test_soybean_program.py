@@ -15,7 +15,7 @@ from plc.soybean_params import (PARAM_BASE, PARAMS, STATUS_BASE, STATUS_WORDS, P
 from plc.soybean_program import (FAULT_LOWER_BROKEN, FAULT_LOWER_STUCK, FAULT_UPPER_BROKEN,
                                  SoybeanProgram)
 from sim.plants import draw_plant_population, draw_plants, lay_out_row
-from sim.strategies import RAW_OUT_OF_RANGE, conveyor_scenarios, raw_traces
+from sim.strategies import RAW_OUT_OF_RANGE, conveyor_scenarios, encoder_origins, raw_traces
 
 STATUS = {name: STATUS_BASE + 2 * i for i, (name, _, _) in enumerate(STATUS_WORDS)}
 
@@ -164,10 +164,12 @@ def test_same_seed_same_run_bit_for_bit():
     assert a[1].comb._t == b[1].comb._t
 
 
-@given(st.integers(-2**31, 2**31 - 1), st.sampled_from(["paper-optimized", "adaptive"]),
+@given(encoder_origins(travel_counts=5000), st.sampled_from(["paper-optimized", "adaptive"]),
        st.sampled_from(["instant", "integrating"]))
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=30, deadline=None)
 def test_results_do_not_depend_on_the_encoder_origin(origin, model, ai):
+    """The same row from any HSC0 origin, the wrap from 2**31 - 1 to -2**31 included (the row
+    is longer than 500 mm: an origin within 5000 counts of the top crosses it)."""
     objs = _row(n=4)
     ref = run_pass(objs, 0.3, model, 5, origin=0, ai_model=ai)
     got = run_pass(objs, 0.3, model, 5, origin=origin, ai_model=ai)
@@ -204,7 +206,7 @@ class ProgramMachine(RuleBasedStateMachine):
     """Random AIW traces and encoder steps; a tiny model of the fault logic beside it."""
 
     @initialize(model=st.sampled_from(["paper-optimized", "adaptive", "diameter"]),
-                origin=st.integers(-2**31, 2**31 - 1))
+                origin=encoder_origins(travel_counts=2000))
     def setup(self, model, origin):
         self.prog = SoybeanProgram(SoybeanParams(model=model))
         self.img = ProcessImage()
@@ -262,3 +264,125 @@ class ProgramMachine(RuleBasedStateMachine):
 ProgramMachine.TestCase.settings = settings(max_examples=40, stateful_step_count=12,
                                             deadline=None)
 TestProgramMachine = ProgramMachine.TestCase
+
+
+# -- the program fed raw AIW values and HC0 directly ----------------------------------------------
+
+from plc.soybean_program import (FAULT_QUEUE, FAULT_UPPER_STUCK,  # noqa: E402
+                                 _ISR_SIZE)
+
+
+def raw_for_mm(d_mm: float) -> int:
+    """The AIW value formula (1) reads as ``d_mm`` (d_cm = 0.0007239 raw + 8.005)."""
+    return round((d_mm / 10.0 - 8.005) / 0.0007239)
+
+
+class RawFeed:
+    """SoybeanProgram on a bare process image: each scan the belt moves ``step`` counts and
+    the two channels read the given raw values (INT0 samples them too for the adaptive model)."""
+
+    def __init__(self, origin: int = 0, **params):
+        self.prog = SoybeanProgram(SoybeanParams(**params))
+        self.img = ProcessImage()
+        self.now = 0
+        self.hc = origin
+        self.first = True
+        self.log = []      # per scan: (hc, faults word, Q0.0, Q0.1, plants, hold_active)
+
+    def scan(self, raw_lo: int, raw_up: int, step: int) -> None:
+        self.hc = ((self.hc + step + 2**31) % 2**32) - 2**31
+        img = self.img
+        img.HC[0] = self.hc
+        img.AIW[8], img.AIW[9] = raw_lo, raw_up
+        img.update_system_bits(self.first, self.now)
+        self.first = False
+        period = self.prog.interrupt_period_ms
+        if period:
+            for t in range(self.now - 10 + period, self.now + 1, period):
+                self.prog.interrupt(img, t)
+        self.prog.scan(img, self.now)
+        self.now += 10
+        self.log.append((self.hc, img.read(f"VW{STATUS['faults']}"), img.Q[0] & 1,
+                         (img.Q[0] >> 1) & 1, self.prog.classifier.plants,
+                         self.prog.hold_active))
+
+
+NEAR, FAR = raw_for_mm(200.0), RAW_OUT_OF_RANGE
+
+
+def test_an_upper_stuck_sensor_sets_bit_8_holds_the_comb_open_and_makes_no_plant():
+    f = RawFeed(model="height")
+    step = 30                                   # 3 mm a scan: 0.3 m/s
+    for _ in range(20):
+        f.scan(FAR, FAR, step)
+    assert all(r[1] == 0 and not r[2] for r in f.log)
+    start = len(f.log)
+    for k in range(60):                         # the upper beam blocked for 180 mm of travel
+        f.scan(NEAR if k % 10 < 2 else FAR, NEAR, step)
+    stuck = [r for r in f.log[start:] if r[1] & FAULT_UPPER_STUCK]
+    # stuck_mm = 45 mm: the bit comes once the in-range run is longer than that
+    first = f.log.index(stuck[0])
+    assert (f.log[first][0] - f.log[start][0]) == pytest.approx(450, abs=2 * step)
+    assert all(r[1] == FAULT_UPPER_STUCK for r in f.log[first:])
+    assert all(r[2] and r[3] for r in f.log[first:])          # comb open, fault lamp on
+    assert f.log[-1][4] == f.log[first][4]                     # no plant while it is stuck
+    assert f.img.read(f"VW{STATUS['faults']}") == FAULT_UPPER_STUCK
+    assert f.prog.fault_events == 1
+
+
+def test_after_an_upper_fault_the_comb_stays_open_for_fault_hold_mm():
+    f = RawFeed(model="paper-optimized")
+    step = 30
+    for _ in range(10):
+        f.scan(FAR, FAR, step)
+    for _ in range(10):
+        f.scan(FAR, 0, step)                    # upper wire broken (0 mA) for 10 scans
+    cleared = len(f.log)
+    for _ in range(80):
+        f.scan(FAR, FAR, step)
+    assert all(r[1] == FAULT_UPPER_BROKEN and r[2] and r[3] for r in f.log[10:cleared])
+    hold_cnt = f.prog.params.fault_hold_mm * 10          # 150 mm = 1500 counts
+    after = f.log[cleared:]
+    t0 = after[0][0]                                     # the first scan without the fault
+    for hc, faults, comb, lamp, _, hold in after:
+        assert faults == 0 and not lamp                  # the fault itself is over
+        assert comb == (hc - t0 < hold_cnt) == hold      # the hold runs out after 150 mm
+    assert not after[-1][2]
+
+
+def test_a_full_avoidance_queue_sets_bit_16_and_opens_the_comb():
+    """With the comb 2 m behind the sensors, plants every 100 mm keep 20 in flight: more than
+    the queue's 16. The 17th sets the queue fault (bit 16): the comb opens for it."""
+    f = RawFeed(model="height", sensor_to_comb_mm=2000)
+    step = 30
+    for _ in range(5):
+        f.scan(FAR, FAR, step)
+    overflow_at = None
+    for plant in range(20):
+        for k in range(34):                     # 102 mm a plant: 2 records on its stem
+            on = k in (0, 1)
+            f.scan(NEAR if on else FAR, NEAR if on else FAR, step)
+            if overflow_at is None and f.log[-1][1] & FAULT_QUEUE:
+                overflow_at = (plant, len(f.log) - 1)
+    assert f.prog.scheduler.SIZE == 16
+    assert overflow_at is not None and overflow_at[0] == 16   # the 17th plant
+    row = f.log[overflow_at[1]]
+    assert row[1] == FAULT_QUEUE and row[2] and row[3]
+    assert f.prog.fault_events >= 1
+    assert f.prog.scheduler.count <= 16
+
+
+def test_int0_buffer_overflow_counts_lost_samples_and_keeps_the_first_64():
+    f = RawFeed(model="adaptive")
+    f.scan(FAR, FAR, 0)
+    prog, img = f.prog, f.img
+    assert prog.interrupt_period_ms == 2 and prog.isr_n == 0
+    for k in range(_ISR_SIZE + 6):              # the main scan stalled: INT0 ran 70 times
+        img.HC[0] = 1000 + k
+        prog.interrupt(img, 10 + 2 * k)
+    assert prog.isr_n == _ISR_SIZE and prog.isr_lost == 6
+    assert prog.isr_hc[_ISR_SIZE - 1] == 1000 + _ISR_SIZE - 1   # the newest ones are lost
+    prog.scan(img, 200)
+    assert prog.isr_n == 0
+    prog.interrupt(img, 202)
+    assert prog.isr_n == 1 and prog.isr_lost == 6
