@@ -163,15 +163,16 @@ class GuidanceReceiver:
         pass
 
 
-def record(bus: can.BusABC, path: str, seconds: float) -> int:
+def record(bus: can.BusABC, path: str, seconds: float, max_frames: int | None = None) -> int:
     """Record the traffic on ``bus`` for ``seconds`` to ``path`` (.asc or .blf, by its ending)
-    with python-can's logger; returns the number of frames."""
+    with python-can's logger, or until ``max_frames`` frames are in; returns the number of
+    frames."""
     import time
 
     n = 0
     end = time.monotonic() + seconds
     with can.Logger(path) as log:
-        while time.monotonic() < end:
+        while time.monotonic() < end and (max_frames is None or n < max_frames):
             m = bus.recv(timeout=0.05)
             if m is not None:
                 log(m)

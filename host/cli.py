@@ -184,6 +184,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         res["servo"] = {"sent": link.sent, "timeouts": link.timeouts,
                         "exceptions": link.exceptions, "fault": link.fault}
     sys.stderr.write("\n")
+    res["read_only"] = args.read_only
     res["modbus_requests"] = modbus.requests
     res["modbus_refused"] = {str(k): v for k, v in modbus.refused.items()}
     if args.json:
@@ -253,7 +254,11 @@ def _serve_boom(args: argparse.Namespace) -> int:
     except (ValueError, RuntimeError) as exc:
         raise UsageError(str(exc)) from None
     sys.stderr.write("\n")
-    m["modbus_requests"] = modbus.requests
+    m = {"program": "boom", "controller": args.controller, "layout": args.layout,
+         "speed_m_s": args.speed, "read_only": args.read_only, **m,
+         "frames_accepted": prog.filter.accepted, "frames_replaced": prog.filter.replaced,
+         "modbus_requests": modbus.requests,
+         "modbus_refused": {str(k): v for k, v in modbus.refused.items()}}
     if args.json:
         _emit_json(m)
     else:

@@ -63,6 +63,12 @@ def test_same_seed_same_run():
     a = run_tracking(scenario, "paper", seed=9)
     b = run_tracking(scenario, "paper", seed=9)
     assert a[0] == b[0] and a[1].deviation_mm == b[1].deviation_mm
+    # the field run without navigation at 0.67 m/s: the paper's Table 3 has 8.43 cm mean
+    # deviation there; ours is within the bar's +-15 cm share and near that mean
+    assert (nav, v) == ("off", 0.67)
+    m = a[0]
+    assert m["points"] > 50 and m["both_commanded"] == 0
+    assert 3.0 < m["mean_abs_cm"] < 12.0 and m["within_15cm"] >= 0.8666
 
 
 def test_bars_report_what_is_missed(default_run):

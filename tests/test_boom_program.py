@@ -19,6 +19,12 @@ def test_same_seed_same_run(controller):
     a = run_tracking("s-shape", controller, 0.5, 8.0, 11)
     b = run_tracking("s-shape", controller, 0.5, 8.0, 11)
     assert a[0] == b[0] and a[1].deviation_mm == b[1].deviation_mm
+    # and what it produced: the boom followed the S-shaped row over the 8 m recorded (a
+    # point a plant, every 25 cm; the paper's sand track: 5.0 cm mean deviation)
+    m = a[0]
+    assert m["points"] >= 30 and m["both_commanded"] == 0
+    assert m["mean_abs_cm"] < (7.0 if controller == "paper" else 2.0)
+    assert m["within_15cm"] == 1.0
 
 
 @pytest.mark.parametrize("controller", ["paper", "improved"])

@@ -80,7 +80,7 @@ def test_traffic_records_and_replays(tmp_path, ext):
         for k in range(5):
             s.send(0.5 * k, -1.0 * k, 120.0)
         path = str(tmp_path / f"g.{ext}")
-        assert record(mon, path, 0.3) == 5
+        assert record(mon, path, 30.0, max_frames=5) == 5     # the five, however slow
         while rx.recv(timeout=0.0) is not None:
             pass
         assert replay_log(path, tx) == 5

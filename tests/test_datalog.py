@@ -62,10 +62,11 @@ def test_a_killed_process_leaves_a_readable_log(tmp_path):
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         f = prefix + "-0000.csv"
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 50     # generous: a loaded machine is slow, not wrong
         while time.monotonic() < deadline and (not os.path.exists(f) or
                                                os.path.getsize(f) < 20_000):
             time.sleep(0.1)
+        assert os.path.exists(f) and os.path.getsize(f) >= 20_000, "the log never grew"
         p.send_signal(signal.SIGKILL)
         p.wait(10)
     finally:

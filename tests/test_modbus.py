@@ -280,19 +280,41 @@ def test_holding_register_table_matches_the_program():
     assert all(r.address.startswith("VW") for r in regs)
 
 
+def _until(cond, seconds=30.0, every=0.05):
+    """Wait for ``cond`` (generously: a loaded machine is slow, not wrong)."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(every)
+    return False
+
+
+def _connect(port, seconds=30.0):
+    """A client connected to the server that is starting on ``port``."""
+    c = ModbusTcpClient("127.0.0.1", port=port, timeout=2)
+    assert _until(c.connect, seconds, 0.2), f"no Modbus server came up on port {port}"
+    return c
+
+
+def _register(c, k):
+    r = c.read_holding_registers(k, count=1, device_id=1)
+    return None if r.isError() else r.registers[0]
+
+
 def test_serve_stops_on_sigterm():
     port = free_port()
     p = subprocess.Popen([sys.executable, "-m", "host.cli", "serve", "--port", str(port),
-                          "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                          "--speed", "0.3", "--json"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline:
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
-                break
-            except OSError:
-                time.sleep(0.1)
-        time.sleep(0.5)
+        c = _connect(port)
+        # the program runs: the belt speed word reads 300 mm/s and the first object has passed
+        # the sensors (the first plant is some 150 mm down the belt: 50 scans at 0.3 m/s)
+        speed_reg, objects_reg = STATUS_REGS.start + 5, STATUS_REGS.start + 1
+        assert _until(lambda: _register(c, speed_reg) == 300 and
+                      (_register(c, objects_reg) or 0) >= 1)
+        c.close()
         p.send_signal(signal.SIGTERM)
         out, err = p.communicate(timeout=20)
     finally:
@@ -389,22 +411,16 @@ def test_serve_boom_maps_the_boom_parameter_block():
                           "--port", str(port), "--seconds", "6", "--json"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 20
-        c = None
-        while time.monotonic() < deadline:
-            c = ModbusTcpClient("127.0.0.1", port=port, timeout=2)
-            if c.connect():
-                break
-            time.sleep(0.2)
-        time.sleep(0.5)
-        r = c.read_holding_registers(0, count=len(BOOM_PARAMS), device_id=1)
-        assert r.registers == BoomParams().to_words()
+        c = _connect(port)
+        # the first scan publishes the parameter block
+        assert _until(lambda: c.read_holding_registers(0, count=len(BOOM_PARAMS),
+                                                       device_id=1).registers ==
+                      BoomParams().to_words())
         k = (BoomParams.address_of("l1_mm") - 1300) // 2
         assert not c.write_register(k, 1200, device_id=1).isError()
         bad = c.write_register(k, 50, device_id=1)
         assert bad.isError() and bad.exception_code == 3
-        time.sleep(0.1)
-        assert c.read_holding_registers(k, count=1, device_id=1).registers == [1200]
+        assert _until(lambda: _register(c, k) == 1200)       # applied before a later scan
         c.close()
         out, err = p.communicate(timeout=30)
     finally:

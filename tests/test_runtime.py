@@ -173,12 +173,22 @@ def test_sigterm_stops_the_loop_cleanly():
     log = []
     before = signal.getsignal(signal.SIGTERM)
     rt = Runtime(LogProgram(log), [Recorder(log, "d")], clock=RealClock())
-    threading.Timer(0.15, lambda: os.kill(os.getpid(), signal.SIGTERM)).start()
+    sent_at = []
+
+    def kill_after_five_scans():
+        deadline = time.monotonic() + 60
+        while rt.stats.scans < 5 and time.monotonic() < deadline:
+            time.sleep(0.005)
+        sent_at.append(rt.stats.scans)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=kill_after_five_scans, daemon=True).start()
     with stop_on_signals(rt):
         rt.run()  # real time, no end: only the signal stops it
     assert rt.stop_requested
     assert log[-1] == ("d", "close")
-    assert 5 <= rt.stats.scans <= 100
+    # it ran until the signal and stopped at the end of the scan it came in (or the next)
+    assert sent_at and sent_at[0] >= 5 and sent_at[0] <= rt.stats.scans <= sent_at[0] + 2
     assert signal.getsignal(signal.SIGTERM) == before  # the handler is restored afterwards
 
 

@@ -162,6 +162,12 @@ def test_same_seed_same_run_bit_for_bit():
     assert a[0] == b[0]
     assert a[1].detections_mm == b[1].detections_mm
     assert a[1].comb._t == b[1].comb._t
+    # and what the run produced: the adaptive model passes all eight plants at 0.4 m/s, one
+    # comb opening each at the least, every decision a detection the bench recorded
+    plants = [o for o in a[0] if o.kind == "plant"]
+    assert len(plants) == 8 and all(o.recognised and o.safe for o in plants)
+    assert a[2].classifier.plants == len(a[1].detections_mm) >= 8
+    assert 8 <= a[1].comb.commands <= a[2].classifier.plants
 
 
 @given(encoder_origins(travel_counts=5000), st.sampled_from(["paper-optimized", "adaptive"]),

@@ -1,0 +1,220 @@
+"""The command line's paths end to end, checked by value: the recognition experiment (both
+analog-module models), `serve --read-only`, the servo link (`--servo`, `--sim-servo`), the
+boom's `--layout` / `--controller`, `run --realtime --modbus-port` (the `make run` path, short)
+and `bench --only` on a tiny budget."""
+
+import contextlib
+import io
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from pymodbus.client import ModbusTcpClient
+
+from host.cli import main
+from host.experiments.soybean import recognition_bars, recognition_experiment
+from host.modbus_map import STATUS_REGS
+from host.net import free_loopback_port as free_port
+from plc.soybean_params import MODEL_CODES, SoybeanParams
+from sim.servo_drive import SimServoDrive
+
+
+def _json_of(argv):
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(argv) == 0
+    text = out.getvalue()
+    assert text.count("\n") == 1            # one JSON object, nothing else on stdout
+    return json.loads(text)
+
+
+def _until(cond, seconds=30.0, every=0.05):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(every)
+    return False
+
+
+def _fieldplc(*args):
+    return subprocess.Popen([sys.executable, "-m", "host.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _finish(p, timeout=60):
+    try:
+        out, err = p.communicate(timeout=timeout)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, err
+    return json.loads(out)
+
+
+def _client(port):
+    c = ModbusTcpClient("127.0.0.1", port=port, timeout=2)
+    assert _until(c.connect, 30.0, 0.2), f"no Modbus server on port {port}"
+    return c
+
+
+# -- experiment soybean-recognition ------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def recognition_instant():
+    return _json_of(["experiment", "soybean-recognition", "--passes", "1", "--json",
+                     "--quiet"])
+
+
+def test_recognition_cli_is_the_experiment(recognition_instant):
+    r = recognition_instant
+    assert r["ai_model"] == "instant" and r["passes"] == 1 and len(r["plants"]) == 8
+    assert r["bars_missed"] == recognition_bars(r)
+    assert {k: v for k, v in r.items() if k != "bars_missed"} == json.loads(json.dumps(
+        recognition_experiment(passes=1)))
+    # what the paper's Table 4 has at 0.2 m/s for the height condition, and our model
+    assert r["rates"]["height"]["0.2"] == 1.0
+    assert all(r["rates"]["adaptive"][v] == 1.0 for v in ("0.2", "0.3", "0.4", "0.5"))
+    for model, row in r["rates"].items():
+        assert all(k * 0.125 == pytest.approx(v) for v in row.values()
+                   for k in [round(v * 8)])  # eight plants: multiples of 1/8
+
+
+def test_recognition_cli_with_the_integrating_module(recognition_instant):
+    r = _json_of(["experiment", "soybean-recognition", "--passes", "1", "--ai", "integrating",
+                  "--json", "--quiet"])
+    assert r["ai_model"] == "integrating"
+    assert {k: v for k, v in r.items() if k != "bars_missed"} == json.loads(json.dumps(
+        recognition_experiment(passes=1, ai_model="integrating")))
+    # the module's integration smears the narrow stems: some model sees other counts
+    assert r["recognised"] != recognition_instant["recognised"]
+
+
+# -- serve ----------------------------------------------------------------------------------------
+
+def test_serve_read_only_refuses_writes_and_reports_them():
+    port = free_port()
+    p = _fieldplc("serve", "--port", str(port), "--read-only", "--seconds", "60", "--json")
+    try:
+        c = _client(port)
+        assert _until(lambda: c.read_holding_registers(0, count=1, device_id=1).registers ==
+                      [MODEL_CODES["paper-optimized"]])
+        r = c.write_register(SoybeanParams.address_of("m_mm") // 2 - 500, 12, device_id=1)
+        assert r.isError() and r.exception_code == 1
+        assert c.read_holding_registers(4, count=1, device_id=1).registers == [9]
+        c.close()
+        p.send_signal(signal.SIGTERM)
+        res = _finish(p)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert res["read_only"] is True and res["modbus_refused"]["1"] == 1
+    assert res["stopped_early"] is True
+
+
+def test_serve_with_the_simulated_servo_drive():
+    res = _finish(_fieldplc("serve", "--port", str(free_port()), "--sim-servo",
+                            str(free_port()), "--seconds", "3", "--json"))
+    s = res["servo"]
+    assert s["timeouts"] == 0 and s["exceptions"] == 0 and s["fault"] is False
+    assert s["sent"] >= 3                   # closed at start, then open / close for plants
+    assert res["plants"] >= 2
+
+
+def test_serve_with_a_servo_drive_at_a_url():
+    port = free_port()
+    drive = SimServoDrive(port).start()
+    try:
+        res = _finish(_fieldplc("serve", "--port", str(free_port()), "--servo",
+                                f"socket://127.0.0.1:{port}", "--seconds", "3", "--json"))
+    finally:
+        drive.stop()
+    assert res["servo"]["sent"] == drive.commands >= 3
+    assert res["servo"]["fault"] is False
+
+
+def test_serve_refuses_a_bad_servo_url():
+    p = subprocess.run([sys.executable, "-m", "host.cli", "serve", "--port", str(free_port()),
+                        "--servo", "tcp://x:1", "--seconds", "1"], capture_output=True,
+                       text=True, timeout=60)
+    assert p.returncode == 2 and "socket://HOST:PORT" in p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_serve_boom_with_layout_and_controller():
+    res = _finish(_fieldplc("serve", "--program", "boom", "--port", str(free_port()),
+                            "--layout", "oblique", "--controller", "improved", "--speed", "1.0",
+                            "--seconds", "5", "--json"))
+    assert (res["program"], res["layout"], res["controller"]) == ("boom", "oblique", "improved")
+    assert res["speed_m_s"] == 1.0 and res["simulated_s"] == 5.0
+    assert res["points"] >= 5 and res["both_commanded"] == 0
+    assert res["mean_abs_cm"] < 10.0        # ours keeps the boom on an oblique row at 1 m/s
+    assert res["frames_accepted"] > 100     # 30 fps for 5 s, minus the distorted ones
+
+
+def test_serve_boom_refuses_an_unknown_layout_or_controller(capsys):
+    assert main(["serve", "--program", "boom", "--layout", "zigzag", "--seconds", "1"]) == 2
+    assert "zigzag" in capsys.readouterr().err
+    assert main(["serve", "--program", "boom", "--controller", "pid", "--seconds", "1"]) == 2
+    assert "pid" in capsys.readouterr().err
+
+
+# -- run --realtime --modbus-port (make run) ---------------------------------------------------------
+
+def test_run_realtime_with_the_modbus_server(tmp_path):
+    port = free_port()
+    p = _fieldplc("run", "--realtime", "--seconds", "4", "--modbus-port", str(port), "--log",
+                  str(tmp_path / "s"), "--json", "--quiet")
+    try:
+        c = _client(port)
+        plants = STATUS_REGS.start
+        assert _until(lambda: c.read_holding_registers(0, count=1, device_id=1).registers ==
+                      [MODEL_CODES["paper-optimized"]])
+        seen = []
+        _until(lambda: seen.append(c.read_holding_registers(plants, count=1,
+                                                            device_id=1).registers[0]) or
+               seen[-1] >= 2, 30.0, 0.05)
+        c.close()
+        res = _finish(p)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert seen == sorted(seen) and seen[-1] >= 2   # the plant counter counted up live
+    assert res["scans"] == 400 and res["realtime"] is True
+    assert res["modbus_requests"] >= len(seen) + 1
+    assert res["plants"] >= 2 and len(res["log"]) == 1
+    assert res["log"][0].startswith(str(tmp_path / "s"))
+    # real time runs the same code as virtual time: without an overrun (a skipped tick is
+    # another run), the same seed gives the same session
+    if res["overruns"] == 0:
+        virtual = _json_of(["run", "--seconds", "4", "--json", "--quiet"])
+        keys = ("plants", "plants_safe", "plants_recognised", "weeds", "weeds_as_plants",
+                "weeds_weeded", "faults", "scans")
+        assert {k: res[k] for k in keys} == {k: virtual[k] for k in keys}
+
+
+def test_run_modbus_port_needs_realtime(capsys):
+    assert main(["run", "--modbus-port", "5020", "--seconds", "1", "--quiet"]) == 2
+    assert "--realtime" in capsys.readouterr().err
+
+
+# -- bench --only, tiny ---------------------------------------------------------------------------------
+
+def test_bench_soybean_and_boom_parts():
+    r = _json_of(["bench", "--only", "soybean,boom", "--json"])
+    assert set(r) == {"scan_us", "realtime_factor"}
+    for part in ("soybean", "soybean_adaptive", "boom", "boom_improved"):
+        s = r["scan_us"][part]
+        assert 0 < s["median"] <= s["p99"]
+        assert r["realtime_factor"][part] > 1.0   # virtual time runs faster than the wall
+
+
+def test_bench_modbus_part_on_one_second():
+    r = _json_of(["bench", "--only", "modbus", "--seconds", "1", "--json"])
+    m, rt = r["modbus"], r["realtime"]
+    assert m["clients"] >= 1 and m["requests_per_s"] > 0 and m["p99_ms"] > 0
+    assert rt["seconds"] == 1.0 and rt["lateness_p99_ms"] >= rt["lateness_p50_ms"] >= 0
+    assert rt["overruns"] == len(rt["overrun_at_ms"])
