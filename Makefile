@@ -19,8 +19,9 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(VENV)/bin/fieldplc run --realtime --seconds 30 --modbus-port 5020 --log out/soybean --plots out
 
+# both cores: each test file on one worker (a module's fixtures are computed once)
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(VENV)/bin/fieldplc bench

@@ -86,3 +86,26 @@ def test_calibration_round_trip(slope, intercept, raw):
 def test_calibration_refuses_zero_slope(bad):
     with pytest.raises(AnalogRangeError, match="slope"):
         LinearCalibration(bad, 1.0)
+
+
+def test_raw_to_ma_takes_every_int_and_refuses_the_rest():
+    assert raw_to_ma(-32768, "4-20") == pytest.approx(4.0 - 32768 / RAW_NOMINAL * 16.0)
+    assert raw_to_ma(32766) == pytest.approx(32766 / RAW_NOMINAL * 20.0)
+    for bad in (-32769, 32768, 40000):
+        with pytest.raises(AnalogRangeError, match=f"raw value {bad} is not an INT"):
+            raw_to_ma(bad)
+    with pytest.raises(AnalogRangeError, match="raw 32767: overflow / wire break"):
+        raw_to_ma(RAW_OVERFLOW)
+
+
+def test_20_ma_is_still_valid_and_one_count_more_overshoots():
+    assert raw_status(RAW_NOMINAL) == VALID and raw_status(0) == VALID
+    assert raw_status(RAW_NOMINAL + 1) == OVERSHOOT and raw_status(-1) == BELOW_RANGE
+    assert raw_status(RAW_OVERSHOOT) == OVERSHOOT and raw_status(RAW_OVERFLOW - 1) == OVERSHOOT
+
+
+def test_calibration_keeps_its_unit():
+    cal = LinearCalibration(0.0007239, 8.005)
+    assert cal.unit == "cm"
+    assert repr(cal) == "LinearCalibration(slope=0.0007239, intercept=8.005, unit='cm')"
+    assert LinearCalibration(1.0, 0.0, unit="mm").unit == "mm"

@@ -274,3 +274,42 @@ def test_beyond_the_speed_boundary_the_paper_program_sets_bit_4(l1_mm):
         f.scan(v, GuidanceFrame(0.0, -10.0, k) if k % 3 == 0 else None)
     assert f.now - 10 - t_latch == pytest.approx(2000.0 / v * 1000.0, abs=10)
     assert f.prog.target_mm == 350.0 and f.word("target_x10_mm") == 3500
+
+
+def test_every_boom_parameter_reaches_its_function_block():
+    from plc.boom import t_theory_ms
+    from plc.boom_program import BoomProgram
+
+    p = BoomParams(controller="improved", stroke_mm=600, actuator_mm_s=300, l1_mm=1800,
+                   t1_ms=40, t2_ms=2, tolerance_x10_mm=25, soft_margin_mm=3,
+                   max_heading_x10_deg=60, max_offset_cm=25, hold_ms=400, lost_ms=2500,
+                   half_window_mm=500, vision_lag_ms=300, lead_ms=40,
+                   boom_counts_per_mm_x10=50, wheel_counts_per_m=2000)
+
+    def check(prog):
+        f = prog.filter
+        assert (f.max_heading_deg, f.max_offset_cm, f.hold_ms, f.lost_ms) == (6.0, 25.0, 400,
+                                                                              2500)
+        assert prog.improved
+        c = prog.cycle
+        assert c.l1_mm == 1800.0 and c.t_theory == t_theory_ms(40, 2, 600, 300)
+        assert c.move_timeout_ms == 2000 + 500
+        w = prog.window
+        assert (w.l1_mm, w.half_window_mm, w.vision_lag_ms, w.lead_ms) == (1800.0, 500.0,
+                                                                           300.0, 40.0)
+        lp = prog.loop
+        assert (lp.stroke_mm, lp.tolerance_mm, lp.soft_margin_mm) == (600.0, 2.5, 3.0)
+        assert prog.boom_cpm == 5.0 and prog.wheel_cpm == prog.speed.counts_per_mm == 2.0
+
+    check(BoomProgram(p))
+    prog = BoomProgram()
+    img = ProcessImage()
+    img.update_system_bits(True, 0)
+    prog.scan(img, 0)
+    for i, w in enumerate(p.to_words()):
+        img.set_word("V", 1300 + 2 * i, w)
+    img.update_system_bits(False, 10)
+    prog.scan(img, 10)
+    assert prog.params.as_dict() == p.as_dict() and prog.param_errors == 0
+    check(prog)
+    assert not BoomProgram().improved

@@ -21,7 +21,8 @@ def test_help_lists_the_commands(capsys):
 def test_version_json(capsys):
     assert main(["version", "--json"]) == 0
     obj = json.loads(capsys.readouterr().out)
-    assert obj["fieldplc"]
+    from importlib.metadata import version
+    assert obj["fieldplc"] == version("fieldplc") == "0.1.0"
 
 
 def test_run_example_json_is_one_object(capsys):

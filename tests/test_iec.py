@@ -265,3 +265,95 @@ def test_counters_refuse_bad_pv(cls, bad):
     c = cls(PV=3)
     with pytest.raises(ValueError, match="PV"):
         c(PV=bad)
+
+
+# -- declared initial values, inputs given at a call, the MATIEC STATE encoding -------------------
+
+@pytest.mark.parametrize("cls, declared", [
+    (TP, {"IN": False, "PT": 0, "Q": False, "ET": 0, "STATE": 0, "PREV_IN": False,
+          "START_TIME": 0}),
+    (TON, {"IN": False, "PT": 0, "Q": False, "ET": 0, "STATE": 0, "PREV_IN": False,
+           "START_TIME": 0}),
+    (TOF, {"IN": False, "PT": 0, "Q": False, "ET": 0, "STATE": 0, "PREV_IN": False,
+           "START_TIME": 0}),
+    (R_TRIG, {"CLK": False, "Q": False, "M": False}),
+    (F_TRIG, {"CLK": False, "Q": False, "M": False}),
+    (CTU, {"CU": False, "R": False, "PV": 0, "Q": False, "CV": 0}),
+    (CTD, {"CD": False, "LD": False, "PV": 0, "Q": False, "CV": 0}),
+    (CTUD, {"CU": False, "CD": False, "R": False, "LD": False, "PV": 0, "QU": False,
+            "QD": False, "CV": 0}),
+    (SR, {"S1": False, "R": False, "Q1": False}),
+    (RS, {"S": False, "R1": False, "Q1": False}),
+])
+def test_every_fb_starts_at_its_declared_initial_values(cls, declared):
+    """Before the first call an instance holds the ST defaults: BOOL FALSE, TIME T#0s, INT 0
+    (of their own type: a BOOL is not 0 or None)."""
+    fb = cls()
+    got = {k: getattr(fb, k) for k in declared}
+    assert got == declared
+    assert all(type(got[k]) is type(v) for k, v in declared.items())
+    for edge in ("CU_T", "CD_T"):
+        if hasattr(fb, edge):
+            t = getattr(fb, edge)
+            assert (t.CLK, t.Q, t.M) == (False, False, False)
+
+
+@pytest.mark.parametrize("cls", [TP, TON, TOF])
+def test_pt_given_at_a_call_is_the_new_preset(cls):
+    fb = cls(PT=1000)
+    fb(IN=True, PT=30, now=0)
+    assert fb.PT == 30
+    fb(IN=False if cls is TOF else True, now=10)
+    fb(now=40)
+    assert fb.ET == 30                      # elapsed to the new preset, not to 1000
+    with pytest.raises(ValueError, match="PT must be a non-negative integer"):
+        fb(PT=-1, now=50)
+    with pytest.raises(ValueError, match="PT must be a non-negative integer"):
+        cls(PT=True)
+
+
+@pytest.mark.parametrize("cls, count", [(CTU, "CU"), (CTD, "CD"), (CTUD, "CU")])
+def test_pv_given_at_a_call_is_the_new_preset(cls, count):
+    fb = cls(PV=100)
+    fb(**{count: False, "PV": 2})
+    assert fb.PV == 2
+    with pytest.raises(ValueError, match=r"PV must be an INT in -32768\.\.32767"):
+        fb(PV=40000)
+    with pytest.raises(ValueError, match="PV must be an INT"):
+        cls(PV=False)
+
+
+def test_timer_state_encoding_is_matiecs():
+    """STATE (a VAR the ST port keeps): 0 idle, 1 timing, 2 elapsed."""
+    for cls, idle_in in ((TP, False), (TON, False)):
+        fb = cls(PT=20)
+        fb(IN=idle_in, now=0)
+        assert fb.STATE == 0
+        fb(IN=True, now=10)
+        assert fb.STATE == 1 and fb.START_TIME == 10
+        fb(IN=True, now=30)
+        assert fb.STATE == 2 and fb.ET == 20
+        fb(IN=False, now=40)
+        assert fb.STATE == 0 and fb.ET == 0 and fb.PREV_IN is False
+    fb = TOF(PT=20)
+    fb(IN=True, now=0)
+    assert fb.STATE == 0 and fb.Q is True and fb.PREV_IN is True
+    fb(IN=False, now=10)
+    assert fb.STATE == 1 and fb.START_TIME == 10 and fb.Q is True
+    fb(IN=False, now=30)
+    assert fb.STATE == 2 and fb.ET == 20 and fb.Q is False
+    fb(IN=True, now=40)
+    assert fb.STATE == 0 and fb.ET == 0 and fb.Q is True
+
+
+def test_outputs_are_bools():
+    """Q of every FB is a BOOL, never a truthy number (the image and the ST port take it as
+    BOOL)."""
+    for fb, call in ((TP(PT=10), dict(IN=True, now=0)), (TON(PT=0), dict(IN=True, now=0)),
+                     (TOF(PT=10), dict(IN=True, now=0)), (CTU(PV=1), dict(CU=True)),
+                     (CTD(PV=1), dict(CD=True, LD=True))):
+        fb(**call)
+        assert type(fb.Q) is bool
+    ud = CTUD(PV=1)
+    ud(CU=True)
+    assert type(ud.QU) is bool and type(ud.QD) is bool

@@ -4,8 +4,17 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from plc.image import (ANALOG_WORDS, BYTE_AREA_SIZES, AddressError, ProcessImage,
+import plc.image
+from plc.image import (ANALOG_WORDS, BYTE_AREA_SIZES, Address, AddressError, ProcessImage,
                        parse_address)
+
+
+@pytest.fixture(autouse=True)
+def fresh_parser():
+    """Every test parses its addresses itself: the parser's cache must not answer for it."""
+    plc.image._CACHE.clear()
+    yield
+    plc.image._CACHE.clear()
 
 
 def test_words_are_big_endian_like_the_s7():
@@ -138,8 +147,9 @@ def test_non_string_address_is_refused():
 ])
 def test_bad_values_are_refused_and_not_written(addr, value, words):
     img = ProcessImage()
-    with pytest.raises(AddressError, match=words):
+    with pytest.raises(AddressError, match=words) as e:
         img.write(addr, value)
+    assert addr in str(e.value)             # the message names the address
     assert img.read(addr) in (0, False)
 
 
@@ -162,3 +172,58 @@ def test_system_bits():
     assert not img.read("SM0.5")
     img.update_system_bits(False, 30000)
     assert img.read("SM0.4")
+
+
+@pytest.mark.parametrize("text, parsed", [
+    ("I0.7", Address("I0.7", "I", "X", 0, 7)),
+    ("sm0.1", Address("SM0.1", "SM", "X", 0, 1)),
+    ("V10.3", Address("V10.3", "V", "X", 10, 3)),
+    ("QB3", Address("QB3", "Q", "B", 3)),
+    ("MW4", Address("MW4", "M", "W", 4)),
+    ("VD204", Address("VD204", "V", "D", 204)),
+    (" aiw16 ", Address("AIW16", "AIW", "W", 16)),
+    ("AQW110", Address("AQW110", "AQW", "W", 110)),
+    ("HC5", Address("HC5", "HC", "D", 5)),
+])
+def test_parse_gives_area_width_byte_and_bit(text, parsed):
+    assert parse_address(text) == parsed
+    assert parse_address(text) == parsed    # and the cached answer is the same
+    assert parsed.bits == {"X": 1, "B": 8, "W": 16, "D": 32}[parsed.width]
+
+
+def test_bit_7_is_the_last_bit_of_a_byte():
+    img = ProcessImage()
+    img.write("Q0.7", True)
+    assert img.Q[0] == 0x80 and img.get_bit("Q", 0, 7) and not img.get_bit("Q", 0, 6)
+    with pytest.raises(AddressError, match="bit number 8 is not in 0..7"):
+        parse_address("Q0.8")
+
+
+@given(st.integers(0, 7), st.integers(0, 31))
+def test_get_and_set_bit_by_number(bit, byte):
+    img = ProcessImage()
+    img.set_bit("M", byte, bit, True)
+    assert img.M[byte] == 1 << bit
+    assert [img.get_bit("M", byte, b) for b in range(8)] == [b == bit for b in range(8)]
+    img.set_bit("M", byte, bit, False)
+    assert img.M[byte] == 0
+
+
+@given(st.integers(0, BYTE_AREA_SIZES["V"] - 4), st.integers(-2**31, 2**32 - 1))
+def test_dword_helpers_are_big_endian_and_wrap(byte, value):
+    img = ProcessImage()
+    img.set_dword("V", byte, value)
+    u = value & 0xFFFFFFFF
+    assert bytes(img.V[byte:byte + 4]) == u.to_bytes(4, "big")
+    assert img.get_dword("V", byte) == u == img.read(f"VD{byte}")
+    assert img.get_dword("V", byte, signed=True) == (u - 2**32 if u >> 31 else u)
+    assert img.V[byte + 4:byte + 5] in (bytearray(b"\0"), bytearray())
+
+
+@given(st.integers(0, 5), st.integers(-2**31, 2**32 - 1))
+def test_hc_holds_signed_dint(n, value):
+    img = ProcessImage()
+    img.write(f"HC{n}", value)
+    u = value & 0xFFFFFFFF
+    assert img.HC[n] == (u - 2**32 if u >= 2**31 else u)
+    assert img.read_unsigned(f"HC{n}") == u

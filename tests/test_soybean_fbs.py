@@ -405,3 +405,43 @@ def test_cancel_never_closes_an_open_window():
     assert sch(0, [0, 0], 1400, 300.0)
     assert not sch.cancel(500, 1400)
     assert sch(0, [0, 0], 1410, 300.0)
+
+
+def test_a_fault_reset_forgets_what_was_half_seen():
+    """A candidate waiting for its height decision and an upper detection waiting for its
+    candidate are dropped by a fault: neither makes a plant afterwards."""
+    f = Feed(M_HEIGHT, m_cnt=90)
+    for pos in range(0, 1060, 10):          # a plant's runs end; its decision is 90 counts on
+        on = 1000 <= pos <= 1030
+        f.lo(200.0 if on else 300.0, True, pos)
+        f.up(200.0 if 1010 <= pos <= 1040 else 300.0, True, pos)
+        f.c(pos, f.lo, f.up)
+    assert f.c.pend_n == 1 and f.c.up_valid.count(True) == 1 and f.c.plants == 0
+    f.c.reset()
+    assert f.c.pend_n == 0 and f.c.up_valid == [False, False, False, False]
+    for pos in range(1060, 3000, 10):
+        f.lo(300.0, True, pos)
+        f.up(300.0, True, pos)
+        assert f.c(pos, f.lo, f.up) == 0
+    assert f.c.plants == 0 and f.c.objects == 0
+
+
+def test_cancel_finds_any_queued_plant_and_only_queued_ones():
+    sch = AvoidanceScheduler(L_cnt=1000, zone_cnt=100, margin_cnt=100, open_ms=60, lag_ms=0)
+    sch(2, [500, 600], 610, 300.0)
+    sch(1, [700, 0], 710, 300.0)
+    assert sch.cancel(500, 720) and sch.cancel(700, 720)       # the first and the last
+    assert sch.cancelled == 2
+    assert not sch.cancel(650, 720)                            # never queued
+    opened = [pos for pos in range(720, 2400, 10) if sch(0, [0, 0], pos, 300.0)]
+    assert opened and min(opened) == 600 + 1000 - 410 and max(opened) < 600 + 1200  # 600 only
+    assert sch.count == 0
+    assert not sch.cancel(600, 2400)       # retired: its slot is stale, not queued
+
+
+def test_a_window_that_opens_this_scan_is_not_cancelled():
+    sch = AvoidanceScheduler(L_cnt=1000, zone_cnt=100, margin_cnt=100, open_ms=60, lag_ms=0)
+    sch(1, [500, 0], 510, 300.0)
+    open_at = sch.q_open[sch.head]
+    assert not sch.cancel(500, open_at)    # at its opening position: open, it stays
+    assert sch.cancel(500, open_at - 1)    # one count before: withdrawn

@@ -34,6 +34,8 @@ def test_parameter_out_of_range_names_parameter_and_range():
         SoybeanParams(n_mm=500)
     with pytest.raises(ParameterError, match="unknown soybean parameter 'nope'"):
         SoybeanParams(nope=1)
+    with pytest.raises(ParameterError, match="unknown soybean parameter 'nope'"):
+        SoybeanParams.address_of("nope")
     with pytest.raises(ParameterError, match="d_min_mm = 300 must be below d_max_mm = 280"):
         SoybeanParams(d_min_mm=300)
     with pytest.raises(ParameterError, match="model 'fast' is not one of"):
@@ -392,3 +394,76 @@ def test_int0_buffer_overflow_counts_lost_samples_and_keeps_the_first_64():
     assert prog.isr_n == 0
     prog.interrupt(img, 202)
     assert prog.isr_n == 1 and prog.isr_lost == 6
+
+
+def test_every_parameter_reaches_its_function_block():
+    """The V-memory block in the FBs' units: lengths in encoder counts (counts_per_m / 1000
+    per mm), the calibration of formula (1) in mm per raw count, times in ms."""
+    p = SoybeanParams(model="adaptive", d_min_mm=130, d_max_mm=270, n_mm=7, m_mm=11,
+                      spacing_a_mm=60, spacing_b_mm=140, spacing_skips=3, c_min=3, c_leaf=6,
+                      sensor_to_comb_mm=120, comb_zone_mm=12, comb_margin_mm=8,
+                      sensor_lag_ms=6, servo_open_ms=70, sensor_sample_ms=5, interrupt_ms=3,
+                      counts_per_m=20000, stuck_mm=50, wire_break_raw=5000, fault_hold_mm=160,
+                      cal_slope_x1e7=7000, cal_intercept_x1000=8100, stem_min_x10_mm=45,
+                      upper_min_x10_mm=35, leaf_max_x10_mm=140)
+    for prog in (SoybeanProgram(p), _applied_through_v_memory(p)):
+        for rc in (prog.lower, prog.upper):
+            assert (rc.d_min, rc.d_max, rc.n, rc.settle) == (130.0, 270.0, 7.0, True)
+            assert type(rc.d_min) is float
+        c = prog.classifier
+        assert (c.model, c.m_cnt, c.a_cnt, c.b_cnt, c.s_cnt, c.skips) == (5, 220, 1200, 2800,
+                                                                          2000, 3)
+        assert (c.c_min, c.c_leaf, c.stem_min_cnt, c.leaf_max_cnt, c.upper_min_cnt) == (
+            3, 6, 90, 280, 70)
+        assert c.dz_mm == 7.0
+        s = prog.scheduler
+        assert (s.L_cnt, s.zone_cnt, s.margin_cnt, s.open_ms, s.lag_ms) == (2400, 240, 160,
+                                                                           70, 6)
+        assert s.counts_per_mm == prog.speed.counts_per_mm == prog.counts_per_mm == 20.0
+        assert (prog.stuck_cnt, prog.hold_cnt, prog.wire_break_raw, prog.sensor_ms) == (
+            1000, 3200, 5000, 5)
+        assert prog.slope == pytest.approx(0.0007 * 10) and prog.intercept == pytest.approx(81.0)
+        assert prog.adaptive and prog.interrupt_period_ms == 3
+    paper = SoybeanProgram(SoybeanParams(model="paper-optimized"))
+    assert not paper.adaptive and paper.interrupt_period_ms == 0
+    assert not paper.lower.settle and not paper.upper.settle
+
+
+def _applied_through_v_memory(p):
+    """A program started on the defaults that gets ``p`` written into VW1000... by a client."""
+    prog = SoybeanProgram()
+    img = ProcessImage()
+    img.update_system_bits(True, 0)
+    prog.scan(img, 0)
+    for i, w in enumerate(p.to_words()):
+        img.set_word("V", PARAM_BASE + 2 * i, w)
+    img.update_system_bits(False, 10)
+    prog.scan(img, 10)
+    assert prog.params.as_dict() == p.as_dict() and prog.param_errors == 0
+    return prog
+
+
+def test_status_words_show_what_the_program_sees():
+    f = RawFeed(model="height")
+    step = 30
+    for _ in range(5):
+        f.scan(FAR, FAR, step)
+    for plant in range(3):
+        for k in range(34):
+            on = k in (0, 1)
+            f.scan(NEAR if on else FAR, NEAR if on else FAR, step)
+    f.scan(NEAR, raw_for_mm(150.0), step)          # both in range now
+    prog, img = f.prog, f.img
+
+    def word(name):
+        return img.read(f"VW{STATUS[name]}", signed=True)
+
+    assert word("plants") == prog.classifier.plants == 3
+    assert word("objects") == prog.classifier.objects == 3 and word("rejected") == 0
+    assert word("faults") == 0 and word("fault_events") == 0
+    assert word("speed_mm_s") == 300
+    assert word("lower_c") == 1 and word("upper_c") == 1
+    assert word("lower_d_x10_mm") == int(prog.slope * NEAR * 10 + prog.intercept * 10)
+    assert abs(word("lower_d_x10_mm") - 2000) <= 1 and abs(word("upper_d_x10_mm") - 1500) <= 1
+    assert word("queue") == prog.scheduler.count
+    assert word("comb_cmd") == (1 if prog.comb_open else 0) == img.Q[0] & 1
