@@ -330,7 +330,8 @@ def test_an_upper_stuck_sensor_sets_bit_8_holds_the_comb_open_and_makes_no_plant
     stuck = [r for r in f.log[start:] if r[1] & FAULT_UPPER_STUCK]
     # stuck_mm = 45 mm: the bit comes once the in-range run is longer than that
     first = f.log.index(stuck[0])
-    assert (f.log[first][0] - f.log[start][0]) == pytest.approx(450, abs=2 * step)
+    # stuck_mm = 45 mm = 450 counts: a run of exactly that is not stuck, one scan more is
+    assert f.log[first][0] - f.log[start][0] == 450 + step
     assert all(r[1] == FAULT_UPPER_STUCK for r in f.log[first:])
     assert all(r[2] and r[3] for r in f.log[first:])          # comb open, fault lamp on
     assert f.log[-1][4] == f.log[first][4]                     # no plant while it is stuck
@@ -467,3 +468,44 @@ def test_status_words_show_what_the_program_sees():
     assert abs(word("lower_d_x10_mm") - 2000) <= 1 and abs(word("upper_d_x10_mm") - 1500) <= 1
     assert word("queue") == prog.scheduler.count
     assert word("comb_cmd") == (1 if prog.comb_open else 0) == img.Q[0] & 1
+
+
+def test_int0_samples_aiw16_as_the_lower_and_aiw18_as_the_upper_sensor():
+    prog = SoybeanProgram(SoybeanParams(model="adaptive"))
+    img = ProcessImage()
+    img.HC[0], img.AIW[8], img.AIW[9], img.AIW[10] = 1234, 11111, 22222, 33333
+    prog.interrupt(img, 2)
+    assert (prog.isr_hc[0], prog.isr_lo[0], prog.isr_up[0], prog.isr_n) == (1234, 11111,
+                                                                           22222, 1)
+
+
+def test_the_wire_break_threshold_itself_is_a_reading():
+    """raw = wire_break_raw (3.6 mA) is still a (low) reading; one count less is a broken
+    loop."""
+    f = RawFeed(model="height")
+    wb = f.prog.wire_break_raw
+    f.scan(wb, wb, 30)
+    assert f.log[-1][1] == 0
+    f.scan(wb - 1, wb, 30)
+    assert f.log[-1][1] == FAULT_LOWER_BROKEN
+    f.scan(wb, wb - 1, 30)
+    assert f.log[-1][1] == FAULT_UPPER_BROKEN
+
+
+def test_a_negative_parameter_arrives_signed_and_every_refusal_is_counted():
+    prog = SoybeanProgram()
+    img = ProcessImage()
+    img.update_system_bits(True, 0)
+    prog.scan(img, 0)
+    a = SoybeanParams.address_of("cal_intercept_x1000")
+    img.write(f"VW{a}", -250)                 # d_cm = 0.0007239 raw - 0.25
+    img.update_system_bits(False, 10)
+    prog.scan(img, 10)
+    assert prog.params.cal_intercept_x1000 == -250
+    assert prog.intercept == pytest.approx(-2.5)
+    m = SoybeanParams.address_of("m_mm")
+    for k, bad in enumerate((500, -1)):
+        img.write(f"VW{m}", bad)
+        prog.scan(img, 20 + 10 * k)
+        assert img.read(f"VW{m}") == 9
+    assert prog.param_errors == 2
