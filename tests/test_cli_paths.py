@@ -9,7 +9,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 from pymodbus.client import ModbusTcpClient
@@ -20,6 +19,7 @@ from host.modbus_map import STATUS_REGS
 from host.net import free_loopback_port as free_port
 from plc.soybean_params import MODEL_CODES, SoybeanParams
 from sim.servo_drive import SimServoDrive
+from tests.waits import until as _until
 
 
 def _json_of(argv):
@@ -29,15 +29,6 @@ def _json_of(argv):
     text = out.getvalue()
     assert text.count("\n") == 1            # one JSON object, nothing else on stdout
     return json.loads(text)
-
-
-def _until(cond, seconds=30.0, every=0.05):
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(every)
-    return False
 
 
 def _fieldplc(*args):

@@ -27,6 +27,7 @@ from sim.soybean_bench import SoybeanBench
 
 
 from host.net import free_loopback_port as free_port
+from tests.waits import until as _until
 
 
 class Bench:
@@ -278,16 +279,6 @@ def test_holding_register_table_matches_the_program():
     regs = holding_registers()
     assert [r.name for r in regs if r.writable] == [p.name for p in PARAMS]
     assert all(r.address.startswith("VW") for r in regs)
-
-
-def _until(cond, seconds=30.0, every=0.05):
-    """Wait for ``cond`` (generously: a loaded machine is slow, not wrong)."""
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(every)
-    return False
 
 
 def _connect(port, seconds=30.0):

@@ -1,12 +1,11 @@
 """The servo RTU link against the simulated drive on loopback."""
 
-import time
-
 import pytest
 
 from host.runtime import RealClock, Runtime
 from host.servo_link import LINK_STATUS_BASE, ServoLink, parse_socket_url
 from sim.servo_drive import SimServoDrive
+from tests.waits import until as _until
 
 
 from host.net import free_loopback_port as free_port
@@ -17,16 +16,6 @@ class Toggle:
 
     def scan(self, image, now_ms):
         image.set_bit("Q", 0, 0, (now_ms % 500) < 200)
-
-
-def _until(cond, seconds=15.0):
-    """Wait for ``cond`` (generously: a loaded machine is slow, not wrong)."""
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 class Command:

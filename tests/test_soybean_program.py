@@ -318,6 +318,17 @@ class RawFeed:
 NEAR, FAR = raw_for_mm(200.0), RAW_OUT_OF_RANGE
 
 
+def feed_plants(f: RawFeed, n: int, step: int = 30, every: int = 34, on=(0, 1), watch=None):
+    """``n`` plants ``every`` scans apart, each seen by both sensors on the records ``on``;
+    ``watch(plant)`` after every scan."""
+    for plant in range(n):
+        for k in range(every):
+            raw = NEAR if k in on else FAR
+            f.scan(raw, raw, step)
+            if watch is not None:
+                watch(plant)
+
+
 def test_an_upper_stuck_sensor_sets_bit_8_holds_the_comb_open_and_makes_no_plant():
     f = RawFeed(model="height")
     step = 30                                   # 3 mm a scan: 0.3 m/s
@@ -366,15 +377,15 @@ def test_a_full_avoidance_queue_sets_bit_16_and_opens_the_comb():
     step = 30
     for _ in range(5):
         f.scan(FAR, FAR, step)
-    overflow_at = None
-    for plant in range(20):
-        for k in range(34):                     # 102 mm a plant: 2 records on its stem
-            on = k in (0, 1)
-            f.scan(NEAR if on else FAR, NEAR if on else FAR, step)
-            if overflow_at is None and f.log[-1][1] & FAULT_QUEUE:
-                overflow_at = (plant, len(f.log) - 1)
+    overflow_at = []
+
+    def watch(plant):
+        if not overflow_at and f.log[-1][1] & FAULT_QUEUE:
+            overflow_at[:] = [plant, len(f.log) - 1]
+
+    feed_plants(f, 20, step, watch=watch)       # 102 mm a plant: 2 records on its stem
     assert f.prog.scheduler.SIZE == 16
-    assert overflow_at is not None and overflow_at[0] == 16   # the 17th plant
+    assert overflow_at and overflow_at[0] == 16   # the 17th plant
     row = f.log[overflow_at[1]]
     assert row[1] == FAULT_QUEUE and row[2] and row[3]
     assert f.prog.fault_events >= 1
@@ -449,10 +460,7 @@ def test_status_words_show_what_the_program_sees():
     step = 30
     for _ in range(5):
         f.scan(FAR, FAR, step)
-    for plant in range(3):
-        for k in range(34):
-            on = k in (0, 1)
-            f.scan(NEAR if on else FAR, NEAR if on else FAR, step)
+    feed_plants(f, 3, step)
     f.scan(NEAR, raw_for_mm(150.0), step)          # both in range now
     prog, img = f.prog, f.img
 
