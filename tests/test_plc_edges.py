@@ -1,0 +1,206 @@
+"""Edges of plc/'s function blocks that the mutation run showed no other test pinned down:
+each test names the behaviour at a boundary (a threshold met exactly, a counter at its wrap,
+a queue at its size)."""
+
+import pytest
+
+from plc.boom import (BOOM_HOLDING, BOOM_INIT, BOOM_RETURNING, BOOM_TRACKING, BoomLoop,
+                      DelayCycle, GuidanceFilter, TravelWindow, speed_boundary_mm_s, t_theory_ms)
+
+# -- GuidanceFilter (sec. 2.4.3) ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("heading, offset, accepted", [
+    (5.0, 0.0, True), (-5.0, 0.0, True), (0.0, 20.0, True), (0.0, -20.0, True),
+    (5.01, 0.0, False), (-5.01, 0.0, False), (0.0, 20.01, False), (0.0, -20.01, False),
+])
+def test_a_frame_at_5_deg_or_20_cm_is_still_good(heading, offset, accepted):
+    f = GuidanceFilter()
+    f(True, True, 1.0, 2.0, 0, 0)
+    assert f(True, True, heading, offset, 1, 10) is accepted
+    assert (f.accepted, f.replaced) == ((2, 0) if accepted else (1, 1))
+    assert (f.heading, f.offset) == ((heading, offset) if accepted else (1.0, 2.0))
+
+
+def test_a_frame_without_a_line_is_neither_used_nor_replaced():
+    f = GuidanceFilter(hold_ms=300, lost_ms=2000)
+    assert f.lost and f.holding is False and f.fresh is False
+    f(True, True, 1.0, 2.0, 7, 0)
+    assert f.fresh and not f.lost and not f.holding and f.last_ok_ms == 0
+    assert f(True, False, 3.0, 4.0, 8, 100) is False
+    assert (f.heading, f.offset, f.accepted, f.replaced) == (1.0, 2.0, 1, 0)
+    assert f.last_counter == 8 and f.skipped == 0 and f.repeated == 0
+    f(False, True, 3.0, 4.0, 8, 299)          # no new frame: nothing counts
+    assert not f.holding and f.accepted == 1
+    f(False, True, 3.0, 4.0, 8, 300)
+    assert f.holding and not f.lost
+
+
+def test_the_frame_counter_wraps_at_256():
+    f = GuidanceFilter()
+    for k, counter in enumerate((254, 255, 0, 1, 1, 3)):
+        f(True, True, 0.0, 0.0, counter, 10 * k)
+    assert (f.skipped, f.repeated) == (1, 1)
+    g = GuidanceFilter()
+    g(True, True, 0.0, 0.0, 200, 0)           # the first frame: nothing to compare with
+    assert (g.skipped, g.repeated, g.have_counter) == (0, 0, True)
+
+
+def test_filter_parameters_are_checked():
+    with pytest.raises(ValueError, match=r"hold_ms \(0\) must be positive"):
+        GuidanceFilter(hold_ms=0, lost_ms=10)
+    GuidanceFilter(hold_ms=10, lost_ms=10)    # equal is allowed
+
+
+# -- DelayCycle (formula 7) ------------------------------------------------------------------------
+
+
+def test_the_cycle_starts_from_20_mm_s_and_rounds_t_to_the_ms():
+    c = DelayCycle(l1_mm=2000.0)
+    c(True, 5.0, 19.99, False, 0)
+    assert c.state == DelayCycle.WAIT
+    c(True, 5.0, 20.0, False, 0)
+    assert c.state == DelayCycle.DELAY and c.delay.PT == 100_000
+    c = DelayCycle(l1_mm=2000.0)
+    c(True, 5.0, 3000.0, False, 0)             # 666.67 ms
+    assert c.delay.PT == 667
+    c(False, 0.0, 3000.0, False, 660)
+    assert c.state == DelayCycle.DELAY
+    c(False, 0.0, 3000.0, False, 667)
+    assert c.state == DelayCycle.MOVE and c.move_start == 667 and c.target == 5.0
+
+
+def test_too_fast_from_the_boundary_on():
+    c = DelayCycle(l1_mm=2000.0)
+    v = speed_boundary_mm_s(2000.0, t_theory_ms())
+    c(False, 0.0, v, False, 0)
+    assert c.too_fast
+    c(False, 0.0, v - 0.01, False, 10)
+    assert not c.too_fast
+
+
+def test_a_move_times_out_exactly_at_move_timeout_ms():
+    c = DelayCycle(l1_mm=200.0, move_timeout_ms=500)
+    c(True, 1.0, 1000.0, False, 0)
+    c(False, 0.0, 1000.0, False, 200)
+    assert c.state == DelayCycle.MOVE and c.move_start == 200
+    c(False, 0.0, 1000.0, False, 699)
+    assert c.state == DelayCycle.MOVE
+    c(False, 0.0, 1000.0, False, 700)
+    assert c.state == DelayCycle.WAIT and c.move_timeouts == 1 and c.cycles == 0
+    c(True, 2.0, 1000.0, False, 710)
+    c(False, 0.0, 1000.0, False, 910)
+    c(False, 0.0, 1000.0, True, 920)
+    c(False, 0.0, 1000.0, False, 930)
+    assert c.cycles == 1 and c.move_timeouts == 1
+
+
+def test_delay_cycle_parameters_are_checked():
+    with pytest.raises(ValueError, match="l1_mm must be positive, got 0"):
+        DelayCycle(l1_mm=0.0)
+
+
+# -- TravelWindow (ours) ----------------------------------------------------------------------------
+
+
+def test_a_full_window_queue_drops_the_oldest_frame():
+    w = TravelWindow(l1_mm=2000.0, half_window_mm=10.0, vision_lag_ms=0.0, lead_ms=0.0)
+    for k in range(TravelWindow.SIZE + 3):
+        w(True, float(k), 0.0, 0.0)            # standing: all due at 2000
+    assert w.count == TravelWindow.SIZE and w.dropped == 3
+    assert w.q_target[w.head] == 3.0
+    assert w(False, 0.0, 2000.0, 0.0) == pytest.approx(sum(range(3, TravelWindow.SIZE + 3)) /
+                                                       TravelWindow.SIZE)
+
+
+def test_frames_stay_in_order_of_their_ground_points():
+    w = TravelWindow(l1_mm=2000.0, half_window_mm=10.0, vision_lag_ms=1000.0, lead_ms=0.0)
+    w(True, 1.0, 0.0, 0.0)                     # due at 2000
+    w(True, 2.0, 100.0, 1000.0)                # due at 100 + 2000 - 1000 = 1100: kept at 2000
+    assert w.q_due[(w.head + 1) % w.SIZE] == 2000.0
+    assert w(False, 0.0, 2000.0, 0.0) == 1.5 and w.n == 2
+
+
+def test_the_window_edges_and_the_lead():
+    w = TravelWindow(l1_mm=1000.0, half_window_mm=100.0, vision_lag_ms=0.0, lead_ms=100.0)
+    w(True, 7.0, 0.0, 0.0)                     # due at 1000
+    # the window is centred lead ahead: at 500 mm/s that is 50 mm
+    assert w(False, 0.0, 850.0, 500.0) == 7.0 and w.n == 1     # 1000 - 900 = 100: inside
+    w2 = TravelWindow(l1_mm=1000.0, half_window_mm=100.0, vision_lag_ms=0.0, lead_ms=100.0)
+    w2(True, 7.0, 0.0, 0.0)
+    w2(False, 0.0, 849.0, 500.0)
+    assert w2.n == 0 and not w2.has_target                      # 101 ahead: not yet
+    w(False, 0.0, 1050.0, 500.0)                                # centre 1100: 1000 is the edge
+    assert w.n == 1
+    w(False, 0.0, 1051.0, 500.0)                                # past it: dropped
+    assert w.count == 0 and w.n == 0 and w.target == 7.0        # the last target stands
+
+
+def test_a_line_needs_three_frames_spread_over_the_window():
+    w = TravelWindow(l1_mm=1000.0, half_window_mm=100.0, vision_lag_ms=0.0, lead_ms=0.0)
+    for travel, target in ((0.0, 10.0), (50.0, 20.0)):
+        w(True, target, travel, 0.0)
+    assert w(False, 0.0, 1000.0, 0.0) == 15.0                   # two: their mean
+    for travel, target in ((100.0, 30.0),):
+        w(True, target, travel, 0.0)
+    assert w(False, 0.0, 1080.0, 0.0) == pytest.approx(26.0)    # a line: 10 + 0.2 * 80
+    bunched = TravelWindow(l1_mm=1000.0, half_window_mm=100.0, vision_lag_ms=0.0, lead_ms=0.0)
+    for travel, target in ((0.0, 10.0), (1.0, 20.0), (2.0, 30.0)):
+        bunched(True, target, travel, 0.0)
+    assert bunched(False, 0.0, 1050.0, 0.0) == pytest.approx(20.0)  # too close: the mean
+
+
+def test_window_parameters_are_checked():
+    with pytest.raises(ValueError, match="must be positive"):
+        TravelWindow(l1_mm=0.0)
+    with pytest.raises(ValueError, match="must be positive"):
+        TravelWindow(half_window_mm=0.0)
+
+
+# -- BoomLoop (sec. 2.3.3) ----------------------------------------------------------------------------
+
+
+def test_the_target_counts_as_reached_within_the_tolerance():
+    b = BoomLoop(tolerance_mm=2.0)
+    b(True, 250.0, 0.0)                        # init at mid
+    assert b.state == BOOM_TRACKING
+    b(True, 300.0, 302.0)
+    assert b.at_target and not (b.left or b.right) and b.pwm == 0
+    b(True, 300.0, 302.01)
+    assert b.right and not b.at_target and b.pwm == 100
+    b(True, 300.0, 297.99)
+    assert b.left and not b.right
+
+
+def test_the_soft_limits_and_the_switches_stop_the_boom():
+    b = BoomLoop(stroke_mm=500.0, soft_margin_mm=2.0)
+    b(True, 250.0, 0.0)
+    b(True, 498.0, 600.0)                      # at the soft limit: no further right
+    assert b.goal == 498.0 and not b.right and b.at_target
+    b(True, 495.0, 600.0)
+    assert b.right
+    b(True, 495.0, 600.0, limit_right=True)
+    assert not b.right and not b.left
+    b(True, 2.0, -50.0)
+    assert b.goal == 2.0 and not b.left
+    b(True, 5.0, -50.0, limit_left=True)
+    assert not b.left
+    b(True, 5.0, -50.0)
+    assert b.left
+
+
+def test_return_mid_wins_over_hold_and_init_goes_to_mid_first():
+    b = BoomLoop()
+    b(True, 100.0, 400.0)
+    assert b.state == BOOM_INIT and b.goal == 250.0 and b.right
+    b(True, 250.0, 400.0, hold=True, return_mid=True)
+    assert b.state == BOOM_TRACKING            # init ends at mid: the next call decides
+    b(True, 260.0, 400.0, hold=True, return_mid=True)
+    assert b.state == BOOM_RETURNING and b.goal == 250.0 and b.left
+    b(True, 260.0, 400.0, hold=True)
+    assert b.state == BOOM_HOLDING and b.goal == 260.0 and not (b.left or b.right)
+
+
+def test_loop_parameters_are_checked():
+    with pytest.raises(ValueError, match="must exceed twice soft_margin_mm"):
+        BoomLoop(stroke_mm=4.0, soft_margin_mm=2.0)
