@@ -100,7 +100,8 @@ def test_no_drive_at_all_counts_timeouts_without_blocking():
     finally:
         rt.request_stop()
         th.join(10)
-    assert link.sent == 0 and rt.image.get_word("V", LINK_STATUS_BASE + 4) == link.timeouts
+    # the image took the count at its last scan; the link may have counted on since
+    assert link.sent == 0 and 1 <= rt.image.get_word("V", LINK_STATUS_BASE + 4) <= link.timeouts
 
 
 def test_exception_replies_are_counted():

@@ -1,0 +1,99 @@
+"""The one-line bugs of issue 10, each applied to a copy of the tree and run against the fast
+tests of plc/: every one must fail at least one of them.
+
+    python -m tests.hand_mutants [--json]
+
+Each row: the file, the change, and the first test that failed (or SURVIVED). The copy lives
+in a temporary folder; the working tree is never touched.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: (what, file, the original line's text, the bug)
+MUTANTS = [
+    ("RecordCounter's jump test > n made >= n", "plc/soybean.py",
+     "abs(self.d_prev - d_mm) > self.n", "abs(self.d_prev - d_mm) >= self.n"),
+    ("the upper-sensor stuck fault bit never set", "plc/soybean_program.py",
+     "            faults |= FAULT_UPPER_STUCK\n", "            pass\n"),
+    ("the avoidance-queue overflow fault never set", "plc/soybean_program.py",
+     "            faults |= FAULT_QUEUE\n", "            pass\n"),
+    ("the boom's too-fast fault never set", "plc/boom_program.py",
+     "            faults |= FAULT_TOO_FAST\n", "            pass\n"),
+    ("the scheduler's sensor-lag correction with the wrong sign", "plc/soybean.py",
+     "p = new_pos[k] - int(v_cnt_ms * self.lag_ms)", "p = new_pos[k] + int(v_cnt_ms * self.lag_ms)"),
+    ("dint_diff without its wrap", "plc/soybean.py",
+     "return ((a - b + 0x80000000) & 0xFFFFFFFF) - 0x80000000", "return a - b"),
+]
+
+#: the fast tests of plc/ (pyproject.toml [tool.mutmut]); ``--origin-properties`` runs only the
+#: properties that claim independence from the encoder origin
+FAST_TESTS = ["tests/test_iec.py", "tests/test_image.py", "tests/test_analog.py",
+              "tests/test_examples.py", "tests/test_soybean_fbs.py",
+              "tests/test_soybean_program.py", "tests/test_boom_fbs.py",
+              "tests/test_boom_program.py", "tests/test_declared_state.py",
+              "tests/test_plc_edges.py"]
+ORIGIN_PROPERTIES = ["tests/test_soybean_fbs.py::test_encoder_speed_is_origin_and_wrap_free",
+                     "tests/test_soybean_fbs.py::test_scheduler_opens_for_every_plant_in_order",
+                     "tests/test_soybean_program.py::"
+                     "test_results_do_not_depend_on_the_encoder_origin"]
+
+
+def run_one(what: str, path: str, old: str, new: str, tests: list[str],
+            first_only: bool = True) -> dict:
+    with tempfile.TemporaryDirectory(prefix="fieldplc-mutant-") as tmp:
+        work = Path(tmp)
+        for part in ("plc", "host", "sim", "tests"):
+            shutil.copytree(ROOT / part, work / part,
+                            ignore=shutil.ignore_patterns("__pycache__", ".hypothesis"))
+        shutil.copy(ROOT / "pyproject.toml", work / "pyproject.toml")
+        target = work / path
+        src = target.read_text()
+        if src.count(old) != 1:
+            raise SystemExit(f"{path}: the line {old.strip()!r} is not there once: update "
+                             f"tests/hand_mutants.py")
+        target.write_text(src.replace(old, new))
+        p = subprocess.run([sys.executable, "-m", "pytest", "-q", *(["-x"] if first_only else []),
+                            "-p", "no:cacheprovider", "-p", "no:xdist", *tests], cwd=work,
+                           capture_output=True,
+                           text=True, env={**__import__("os").environ,
+                                           "PYTHONPATH": str(work),
+                                           "HYPOTHESIS_PROFILE": "mutation"})
+    failed = [ln.split()[1] for ln in p.stdout.splitlines() if ln.startswith("FAILED")]
+    return {"mutant": what, "file": path, "change": f"{old.strip()} -> {new.strip()}",
+            "killed": p.returncode != 0, "failed": failed if not first_only else
+            (failed[0] if failed else None)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tests.hand_mutants", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--json", action="store_true", help="one JSON line per mutant")
+    ap.add_argument("--origin-properties", action="store_true",
+                    help="the dint_diff mutant against the origin properties alone")
+    args = ap.parse_args(argv)
+    rows = MUTANTS if not args.origin_properties else MUTANTS[-1:]
+    tests = ORIGIN_PROPERTIES if args.origin_properties else FAST_TESTS
+    survived = 0
+    for what, path, old, new in rows:
+        r = run_one(what, path, old, new, tests, first_only=not args.origin_properties)
+        survived += not r["killed"]
+        if args.json:
+            print(json.dumps(r), flush=True)
+        else:
+            print(f"{'KILLED  ' if r['killed'] else 'SURVIVED'} {what}: {r['failed'] or '-'}",
+                  flush=True)
+    return 1 if survived else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
