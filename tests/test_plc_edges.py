@@ -204,3 +204,131 @@ def test_return_mid_wins_over_hold_and_init_goes_to_mid_first():
 def test_loop_parameters_are_checked():
     with pytest.raises(ValueError, match="must exceed twice soft_margin_mm"):
         BoomLoop(stroke_mm=4.0, soft_margin_mm=2.0)
+
+
+# -- EM AE04 scaling, PV range, addresses -----------------------------------------------------------
+
+from plc.analog import (RAW_NOMINAL, RAW_OVERFLOW, RAW_OVERSHOOT, RAW_UNDERSHOOT,  # noqa: E402
+                        AnalogRangeError, ma_to_raw, raw_to_ma)
+from plc.iec import CTU  # noqa: E402
+from plc.image import ProcessImage, parse_address  # noqa: E402
+
+
+def test_the_last_overshoot_and_undershoot_values_are_still_readings():
+    assert ma_to_raw(RAW_OVERSHOOT / RAW_NOMINAL * 20.0) == 32496         # 32511 to the step
+    assert ma_to_raw(4.0 + RAW_UNDERSHOOT / RAW_NOMINAL * 16.0, "4-20") == RAW_UNDERSHOOT
+
+
+def test_the_no_value_message_is_exact():
+    with pytest.raises(AnalogRangeError,
+                       match=r"^raw 32767: overflow / wire break, there is no current value$"):
+        raw_to_ma(RAW_OVERFLOW)
+
+
+def test_pv_takes_the_whole_int_range():
+    assert CTU(PV=-32768).PV == -32768 and CTU(PV=32767).PV == 32767
+    for bad in (-32769, 32768):
+        with pytest.raises(ValueError, match=rf"PV must be an INT in -32768\.\.32767, got {bad}"):
+            CTU(PV=bad)
+
+
+def test_an_address_past_the_area_names_the_areas_last_byte():
+    with pytest.raises(Exception, match=r"^address 'VD16382' is out of range: area V has bytes "
+                                        r"0\.\.16383$"):
+        parse_address("VD16382")
+    with pytest.raises(Exception, match=r"area I has bytes 0\.\.31$"):
+        parse_address("IW31")
+
+
+def test_the_dword_helper_writes_four_bytes_in_place():
+    img = ProcessImage()
+    img.V[100:110] = bytes(range(1, 11))
+    img.set_dword("V", 102, 0xA1B2C3D4)
+    assert len(img.V) == 16384
+    assert list(img.V[100:110]) == [1, 2, 0xA1, 0xB2, 0xC3, 0xD4, 7, 8, 9, 10]
+
+
+# -- the soybean program at its edges -----------------------------------------------------------------
+
+from plc.soybean_params import SoybeanParams  # noqa: E402
+from plc.soybean_program import (FAULT_LOWER_BROKEN, FAULT_LOWER_STUCK,  # noqa: E402
+                                 FAULT_UPPER_BROKEN, FAULT_UPPER_STUCK, SoybeanProgram)
+from tests.test_soybean_program import FAR, NEAR, RawFeed, raw_for_mm  # noqa: E402
+
+
+def test_the_wire_break_threshold_is_a_reading_and_32767_never_is():
+    """With d_min 50 mm and d_max 400 mm both raw values would be in range if they were read
+    as distances: raw = wire_break_raw (116 mm) is one, 32767 (317 mm) is not."""
+    f = RawFeed(model="height", d_min_mm=50, d_max_mm=400)
+    wb = f.prog.wire_break_raw
+    f.scan(wb, FAR, 30)
+    assert f.prog.lower.c == 1 and f.log[-1][1] == 0
+    f.scan(RAW_OVERFLOW, RAW_OVERFLOW, 30)
+    assert f.prog.lower.c == 0 and f.prog.upper.c == 0
+    assert f.log[-1][1] == FAULT_LOWER_BROKEN | FAULT_UPPER_BROKEN
+
+
+def test_faults_add_up_bit_by_bit():
+    f = RawFeed(model="height")
+    for _ in range(20):                         # both beams blocked: both stuck
+        f.scan(NEAR, NEAR, 30)
+    assert f.log[-1][1] == FAULT_LOWER_STUCK | FAULT_UPPER_STUCK
+    f.scan(0, 0, 30)
+    assert f.log[-1][1] == FAULT_LOWER_BROKEN | FAULT_UPPER_BROKEN
+
+
+def test_the_paper_models_read_ob1_and_discard_what_int0_buffered():
+    f = RawFeed(model="paper-optimized")
+    f.scan(FAR, FAR, 30)
+    prog, img = f.prog, f.img
+    img.AIW[8] = NEAR
+    prog.interrupt(img, 12)                      # not wired for this model, called anyway
+    img.AIW[8] = FAR
+    f.scan(FAR, FAR, 30)
+    assert prog.isr_n == 0 and prog.lower.c == 0  # the scan's own reading, buffer dropped
+
+
+def test_the_adaptive_model_records_every_int0_sample():
+    f = RawFeed(model="adaptive")
+    f.scan(FAR, FAR, 0)
+    prog, img = f.prog, f.img
+    img.AIW[9] = FAR
+    for k in range(5):
+        img.HC[0] = 100 + 6 * k
+        img.AIW[8] = NEAR
+        prog.interrupt(img, 12 + 2 * k)
+    img.update_system_bits(False, 20)
+    prog.scan(img, 20)
+    assert prog.isr_n == 0
+    assert (prog.lower.c, prog.lower.first, prog.lower.last) == (5, 100, 124)
+
+
+def test_the_adaptive_model_without_int0_runs_on_the_scans_readings():
+    """A runtime that cannot run timed interrupts: the adaptive model still classifies, one
+    record a scan (as the paper's models do)."""
+    f = RawFeed(model="adaptive")
+    assert f.prog.interrupt_period_ms == 2         # the program asks for INT0 ...
+    f.prog.interrupt = lambda image, t: None      # ... and never gets it
+    step = 20
+    for plant in range(4):
+        for k in range(50):                     # 100 mm a plant, 3 records on its stem
+            raw = NEAR if k < 3 else FAR
+            f.scan(raw, raw, step)
+    assert f.prog.classifier.objects == 4 and f.log[-1][1] == 0
+
+
+def test_a_withdrawn_weed_has_its_comb_window_cancelled():
+    """Adaptive: a stem-like weed 80 mm after a plant fits the spacing and is taken; the plant
+    20 mm after it fits the grid of the plant before better: the weed is withdrawn and its
+    comb window cancelled before it opens (issue 3's retract rule)."""
+    f = RawFeed(model="adaptive")
+    step = 30                                    # 3 mm a scan
+    # objects at 100, 200 (a plant each), 280 (the weed), 300 (the plant) mm: scan numbers
+    starts = {round(x * 10 / step) for x in (100, 200, 280, 300)}
+    for k in range(200):
+        on = any(s <= k < s + 2 for s in starts)
+        f.scan(NEAR if on else FAR, NEAR if on else FAR, step)
+    c, s = f.prog.classifier, f.prog.scheduler
+    assert c.plants == 4 and c.retracted == 1
+    assert s.cancelled == 1
+    assert c.retract_pos[c.retracted & 3] == c.recent_pos[3]   # the weed's decision
