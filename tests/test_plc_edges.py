@@ -332,3 +332,17 @@ def test_a_withdrawn_weed_has_its_comb_window_cancelled():
     assert c.plants == 4 and c.retracted == 1
     assert s.cancelled == 1
     assert c.retract_pos[c.retracted & 3] == c.recent_pos[3]   # the weed's decision
+
+
+def test_a_standing_or_reversing_belt_adds_no_travel_to_the_window():
+    from plc.soybean import AvoidanceScheduler
+
+    for speed in (0.0, 0.5, -300.0):
+        sch = AvoidanceScheduler(L_cnt=1000, zone_cnt=100, margin_cnt=80, open_ms=1000,
+                                 lag_ms=100, counts_per_mm=10.0)
+        sch(1, [5000, 0], 5000, speed)
+        i = sch.head
+        if speed > 0:
+            assert sch.q_open[i] == 5000 + 1000 - 180 - int(speed / 100.0 * 1010)
+        else:
+            assert (sch.q_plant[i], sch.q_open[i], sch.q_close[i]) == (5000, 5820, 6180)
