@@ -2,15 +2,19 @@
 tests of plc/: every one must fail at least one of them.
 
     python -m tests.hand_mutants [--json]
+    python -m tests.hand_mutants --mutmut NAME... [--json]
 
 Each row: the file, the change, and the first test that failed (or SURVIVED). The copy lives
-in a temporary folder; the working tree is never touched.
+in a temporary folder; the working tree is never touched. ``--mutmut`` takes mutants of the
+last `make mutation` run (their names as `mutmut show` and docs/testing.md give them) instead:
+`mutmut apply` writes each into the copy, and the same fast tests run on it.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -41,34 +45,68 @@ FAST_TESTS = ["tests/test_iec.py", "tests/test_image.py", "tests/test_analog.py"
               "tests/test_examples.py", "tests/test_soybean_fbs.py",
               "tests/test_soybean_program.py", "tests/test_boom_fbs.py",
               "tests/test_boom_program.py", "tests/test_declared_state.py",
-              "tests/test_plc_edges.py"]
+              "tests/test_plc_edges.py", "tests/test_boom_origin.py"]
 ORIGIN_PROPERTIES = ["tests/test_soybean_fbs.py::test_encoder_speed_is_origin_and_wrap_free",
                      "tests/test_soybean_fbs.py::test_scheduler_opens_for_every_plant_in_order",
                      "tests/test_soybean_program.py::"
                      "test_results_do_not_depend_on_the_encoder_origin"]
 
 
+def _copy_tree(work: Path, with_mutants: bool = False) -> None:
+    for part in ("plc", "host", "sim", "tests"):
+        shutil.copytree(ROOT / part, work / part,
+                        ignore=shutil.ignore_patterns("__pycache__", ".hypothesis"))
+    shutil.copy(ROOT / "pyproject.toml", work / "pyproject.toml")
+    if with_mutants:
+        if not (ROOT / "mutants" / "plc").is_dir():
+            raise SystemExit("no mutants/ here: run `make mutation` first")
+        shutil.copytree(ROOT / "mutants" / "plc", work / "mutants" / "plc")
+
+
+def _fast_tests(work: Path, tests: list[str], first_only: bool) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "pytest", "-q", *(["-x"] if first_only else []),
+                           "-p", "no:cacheprovider", "-p", "no:xdist", *tests], cwd=work,
+                          capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(work),
+                               "HYPOTHESIS_PROFILE": "mutation"})
+
+
+def _failed(p: subprocess.CompletedProcess) -> list[str]:
+    return [ln.split()[1] for ln in p.stdout.splitlines() if ln.startswith("FAILED")]
+
+
+def run_mutmut(name: str, tests: list[str]) -> dict:
+    """A mutant of the last mutation run, applied to a copy of the tree."""
+    with tempfile.TemporaryDirectory(prefix="fieldplc-mutant-") as tmp:
+        work = Path(tmp)
+        _copy_tree(work, with_mutants=True)
+        mutmut = Path(sys.executable).with_name("mutmut")
+        a = subprocess.run([str(mutmut), "apply", name], cwd=work, capture_output=True,
+                           text=True)
+        if a.returncode != 0:
+            raise SystemExit(f"mutmut apply {name} failed: {a.stderr.strip() or a.stdout}")
+        changed = subprocess.run(["diff", "-r", str(ROOT / "plc"), str(work / "plc"),
+                                  "-x", "__pycache__"], capture_output=True, text=True).stdout
+        p = _fast_tests(work, tests, True)
+    change = " / ".join(ln[2:].strip() for ln in changed.splitlines() if ln[:2] in ("< ", "> "))
+    failed = _failed(p)
+    return {"mutant": name, "change": change, "killed": p.returncode != 0,
+            "failed": failed[0] if failed else None}
+
+
 def run_one(what: str, path: str, old: str, new: str, tests: list[str],
             first_only: bool = True) -> dict:
     with tempfile.TemporaryDirectory(prefix="fieldplc-mutant-") as tmp:
         work = Path(tmp)
-        for part in ("plc", "host", "sim", "tests"):
-            shutil.copytree(ROOT / part, work / part,
-                            ignore=shutil.ignore_patterns("__pycache__", ".hypothesis"))
-        shutil.copy(ROOT / "pyproject.toml", work / "pyproject.toml")
+        _copy_tree(work)
         target = work / path
         src = target.read_text()
         if src.count(old) != 1:
             raise SystemExit(f"{path}: the line {old.strip()!r} is not there once: update "
                              f"tests/hand_mutants.py")
         target.write_text(src.replace(old, new))
-        p = subprocess.run([sys.executable, "-m", "pytest", "-q", *(["-x"] if first_only else []),
-                            "-p", "no:cacheprovider", "-p", "no:xdist", *tests], cwd=work,
-                           capture_output=True,
-                           text=True, env={**__import__("os").environ,
-                                           "PYTHONPATH": str(work),
-                                           "HYPOTHESIS_PROFILE": "mutation"})
-    failed = [ln.split()[1] for ln in p.stdout.splitlines() if ln.startswith("FAILED")]
+        p = _fast_tests(work, tests, first_only)
+    failed = _failed(p)
     return {"mutant": what, "file": path, "change": f"{old.strip()} -> {new.strip()}",
             "killed": p.returncode != 0, "failed": failed if not first_only else
             (failed[0] if failed else None)}
@@ -80,7 +118,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="one JSON line per mutant")
     ap.add_argument("--origin-properties", action="store_true",
                     help="the dint_diff mutant against the origin properties alone")
+    ap.add_argument("--mutmut", nargs="+", metavar="NAME",
+                    help="mutants of the last mutation run instead of the issue's list")
     args = ap.parse_args(argv)
+    if args.mutmut:
+        survived = 0
+        for name in args.mutmut:
+            r = run_mutmut(name, FAST_TESTS)
+            survived += not r["killed"]
+            print(json.dumps(r, ensure_ascii=False) if args.json else
+                  f"{'KILLED  ' if r['killed'] else 'SURVIVED'} {name}: {r['failed'] or '-'}",
+                  flush=True)
+        return 1 if survived else 0
     rows = MUTANTS if not args.origin_properties else MUTANTS[-1:]
     tests = ORIGIN_PROPERTIES if args.origin_properties else FAST_TESTS
     survived = 0
