@@ -120,11 +120,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="the dint_diff mutant against the origin properties alone")
     ap.add_argument("--mutmut", nargs="+", metavar="NAME",
                     help="mutants of the last mutation run instead of the issue's list")
+    ap.add_argument("--tests", nargs="+", metavar="PATH",
+                    help="run these tests instead of all the fast tests of plc/")
     args = ap.parse_args(argv)
     if args.mutmut:
         survived = 0
         for name in args.mutmut:
-            r = run_mutmut(name, FAST_TESTS)
+            r = run_mutmut(name, args.tests or FAST_TESTS)
             survived += not r["killed"]
             print(json.dumps(r, ensure_ascii=False) if args.json else
                   f"{'KILLED  ' if r['killed'] else 'SURVIVED'} {name}: {r['failed'] or '-'}",
