@@ -52,22 +52,27 @@ def report(results: dict[str, dict[str, str]], equiv: dict[str, str]) -> dict:
     for module, rows in results.items():
         caught = sum(1 for s in rows.values() if s in ("killed", "timeout"))
         total = len(rows)
-        missed = sorted(n for n, s in rows.items() if s not in ("killed", "timeout"))
+        checked = sum(1 for s in rows.values() if s != "not checked")
+        missed = sorted(n for n, s in rows.items() if s in ("survived", "no tests"))
         modules[module] = {
             "mutants": total, "killed": sum(1 for s in rows.values() if s == "killed"),
             "timeout": sum(1 for s in rows.values() if s == "timeout"),
             "survived": sum(1 for s in rows.values() if s == "survived"),
             "no_tests": sum(1 for s in rows.values() if s == "no tests"),
             "not_checked": sum(1 for s in rows.values() if s == "not checked"),
-            "score": round(caught / total, 4) if total else 1.0,
+            "score": round(caught / checked, 4) if checked else None,
+            "complete": checked == total,
             "equivalent": [n for n in missed if n in equiv],
             "unexplained": [n for n in missed if n not in equiv],
         }
     total = sum(m["mutants"] for m in modules.values())
+    checked = sum(m["mutants"] - m["not_checked"] for m in modules.values())
     caught = sum(m["killed"] + m["timeout"] for m in modules.values())
-    return {"modules": modules, "mutants": total,
-            "score": round(caught / total, 4) if total else 1.0,
-            "below_target": [k for k, m in modules.items() if m["score"] < TARGET],
+    return {"modules": modules, "mutants": total, "checked": checked,
+            "score": round(caught / checked, 4) if checked else None,
+            "complete": checked == total,
+            "below_target": [k for k, m in modules.items()
+                             if m["score"] is not None and m["score"] < TARGET],
             "unexplained": sum(len(m["unexplained"]) for m in modules.values())}
 
 
@@ -86,14 +91,21 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(r))
         return 0
+    def pct(v):
+        return "     -" if v is None else f"{100 * v:>6.1f}%"
+
     print(f"{'module':<22} {'mutants':>7} {'killed':>6} {'timeout':>7} {'survived':>8} "
-          f"{'no tests':>8} {'equiv.':>6} {'score':>7}")
+          f"{'no tests':>8} {'unrun':>6} {'equiv.':>6} {'score':>7}")
     for module, m in r["modules"].items():
         print(f"{module:<22} {m['mutants']:>7} {m['killed']:>6} {m['timeout']:>7} "
-              f"{m['survived']:>8} {m['no_tests']:>8} {len(m['equivalent']):>6} "
-              f"{100 * m['score']:>6.1f}%")
-    print(f"{'plc/':<22} {r['mutants']:>7} {'':>6} {'':>7} {'':>8} {'':>8} {'':>6} "
-          f"{100 * r['score']:>6.1f}%")
+              f"{m['survived']:>8} {m['no_tests']:>8} {m['not_checked']:>6} "
+              f"{len(m['equivalent']):>6} {pct(m['score'])}")
+    print(f"{'plc/':<22} {r['mutants']:>7} {'':>6} {'':>7} {'':>8} {'':>8} "
+          f"{r['mutants'] - r['checked']:>6} {'':>6} {pct(r['score'])}")
+    sys.stdout.flush()
+    if not r["complete"]:
+        print("the run did not finish: the scores are over the mutants it checked",
+              file=sys.stderr)
     if args.survivors:
         for module, m in r["modules"].items():
             for name in m["unexplained"]:

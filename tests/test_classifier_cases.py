@@ -48,3 +48,22 @@ def test_the_scheduler_reports_a_closed_comb_as_false():
     assert sch(0, [0, 0], 0, 300.0) is False and sch.comb_open is False
     sch(1, [100, 0], 100, 300.0)
     assert sch(0, [0, 0], 100 + 1000 - 200, 300.0) is True and sch.comb_open is True
+
+
+def test_the_parameter_cross_checks_name_both_parameters_exactly():
+    import re
+
+    import pytest
+
+    from plc.soybean_params import ParameterError, SoybeanParams
+
+    SoybeanParams(spacing_a_mm=130, spacing_b_mm=130)            # a = b: a window of one
+    SoybeanParams(d_min_mm=120, d_max_mm=121)
+    for values, message in (
+            (dict(d_min_mm=200, d_max_mm=200),
+             "parameter d_min_mm = 200 must be below d_max_mm = 200"),
+            (dict(spacing_a_mm=140, spacing_b_mm=130),
+             "parameter spacing_a_mm = 140 must not exceed spacing_b_mm = 130"),
+            (dict(c_min=4, c_leaf=4), "parameter c_min = 4 must be below c_leaf = 4")):
+        with pytest.raises(ParameterError, match=f"^{re.escape(message)}$"):
+            SoybeanParams(**values)
