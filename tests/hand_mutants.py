@@ -45,7 +45,8 @@ FAST_TESTS = ["tests/test_iec.py", "tests/test_image.py", "tests/test_analog.py"
               "tests/test_examples.py", "tests/test_soybean_fbs.py",
               "tests/test_soybean_program.py", "tests/test_boom_fbs.py",
               "tests/test_boom_program.py", "tests/test_declared_state.py",
-              "tests/test_plc_edges.py", "tests/test_boom_origin.py"]
+              "tests/test_plc_edges.py", "tests/test_classifier_cases.py",
+              "tests/test_boom_origin.py"]
 ORIGIN_PROPERTIES = ["tests/test_soybean_fbs.py::test_encoder_speed_is_origin_and_wrap_free",
                      "tests/test_soybean_fbs.py::test_scheduler_opens_for_every_plant_in_order",
                      "tests/test_soybean_program.py::"
