@@ -185,8 +185,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
                         "exceptions": link.exceptions, "fault": link.fault}
     sys.stderr.write("\n")
     res["read_only"] = args.read_only
-    res["modbus_requests"] = modbus.requests
-    res["modbus_refused"] = {str(k): v for k, v in modbus.refused.items()}
+    res.update(_modbus_counts(modbus))
     if args.json:
         _emit_json(res)
     else:
@@ -204,6 +203,12 @@ def _live(now_ms: int, prog) -> str | None:
     c = prog.classifier
     return (f"plants {c.plants}  rejected {c.rejected}  faults {prog.fault_events}  "
             f"comb {'open' if prog.comb_open else 'shut'}")
+
+
+def _modbus_counts(modbus) -> dict:
+    """The server's request and refusal counts for a session's JSON."""
+    return {"modbus_requests": modbus.requests,
+            "modbus_refused": {str(k): v for k, v in modbus.refused.items()}}
 
 
 def _serve_boom(args: argparse.Namespace) -> int:
@@ -257,8 +262,7 @@ def _serve_boom(args: argparse.Namespace) -> int:
     m = {"program": "boom", "controller": args.controller, "layout": args.layout,
          "speed_m_s": args.speed, "read_only": args.read_only, **m,
          "frames_accepted": prog.filter.accepted, "frames_replaced": prog.filter.replaced,
-         "modbus_requests": modbus.requests,
-         "modbus_refused": {str(k): v for k, v in modbus.refused.items()}}
+         **_modbus_counts(modbus)}
     if args.json:
         _emit_json(m)
     else:

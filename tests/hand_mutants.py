@@ -19,6 +19,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -39,14 +40,10 @@ MUTANTS = [
      "return ((a - b + 0x80000000) & 0xFFFFFFFF) - 0x80000000", "return a - b"),
 ]
 
-#: the fast tests of plc/ (pyproject.toml [tool.mutmut]); ``--origin-properties`` runs only the
-#: properties that claim independence from the encoder origin
-FAST_TESTS = ["tests/test_iec.py", "tests/test_image.py", "tests/test_analog.py",
-              "tests/test_examples.py", "tests/test_soybean_fbs.py",
-              "tests/test_soybean_program.py", "tests/test_boom_fbs.py",
-              "tests/test_boom_program.py", "tests/test_declared_state.py",
-              "tests/test_plc_edges.py", "tests/test_classifier_cases.py",
-              "tests/test_boom_origin.py"]
+#: the fast tests of plc/: mutmut's test selection in pyproject.toml; ``--origin-properties``
+#: runs only the properties that claim independence from the encoder origin
+with open(ROOT / "pyproject.toml", "rb") as _f:
+    FAST_TESTS = tomllib.load(_f)["tool"]["mutmut"]["pytest_add_cli_args_test_selection"]
 ORIGIN_PROPERTIES = ["tests/test_soybean_fbs.py::test_encoder_speed_is_origin_and_wrap_free",
                      "tests/test_soybean_fbs.py::test_scheduler_opens_for_every_plant_in_order",
                      "tests/test_soybean_program.py::"

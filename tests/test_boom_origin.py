@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from plc.boom_params import BoomParams
 from plc.boom_program import BoomProgram, put_guidance
 from plc.image import ProcessImage
+from sim.conveyor import wrap_dint
 from sim.strategies import encoder_origins
 
 
@@ -17,7 +18,7 @@ def _boom_run(controller, origin, scans=600, speed_counts=7):
     out = []
     pos = 250.0 * 4
     for k in range(scans):
-        img.HC[2] = ((origin + k * speed_counts + 2**31) % 2**32) - 2**31
+        img.HC[2] = wrap_dint(origin + k * speed_counts)
         img.HC[1] = int(pos)
         if k % 3 == 0:
             put_guidance(img, 0.5, 8.0 if (k // 150) % 2 else -6.0, k // 3, True)

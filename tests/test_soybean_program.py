@@ -14,6 +14,7 @@ from plc.soybean_params import (PARAM_BASE, PARAMS, STATUS_BASE, STATUS_WORDS, P
                                 SoybeanParams)
 from plc.soybean_program import (FAULT_LOWER_BROKEN, FAULT_LOWER_STUCK, FAULT_UPPER_BROKEN,
                                  SoybeanProgram)
+from sim.conveyor import wrap_dint
 from sim.plants import draw_plant_population, draw_plants, lay_out_row
 from sim.strategies import RAW_OUT_OF_RANGE, conveyor_scenarios, encoder_origins, raw_traces
 
@@ -224,7 +225,7 @@ class ProgramMachine(RuleBasedStateMachine):
         self.plants_seen = 0
 
     def _scan(self, lo, up, step):
-        self.hc = ((self.hc + step + 2**31) % 2**32) - 2**31
+        self.hc = wrap_dint(self.hc + step)
         self.img.HC[0] = self.hc
         self.img.AIW[8] = lo
         self.img.AIW[9] = up
@@ -298,7 +299,7 @@ class RawFeed:
         self.log = []      # per scan: (hc, faults word, Q0.0, Q0.1, plants, hold_active)
 
     def scan(self, raw_lo: int, raw_up: int, step: int) -> None:
-        self.hc = ((self.hc + step + 2**31) % 2**32) - 2**31
+        self.hc = wrap_dint(self.hc + step)
         img = self.img
         img.HC[0] = self.hc
         img.AIW[8], img.AIW[9] = raw_lo, raw_up
