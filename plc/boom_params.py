@@ -27,7 +27,7 @@ BOOM_PARAMS: tuple[Param, ...] = (
           "frames beyond 5 deg are distorted (sec. 2.4.3)"),
     Param("max_offset_cm", "cm", 20, 1, 100, "frames beyond 20 cm are distorted (sec. 2.4.3)"),
     Param("hold_ms", "ms", 300, 10, 10000, "ours: no valid frame this long: hold the boom"),
-    Param("lost_ms", "ms", 2000, 10, 60000, "ours: no valid frame this long: back to mid-stroke"),
+    Param("lost_ms", "ms", 2000, 10, 30000, "ours: no valid frame this long: back to mid-stroke"),
     Param("half_window_mm", "mm", 450, 10, 2000,
           "improved: frames averaged over this much ground either side of the nozzle"),
     Param("vision_lag_ms", "ms", 358, 0, 5000,

@@ -23,6 +23,13 @@ class Param:
     source: str
     scale: int = 1  # stored value = physical value * scale
 
+    def __post_init__(self) -> None:
+        # a V word is a signed INT: a range it cannot hold would make a block that reads back
+        # negative and is refused by its own program
+        if not -32768 <= self.lo <= self.default <= self.hi <= 32767:
+            raise ValueError(f"parameter {self.name}: range {self.lo}..{self.hi} with default "
+                             f"{self.default} does not fit a signed INT word (-32768..32767)")
+
     @property
     def value(self) -> float:
         return self.default / self.scale

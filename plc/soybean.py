@@ -198,8 +198,7 @@ class SoybeanClassifier:
                  "pend_d", "pend_dok", "up_centre", "up_d", "up_dok", "up_width",
                  "upper_min_cnt", "dz_mm", "up_valid", "up_i", "has_ref", "ref_pos",
                  "ref_strong", "has_ref2", "ref2_pos",
-                 "recent_pos", "retracted", "retract_pos", "n_retract",
-                 "last_reason")
+                 "recent_pos", "retracted", "retract_pos", "n_retract")
 
     def __init__(self, model: int = M_OPTIMIZED, m_cnt: int = 90, a_cnt: int = 700,
                  b_cnt: int = 1300, skips: int = 2, c_min: int = 2, c_leaf: int = 4,
@@ -239,7 +238,6 @@ class SoybeanClassifier:
         self.retracted = 0          # plants withdrawn (adaptive), retract_pos[k MOD 4]
         self.retract_pos = [0] * 4
         self.n_retract = 0
-        self.last_reason = ""
 
     def reset(self) -> None:
         """Forget candidates and upper detections (a sensor fault): nothing half-seen may make
@@ -266,9 +264,9 @@ class SoybeanClassifier:
             k += 1
         return False
 
-    def _is_leaf(self, i: int, q_cnt: int) -> bool:
-        """Adaptive: a lower run wider than a leaf even after taking off one sensor period of
-        travel (the measurement's quantum)."""
+    def _is_leaf(self, i: int) -> bool:
+        """Adaptive: lower run i is wider than a leaf (its first-to-last travel, which is its
+        width less one sensor period of travel, the measurement's quantum)."""
         return (self.model == M_ADAPTIVE and
                 dint_diff(self.pend_last[i], self.pend_first[i]) > self.leaf_max_cnt)
 
@@ -285,12 +283,12 @@ class SoybeanClassifier:
             return 0
         return abs(dint_diff(u, self.pend_centre[i]))
 
-    def _height_match(self, m: int, q_cnt: int) -> int:
+    def _height_match(self, m: int) -> int:
         """The upper detection that vouches for the oldest candidate, else -1: the nearest one
         within m, unless a newer candidate is nearer to it. The adaptive model takes the widest
         upper detection within m and lets it vouch for every candidate within m (two objects
         that close are one opening of the comb, and the ambiguity must not cost the plant)."""
-        leaf = self._is_leaf(0, q_cnt)
+        leaf = self._is_leaf(0)
         adaptive = self.model == M_ADAPTIVE
         best, best_d = -1, m + 1
         i = 0
@@ -303,18 +301,18 @@ class SoybeanClassifier:
                     # the widest upper run within m: a settling point or a weed beside the
                     # stem must not stand in for the stem's own upper run
                     if d <= m and (best < 0 or self.up_width[i] > self.up_width[best]):
-                        best, best_d = i, d
+                        best = i
                 elif d < best_d:
                     best, best_d = i, d
             i += 1
-        if best >= 0 and self.model != M_ADAPTIVE:
+        if best >= 0 and not adaptive:
             u = self.up_centre[best]
             j = 1
             while j < self.pend_n:
                 if self._too_thin(j):
                     j += 1
                     continue
-                if self._distance_to(j, u, self._is_leaf(j, q_cnt)) < best_d:
+                if abs(dint_diff(u, self.pend_centre[j])) < best_d:
                     return -1
                 j += 1
         return best
@@ -338,7 +336,7 @@ class SoybeanClassifier:
             plant = height and spacing and c < self.c_leaf
         else:  # M_ADAPTIVE
             width = dint_diff(self.pend_last[0], self.pend_first[0]) + q_cnt
-            leaf = width - q_cnt > self.leaf_max_cnt
+            leaf = self._is_leaf(0)
             if leaf and height:
                 centre = self.up_centre[up_idx]   # the stem is where the upper beam saw it
                 spacing = self._spacing_ok(centre)
@@ -392,7 +390,6 @@ class SoybeanClassifier:
             self.rejected += 1
         if up_idx >= 0 and model != M_ADAPTIVE:
             self.up_valid[up_idx] = False  # an upper detection belongs to one object
-        self.last_reason = f"c={c} height={height} spacing={spacing}"
         # drop the oldest candidate
         n = self.pend_n - 1
         k = 0
@@ -428,8 +425,8 @@ class SoybeanClassifier:
             self.has_ref = False  # the chain is lost: start again as before the first plant
         if lower.done:
             if self.pend_n == self.PEND:
-                self._decide(self._height_match(m, q_cnt) >= 0, self._height_match(m, q_cnt),
-                             q_cnt)
+                idx = self._height_match(m)
+                self._decide(idx >= 0, idx, q_cnt)
             n = self.pend_n
             self.pend_c[n] = lower.run_c
             self.pend_first[n] = lower.run_first
@@ -442,14 +439,14 @@ class SoybeanClassifier:
             if self.model == M_DIAMETER or self._too_thin(0):
                 self._decide(False, -1, q_cnt)
                 continue
-            reach = self.pend_last[0] if self._is_leaf(0, q_cnt) else self.pend_centre[0]
+            reach = self.pend_last[0] if self._is_leaf(0) else self.pend_centre[0]
             if dint_diff(pos, reach) <= m:
                 break
             if upper.c > 0 and dint_diff(upper.first, reach) <= m:
                 break  # an upper run that may still match is in progress
             if lower.c > 0 and dint_diff(lower.first, reach) <= 2 * m:
                 break  # a lower run that may be nearer to the same upper run is in progress
-            idx = self._height_match(m, q_cnt)
+            idx = self._height_match(m)
             self._decide(idx >= 0, idx, q_cnt)
         return self.n_new
 

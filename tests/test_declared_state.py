@@ -28,7 +28,7 @@ DECLARED = {
         "up_valid": [False, False, False, False], "up_i": 0, "has_ref": False, "ref_pos": 0,
         "ref_strong": False, "has_ref2": False, "ref2_pos": 0,
         "recent_pos": [0, 0, 0, 0, 0, 0, 0, 0], "retracted": 0, "retract_pos": [0, 0, 0, 0],
-        "n_retract": 0, "last_reason": '',
+        "n_retract": 0,
     },
     EncoderSpeed: {
         "counts_per_mm": 10.0, "window": 10, "hist_c": [0] * 10, "hist_t": [0] * 10, "i": 0,

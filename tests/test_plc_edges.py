@@ -346,3 +346,51 @@ def test_a_standing_or_reversing_belt_adds_no_travel_to_the_window():
             assert sch.q_open[i] == 5000 + 1000 - 180 - int(speed / 100.0 * 1010)
         else:
             assert (sch.q_plant[i], sch.q_open[i], sch.q_close[i]) == (5000, 5820, 6180)
+
+
+def _range_end_blocks(cls):
+    """One block per parameter end (lo and hi) that passes the block's cross checks."""
+    from plc.params import ParameterError
+    for p in cls.TABLE:
+        for v in (p.lo, p.hi):
+            try:
+                yield p.name, v, cls(**{p.name: v})
+            except ParameterError:
+                continue     # that end needs another parameter moved too (a cross check)
+
+
+def test_every_parameter_at_either_end_of_its_range_survives_its_own_v_block():
+    """The program publishes its block on the first scan and reads it back on the next: a
+    value at either end of its documented range must come back as itself, not be refused
+    (a V word is a signed INT: a range beyond 32767 read back negative)."""
+    from plc.boom_params import BoomParams
+    from plc.boom_program import BoomProgram
+    from plc.image import ProcessImage
+    from plc.soybean_params import SoybeanParams
+    from plc.soybean_program import SoybeanProgram
+
+    for cls, program in ((SoybeanParams, SoybeanProgram), (BoomParams, BoomProgram)):
+        checked = 0
+        for name, v, block in _range_end_blocks(cls):
+            prog = program(block)
+            img = ProcessImage()
+            img.HC[2] = 0
+            for k in range(2):
+                img.update_system_bits(k == 0, 10 * k)
+                prog.scan(img, 10 * k)
+            assert prog.param_errors == 0, f"{cls.__name__}.{name} = {v} refused"
+            assert getattr(prog.params, name) == v
+            checked += 1
+        assert checked >= len(cls.TABLE)       # nearly every end is reachable on its own
+
+
+def test_a_parameter_range_a_v_word_cannot_hold_is_refused_where_it_is_declared():
+    from plc.params import Param
+
+    with pytest.raises(ValueError, match=r"parameter lost_ms: range 10\.\.60000 .* signed INT"):
+        Param("lost_ms", "ms", 2000, 10, 60000, "")
+    with pytest.raises(ValueError, match="parameter x: range -40000"):
+        Param("x", "", 0, -40000, 10, "")
+    with pytest.raises(ValueError, match="default 20 does not fit"):
+        Param("y", "", 20, 0, 10, "")
+    Param("z", "", -32768, -32768, 32767, "")
