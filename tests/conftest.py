@@ -10,3 +10,23 @@ from hypothesis import Phase, settings
 settings.register_profile("mutation", phases=[Phase.explicit, Phase.generate], database=None,
                           derandomize=True, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Under `make mutation`, run a mutant's tests fastest first: the run stops at the first
+    failure (-x), so a mutant is then caught by the cheapest test that catches it. mutmut hands
+    pytest its tests as a set (an order that changes from run to run); the durations are those
+    of mutmut's own clean run (mutants/mutmut-stats.json, the working folder of the run)."""
+    if os.environ.get("HYPOTHESIS_PROFILE") != "mutation":
+        return
+    import json
+    from pathlib import Path
+
+    stats = Path("mutmut-stats.json")
+    if not stats.is_file():
+        return
+    try:
+        duration = json.loads(stats.read_text()).get("duration_by_test", {})
+    except ValueError:
+        return
+    items.sort(key=lambda item: (duration.get(item.nodeid, float("inf")), item.nodeid))
