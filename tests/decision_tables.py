@@ -201,11 +201,18 @@ def soybean_scenario(k: int) -> dict:
     length = sum(speeds) + 10
     objs = field_objects(rng, length)
     events = []                                  # (scan, what, arg)
-    for _ in range(_int(rng, 0, 4)):
-        what = _pick(rng, ("break_lo", "break_up", "overflow_lo", "stuck_lo", "stuck_up",
-                           "param", "bad_param", "undershoot_up"))
+    for _ in range(_int(rng, 0, 6)):
+        what = _pick(rng, ("break_lo", "break_up", "overflow_lo", "overflow_up", "stuck_lo",
+                           "stuck_up", "param", "param", "bad_param", "at_break_lo",
+                           "at_break_up", "below_break_up", "spacing"))
         s0 = _int(rng, 50, scans - 100)
-        events.append((s0, what, _int(rng, 1, 60)))
+        if what == "param":
+            i = _int(rng, 0, len(PARAMS) - 1)
+            events.append((s0, what, (i, _int(rng, PARAMS[i].lo, PARAMS[i].hi))))
+        elif what == "spacing":                  # a window whose a + b is odd
+            events.append((s0, what, (_int(rng, 55, 75), _int(rng, 110, 150))))
+        else:
+            events.append((s0, what, _pick(rng, (1, 2, 5, 20, 60, 120))))
     return dict(model=model, speeds=speeds, objs=objs, events=sorted(events),
                 origin=_pick(rng, (0, 0x7FFFFFFF - 20000, _int(rng, -10 ** 9, 10 ** 9))),
                 scan_ms=10, isr_ms=2)
@@ -228,7 +235,7 @@ def run_soybean(sc: dict) -> dict:
         d_up = distance_at(sc["objs"], rel_pos, 1)
         r_lo, r_up = _raw(d_lo), _raw(d_up)
         for s0, what, dur in sc["events"]:
-            if not s0 <= scan < s0 + dur:
+            if what in ("param", "bad_param", "spacing") or not s0 <= scan < s0 + dur:
                 continue
             if what == "break_lo":
                 r_lo = 0
@@ -236,8 +243,14 @@ def run_soybean(sc: dict) -> dict:
                 r_up = 0
             elif what == "overflow_lo":
                 r_lo = 32767
-            elif what == "undershoot_up":
-                r_up = 4700
+            elif what == "overflow_up":
+                r_up = 32767
+            elif what == "at_break_lo":          # exactly the wire-break threshold: healthy
+                r_lo = prog.wire_break_raw
+            elif what == "at_break_up":
+                r_up = prog.wire_break_raw
+            elif what == "below_break_up":
+                r_up = prog.wire_break_raw - 1
             elif what == "stuck_lo":
                 r_lo = _raw(200.0)
             elif what == "stuck_up":
@@ -246,10 +259,16 @@ def run_soybean(sc: dict) -> dict:
 
     for i, v in enumerate(sc["speeds"]):
         for s0, what, arg in sc["events"]:
-            if s0 == i and what in ("param", "bad_param"):
-                p = PARAMS[arg % params_n]
-                value = (p.lo + p.hi) // 2 if what == "param" else p.hi + 1
-                img.set_word("V", PARAM_BASE + 2 * (arg % params_n), value & 0xFFFF)
+            if s0 != i:
+                continue
+            if what == "param":
+                img.set_word("V", PARAM_BASE + 2 * arg[0], arg[1] & 0xFFFF)
+            elif what == "bad_param":
+                j = arg % params_n
+                img.set_word("V", PARAM_BASE + 2 * j, (PARAMS[j].hi + 1) & 0xFFFF)
+            elif what == "spacing":
+                for name, value in zip(("spacing_a_mm", "spacing_b_mm"), arg):
+                    img.set_word("V", SoybeanParams.address_of(name), value)
         period = prog.interrupt_period_ms
         if period:
             t = period
@@ -319,9 +338,12 @@ def boom_scenario(k: int) -> dict:
             frames.append((heading, offset, (counter - 1) & 0xFF, True))       # repeated
         else:
             frames.append((heading, offset, counter, True))
-    edits = []
-    for _ in range(_int(rng, 0, 3)):
-        edits.append((_int(rng, 100, scans - 100), _int(rng, 0, 40), rng.random() < 0.5))
+    edits = []                     # (scan, parameter, value): in range or just below it
+    table = BoomParams.TABLE
+    for _ in range(_int(rng, 0, 4)):
+        i = _int(rng, 0, len(table) - 1)
+        value = (_int(rng, table[i].lo, table[i].hi) if rng.random() < 0.6 else table[i].lo - 1)
+        edits.append((_int(rng, 100, scans - 100), i, value))
     glitches = [(_int(rng, 100, scans - 10), _pick(rng, (0x10, 0x20)))
                 for _ in range(_int(rng, 0, 2))]
     return dict(controller=controller, speeds=speeds, frames=frames, edits=sorted(edits),
@@ -340,14 +362,10 @@ def run_boom(sc: dict) -> dict:
     changes, digests, block = [], [], []
     last = None
     n_status = len(BOOM_STATUS_WORDS)
-    n_params = len(params.to_words())
-    table = params.TABLE
     for i, v in enumerate(sc["speeds"]):
-        for s0, which, good in sc["edits"]:
+        for s0, which, value in sc["edits"]:
             if s0 == i:
-                p = table[which % n_params]
-                value = (p.lo + p.hi) // 2 if good else p.lo - 1
-                img.set_word("V", BOOM_PARAM_BASE + 2 * (which % n_params), value & 0xFFFF)
+                img.set_word("V", BOOM_PARAM_BASE + 2 * which, value & 0xFFFF)
         travel += v * 0.01
         img.HC[1] = int(pos * 4) if pos >= 0 else -int(-pos * 4)
         img.HC[2] = wrap(sc["origin"] + int(travel))

@@ -1,6 +1,8 @@
 """Classifier and scheduler cases at their boundaries, one behaviour a test (added after the
 mutation run of docs/testing.md showed no fast test pinned them down)."""
 
+import pytest
+
 from plc.soybean import (M_HEIGHT, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, AvoidanceScheduler,
                          SoybeanClassifier)
 from tests.test_soybean_fbs import Feed
@@ -67,3 +69,113 @@ def test_the_parameter_cross_checks_name_both_parameters_exactly():
             (dict(c_min=4, c_leaf=4), "parameter c_min = 4 must be below c_leaf = 4")):
         with pytest.raises(ParameterError, match=f"^{re.escape(message)}$"):
             SoybeanParams(**values)
+
+
+# -- the adaptive model (ours), fed at the sensor's rate ------------------------------------------
+
+class AFeed:
+    """The adaptive classifier behind two settling record counters, called every sensor sample
+    (``q`` counts of travel apart): runs as (first, last, distance mm)."""
+
+    def __init__(self, q=10, **kw):
+        from plc.soybean import M_ADAPTIVE, RecordCounter
+        self.c = SoybeanClassifier(model=M_ADAPTIVE, **kw)
+        self.q = q
+        self.lo, self.up = RecordCounter(settle=True), RecordCounter(settle=True)
+        self.plants, self.retracted = [], []
+
+    @staticmethod
+    def _d(runs, pos):
+        return next((d for a, b, d in runs if a <= pos <= b), 300.0)
+
+    def run(self, lower, upper, end):
+        c = self.c
+        for pos in range(0, end + 1, self.q):
+            self.lo(self._d(lower, pos), True, pos)
+            self.up(self._d(upper, pos), True, pos)
+            n = c(pos, self.lo, self.up, True, self.q)
+            self.plants += c.new_pos[:n]
+            if c.n_retract:
+                self.retracted.append((pos, c.retract_pos[c.retracted & 3]))
+        return self.plants
+
+
+def test_adaptive_a_leaf_wide_run_places_the_plant_where_the_upper_beam_saw_the_stem():
+    f = AFeed()
+    assert f.run([(1000, 1200, 200.0)], [(1130, 1170, 200.0)], 3000) == [1150]
+    f = AFeed()                                         # a stem-wide run: its own centre
+    assert f.run([(1000, 1040, 200.0)], [(1010, 1050, 200.0)], 3000) == [1020]
+
+
+@pytest.mark.parametrize("stem_min, plant", [(40, True), (41, False)])
+def test_adaptive_a_run_thinner_than_the_stem_less_one_sample_is_not_a_plant(stem_min, plant):
+    """D = v t: a run of first-to-last 20 counts sampled every 10 is 30 wide, known to 10: it
+    is surely thinner than a stem only if 30 + 10 < stem_min."""
+    f = AFeed(stem_min_cnt=stem_min)
+    assert f.run([(1000, 1020, 200.0)], [(990, 1050, 200.0)], 3000) == ([1010] if plant else [])
+
+
+@pytest.mark.parametrize("upper_min, plant", [(30, True), (31, False)])
+def test_adaptive_a_stalk_thinner_than_a_stem_at_the_upper_beam_is_a_weed(upper_min, plant):
+    f = AFeed()
+    f.c.upper_min_cnt = upper_min                       # upper width 10 + 2 samples = 30
+    assert f.run([(1000, 1040, 200.0)], [(1010, 1020, 200.0)], 3000) == (
+        [1020] if plant else [])
+
+
+@pytest.mark.parametrize("d_upper, plant", [(209.0, True), (191.0, True), (209.5, False),
+                                            (190.0, False)])
+def test_adaptive_both_beams_must_see_the_object_at_the_same_distance(d_upper, plant):
+    """The height condition of the adaptive model also asks the two distances to agree within
+    dz (9 mm): an upper detection 10 mm nearer is another object (a weed's leaf)."""
+    f = AFeed()
+    assert f.run([(1000, 1040, 200.0)], [(1000, 1040, d_upper)], 3000) == (
+        [1020] if plant else [])
+
+
+def test_adaptive_the_widest_upper_run_within_m_vouches_not_the_nearest():
+    """A stray upper point right above the candidate must not stand in for the stem's own
+    (wider) upper run further off: chosen, it would make the candidate a thin weed."""
+    f = AFeed()
+    assert f.run([(1000, 1040, 200.0)], [(1020, 1020, 200.0), (1060, 1100, 200.0)],
+                 3000) == [1020]
+
+
+def _stem(x):
+    return (x - 20, x + 20, 200.0)
+
+
+def test_adaptive_a_weed_just_ahead_of_a_plant_on_the_grid_is_withdrawn():
+    """Plants at 1000 and 2000, a stem-like weed at 2700 (in the window after 2000), the next
+    plant at 3000: 3000 continues the grid of 2000 better than 2700 does, so both open the
+    comb and 2700 is withdrawn (its window cancelled if it has not opened)."""
+    xs = [1000, 2000, 2700, 3000]
+    f = AFeed()
+    assert f.run([_stem(x) for x in xs], [_stem(x) for x in xs], 5000) == xs
+    assert [r for _, r in f.retracted] == [2700]
+    assert f.c.retracted == 1 and f.c.ref_pos == 3000
+
+
+def test_adaptive_too_close_to_a_plant_with_spacing_evidence_is_a_weed():
+    xs = [1000, 2000, 2300]
+    f = AFeed()
+    assert f.run([_stem(x) for x in xs], [_stem(x) for x in xs], 4000) == [1000, 2000]
+    assert f.retracted == [] and f.c.rejected == 1
+
+
+def test_adaptive_too_close_to_a_first_guess_keeps_both():
+    """The first plant has no spacing evidence: an object 30 mm after it may be the real one,
+    so both open the comb (a weed let through beats a seedling cut)."""
+    xs = [1000, 1300]
+    f = AFeed()
+    assert f.run([_stem(x) for x in xs], [_stem(x) for x in xs], 3000) == xs
+    assert f.retracted == []
+
+
+def test_adaptive_a_chain_lost_for_longer_than_its_windows_starts_again():
+    """After b + skips * s + m with no plant the spacing chain is lost: the next object is a
+    first plant again, not refused for its distance to the last one."""
+    xs = [1000, 6500]            # 550 mm: beyond 130 + 2 * 100 mm and m
+    f = AFeed()
+    assert f.run([_stem(x) for x in xs], [_stem(x) for x in xs], 8000) == xs
+    assert f.c.rejected == 0

@@ -394,3 +394,59 @@ def test_a_parameter_range_a_v_word_cannot_hold_is_refused_where_it_is_declared(
     with pytest.raises(ValueError, match="default 20 does not fit"):
         Param("y", "", 20, 0, 10, "")
     Param("z", "", -32768, -32768, 32767, "")
+
+
+# -- RecordCounter with settling points (the adaptive model's counters) -------------------------
+
+def _records(rc, ds):
+    """Feed distances at positions 0, 10, 20 ...; the runs it reports, as they end."""
+    from plc.soybean import RecordCounter  # noqa: F401  (rc is one)
+    runs = []
+    for k, d in enumerate(ds):
+        rc(d, True, 10 * k)
+        if rc.done:
+            runs.append((rc.run_c, rc.run_first, rc.run_last, rc.run_d_ok))
+    return runs
+
+
+def test_a_held_record_exactly_n_from_the_next_starts_a_new_object():
+    """After a jump the held record is compared with the next one: within n (9 mm, exactly 9
+    included) the two begin a new object; the run before it ends as it was."""
+    from plc.soybean import RecordCounter
+
+    runs = _records(RecordCounter(settle=True), [200.0, 200.0, 200.0, 230.0, 221.0, 300.0])
+    assert runs == [(3, 0, 20, True), (2, 30, 40, True)]
+    runs = _records(RecordCounter(settle=True), [200.0, 200.0, 200.0, 230.0, 220.5, 300.0])
+    assert runs[0][:3] == (3, 0, 40)      # 9.5 mm: both were settling points of the run
+
+
+def test_a_run_of_two_that_took_in_settling_points_still_knows_its_distance():
+    """Two consistent records make a run's distance known even when settling points joined it
+    (run_d_ok stays TRUE): 200, 200, then 230 and 250 jump (230 joins the run), 255 begins
+    the next object with 250."""
+    from plc.soybean import RecordCounter
+
+    runs = _records(RecordCounter(settle=True), [200.0, 200.0, 230.0, 250.0, 255.0, 300.0])
+    assert runs[0] == (2, 0, 20, True)
+    assert runs[1][:3] == (2, 30, 40)
+
+
+def test_the_record_value_saturates_at_the_top_of_an_int():
+    from plc.soybean import RecordCounter
+
+    rc = RecordCounter()
+    for k in range(32770):
+        rc(200.0, True, k)
+    assert rc.c == 32767
+    rc(300.0, True, 32770)
+    assert rc.done and rc.run_c == 32767
+
+
+def test_adaptive_an_upper_detection_on_the_edge_of_a_leaf_is_inside_it():
+    """A stem seen by the upper beam exactly above the first (or last) record of a leaf-wide
+    lower run is inside the run: distance 0, not half the leaf away."""
+    from tests.test_classifier_cases import AFeed
+
+    for upper in ((990, 1010, 200.0), (1290, 1310, 200.0)):
+        f = AFeed()
+        assert f.run([(1000, 1300, 200.0)], [upper], 4000) == [(upper[0] + upper[1]) // 2]
