@@ -288,9 +288,11 @@ class BoomLoop:
         self.at_target = abs(err) <= self.tolerance_mm
         if self.state == BOOM_INIT and self.at_target:
             self.state = BOOM_TRACKING     # mid-stroke reached: track from the next scan
-        # below the target: shift right; above: shift left; reached: stop. Never past an end.
-        move_right = err > self.tolerance_mm and pos_mm < hi and not limit_right
-        move_left = err < -self.tolerance_mm and pos_mm > lo and not limit_left
+        # below the target: shift right; above: shift left; reached: stop. Never past an end:
+        # the goal is inside [lo, hi], so a move toward it never passes lo or hi, and a closed
+        # end switch stops that direction whatever the encoder says
+        move_right = err > self.tolerance_mm and not limit_right
+        move_left = err < -self.tolerance_mm and not limit_left
         self.right = move_right
         self.left = move_left and not move_right
         self.pwm = 100 if (self.left or self.right) else 0   # PWM at full speed (sec. 2.3.3)

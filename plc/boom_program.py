@@ -59,12 +59,11 @@ class BoomProgram:
 
     def __init__(self, params: BoomParams | None = None) -> None:
         p = params if params is not None else BoomParams()
-        self.filter = GuidanceFilter(p.max_heading_x10_deg / 10.0, float(p.max_offset_cm),
-                                     p.hold_ms, p.lost_ms)
-        self.cycle = DelayCycle(float(p.l1_mm))
-        self.window = TravelWindow(float(p.l1_mm))
-        self.loop = BoomLoop(float(p.stroke_mm), p.tolerance_x10_mm / 10.0,
-                             float(p.soft_margin_mm))
+        # the FBs are configured from the parameter block by _apply (the one place that does)
+        self.filter = GuidanceFilter()
+        self.cycle = DelayCycle()
+        self.window = TravelWindow()
+        self.loop = BoomLoop()
         self.speed = EncoderSpeed()
         self.travel0 = 0
         self.have_travel0 = False

@@ -109,7 +109,6 @@ class RecordCounter:
             if not in_range:
                 # the trailing settling point of the run before it
                 self.last = self.held_pos
-                self.absorbed = True
                 self._finish(d_ok=self.c >= 2)
             elif abs(self.held_d - d_mm) <= self.n:
                 # a new object begins at the held record; a lone record just before it (a run
@@ -181,7 +180,9 @@ class SoybeanClassifier:
 
     VAR_INPUT  model : INT; pos : DINT; enable : BOOL; q_cnt : DINT; lower, upper :
                RecordCounter; END_VAR
-    VAR_OUTPUT n_new : INT; new_pos : ARRAY[0..1] OF DINT; objects, plants, rejected : INT;
+    VAR_OUTPUT n_new : INT; new_pos : ARRAY[0..4] OF DINT (the plants decided in this call: at
+               most the PEND waiting and one forced out by a full queue); objects, plants,
+               rejected : INT;
                recent_pos : ARRAY[0..7] OF DINT (plant k at recent_pos[k MOD 8]);
                n_retract, retracted : INT; retract_pos : ARRAY[0..3] OF DINT; END_VAR
     VAR        pend_n : INT; pend_c : ARRAY[0..3] OF INT; pend_first, pend_last, pend_centre :
@@ -210,7 +211,7 @@ class SoybeanClassifier:
         self.c_min, self.c_leaf = c_min, c_leaf
         self.stem_min_cnt, self.leaf_max_cnt = stem_min_cnt, leaf_max_cnt
         self.n_new = 0
-        self.new_pos = [0, 0]
+        self.new_pos = [0] * (self.PEND + 1)
         self.objects = 0
         self.plants = 0
         self.rejected = 0
@@ -383,9 +384,8 @@ class SoybeanClassifier:
             self.ref_pos = centre
             self.plants += 1
             self.recent_pos[self.plants & 7] = centre
-            if self.n_new < 2:
-                self.new_pos[self.n_new] = centre
-                self.n_new += 1
+            self.new_pos[self.n_new] = centre
+            self.n_new += 1
         else:
             self.rejected += 1
         if up_idx >= 0 and model != M_ADAPTIVE:
@@ -499,7 +499,7 @@ class AvoidanceScheduler:
     once); the comb is open while any queued window covers the current position. A full queue
     sets ``overflow``, which the program treats as a fault (comb open).
 
-    VAR_INPUT  n_new : INT; new_pos : ARRAY[0..1] OF DINT; pos : DINT; speed_mm_s : REAL; END_VAR
+    VAR_INPUT  n_new : INT; new_pos : ARRAY[0..4] OF DINT; pos : DINT; speed_mm_s : REAL; END_VAR
     VAR_OUTPUT comb_open : BOOL; count : INT; overflow : BOOL; END_VAR
     VAR        q_open, q_close : ARRAY[0..15] OF DINT; head, count : INT; parameters; END_VAR
     """

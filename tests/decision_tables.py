@@ -143,7 +143,7 @@ def classifier_scenario(k: int) -> dict:
                 faults=faults, q=step if model == M_ADAPTIVE else _pick(rng, (0, step)))
 
 
-def run_classifier(sc: dict) -> dict:
+def run_classifier(sc: dict, watch=None) -> dict:
     kw = sc["kw"]
     c = SoybeanClassifier(**kw)
     settle = kw["model"] == M_ADAPTIVE
@@ -165,6 +165,8 @@ def run_classifier(sc: dict) -> dict:
         lo(d_lo, enable, pos)
         up(d_up, enable, pos)
         n = c(pos, lo, up, enable, sc["q"])
+        if watch is not None:
+            watch(i, c, lo, up)
         if n or c.n_retract:
             events.append([i, [dint_diff(p, origin) for p in c.new_pos[:n]],
                            dint_diff(c.retract_pos[c.retracted & 3], origin)
@@ -218,7 +220,7 @@ def soybean_scenario(k: int) -> dict:
                 scan_ms=10, isr_ms=2)
 
 
-def run_soybean(sc: dict) -> dict:
+def run_soybean(sc: dict, watch=None) -> dict:
     prog = SoybeanProgram(SoybeanParams(model=sc["model"]))
     img = ProcessImage()
     origin = sc["origin"]
@@ -283,6 +285,8 @@ def run_soybean(sc: dict) -> dict:
         img.AIW[8], img.AIW[9] = raws(rel, i)
         img.update_system_bits(i == 0, now)
         prog.scan(img, now)
+        if watch is not None:
+            watch(i, prog, prog.lower, prog.upper, prog.classifier, prog.speed, prog.scheduler)
         now += sc["scan_ms"]
         status = [img.get_word("V", STATUS_BASE + 2 * j) for j in range(len(STATUS_WORDS))]
         key = [img.Q[0] & 3, status[0], status[1], status[2], status[3], status[4], status[10],
@@ -351,7 +355,7 @@ def boom_scenario(k: int) -> dict:
                 origin=_pick(rng, (0, 0x7FFFFFFF - 3000, _int(rng, -10 ** 9, 10 ** 9))))
 
 
-def run_boom(sc: dict) -> dict:
+def run_boom(sc: dict, watch=None) -> dict:
     params = BoomParams(controller=sc["controller"])
     prog = BoomProgram(params)
     img = ProcessImage()
@@ -381,6 +385,8 @@ def run_boom(sc: dict) -> dict:
             put_guidance(img, fr[0], fr[1], fr[2], fr[3])
         img.update_system_bits(i == 0, now)
         prog.scan(img, now)
+        if watch is not None:
+            watch(i, prog, prog.filter, prog.cycle, prog.window, prog.loop, prog.speed)
         now += 10
         q = img.Q[0]
         left, right = q & 0x04 != 0, q & 0x08 != 0

@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from plc.boom import (BOOM_FAULT, BOOM_HOLDING, BOOM_INIT, BOOM_RETURNING, BOOM_TRACKING,
                       BoomLoop, DelayCycle, GuidanceFilter, TravelWindow, speed_boundary_mm_s,
                       t_theory_ms)
+from tests.budget import examples
 
 
 def test_formula_7_numbers():
@@ -81,7 +82,7 @@ def test_delay_cycle_standing_still_and_move_timeout():
 
 @given(st.lists(st.tuples(st.booleans(), st.floats(0, 500), st.floats(0, 2000),
                           st.booleans()), min_size=60, max_size=150))
-@settings(max_examples=300)
+@settings(max_examples=examples(300))
 def test_delay_cycle_only_ever_applies_a_latched_frame(steps):
     """Only latched frames are applied, and each latched frame is applied: a fresh frame
     while waiting (or at the end of a move) is latched, and exactly t = l1 / v later (formula

@@ -10,6 +10,7 @@ from plc.boom_program import BoomProgram, put_guidance
 from plc.image import ProcessImage
 from sim.conveyor import wrap_dint
 from sim.strategies import encoder_origins
+from tests.budget import examples
 
 
 def _boom_run(controller, origin, scans=600, speed_counts=7):
@@ -34,7 +35,7 @@ def _boom_run(controller, origin, scans=600, speed_counts=7):
 
 
 @given(st.sampled_from(["paper", "improved"]), encoder_origins(travel_counts=4000))
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20), deadline=None)
 def test_the_boom_does_not_depend_on_the_wheel_encoders_origin(controller, origin):
     """HC2 counts the vehicle's travel from wherever it stands at the first scan, across the
     DINT wrap too: the same drive gives the same outputs scan by scan."""

@@ -5,6 +5,7 @@ import pytest
 from host.boom_session import run_tracking
 from plc.boom_params import BoomParams
 from plc.soybean_params import ParameterError
+from tests.budget import examples
 
 
 def test_tracks_a_parallel_row_and_never_commands_both_ways():
@@ -70,7 +71,7 @@ from sim.strategies import GuidanceFrame, guidance_streams, write_guidance  # no
 
 @given(st.sampled_from(["paper", "improved"]), st.floats(0, 500), guidance_streams(),
        st.data())
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=examples(80), deadline=None)
 def test_program_never_both_ways_never_past_the_stroke(controller, start, stream, data):
     """Any guidance (out of range, repeated counters, invalid), any speed, limit switches that
     close anywhere: the boom is never commanded both ways and never driven past an end."""
@@ -111,7 +112,7 @@ def test_program_never_both_ways_never_past_the_stroke(controller, start, stream
 
 @given(st.sampled_from(["paper", "improved"]), st.floats(0, 500), st.floats(-20, 20),
        st.floats(0.2, 1.5))
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=examples(40), deadline=None)
 def test_constant_guidance_settles_within_the_deadband_and_stays(controller, start, offset, v):
     """Frames of one offset at 30 fps while the vehicle drives: the boom ends within the
     tolerance of mid + 10 * offset (inside the soft limits) and then does not move again."""

@@ -42,7 +42,7 @@ def test_two_plants_decided_in_one_call_are_both_reported():
     f.lo(300.0, True, 2000)
     f.up(300.0, True, 2000)
     assert c(2000, f.lo, f.up) == 2 and c.n_new == 2
-    assert c.new_pos == [1005, 1045] and c.plants == 2
+    assert c.new_pos[:2] == [1005, 1045] and c.plants == 2
 
 
 def test_the_scheduler_reports_a_closed_comb_as_false():
@@ -74,15 +74,20 @@ def test_the_parameter_cross_checks_name_both_parameters_exactly():
 # -- the adaptive model (ours), fed at the sensor's rate ------------------------------------------
 
 class AFeed:
-    """The adaptive classifier behind two settling record counters, called every sensor sample
-    (``q`` counts of travel apart): runs as (first, last, distance mm)."""
+    """A classifier (the adaptive model unless told) behind two record counters (settling ones
+    for the adaptive model), called every sensor sample ``q`` counts of travel apart: runs as
+    (first, last, distance mm). ``q_cnt``: what the call is told of q (default q; ``"omit"``
+    leaves the argument out). ``calls``: every call's (pos, return value, n_new)."""
 
-    def __init__(self, q=10, **kw):
+    def __init__(self, q=10, model=None, q_cnt=None, **kw):
         from plc.soybean import M_ADAPTIVE, RecordCounter
-        self.c = SoybeanClassifier(model=M_ADAPTIVE, **kw)
+        model = M_ADAPTIVE if model is None else model
+        self.c = SoybeanClassifier(model=model, **kw)
         self.q = q
-        self.lo, self.up = RecordCounter(settle=True), RecordCounter(settle=True)
-        self.plants, self.retracted = [], []
+        self.q_cnt = q if q_cnt is None else q_cnt
+        settle = model == M_ADAPTIVE
+        self.lo, self.up = RecordCounter(settle=settle), RecordCounter(settle=settle)
+        self.plants, self.retracted, self.calls = [], [], []
 
     @staticmethod
     def _d(runs, pos):
@@ -93,10 +98,12 @@ class AFeed:
         for pos in range(0, end + 1, self.q):
             self.lo(self._d(lower, pos), True, pos)
             self.up(self._d(upper, pos), True, pos)
-            n = c(pos, self.lo, self.up, True, self.q)
-            self.plants += c.new_pos[:n]
+            n = (c(pos, self.lo, self.up, True) if self.q_cnt == "omit" else
+                 c(pos, self.lo, self.up, True, self.q_cnt))
+            self.calls.append((pos, n, c.n_new))
+            self.plants += c.new_pos[:c.n_new]
             if c.n_retract:
-                self.retracted.append((pos, c.retract_pos[c.retracted & 3]))
+                self.retracted.append((pos, c.n_retract, c.retract_pos[c.retracted & 3]))
         return self.plants
 
 
@@ -152,7 +159,7 @@ def test_adaptive_a_weed_just_ahead_of_a_plant_on_the_grid_is_withdrawn():
     xs = [1000, 2000, 2700, 3000]
     f = AFeed()
     assert f.run([_stem(x) for x in xs], [_stem(x) for x in xs], 5000) == xs
-    assert [r for _, r in f.retracted] == [2700]
+    assert [(n, r) for _, n, r in f.retracted] == [(1, 2700)]
     assert f.c.retracted == 1 and f.c.ref_pos == 3000
 
 
@@ -179,3 +186,97 @@ def test_adaptive_a_chain_lost_for_longer_than_its_windows_starts_again():
     f = AFeed()
     assert f.run([_stem(x) for x in xs], [_stem(x) for x in xs], 8000) == xs
     assert f.c.rejected == 0
+
+
+def test_adaptive_the_widest_upper_run_wins_whichever_was_seen_first():
+    """The stem's own upper run seen first, a stray upper point after it: the stem's still
+    vouches (the choice is by width, not by the order of the detection slots)."""
+    f = AFeed()
+    assert f.run([(1000, 1040, 200.0)], [(980, 1020, 200.0), (1060, 1060, 200.0)],
+                 3000) == [1020]
+
+
+def test_adaptive_of_equally_wide_upper_runs_over_a_leaf_the_first_seen_places_the_plant():
+    """A tie is broken by the order the upper runs were seen (also when earlier detections
+    have moved the ring of detection slots on)."""
+    f = AFeed()
+    upper = [(200, 240, 200.0), (1040, 1080, 200.0), (1200, 1240, 200.0)]
+    assert f.run([(1000, 1300, 200.0)], upper, 4000) == [1060]
+
+
+def test_adaptive_a_tie_between_the_two_grids_keeps_the_previous_plant():
+    """2300 is 600 from 1700 (too close) and both 1700 and 2300 are 300 off the grid of
+    1000: no evidence that 1700 was the weed, so 1700 stays and 2300 is refused."""
+    xs = [0, 1000, 1700, 2300]
+    f = AFeed()
+    assert f.run([_stem(x + 500) for x in xs], [_stem(x + 500) for x in xs], 5000) == [
+        500, 1500, 2200]
+    assert f.retracted == [] and f.c.rejected == 1
+
+
+def test_adaptive_every_withdrawal_is_counted_and_kept_in_its_slot():
+    xs = [1000, 2000, 2700, 3000, 4000, 4700, 5000]
+    f = AFeed()
+    assert f.run([_stem(x) for x in xs], [_stem(x) for x in xs], 7000) == xs
+    assert [(n, r) for _, n, r in f.retracted] == [(1, 2700), (1, 4700)]
+    assert f.c.retracted == 2 and f.c.retract_pos[1] == 2700 and f.c.retract_pos[2] == 4700
+
+
+def test_adaptive_called_without_q_takes_no_sensor_period_off():
+    """q_cnt defaults to 0: a run of first-to-last 20 counts is then 20 wide, under 21."""
+    f = AFeed(q_cnt="omit", stem_min_cnt=21)
+    assert f.run([(1000, 1020, 200.0)], [(990, 1050, 200.0)], 3000) == []
+    f = AFeed(q_cnt="omit", stem_min_cnt=20)
+    assert f.run([(1000, 1020, 200.0)], [(990, 1050, 200.0)], 3000) == [1010]
+
+
+def test_adaptive_with_m_0_an_upper_detection_inside_a_leaf_still_matches():
+    f = AFeed(q_cnt=0, m_cnt=0)
+    assert f.run([(1000, 1300, 200.0)], [(1100, 1140, 200.0)], 4000) == [1120]
+
+
+def test_adaptive_the_chain_holds_until_strictly_past_its_last_window():
+    """The chain from 1000 is lost only when the belt is more than b + skips*s + m = 3400
+    past it: a plant decided at exactly that point (4290, decided at 4400) is still in the
+    chain, so an object 300 after it is too close to a plant with spacing evidence."""
+    xs = [1000, 4290, 4590]
+    f = AFeed()
+    assert f.run([_stem(x) for x in xs], [_stem(x) for x in xs], 6000) == [1000, 4290]
+    assert f.c.rejected == 1
+    assert (4400, 1, 1) in f.calls                    # 4290 decided at 4400
+
+
+def test_a_full_queue_forces_out_the_oldest_candidate_with_its_height():
+    """Four candidates wait while an upper run is in progress; a fifth run ends: the oldest
+    is judged then and there, with the upper detection it has (height)."""
+    f = AFeed(model=M_HEIGHT)
+    lower = [(1000, 1000, 200.0), (1030, 1030, 200.0), (1060, 1060, 200.0),
+             (1090, 1090, 200.0), (1120, 1120, 200.0)]
+    upper = [(990, 1000, 200.0), (1020, 1500, 200.0)]
+    f.run(lower, upper, 1140)
+    assert f.plants == [1000]
+    assert (1130, 1, 1) in f.calls                    # the fifth run ended at 1130
+
+
+def test_candidates_behind_a_waiting_one_are_all_judged_in_the_call_that_releases_it():
+    """height+diameter: 1005 waits for the upper run in progress; 1100 (one record: too thin)
+    and 1155 queue behind it. When the upper run ends (1310) all three are judged in that
+    call: 1155 is a plant then, not one call later."""
+    f = AFeed(model=M_HEIGHT_DIAMETER)
+    lower = [(1000, 1010, 200.0), (1100, 1100, 200.0), (1150, 1160, 200.0)]
+    f.run(lower, [(990, 1300, 200.0)], 2000)
+    assert f.plants == [1155]
+    assert (1310, 1, 1) in f.calls
+
+
+def test_the_call_returns_the_plants_it_decided_even_when_the_next_one_waits():
+    """1005 waits for the lower run in progress from 1060; when it ends (1410) 1005 is decided
+    (a plant) and 1035 must then wait for the upper run in progress near it: the call still
+    returns 1."""
+    f = AFeed(model=M_HEIGHT)
+    lower = [(1000, 1010, 200.0), (1030, 1040, 200.0), (1060, 1400, 200.0)]
+    upper = [(1000, 1010, 200.0), (1100, 1600, 200.0)]
+    f.run(lower, upper, 1420)
+    assert f.plants == [1005]
+    assert all(n == n_new for _, n, n_new in f.calls)
+    assert (1410, 1, 1) in f.calls

@@ -19,7 +19,7 @@ DECLARED = {
     SoybeanClassifier: {
         "model": 4, "m_cnt": 90, "a_cnt": 700, "b_cnt": 1300, "s_cnt": 1000, "skips": 2,
         "c_min": 2, "c_leaf": 4, "stem_min_cnt": 39, "leaf_max_cnt": 130, "n_new": 0,
-        "new_pos": [0, 0], "objects": 0, "plants": 0, "rejected": 0, "pend_n": 0,
+        "new_pos": [0, 0, 0, 0, 0], "objects": 0, "plants": 0, "rejected": 0, "pend_n": 0,
         "pend_c": [0, 0, 0, 0], "pend_centre": [0, 0, 0, 0], "pend_first": [0, 0, 0, 0],
         "pend_last": [0, 0, 0, 0], "pend_d": [0.0, 0.0, 0.0, 0.0],
         "pend_dok": [True, True, True, True], "up_centre": [0, 0, 0, 0],
@@ -88,4 +88,37 @@ def test_declared_initial_state(cls):
     obj = cls()
     wrong = {k: getattr(obj, k) for k, v in DECLARED[cls].items()
              if not _same(getattr(obj, k), v)}
+    assert wrong == {}
+
+
+def _kind(v):
+    if isinstance(v, list):
+        return ("ARRAY", len(v), tuple(sorted({type(x).__name__ for x in v})))
+    return type(v).__name__
+
+
+@pytest.mark.parametrize("table, k", [("classifier", k) for k in range(12)] +
+                         [("soybean", k) for k in range(6)] + [("boom", k) for k in range(4)])
+def test_every_declared_variable_keeps_its_type_through_a_run(table, k):
+    """Through the decision tables' scenarios (faults, parameter writes, every model and
+    controller), every declared variable of every FB keeps its declared IEC type: a BOOL is
+    TRUE or FALSE (never None or 0), an INT/DINT stays whole, a REAL stays REAL, an ARRAY
+    keeps its length. The ST port and the Modbus image read them as declared."""
+    from tests import decision_tables as dt
+
+    want = {cls: {name: _kind(v) for name, v in fields.items()}
+            for cls, fields in DECLARED.items()}
+    wrong = {}
+
+    def watch(i, *fbs):
+        if i % 5:
+            return
+        for fb in fbs:
+            for name, kind in want[type(fb)].items():
+                got = _kind(getattr(fb, name))
+                if got != kind and (type(fb).__name__, name) not in wrong:
+                    wrong[(type(fb).__name__, name)] = f"{got} at call {i}, declared {kind}"
+
+    make, run = dt.RUNNERS[table]
+    run(make(k), watch=watch)
     assert wrong == {}

@@ -5,6 +5,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from plc.iec import CTD, CTU, CTUD, F_TRIG, R_TRIG, RS, SR, TOF, TON, TP
+from tests.budget import examples
 from tests.reference import (ctd_ref, ctu_ref, ctud_ref, rs_ref, sr_ref, tof_ref, ton_ref,
                              tp_ref)
 
@@ -105,7 +106,7 @@ def four_traces(draw):
 
 
 @given(four_traces(), st.integers(-2, 8))
-@settings(max_examples=300)
+@settings(max_examples=examples(300))
 def test_ctud_matches_reference(tr, pv):
     cu, cd, r, ld = tr
     fb = CTUD(PV=pv)

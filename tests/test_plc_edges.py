@@ -252,8 +252,9 @@ def test_the_dword_helper_writes_four_bytes_in_place():
 
 from plc.soybean_params import SoybeanParams  # noqa: E402
 from plc.soybean_program import (FAULT_LOWER_BROKEN, FAULT_LOWER_STUCK,  # noqa: E402
-                                 FAULT_UPPER_BROKEN, FAULT_UPPER_STUCK, SoybeanProgram)
-from tests.test_soybean_program import FAR, NEAR, RawFeed, raw_for_mm  # noqa: E402
+                                 FAULT_QUEUE, FAULT_UPPER_BROKEN, FAULT_UPPER_STUCK,
+                                 SoybeanProgram)
+from tests.test_soybean_program import FAR, NEAR, RawFeed, feed_plants, raw_for_mm  # noqa: E402
 
 
 def test_the_wire_break_threshold_is_a_reading_and_32767_never_is():
@@ -450,3 +451,147 @@ def test_adaptive_an_upper_detection_on_the_edge_of_a_leaf_is_inside_it():
     for upper in ((990, 1010, 200.0), (1290, 1310, 200.0)):
         f = AFeed()
         assert f.run([(1000, 1300, 200.0)], [upper], 4000) == [(upper[0] + upper[1]) // 2]
+
+
+def test_param_ranges_end_exactly_at_the_ends_of_an_int():
+    from plc.params import Param
+
+    Param("lo", "", 0, -32768, 0, "")
+    Param("hi", "", 32767, 0, 32767, "")              # default at the top of its range
+    with pytest.raises(ValueError, match="parameter a: range -32769"):
+        Param("a", "", 0, -32769, 0, "")
+    with pytest.raises(ValueError, match=r"parameter b: range 0\.\.32768"):
+        Param("b", "", 0, 0, 32768, "")
+
+
+def test_the_nominal_spacing_is_a_whole_number_of_counts():
+    """s = (a + b) / 2 in DINT: at 5 counts/mm a = 71 mm and b = 130 mm are 355 and 650
+    counts, and s is 502 counts, not 502.5 (a REAL would move every bridged window)."""
+    prog = SoybeanProgram(SoybeanParams(counts_per_m=5000, spacing_a_mm=71))
+    c = prog.classifier
+    assert (c.a_cnt, c.b_cnt) == (355, 650)
+    assert c.s_cnt == 502 and isinstance(c.s_cnt, int)
+
+
+def test_the_program_writes_only_q0_0_and_q0_1_of_its_output_byte():
+    """Q0.2-Q0.7 belong to other parts of a real program: the comb and fault bits are set and
+    cleared without touching them, open or closed (and Q1 is not Q0)."""
+    f = RawFeed(model="height")
+    f.img.Q[0], f.img.Q[1] = 0xF0, 0x00
+    f.scan(FAR, FAR, 30)
+    assert f.img.Q[0] == 0xF0
+    f.scan(0, FAR, 30)                                   # lower wire broken: comb open, lamp
+    assert f.img.Q[0] == 0xF3
+    f.img.Q[0] = 0xA8
+    f.scan(0, FAR, 30)
+    assert f.img.Q[0] == 0xAB
+
+
+def test_the_queue_fault_clears_once_the_queue_has_room():
+    f = RawFeed(model="height", sensor_to_comb_mm=2000)
+    for _ in range(5):
+        f.scan(FAR, FAR, 30)
+    feed_plants(f, 20, 30)
+    assert any(r[1] & FAULT_QUEUE for r in f.log)
+    for _ in range(1500):                                # 4.5 m: every window has passed
+        f.scan(FAR, FAR, 30)
+    assert f.log[-1][1] == 0 and f.prog.scheduler.count == 0
+    assert f.log[-1][2] == 0                             # comb closed again
+
+
+def test_a_lower_sensor_in_range_for_exactly_stuck_mm_is_not_stuck_yet():
+    """stuck_mm = 45 mm = 450 counts: the run from the first in-range record is stuck only
+    once the belt is more than 450 counts past it."""
+    f = RawFeed(model="height")
+    f.scan(FAR, FAR, 10)
+    start = len(f.log)
+    for _ in range(47):
+        f.scan(NEAR, FAR, 10)
+    faults = [r[1] & FAULT_LOWER_STUCK for r in f.log[start:]]
+    assert faults[:46] == [0] * 46 and faults[46] == FAULT_LOWER_STUCK   # 450 / 460 counts
+
+
+def test_a_lower_stuck_sensor_and_a_broken_upper_one_show_both_bits():
+    f = RawFeed(model="height")
+    for _ in range(60):
+        f.scan(NEAR, 0, 10)
+    assert f.log[-1][1] == FAULT_UPPER_BROKEN | FAULT_LOWER_STUCK
+
+
+# -- the boom's FBs and program at their boundaries ---------------------------------------------
+
+def test_every_delay_cycle_and_every_move_timeout_is_counted():
+    c = DelayCycle(l1_mm=200.0, move_timeout_ms=500)
+    t = 0
+    for k in range(2):                                   # two moves that time out
+        c(True, 1.0, 1000.0, False, t)
+        c(False, 0.0, 1000.0, False, t + 200)
+        c(False, 0.0, 1000.0, False, t + 700)
+        t += 710
+    assert c.move_timeouts == 2 and c.cycles == 0
+    for k in range(2):                                   # two that reach their target
+        c(True, 2.0, 1000.0, False, t)
+        c(False, 0.0, 1000.0, False, t + 200)
+        c(False, 0.0, 1000.0, True, t + 210)
+        c(False, 0.0, 1000.0, False, t + 220)
+        t += 230
+    assert c.cycles == 2 and c.move_timeouts == 2
+
+
+def test_the_fbs_accept_the_smallest_values_of_their_ranges():
+    GuidanceFilter(hold_ms=1, lost_ms=1)
+    TravelWindow(l1_mm=1.0, half_window_mm=1.0)
+    BoomLoop(stroke_mm=300.0, soft_margin_mm=100.0)      # more than twice the margin
+    with pytest.raises(ValueError, match="must exceed twice soft_margin_mm"):
+        BoomLoop(stroke_mm=200.0, soft_margin_mm=100.0)
+
+
+def test_a_disabled_loop_reports_false_not_just_falsy():
+    loop = BoomLoop()
+    loop(True, 100.0, 400.0)
+    assert loop.right is True
+    loop(False, 100.0, 400.0)
+    assert loop.left is False and loop.right is False and loop.at_target is False
+    assert loop.pwm == 0
+
+
+def test_the_travel_window_fits_a_slope_only_beyond_a_tenth_of_the_window_of_spread():
+    """Four frames due 0, 0, 90 and 90 mm from the nozzle point (standard deviation 45 mm, a
+    tenth of the 450 mm half window): not enough spread for a slope, the target is their
+    mean; a little more spread and the fitted line's value at the nozzle point is taken."""
+    for spread, want in ((90.0, 150.0), (92.0, 100.0)):
+        tw = TravelWindow(l1_mm=2000.0, half_window_mm=450.0)
+        tw.lead_ms = 0.0
+        for travel, y in ((0.0, 100.0), (0.0, 100.0), (spread, 200.0), (spread, 200.0)):
+            tw(True, y, travel, 0.0)
+        tw(False, 0.0, 2000.0, 0.0)                     # the nozzle point: due 2000 + 0
+        assert tw.n == 4 and abs(tw.target - want) < 1e-9
+
+
+def test_boom_hold_ms_may_equal_lost_ms_and_the_refusal_names_both():
+    from plc.boom_params import BoomParams
+    from plc.params import ParameterError
+
+    BoomParams(hold_ms=2000, lost_ms=2000)
+    with pytest.raises(ParameterError,
+                       match=r"^parameter hold_ms = 2001 must not exceed lost_ms = 2000$"):
+        BoomParams(hold_ms=2001, lost_ms=2000)
+
+
+@pytest.mark.parametrize("boom_mm, moves", [(254.0, False), (255.0, True), (246.0, False),
+                                            (245.5, True)])
+def test_the_improved_loop_starts_only_beyond_twice_its_tolerance(boom_mm, moves):
+    """Tolerance 2 mm: at rest on its target (mid-stroke, 250 mm, until the first frame is
+    due) the improved program does not start for an error of 4 mm, and does for 4.5 mm."""
+    from tests.test_boom_program import BoomFeed
+    from sim.strategies import GuidanceFrame
+
+    f = BoomFeed(controller="improved", boom_mm=250.0)
+    for k in range(12):
+        f.scan(500.0, GuidanceFrame(0.0, 0.0, k) if k % 3 == 0 else None)
+    assert f.prog.loop.state == BOOM_TRACKING and not f.prog.moving
+    f.boom_mm = boom_mm
+    for k in range(12, 24):
+        f.scan(500.0, GuidanceFrame(0.0, 0.0, k) if k % 3 == 0 else None)
+        assert f.prog.target_mm == 250.0
+        assert bool(f.img.Q[0] & 0x0C) is moves

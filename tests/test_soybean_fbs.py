@@ -9,6 +9,7 @@ from plc.soybean import (M_ADAPTIVE, M_DIAMETER, M_HEIGHT, M_OPTIMIZED, M_UNOPTI
                          dint_diff)
 from sim.conveyor import wrap_dint
 from sim.strategies import encoder_origins
+from tests.budget import examples
 
 distances = st.one_of(st.floats(50.0, 119.9), st.floats(120.0, 280.0), st.floats(280.1, 400.0))
 
@@ -33,7 +34,7 @@ def counter_reference(ds, oks, d_min=120.0, d_max=280.0, n=9.0):
 
 
 @given(st.lists(st.tuples(distances, st.booleans()), min_size=1, max_size=150))
-@settings(max_examples=300)
+@settings(max_examples=examples(300))
 def test_record_counter_matches_reference(trace):
     ds = [d for d, _ in trace]
     oks = [ok or (i % 7 != 0) for i, (_, ok) in enumerate(trace)]
@@ -247,7 +248,7 @@ def test_an_upper_run_vouches_for_the_nearest_candidate_only():
 @given(st.lists(st.tuples(st.integers(0, 60), st.integers(0, 8), st.booleans()),
                 min_size=1, max_size=12),
        st.sampled_from([M_HEIGHT, M_DIAMETER, M_UNOPTIMIZED, M_OPTIMIZED, M_ADAPTIVE]))
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=examples(150), deadline=None)
 def test_every_plant_is_a_lower_run_or_an_upper_detection(objs, model):
     lower, upper = [], []
     x = 500
@@ -314,7 +315,7 @@ def test_encoder_speed_is_origin_and_wrap_free(origin, counts_per_scan):
 
 @given(st.lists(st.integers(300, 3000), min_size=1, max_size=20),
        encoder_origins(travel_counts=3300), st.integers(20, 80))
-@settings(max_examples=200)
+@settings(max_examples=examples(200))
 def test_scheduler_opens_for_every_plant_in_order(gaps, origin, step):
     """Every plant gets a window, plants leave in the order they came, and the comb is open
     over every plant's passage through the comb zone."""

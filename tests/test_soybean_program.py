@@ -17,6 +17,7 @@ from plc.soybean_program import (FAULT_LOWER_BROKEN, FAULT_LOWER_STUCK, FAULT_UP
 from sim.conveyor import wrap_dint
 from sim.plants import draw_plant_population, draw_plants, lay_out_row
 from sim.strategies import RAW_OUT_OF_RANGE, conveyor_scenarios, encoder_origins, raw_traces
+from tests.budget import examples
 
 STATUS = {name: STATUS_BASE + 2 * i for i, (name, _, _) in enumerate(STATUS_WORDS)}
 
@@ -175,7 +176,7 @@ def test_same_seed_same_run_bit_for_bit():
 
 @given(encoder_origins(travel_counts=5000), st.sampled_from(["paper-optimized", "adaptive"]),
        st.sampled_from(["instant", "integrating"]))
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30), deadline=None)
 def test_results_do_not_depend_on_the_encoder_origin(origin, model, ai):
     """The same row from any HSC0 origin, the wrap from 2**31 - 1 to -2**31 included (the row
     is longer than 500 mm: an origin within 5000 counts of the top crosses it)."""
@@ -196,7 +197,7 @@ def test_origin_just_below_the_wrap():
 @given(conveyor_scenarios(lo=0.1, hi=0.6), st.sampled_from(["paper-optimized", "adaptive",
                                                             "height"]),
        st.sampled_from(["instant", "integrating"]))
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25), deadline=None)
 def test_every_comb_opening_follows_a_recognised_plant(sc, model, ai):
     outs, bench, prog, tap = run_pass(sc.objects, sc.speed_m_s, model, sc.seed, origin=sc.origin,
                                       ai_model=ai)
@@ -270,7 +271,7 @@ class ProgramMachine(RuleBasedStateMachine):
             assert 0 <= self.prog.scheduler.count <= self.prog.scheduler.SIZE
 
 
-ProgramMachine.TestCase.settings = settings(max_examples=40, stateful_step_count=12,
+ProgramMachine.TestCase.settings = settings(max_examples=examples(40), stateful_step_count=12,
                                             deadline=None)
 TestProgramMachine = ProgramMachine.TestCase
 
