@@ -151,7 +151,7 @@ class DelayCycle:
                 self.state = self.DELAY
         if self.state == self.DELAY:
             if self.delay(now=now, IN=True):
-                self.delay(now=now, IN=False)
+                # (the TON is reset where the next cycle starts, above)
                 self.target = self.latched
                 self.has_target = True
                 self.state = self.MOVE

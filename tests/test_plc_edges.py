@@ -595,3 +595,89 @@ def test_the_improved_loop_starts_only_beyond_twice_its_tolerance(boom_mm, moves
         f.scan(500.0, GuidanceFrame(0.0, 0.0, k) if k % 3 == 0 else None)
         assert f.prog.target_mm == 250.0
         assert bool(f.img.Q[0] & 0x0C) is moves
+
+
+# -- what the last mutation run left ----------------------------------------------------------
+
+def test_encoder_speed_first_call_dt_and_equal_times():
+    """While the window fills the speed is from the first sample; a call at the same ms as
+    the sample it is measured from keeps the last speed (no division by zero); 1 ms apart is
+    enough."""
+    from plc.soybean import EncoderSpeed
+
+    e = EncoderSpeed(counts_per_mm=10.0, window=4)
+    assert e(5000, 1000) == 0.0                       # one sample: no speed yet
+    assert e(5000, 1000) == 0.0                       # the same ms again
+    assert e(5010, 1001) == 1000.0                    # 1 mm in 1 ms
+    assert e(5100, 1010) == 1000.0                    # 10 mm in 10 ms from the first sample
+    e2 = EncoderSpeed(counts_per_mm=10.0, window=2)
+    for hc, t in ((0, 0), (10, 10), (20, 20), (20, 20)):
+        e2(hc, t)
+    assert e2(20, 20) == 100.0                        # full: 0 ms from its oldest sample
+    assert e2(22, 21) == 200.0                        # 1 ms after it
+
+
+def test_a_new_image_is_all_zero_and_words_read_unsigned_unless_asked():
+    img = ProcessImage()
+    assert img.AQW == [0] * len(img.AQW) and img.AIW == [0] * len(img.AIW)
+    img.set_word("V", 10, -1)
+    assert img.get_word("V", 10) == 65535 and img.get_word("V", 10, signed=True) == -1
+
+
+@pytest.mark.parametrize("first, t, sm0", [(True, 0, 0x03), (False, 500, 0x21),
+                                           (False, 30000, 0x11), (True, 30500, 0x33),
+                                           (False, 29999, 0x21), (False, 60000, 0x01)])
+def test_the_system_bits_of_smb0(first, t, sm0):
+    img = ProcessImage()
+    img.update_system_bits(first, t)
+    assert img.SM[0] == sm0
+
+
+def test_a_name_outside_a_parameters_choices_is_refused_with_the_choices_listed():
+    from plc.params import ParameterError
+    from plc.soybean_params import MODELS
+
+    with pytest.raises(ParameterError, match=r"^model 'weedy' is not one of "
+                       + ", ".join(MODELS).replace("+", r"\+") + "$"):
+        SoybeanParams(model="weedy")
+
+
+def test_a_delay_cycle_of_1_mm_is_valid():
+    DelayCycle(l1_mm=1.0)
+
+
+def test_a_full_queue_forces_out_the_oldest_candidate_of_the_adaptive_model_too():
+    from plc.soybean import M_ADAPTIVE
+    from tests.test_classifier_cases import AFeed
+
+    f = AFeed(model=M_ADAPTIVE)
+    lower = [(1000, 1000, 200.0), (1030, 1030, 200.0), (1060, 1060, 200.0),
+             (1090, 1090, 200.0), (1120, 1120, 200.0)]
+    f.run(lower, [(990, 1000, 200.0), (1020, 1500, 200.0)], 1140)
+    assert f.c.objects == 1 and f.c.pend_n == 4        # forced out at 1130, thin: no plant
+
+
+def test_adaptive_a_run_whose_distance_is_unknown_keeps_that_after_the_queue_moves_up():
+    """1140-1160 is one record and a settling point (its distance is not known): the upper run
+    above it at 15 mm more still vouches for it once 1010 ahead of it has been decided."""
+    from tests.test_classifier_cases import AFeed
+
+    f = AFeed(q=20)
+    lower = [(990, 1010, 200.0), (1140, 1140, 200.0), (1160, 1160, 215.0)]
+    upper = [(990, 1010, 200.0), (1100, 1200, 215.0)]
+    assert f.run(lower, upper, 2000) == [1000, 1150]
+
+
+@pytest.mark.parametrize("l_first, decided_at", [(1190, 1410), (1200, 1310)])
+def test_a_candidate_waits_for_a_lower_run_that_began_within_2m_of_it(l_first, decided_at):
+    """1010 is held by the upper run in progress from 1100 (within m); when that ends (1310) a
+    lower run is in progress: begun within 2m = 180 of 1010 it may be nearer to an upper
+    detection, so 1010 waits for it (decided at 1410); begun 190 after, it is not waited for."""
+    from plc.soybean import M_HEIGHT
+    from tests.test_classifier_cases import AFeed
+
+    f = AFeed(model=M_HEIGHT)
+    lower = [(1000, 1020, 200.0), (l_first, 1400, 200.0)]
+    f.run(lower, [(1000, 1010, 200.0), (1100, 1300, 200.0)], 1500)
+    decided = [pos for pos, n, _ in f.calls if n]
+    assert f.plants[:1] == [1010] and decided[0] == decided_at
