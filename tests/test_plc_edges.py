@@ -250,7 +250,7 @@ def test_the_dword_helper_writes_four_bytes_in_place():
 
 # -- the soybean program at its edges -----------------------------------------------------------------
 
-from plc.soybean_params import SoybeanParams  # noqa: E402
+from plc.soybean_params import STATUS_BASE, SoybeanParams  # noqa: E402
 from plc.soybean_program import (FAULT_LOWER_BROKEN, FAULT_LOWER_STUCK,  # noqa: E402
                                  FAULT_QUEUE, FAULT_UPPER_BROKEN, FAULT_UPPER_STUCK,
                                  SoybeanProgram)
@@ -681,3 +681,56 @@ def test_a_candidate_waits_for_a_lower_run_that_began_within_2m_of_it(l_first, d
     f.run(lower, [(1000, 1010, 200.0), (1100, 1300, 200.0)], 1500)
     decided = [pos for pos, n, _ in f.calls if n]
     assert f.plants[:1] == [1010] and decided[0] == decided_at
+
+
+def test_a_frame_pushed_after_the_queue_emptied_is_not_ordered_behind_a_dropped_one():
+    """The queue keeps its entries in travel order by lifting a new entry's due point to the
+    last one's. Once the queue is empty there is no last one: a frame whose ground point is
+    already behind the nozzle (a fast vehicle braking hard) is dropped, not lifted to the due
+    point of an entry that left the queue, and so it makes no target later."""
+    tw = TravelWindow(l1_mm=100.0, half_window_mm=10.0)
+    tw.vision_lag_ms, tw.lead_ms = 358.0, 30.0
+    tw(True, 10.0, 0.0, 0.0)              # due at 100
+    tw(False, 0.0, 50.0, 3000.0)          # nozzle point 140: the entry has passed
+    assert tw.count == 0
+    tw(True, 20.0, 50.0, 1000.0)          # due at 50 + 100 - 358: long behind
+    tw(False, 0.0, 100.0, 0.0)            # nozzle point 100
+    assert tw.count == 0 and tw.has_target is False
+
+
+def _adaptive_bench(break_scan: int, scans: int = 700):
+    """The adaptive program at 0.3 m/s (INT0 every 2 ms sampling both channels), stems 4.5 mm
+    wide every 100 mm, the comb 2 m behind the sensors (20 plants in flight: more than the
+    queue holds); at ``break_scan`` the upper wire breaks for the scan's last sample (the
+    scan's own AIW18 reads it). The faults word of every scan."""
+    prog = SoybeanProgram(SoybeanParams(model="adaptive", sensor_to_comb_mm=2000))
+    img = ProcessImage()
+    near = raw_for_mm(200.0)
+    faults, hc, now = [], 0, 0
+    for s in range(scans):
+        for t in range(2, 11, 2):
+            pos = hc + 30 * t // 10
+            raw = near if 300 <= pos % 1000 < 345 else FAR
+            up = 0 if (s == break_scan and t == 10) else raw
+            img.HC[0], img.AIW[8], img.AIW[9] = pos, raw, up
+            if t < 10:
+                prog.interrupt(img, now + t)
+        hc += 30
+        now += 10
+        prog.interrupt(img, now)
+        img.update_system_bits(s == 0, now)
+        prog.scan(img, now)
+        faults.append(img.get_word("V", STATUS_BASE + 6))
+    return faults
+
+
+def test_a_queue_overflow_in_the_scan_a_wire_breaks_shows_both_bits():
+    """INT0's samples are classified in OB1, so a plant can be decided on a healthy sample of
+    a scan whose own reading is a broken wire: when that plant finds the queue full, the
+    faults word shows both (2 + 16), neither hides the other."""
+    from plc.soybean_params import STATUS_WORDS
+    assert STATUS_WORDS[3][0] == "faults"
+    dry = _adaptive_bench(-1)
+    s = next(k for k, f in enumerate(dry) if f & FAULT_QUEUE)
+    assert dry[s] == FAULT_QUEUE
+    assert _adaptive_bench(s)[s] == FAULT_QUEUE | FAULT_UPPER_BROKEN
