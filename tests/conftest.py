@@ -17,7 +17,9 @@ def pytest_collection_modifyitems(session, config, items):
     failure (-x), so a mutant is then caught by the cheapest test that catches it. mutmut hands
     pytest its tests as a set (an order that changes from run to run); the durations are those
     of mutmut's own clean run (mutants/mutmut-stats.json, the working folder of the run)."""
-    if os.environ.get("HYPOTHESIS_PROFILE") != "mutation":
+    from tests.budget import MUTATION
+
+    if not MUTATION:
         return
     import json
     from pathlib import Path

@@ -6,8 +6,8 @@ boundaries the rules share: the scenarios are drawn on a coarse grid (positions,
 distances in whole counts and millimetres, steps that divide the thresholds), so a threshold
 is met exactly far more often than on the bench, and a `<` that became `<=` shows. Each
 scenario is generated here from its own seed (``random.Random("classifier-17")``: the same on
-every platform and Python version) and needs nothing from sim/, so a change of the simulator
-never moves a table; only a change of plc/ does.
+every platform and Python version) and takes nothing from sim/'s models (only its DINT wrap),
+so a change of the simulator never moves a table; only a change of plc/ does.
 
     python -m tests.decision_tables --check     # compare (what the test does), print the diff
     python -m tests.decision_tables --update    # record again after an intended change
@@ -45,15 +45,13 @@ from plc.image import ProcessImage
 from plc.soybean import M_ADAPTIVE, RecordCounter, SoybeanClassifier, dint_diff
 from plc.soybean_params import PARAM_BASE, PARAMS, STATUS_BASE, STATUS_WORDS, SoybeanParams
 from plc.soybean_program import SoybeanProgram
+from sim.conveyor import wrap_dint
+from tests.feeds import raw_for_mm
 
 TABLES = Path(__file__).resolve().parent / "data" / "decision_tables.json"
 SCENARIOS = {"classifier": 72, "soybean": 24, "boom": 16}
 
 OUT = 300.0            # a distance beyond d_max: nothing in range
-
-
-def wrap(v: int) -> int:
-    return ((v + 0x80000000) & 0xFFFFFFFF) - 0x80000000
 
 
 def _pick(rng: random.Random, seq):
@@ -153,7 +151,7 @@ def run_classifier(sc: dict, watch=None) -> dict:
     n_calls = sc["length"] // step + 1
     for i in range(n_calls):
         rel = i * step
-        pos = wrap(origin + rel)
+        pos = wrap_dint(origin + rel)
         d_lo = distance_at(sc["objs"], rel, 0)
         d_up = distance_at(sc["objs"], rel, 1)
         r = sc["noise"][i]
@@ -180,13 +178,16 @@ def run_classifier(sc: dict, watch=None) -> dict:
 def _raw(d_mm: float) -> int:
     """The EM AE04 raw value the program's default calibration reads as ``d_mm`` (a value
     beyond the sensor's range reads as the 'out of range' output, 20 mA)."""
-    if d_mm >= OUT:
-        return 27648
-    return int(round((d_mm / 10.0 - 8.005) / 0.0007239))
+    return 27648 if d_mm >= OUT else raw_for_mm(d_mm)
 
 
 def _digest(values) -> str:
     return hashlib.sha256(json.dumps(values, separators=(",", ":")).encode()).hexdigest()[:16]
+
+
+def _digests(rows: list) -> list[str]:
+    """One digest per 100 scans' rows (the last chunk may be shorter)."""
+    return [_digest(rows[i:i + 100]) for i in range(0, len(rows), 100)]
 
 
 def soybean_scenario(k: int) -> dict:
@@ -227,9 +228,8 @@ def run_soybean(sc: dict, watch=None) -> dict:
     rel = 0
     now = 0
     changes = []
-    digests = []
     last = None
-    block = []
+    rows = []
     params_n = len(PARAMS)
 
     def raws(rel_pos: int, scan: int) -> tuple[int, int]:
@@ -276,12 +276,12 @@ def run_soybean(sc: dict, watch=None) -> dict:
             t = period
             while t <= sc["scan_ms"]:
                 sub = rel + v * t // sc["scan_ms"]
-                img.HC[0] = wrap(origin + sub)
+                img.HC[0] = wrap_dint(origin + sub)
                 img.AIW[8], img.AIW[9] = raws(sub, i)
                 prog.interrupt(img, now + t)
                 t += period
         rel += v
-        img.HC[0] = wrap(origin + rel)
+        img.HC[0] = wrap_dint(origin + rel)
         img.AIW[8], img.AIW[9] = raws(rel, i)
         img.update_system_bits(i == 0, now)
         prog.scan(img, now)
@@ -294,13 +294,8 @@ def run_soybean(sc: dict, watch=None) -> dict:
         if key != last:
             changes.append([i] + key)
             last = key
-        block.append(status + [img.Q[0]])
-        if len(block) == 100:
-            digests.append(_digest(block))
-            block = []
-    if block:
-        digests.append(_digest(block))
-    return {"changes": changes, "digests": digests,
+        rows.append(status + [img.Q[0]])
+    return {"changes": changes, "digests": _digests(rows),
             "params": _digest(list(img.V[PARAM_BASE:PARAM_BASE + 2 * params_n]))}
 
 
@@ -363,7 +358,7 @@ def run_boom(sc: dict, watch=None) -> dict:
     pos = sc["start_mm"]
     travel = 0.0
     now = 0
-    changes, digests, block = [], [], []
+    changes, rows = [], []
     last = None
     n_status = len(BOOM_STATUS_WORDS)
     for i, v in enumerate(sc["speeds"]):
@@ -372,7 +367,7 @@ def run_boom(sc: dict, watch=None) -> dict:
                 img.set_word("V", BOOM_PARAM_BASE + 2 * which, value & 0xFFFF)
         travel += v * 0.01
         img.HC[1] = int(pos * 4) if pos >= 0 else -int(-pos * 4)
-        img.HC[2] = wrap(sc["origin"] + int(travel))
+        img.HC[2] = wrap_dint(sc["origin"] + int(travel))
         sw = (0x10 if pos <= 0.0 else 0) | (0x20 if pos >= stroke else 0)
         for g0, bit in sc["glitches"]:
             if g0 <= i < g0 + 3:
@@ -399,13 +394,8 @@ def run_boom(sc: dict, watch=None) -> dict:
         if key != last:
             changes.append([i] + key)
             last = key
-        block.append(status + [q])
-        if len(block) == 100:
-            digests.append(_digest(block))
-            block = []
-    if block:
-        digests.append(_digest(block))
-    return {"changes": changes, "digests": digests, "end_mm": round(pos, 3)}
+        rows.append(status + [q])
+    return {"changes": changes, "digests": _digests(rows), "end_mm": round(pos, 3)}
 
 
 RUNNERS = {"classifier": (classifier_scenario, run_classifier),

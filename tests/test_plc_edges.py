@@ -250,11 +250,12 @@ def test_the_dword_helper_writes_four_bytes_in_place():
 
 # -- the soybean program at its edges -----------------------------------------------------------------
 
-from plc.soybean_params import STATUS_BASE, SoybeanParams  # noqa: E402
+from plc.soybean_params import SoybeanParams  # noqa: E402
 from plc.soybean_program import (FAULT_LOWER_BROKEN, FAULT_LOWER_STUCK,  # noqa: E402
                                  FAULT_QUEUE, FAULT_UPPER_BROKEN, FAULT_UPPER_STUCK,
                                  SoybeanProgram)
-from tests.test_soybean_program import FAR, NEAR, RawFeed, feed_plants, raw_for_mm  # noqa: E402
+from tests.feeds import raw_for_mm  # noqa: E402
+from tests.test_soybean_program import FAR, NEAR, STATUS, RawFeed, feed_plants  # noqa: E402
 
 
 def test_the_wire_break_threshold_is_a_reading_and_32767_never_is():
@@ -366,16 +367,12 @@ def test_every_parameter_at_either_end_of_its_range_survives_its_own_v_block():
     (a V word is a signed INT: a range beyond 32767 read back negative)."""
     from plc.boom_params import BoomParams
     from plc.boom_program import BoomProgram
-    from plc.image import ProcessImage
-    from plc.soybean_params import SoybeanParams
-    from plc.soybean_program import SoybeanProgram
 
     for cls, program in ((SoybeanParams, SoybeanProgram), (BoomParams, BoomProgram)):
         checked = 0
         for name, v, block in _range_end_blocks(cls):
             prog = program(block)
             img = ProcessImage()
-            img.HC[2] = 0
             for k in range(2):
                 img.update_system_bits(k == 0, 10 * k)
                 prog.scan(img, 10 * k)
@@ -395,13 +392,18 @@ def test_a_parameter_range_a_v_word_cannot_hold_is_refused_where_it_is_declared(
     with pytest.raises(ValueError, match="default 20 does not fit"):
         Param("y", "", 20, 0, 10, "")
     Param("z", "", -32768, -32768, 32767, "")
+    Param("lo", "", 0, -32768, 0, "")
+    Param("hi", "", 32767, 0, 32767, "")              # default at the top of its range
+    with pytest.raises(ValueError, match="parameter a: range -32769"):
+        Param("a", "", 0, -32769, 0, "")
+    with pytest.raises(ValueError, match=r"parameter b: range 0\.\.32768"):
+        Param("b", "", 0, 0, 32768, "")
 
 
 # -- RecordCounter with settling points (the adaptive model's counters) -------------------------
 
 def _records(rc, ds):
     """Feed distances at positions 0, 10, 20 ...; the runs it reports, as they end."""
-    from plc.soybean import RecordCounter  # noqa: F401  (rc is one)
     runs = []
     for k, d in enumerate(ds):
         rc(d, True, 10 * k)
@@ -451,17 +453,6 @@ def test_adaptive_an_upper_detection_on_the_edge_of_a_leaf_is_inside_it():
     for upper in ((990, 1010, 200.0), (1290, 1310, 200.0)):
         f = AFeed()
         assert f.run([(1000, 1300, 200.0)], [upper], 4000) == [(upper[0] + upper[1]) // 2]
-
-
-def test_param_ranges_end_exactly_at_the_ends_of_an_int():
-    from plc.params import Param
-
-    Param("lo", "", 0, -32768, 0, "")
-    Param("hi", "", 32767, 0, 32767, "")              # default at the top of its range
-    with pytest.raises(ValueError, match="parameter a: range -32769"):
-        Param("a", "", 0, -32769, 0, "")
-    with pytest.raises(ValueError, match=r"parameter b: range 0\.\.32768"):
-        Param("b", "", 0, 0, 32768, "")
 
 
 def test_the_nominal_spacing_is_a_whole_number_of_counts():
@@ -541,6 +532,7 @@ def test_every_delay_cycle_and_every_move_timeout_is_counted():
 def test_the_fbs_accept_the_smallest_values_of_their_ranges():
     GuidanceFilter(hold_ms=1, lost_ms=1)
     TravelWindow(l1_mm=1.0, half_window_mm=1.0)
+    DelayCycle(l1_mm=1.0)
     BoomLoop(stroke_mm=300.0, soft_margin_mm=100.0)      # more than twice the margin
     with pytest.raises(ValueError, match="must exceed twice soft_margin_mm"):
         BoomLoop(stroke_mm=200.0, soft_margin_mm=100.0)
@@ -634,16 +626,14 @@ def test_the_system_bits_of_smb0(first, t, sm0):
 
 
 def test_a_name_outside_a_parameters_choices_is_refused_with_the_choices_listed():
+    import re
+
     from plc.params import ParameterError
     from plc.soybean_params import MODELS
 
-    with pytest.raises(ParameterError, match=r"^model 'weedy' is not one of "
-                       + ", ".join(MODELS).replace("+", r"\+") + "$"):
+    message = "model 'weedy' is not one of " + ", ".join(MODELS)
+    with pytest.raises(ParameterError, match=f"^{re.escape(message)}$"):
         SoybeanParams(model="weedy")
-
-
-def test_a_delay_cycle_of_1_mm_is_valid():
-    DelayCycle(l1_mm=1.0)
 
 
 def test_a_full_queue_forces_out_the_oldest_candidate_of_the_adaptive_model_too():
@@ -708,19 +698,17 @@ def _adaptive_bench(break_scan: int, scans: int = 700):
     near = raw_for_mm(200.0)
     faults, hc, now = [], 0, 0
     for s in range(scans):
-        for t in range(2, 11, 2):
+        for t in range(2, 11, 2):                      # INT0; the last sample is the scan's
             pos = hc + 30 * t // 10
             raw = near if 300 <= pos % 1000 < 345 else FAR
             up = 0 if (s == break_scan and t == 10) else raw
             img.HC[0], img.AIW[8], img.AIW[9] = pos, raw, up
-            if t < 10:
-                prog.interrupt(img, now + t)
+            prog.interrupt(img, now + t)
         hc += 30
         now += 10
-        prog.interrupt(img, now)
         img.update_system_bits(s == 0, now)
         prog.scan(img, now)
-        faults.append(img.get_word("V", STATUS_BASE + 6))
+        faults.append(img.read(f"VW{STATUS['faults']}"))
     return faults
 
 
@@ -728,8 +716,6 @@ def test_a_queue_overflow_in_the_scan_a_wire_breaks_shows_both_bits():
     """INT0's samples are classified in OB1, so a plant can be decided on a healthy sample of
     a scan whose own reading is a broken wire: when that plant finds the queue full, the
     faults word shows both (2 + 16), neither hides the other."""
-    from plc.soybean_params import STATUS_WORDS
-    assert STATUS_WORDS[3][0] == "faults"
     dry = _adaptive_bench(-1)
     s = next(k for k, f in enumerate(dry) if f & FAULT_QUEUE)
     assert dry[s] == FAULT_QUEUE

@@ -18,6 +18,7 @@ from sim.conveyor import wrap_dint
 from sim.plants import draw_plant_population, draw_plants, lay_out_row
 from sim.strategies import RAW_OUT_OF_RANGE, conveyor_scenarios, encoder_origins, raw_traces
 from tests.budget import examples
+from tests.feeds import raw_for_mm
 
 STATUS = {name: STATUS_BASE + 2 * i for i, (name, _, _) in enumerate(STATUS_WORDS)}
 
@@ -280,11 +281,6 @@ TestProgramMachine = ProgramMachine.TestCase
 
 from plc.soybean_program import (FAULT_QUEUE, FAULT_UPPER_STUCK,  # noqa: E402
                                  _ISR_SIZE)
-
-
-def raw_for_mm(d_mm: float) -> int:
-    """The AIW value formula (1) reads as ``d_mm`` (d_cm = 0.0007239 raw + 8.005)."""
-    return round((d_mm / 10.0 - 8.005) / 0.0007239)
 
 
 class RawFeed:
