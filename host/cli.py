@@ -632,6 +632,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_experiment)
 
+    from host.st import command as st_command
+    st_command.add_parser(sub)
+
     s = sub.add_parser("bench", help="measure scan cost, virtual-time speed and more")
     s.add_argument("--only", metavar="PART,...", help="comma-separated parts to run "
                                                       "(runtime, soybean, boom, modbus)")

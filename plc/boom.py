@@ -22,6 +22,7 @@ mid-stroke. A guidance offset (cm, positive to the right) becomes the target
 
 from __future__ import annotations
 
+from plc.decl import ARRAY, BOOL, INT, REAL, TIME, f32, function, imod
 from plc.iec import TON
 
 __all__ = ["GuidanceFilter", "DelayCycle", "TravelWindow", "BoomLoop", "BOOM_INIT", "BOOM_TRACKING",
@@ -30,23 +31,31 @@ __all__ = ["GuidanceFilter", "DelayCycle", "TravelWindow", "BoomLoop", "BOOM_INI
 BOOM_INIT, BOOM_TRACKING, BOOM_HOLDING, BOOM_RETURNING, BOOM_FAULT = range(5)
 
 
-def t_theory_ms(t1_ms: float = 32.0, t2_ms: float = 1.0, stroke_mm: float = 500.0,
-                actuator_mm_s: float = 240.0) -> float:
+@function
+def t_theory_ms(t1_ms: REAL = 32.0, t2_ms: REAL = 1.0, stroke_mm: REAL = 500.0,
+                actuator_mm_s: REAL = 240.0) -> REAL:
     """Formula (7): t_theory = t1 + t2 + t3, t3 the full-stroke time (500 mm at 240 mm/s)."""
-    return t1_ms + t2_ms + stroke_mm / actuator_mm_s * 1000.0
+    return f32(f32(t1_ms + t2_ms) + f32(f32(stroke_mm / actuator_mm_s) * 1000.0))
 
 
-def speed_boundary_mm_s(l1_mm: float, t_theory: float) -> float:
+@function
+def speed_boundary_mm_s(l1_mm: REAL, t_theory: REAL) -> REAL:
     """Formula (7): the travel speed must stay below l1 / t_theory."""
-    return l1_mm / t_theory * 1000.0
+    return f32(f32(l1_mm / t_theory) * 1000.0)
 
 
 class GuidanceFilter:
-    """VAR_INPUT new_frame, valid : BOOL; heading_deg, offset_cm : REAL; counter : INT;
-    now : TIME; END_VAR
-    VAR_OUTPUT heading, offset : REAL; fresh, holding, lost : BOOL; accepted, replaced,
-    skipped, repeated : INT; END_VAR
-    VAR last_counter : INT; have_counter : BOOL; last_ok_ms : TIME; have_ok : BOOL; END_VAR"""
+    """Guidance validation (sec. 2.4.3): a distorted frame keeps the previous guidance; frame
+    counters count skipped and repeated frames; no valid frame for hold_ms / lost_ms holds /
+    loses the guidance."""
+
+    VAR_INPUT = {"new_frame": BOOL, "valid": BOOL, "heading_deg": REAL, "offset_cm": REAL,
+                 "counter": INT, "now": TIME,
+                 "max_heading_deg": REAL, "max_offset_cm": REAL, "hold_ms": TIME,
+                 "lost_ms": TIME}
+    VAR_OUTPUT = {"heading": REAL, "offset": REAL, "fresh": BOOL, "holding": BOOL, "lost": BOOL,
+                  "accepted": INT, "replaced": INT, "skipped": INT, "repeated": INT}
+    VAR = {"last_counter": INT, "have_counter": BOOL, "last_ok_ms": TIME, "have_ok": BOOL}
 
     __slots__ = ("max_heading_deg", "max_offset_cm", "hold_ms", "lost_ms", "heading", "offset",
                  "fresh", "holding", "lost", "accepted", "replaced", "skipped", "repeated",
@@ -73,6 +82,7 @@ class GuidanceFilter:
     def __call__(self, new_frame: bool, valid: bool, heading_deg: float, offset_cm: float,
                  counter: int, now: int) -> bool:
         self.fresh = False
+        step: INT
         if new_frame:
             if self.have_counter:
                 step = (counter - self.last_counter) & 0xFF
@@ -93,7 +103,7 @@ class GuidanceFilter:
                 self.fresh = True
                 self.last_ok_ms = now
                 self.have_ok = True
-        age = now - self.last_ok_ms if self.have_ok else self.lost_ms
+        age: TIME = now - self.last_ok_ms if self.have_ok else self.lost_ms
         self.holding = age >= self.hold_ms
         self.lost = age >= self.lost_ms
         return self.fresh
@@ -104,11 +114,13 @@ class DelayCycle:
     take the next valid frame's target, wait t = l1 / v (formula (7)) with a TON, then drive
     the boom to it; when it is reached (or the move outlasts ``move_timeout_ms``), take the
     next frame. Frames arriving during the wait and the move are not used: the cycle's period
-    is l1 / v plus the move, which is why formula (7) bounds the speed by l1 / t_theory.
+    is l1 / v plus the move, which is why formula (7) bounds the speed by l1 / t_theory."""
 
-    VAR_INPUT fresh : BOOL; target_mm, speed_mm_s : REAL; reached : BOOL; now : TIME; END_VAR
-    VAR_OUTPUT target : REAL; has_target, too_fast : BOOL; state : INT; END_VAR
-    VAR latched : REAL; delay : TON; move_start : TIME; END_VAR"""
+    VAR_INPUT = {"fresh": BOOL, "target_mm": REAL, "speed_mm_s": REAL, "reached": BOOL,
+                 "now": TIME, "l1_mm": REAL, "t_theory": REAL, "move_timeout_ms": TIME}
+    VAR_OUTPUT = {"target": REAL, "has_target": BOOL, "too_fast": BOOL, "state": INT,
+                  "cycles": INT, "move_timeouts": INT}
+    VAR = {"latched": REAL, "delay": TON, "move_start": TIME}
 
     WAIT, DELAY, MOVE = 0, 1, 2
     MIN_SPEED_MM_S = 20.0
@@ -146,7 +158,7 @@ class DelayCycle:
             # (standing still, t = l1 / v is undefined: no cycle starts)
             if fresh and speed_mm_s >= self.MIN_SPEED_MM_S:
                 self.latched = target_mm
-                pt = int(self.l1_mm / speed_mm_s * 1000.0 + 0.5)
+                pt: TIME = int(f32(f32(f32(self.l1_mm / speed_mm_s) * 1000.0) + 0.5))
                 self.delay(now=now, IN=False, PT=min(pt, 0x7FFFFFFF))
                 self.state = self.DELAY
         if self.state == self.DELAY:
@@ -165,13 +177,14 @@ class TravelWindow:
     travel during the vision's latency and its Kalman filter's lag); each scan the target is a
     least-squares line through the queued targets within ``half_window_mm`` of the nozzle's
     travel plus ``lead_mm``, evaluated there (frames averaged over ground, not over time, and
-    a speed change between frame and nozzle does not shift them).
-
-    VAR_INPUT push : BOOL; target_mm, travel_mm, speed_mm_s : REAL; END_VAR
-    VAR_OUTPUT target : REAL; has_target : BOOL; n : INT; END_VAR
-    VAR q_due, q_target : ARRAY[0..SIZE-1] OF REAL; head, count : INT; END_VAR"""
+    a speed change between frame and nozzle does not shift them)."""
 
     SIZE = 512
+    TENTH = f32(0.1)
+    VAR_INPUT = {"push": BOOL, "target_mm": REAL, "travel_mm": REAL, "speed_mm_s": REAL,
+                 "l1_mm": REAL, "half_window_mm": REAL, "vision_lag_ms": REAL, "lead_ms": REAL}
+    VAR_OUTPUT = {"target": REAL, "has_target": BOOL, "n": INT, "dropped": INT}
+    VAR = {"q_due": ARRAY(512, REAL), "q_target": ARRAY(512, REAL), "head": INT, "count": INT}
     __slots__ = ("l1_mm", "half_window_mm", "vision_lag_ms", "lead_ms", "q_due", "q_target",
                  "head", "count", "target", "has_target", "n", "dropped")
 
@@ -193,55 +206,71 @@ class TravelWindow:
 
     def __call__(self, push: bool, target_mm: float, travel_mm: float,
                  speed_mm_s: float) -> float:
-        v = max(speed_mm_s, 0.0)
+        v: REAL = max(speed_mm_s, 0.0)
         if push:
-            due = travel_mm + self.l1_mm - v * self.vision_lag_ms / 1000.0
-            if self.count > 0 and due < self.q_due[(self.head + self.count - 1) % self.SIZE]:
-                due = self.q_due[(self.head + self.count - 1) % self.SIZE]   # keep the order
+            due: REAL = f32(f32(travel_mm + self.l1_mm) -
+                            f32(f32(v * self.vision_lag_ms) / 1000.0))
+            last: INT = imod(self.head + self.count - 1, self.SIZE)
+            if self.count > 0 and due < self.q_due[last]:
+                due = self.q_due[last]   # keep the order
             if self.count == self.SIZE:
-                self.head = (self.head + 1) % self.SIZE      # full: the oldest gives way
+                self.head = imod(self.head + 1, self.SIZE)      # full: the oldest gives way
                 self.count -= 1
                 self.dropped += 1
-            tail = (self.head + self.count) % self.SIZE
+            tail: INT = imod(self.head + self.count, self.SIZE)
             self.q_due[tail] = due
             self.q_target[tail] = target_mm
             self.count += 1
-        c = travel_mm + v * self.lead_ms / 1000.0
-        w = self.half_window_mm
-        while self.count > 0 and self.q_due[self.head] < c - w:
-            self.head = (self.head + 1) % self.SIZE
+        c: REAL = f32(travel_mm + f32(f32(v * self.lead_ms) / 1000.0))
+        w: REAL = self.half_window_mm
+        while self.count > 0 and self.q_due[self.head] < f32(c - w):
+            self.head = imod(self.head + 1, self.SIZE)
             self.count -= 1
         # least squares through the entries due within c +- w (they are at the queue's head)
-        n = 0
-        sx = sy = sxx = sxy = 0.0
+        cnt: INT = 0
+        sx: REAL = 0.0
+        sy: REAL = 0.0
+        sxx: REAL = 0.0
+        sxy: REAL = 0.0
+        i: INT
+        dx: REAL
+        y: REAL
+        k: INT
         for k in range(self.count):
-            i = (self.head + k) % self.SIZE
-            dx = self.q_due[i] - c
+            i = imod(self.head + k, self.SIZE)
+            dx = f32(self.q_due[i] - c)
             if dx > w:
                 break
             y = self.q_target[i]
-            n += 1
-            sx += dx
-            sy += y
-            sxx += dx * dx
-            sxy += dx * y
-        self.n = n
-        if n > 0:
-            den = n * sxx - sx * sx
-            if n >= 3 and den > (0.1 * w) ** 2 * n * n:
-                slope = (n * sxy - sx * sy) / den
-                self.target = (sy - slope * sx) / n
+            cnt += 1
+            sx = f32(sx + dx)
+            sy = f32(sy + y)
+            sxx = f32(sxx + f32(dx * dx))
+            sxy = f32(sxy + f32(dx * y))
+        self.n = cnt
+        if cnt > 0:
+            den: REAL = f32(f32(cnt * sxx) - f32(sx * sx))
+            tw: REAL = f32(self.TENTH * w)
+            if cnt >= 3 and den > f32(f32(f32(tw * tw) * cnt) * cnt):
+                slope: REAL = f32(f32(f32(cnt * sxy) - f32(sx * sy)) / den)
+                self.target = f32(f32(sy - f32(slope * sx)) / cnt)
             else:
-                self.target = sy / n
+                self.target = f32(sy / cnt)
             self.has_target = True
         return self.target
 
 
 class BoomLoop:
-    """VAR_INPUT enable : BOOL; pos_mm, target_mm : REAL; limit_left, limit_right : BOOL;
-    hold, return_mid : BOOL; END_VAR
-    VAR_OUTPUT left, right : BOOL; pwm : INT (0..100 %); state : INT; at_target : BOOL; END_VAR
-    VAR (parameters) stroke_mm, tolerance_mm, soft_margin_mm : REAL; END_VAR"""
+    """The position loop (sec. 2.3.3): to mid-stroke at start, then shift left / right at full
+    PWM toward the goal, stop inside the tolerance; never both directions, never past either
+    end. ``pwm`` is 0..100 %; ``goal`` is the target clamped inside the soft stroke limits."""
+
+    VAR_INPUT = {"enable": BOOL, "pos_mm": REAL, "target_mm": REAL, "limit_left": BOOL,
+                 "limit_right": BOOL, "hold": BOOL, "return_mid": BOOL,
+                 "stroke_mm": REAL, "tolerance_mm": REAL, "soft_margin_mm": REAL}
+    VAR_OUTPUT = {"left": BOOL, "right": BOOL, "pwm": INT, "state": INT, "at_target": BOOL,
+                  "goal": REAL}
+    VAR = {}
 
     __slots__ = ("stroke_mm", "tolerance_mm", "soft_margin_mm", "left", "right", "pwm", "state",
                  "at_target", "goal")
@@ -256,13 +285,13 @@ class BoomLoop:
         self.pwm = 0
         self.state = BOOM_INIT
         self.at_target = False
-        self.goal = stroke_mm / 2
+        self.goal = f32(stroke_mm / 2)
 
     def __call__(self, enable: bool, pos_mm: float, target_mm: float, limit_left: bool = False,
                  limit_right: bool = False, hold: bool = False, return_mid: bool = False) -> None:
-        mid = self.stroke_mm / 2
-        lo = self.soft_margin_mm
-        hi = self.stroke_mm - self.soft_margin_mm
+        mid: REAL = f32(self.stroke_mm / 2)
+        lo: REAL = self.soft_margin_mm
+        hi: REAL = f32(self.stroke_mm - self.soft_margin_mm)
         if not enable:
             # disabled (a fault upstream): the motor stops where it is
             if self.state != BOOM_INIT:
@@ -271,28 +300,28 @@ class BoomLoop:
             self.pwm = 0
             self.at_target = False
             return
+        g: REAL
         if self.state == BOOM_INIT:
-            goal = mid                     # at start: to mid-stroke (sec. 2.3.3)
+            g = mid                        # at start: to mid-stroke (sec. 2.3.3)
         elif return_mid:
             self.state = BOOM_RETURNING
-            goal = mid
+            g = mid
         elif hold:
             self.state = BOOM_HOLDING
-            goal = pos_mm
+            g = pos_mm
         else:
             self.state = BOOM_TRACKING
-            goal = target_mm
-        goal = min(max(goal, lo), hi)      # soft stroke limits
-        self.goal = goal
-        err = goal - pos_mm
+            g = target_mm
+        self.goal = min(max(g, lo), hi)    # soft stroke limits
+        err: REAL = f32(self.goal - pos_mm)
         self.at_target = abs(err) <= self.tolerance_mm
         if self.state == BOOM_INIT and self.at_target:
             self.state = BOOM_TRACKING     # mid-stroke reached: track from the next scan
         # below the target: shift right; above: shift left; reached: stop. Never past an end:
         # the goal is inside [lo, hi], so a move toward it never passes lo or hi, and a closed
         # end switch stops that direction whatever the encoder says
-        move_right = err > self.tolerance_mm and not limit_right
-        move_left = err < -self.tolerance_mm and not limit_left
+        move_right: BOOL = err > self.tolerance_mm and not limit_right
+        move_left: BOOL = err < -self.tolerance_mm and not limit_left
         self.right = move_right
         self.left = move_left and not move_right
         self.pwm = 100 if (self.left or self.right) else 0   # PWM at full speed (sec. 2.3.3)

@@ -16,6 +16,9 @@ Positions are HSC0 counts (DINT). They are compared only through wrapped differe
 
 from __future__ import annotations
 
+from plc.decl import (ARRAY, BOOL, DINT, INT, REAL, TIME, f32, function, host, idiv, imod,
+                      wrap_dint)
+
 __all__ = ["dint_diff", "RecordCounter", "SoybeanClassifier", "EncoderSpeed",
            "AvoidanceScheduler", "M_HEIGHT", "M_DIAMETER", "M_HEIGHT_DIAMETER",
            "M_UNOPTIMIZED", "M_OPTIMIZED", "M_ADAPTIVE"]
@@ -24,9 +27,22 @@ __all__ = ["dint_diff", "RecordCounter", "SoybeanClassifier", "EncoderSpeed",
 M_HEIGHT, M_DIAMETER, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, M_OPTIMIZED, M_ADAPTIVE = range(6)
 
 
-def dint_diff(a: int, b: int) -> int:
+@function
+def dint_diff(a: DINT, b: DINT) -> DINT:
     """a - b in DINT arithmetic: the signed 32-bit difference, correct across a wrap."""
-    return ((a - b + 0x80000000) & 0xFFFFFFFF) - 0x80000000
+    return wrap_dint(a - b)
+
+
+@function
+def spacing_fits(d: DINT, a: DINT, b: DINT, s: DINT, skips: INT) -> BOOL:
+    """Formula (9): a distance d from the previous plant lies in [a, b], or, bridging up to
+    ``skips`` missed plants, in [a + k*s, b + k*s] for k <= skips."""
+    k: INT = 0
+    while k <= skips:
+        if a + k * s <= d <= b + k * s:
+            return True
+        k += 1
+    return False
 
 
 class RecordCounter:
@@ -46,15 +62,16 @@ class RecordCounter:
     of making a run of its own, and its distance is not the run's. A record after a jump is held
     for one call to see which it is, so a run reports ``done`` one call later; a burst of records
     that all jump from each other is one run. ``run_d_ok`` is FALSE when a run took in settling
-    points and has fewer than two consistent records (its distance is not known).
-
-    VAR_INPUT  d_mm : REAL; ok : BOOL; pos : DINT; END_VAR
-    VAR_OUTPUT x : BOOL; c : INT; done : BOOL; run_c : INT; run_first, run_last : DINT;
-               run_d_mm : REAL; run_d_ok : BOOL; END_VAR
-    VAR        d_prev : REAL; prev_in : BOOL; first, last : DINT; d_near : REAL;
-               absorbed, held : BOOL; held_pos : DINT; held_d : REAL;
-               d_min, d_max, n : REAL; settle : BOOL (parameters); END_VAR
+    points and has fewer than two consistent records (its distance is not known). ``first``
+    is where the run in progress began (the classifier and the stuck-sensor check read it).
     """
+
+    VAR_INPUT = {"d_mm": REAL, "ok": BOOL, "pos": DINT,
+                 "d_min": REAL, "d_max": REAL, "n": REAL, "settle": BOOL}
+    VAR_OUTPUT = {"x": BOOL, "c": INT, "first": DINT, "done": BOOL, "run_c": INT,
+                  "run_first": DINT, "run_last": DINT, "run_d_mm": REAL, "run_d_ok": BOOL}
+    VAR = {"d_prev": REAL, "prev_in": BOOL, "last": DINT, "d_near": REAL, "absorbed": BOOL,
+           "held": BOOL, "held_pos": DINT, "held_d": REAL}
 
     __slots__ = ("d_min", "d_max", "n", "settle", "x", "c", "done", "run_c", "run_first",
                  "run_last", "run_d_mm", "run_d_ok", "d_prev", "prev_in", "first", "last",
@@ -82,7 +99,7 @@ class RecordCounter:
         self.held_pos = 0
         self.held_d = 0.0
 
-    def _finish(self, d_ok: bool = True) -> None:
+    def _finish(self, d_ok: BOOL = True) -> None:
         self.done = True
         self.run_c = self.c
         self.run_first = self.first
@@ -91,7 +108,7 @@ class RecordCounter:
         self.run_d_ok = d_ok
         self.c = 0
 
-    def _start(self, pos: int, d_mm: float) -> None:
+    def _start(self, pos: DINT, d_mm: REAL) -> None:
         self.first = pos
         self.last = pos
         self.d_near = d_mm
@@ -99,8 +116,8 @@ class RecordCounter:
         self.absorbed = False
 
     def __call__(self, d_mm: float, ok: bool, pos: int) -> bool:
-        in_range = ok and self.d_min <= d_mm <= self.d_max
-        jump = in_range and self.prev_in and abs(self.d_prev - d_mm) > self.n
+        in_range: BOOL = ok and self.d_min <= d_mm <= self.d_max
+        jump: BOOL = in_range and self.prev_in and abs(f32(self.d_prev - d_mm)) > self.n
         self.x = in_range
         self.done = False
         if self.held:
@@ -110,14 +127,14 @@ class RecordCounter:
                 # the trailing settling point of the run before it
                 self.last = self.held_pos
                 self._finish(d_ok=self.c >= 2)
-            elif abs(self.held_d - d_mm) <= self.n:
+            elif abs(f32(self.held_d - d_mm)) <= self.n:
                 # a new object begins at the held record; a lone record just before it (a run
                 # of one that took in nothing) was its leading settling point
-                first = self.first
+                begin: DINT = self.first
                 if self.c > 1 or self.absorbed:
                     self._finish(d_ok=self.c >= 2 or not self.absorbed)
-                    first = self.held_pos
-                self._start(first, min(self.held_d, d_mm))
+                    begin = self.held_pos
+                self._start(begin, min(self.held_d, d_mm))
                 self.c = 2
                 self.last = pos
             else:
@@ -178,19 +195,32 @@ class SoybeanClassifier:
     seen by the upper beam placing the plant at the upper detection, no plant closer than a to
     the previous one, and after the first plant the spacing condition or a proven stem width.
 
-    VAR_INPUT  model : INT; pos : DINT; enable : BOOL; q_cnt : DINT; lower, upper :
-               RecordCounter; END_VAR
-    VAR_OUTPUT n_new : INT; new_pos : ARRAY[0..4] OF DINT (the plants decided in this call: at
-               most the PEND waiting and one forced out by a full queue); objects, plants,
-               rejected : INT;
-               recent_pos : ARRAY[0..7] OF DINT (plant k at recent_pos[k MOD 8]);
-               n_retract, retracted : INT; retract_pos : ARRAY[0..3] OF DINT; END_VAR
-    VAR        pend_n : INT; pend_c : ARRAY[0..3] OF INT; pend_first, pend_last, pend_centre :
-               ARRAY[0..3] OF DINT; pend_d : ARRAY[0..3] OF REAL; pend_dok : ARRAY[0..3] OF
-               BOOL; up_centre : ARRAY[0..3] OF DINT; up_d : ARRAY[0..3] OF REAL; up_dok,
-               up_valid : ARRAY[0..3] OF BOOL; up_i : INT; has_ref : BOOL; ref_pos : DINT;
-               parameters in counts; END_VAR
+    The lower and upper record counters come in as their outputs (``l_*`` and ``u_*``): ``done``
+    and the finished run (``run_*``), and the run in progress (``c``, ``first``). The plants
+    decided in one call (at most the PEND waiting and one forced out by a full queue) are
+    ``new_pos[0 .. n_new-1]``; plant k is also kept at ``recent_pos[k MOD 8]``.
     """
+
+    VAR_INPUT = {
+        "pos": DINT, "enable": BOOL, "q_cnt": DINT,
+        "l_done": BOOL, "l_c": INT, "l_first": DINT, "l_run_c": INT, "l_run_first": DINT,
+        "l_run_last": DINT, "l_run_d_mm": REAL, "l_run_d_ok": BOOL,
+        "u_done": BOOL, "u_c": INT, "u_first": DINT, "u_run_first": DINT, "u_run_last": DINT,
+        "u_run_d_mm": REAL, "u_run_d_ok": BOOL,
+        # parameters (counts of HSC0, mm), set by the program from the V-memory block
+        "model": INT, "m_cnt": DINT, "a_cnt": DINT, "b_cnt": DINT, "s_cnt": DINT, "skips": INT,
+        "c_min": INT, "c_leaf": INT, "stem_min_cnt": DINT, "leaf_max_cnt": DINT,
+        "upper_min_cnt": DINT, "dz_mm": REAL,
+    }
+    VAR_OUTPUT = {"n_new": INT, "new_pos": ARRAY(5, DINT), "objects": INT, "plants": INT,
+                  "rejected": INT, "recent_pos": ARRAY(8, DINT), "n_retract": INT,
+                  "retracted": INT, "retract_pos": ARRAY(4, DINT)}
+    VAR = {"pend_n": INT, "pend_c": ARRAY(4, INT), "pend_centre": ARRAY(4, DINT),
+           "pend_first": ARRAY(4, DINT), "pend_last": ARRAY(4, DINT), "pend_d": ARRAY(4, REAL),
+           "pend_dok": ARRAY(4, BOOL), "up_centre": ARRAY(4, DINT), "up_d": ARRAY(4, REAL),
+           "up_dok": ARRAY(4, BOOL), "up_width": ARRAY(4, DINT), "up_valid": ARRAY(4, BOOL),
+           "up_i": INT, "has_ref": BOOL, "ref_pos": DINT, "ref_strong": BOOL, "has_ref2": BOOL,
+           "ref2_pos": DINT}
 
     PEND = 4
     __slots__ = ("model", "m_cnt", "a_cnt", "b_cnt", "s_cnt", "skips", "c_min", "c_leaf",
@@ -244,59 +274,50 @@ class SoybeanClassifier:
         """Forget candidates and upper detections (a sensor fault): nothing half-seen may make
         a plant later."""
         self.pend_n = 0
-        self.up_valid = [False, False, False, False]
+        k: INT = 0
+        while k < 4:
+            self.up_valid[k] = False
+            k += 1
 
     # -- conditions -----------------------------------------------------------------------------
-    def _spacing_ok(self, centre: int) -> bool:
-        if not self.has_ref:
-            return True
-        return self._spacing_from(centre, self.ref_pos)
+    def _spacing_ok(self, centre: DINT) -> BOOL:
+        """Formula (9) from the previous plant (TRUE before the first)."""
+        return not self.has_ref or spacing_fits(dint_diff(centre, self.ref_pos), self.a_cnt,
+                                                self.b_cnt, self.s_cnt, self.skips)
 
-    def _spacing_from(self, centre: int, ref: int, skips: int = -1) -> bool:
-        """Formula (9) from ``ref``, bridging up to ``skips`` missed plants (default: the
-        parameter)."""
-        d = dint_diff(centre, ref)
-        if skips < 0:
-            skips = self.skips
-        k = 0
-        while k <= skips:
-            if self.a_cnt + k * self.s_cnt <= d <= self.b_cnt + k * self.s_cnt:
-                return True
-            k += 1
-        return False
-
-    def _is_leaf(self, i: int) -> bool:
+    def _is_leaf(self, i: INT) -> BOOL:
         """Adaptive: lower run i is wider than a leaf (its first-to-last travel, which is its
         width less one sensor period of travel, the measurement's quantum)."""
         return (self.model == M_ADAPTIVE and
                 dint_diff(self.pend_last[i], self.pend_first[i]) > self.leaf_max_cnt)
 
-    def _too_thin(self, i: int) -> bool:
+    def _too_thin(self, i: INT) -> BOOL:
         """Candidate i cannot meet a model that needs the diameter condition (c >= c_min): it is
         rejected without taking an upper detection (a stray point beside a stem, for instance,
         must not take the stem's upper detection away from it)."""
-        return (self.model in (M_DIAMETER, M_HEIGHT_DIAMETER, M_UNOPTIMIZED) and
-                self.pend_c[i] < self.c_min)
+        return ((self.model == M_DIAMETER or self.model == M_HEIGHT_DIAMETER or
+                 self.model == M_UNOPTIMIZED) and self.pend_c[i] < self.c_min)
 
-    def _distance_to(self, i: int, u: int, leaf: bool) -> int:
+    def _distance_to(self, i: INT, u: DINT, leaf: BOOL) -> DINT:
         """How far upper detection u lies from candidate i (0 inside a leaf-wide run)."""
-        if leaf and dint_diff(u, self.pend_first[i]) >= 0 and dint_diff(self.pend_last[i], u) >= 0:
-            return 0
-        return abs(dint_diff(u, self.pend_centre[i]))
+        return (0 if leaf and dint_diff(u, self.pend_first[i]) >= 0 and
+                dint_diff(self.pend_last[i], u) >= 0 else abs(dint_diff(u, self.pend_centre[i])))
 
-    def _height_match(self, m: int) -> int:
+    def _height_match(self, m: DINT) -> INT:
         """The upper detection that vouches for the oldest candidate, else -1: the nearest one
         within m, unless a newer candidate is nearer to it. The adaptive model takes the widest
         upper detection within m and lets it vouch for every candidate within m (two objects
         that close are one opening of the comb, and the ambiguity must not cost the plant)."""
-        leaf = self._is_leaf(0)
-        adaptive = self.model == M_ADAPTIVE
-        best, best_d = -1, m + 1
-        i = 0
+        leaf: BOOL = self._is_leaf(0)
+        adaptive: BOOL = self.model == M_ADAPTIVE
+        best: INT = -1
+        best_d: DINT = m + 1
+        d: DINT
+        i: INT = 0
         while i < 4:
             if self.up_valid[i] and (not adaptive or leaf or
                                      not (self.up_dok[i] and self.pend_dok[0]) or
-                                     abs(self.up_d[i] - self.pend_d[0]) <= self.dz_mm):
+                                     abs(f32(self.up_d[i] - self.pend_d[0])) <= self.dz_mm):
                 d = self._distance_to(0, self.up_centre[i], leaf)
                 if adaptive:
                     # the widest upper run within m: a settling point or a weed beside the
@@ -304,27 +325,28 @@ class SoybeanClassifier:
                     if d <= m and (best < 0 or self.up_width[i] > self.up_width[best]):
                         best = i
                 elif d < best_d:
-                    best, best_d = i, d
+                    best = i
+                    best_d = d
             i += 1
         if best >= 0 and not adaptive:
-            u = self.up_centre[best]
-            j = 1
+            u: DINT = self.up_centre[best]
+            j: INT = 1
             while j < self.pend_n:
-                if self._too_thin(j):
-                    j += 1
-                    continue
-                if abs(dint_diff(u, self.pend_centre[j])) < best_d:
-                    return -1
+                if not self._too_thin(j) and abs(dint_diff(u, self.pend_centre[j])) < best_d:
+                    best = -1       # a newer candidate is nearer to this upper detection
+                    break
                 j += 1
         return best
 
-    def _decide(self, height: bool, up_idx: int, q_cnt: int) -> None:
+    def _decide(self, height: BOOL, up_idx: INT, q_cnt: DINT) -> None:
         """Judge the oldest candidate and drop it from the queue."""
-        c = self.pend_c[0]
-        centre = self.pend_centre[0]
-        model = self.model
-        retract = False
-        spacing = self._spacing_ok(centre)
+        c: INT = self.pend_c[0]
+        centre: DINT = self.pend_centre[0]
+        model: INT = self.model
+        retract: BOOL = False
+        strong: BOOL = False
+        plant: BOOL = False
+        spacing: BOOL = self._spacing_ok(centre)
         if model == M_HEIGHT:
             plant = height
         elif model == M_DIAMETER:
@@ -336,24 +358,24 @@ class SoybeanClassifier:
         elif model == M_OPTIMIZED:
             plant = height and spacing and c < self.c_leaf
         else:  # M_ADAPTIVE
-            width = dint_diff(self.pend_last[0], self.pend_first[0]) + q_cnt
-            leaf = self._is_leaf(0)
+            width: DINT = dint_diff(self.pend_last[0], self.pend_first[0]) + q_cnt
+            leaf: BOOL = self._is_leaf(0)
             if leaf and height:
                 centre = self.up_centre[up_idx]   # the stem is where the upper beam saw it
                 spacing = self._spacing_ok(centre)
             # D = v t (formula (4)): the run's travel; it is known to one sensor period of
             # travel q (a run of n samples spans n * q), so a run is surely thinner than a stem
             # only below stem_min - q
-            thin = not leaf and width + q_cnt < self.stem_min_cnt
+            thin: BOOL = not leaf and width + q_cnt < self.stem_min_cnt
             if height:
                 # the stem thins with height, but a weed's stalk at the upper beam is thinner
                 # still: the upper run's width is a second diameter condition
                 thin = thin or self.up_width[up_idx] + 2 * q_cnt < self.upper_min_cnt
-            too_close = self.has_ref and dint_diff(centre, self.ref_pos) < self.a_cnt
-            in_chain = self.has_ref and spacing
+            too_close: BOOL = self.has_ref and dint_diff(centre, self.ref_pos) < self.a_cnt
+            in_chain: BOOL = self.has_ref and spacing
             # this one fits the grid of the plant before the previous one better than the
             # previous one does: the previous one was probably a weed just ahead of it
-            chain2 = self.has_ref2 and (
+            chain2: BOOL = self.has_ref2 and (
                 abs(dint_diff(centre, self.ref2_pos) - self.s_cnt) <
                 abs(dint_diff(self.ref_pos, self.ref2_pos) - self.s_cnt))
             if not height or thin:
@@ -391,8 +413,8 @@ class SoybeanClassifier:
         if up_idx >= 0 and model != M_ADAPTIVE:
             self.up_valid[up_idx] = False  # an upper detection belongs to one object
         # drop the oldest candidate
-        n = self.pend_n - 1
-        k = 0
+        n: INT = self.pend_n - 1
+        k: INT = 0
         while k < n:
             self.pend_c[k] = self.pend_c[k + 1]
             self.pend_centre[k] = self.pend_centre[k + 1]
@@ -403,87 +425,106 @@ class SoybeanClassifier:
             k += 1
         self.pend_n = n
 
+    def _push(self, run_c: INT, first: DINT, last: DINT, d_mm: REAL, d_ok: BOOL) -> None:
+        """Queue the lower run that just finished as the newest candidate."""
+        n: INT = self.pend_n
+        self.pend_c[n] = run_c
+        self.pend_first[n] = first
+        self.pend_last[n] = last
+        self.pend_centre[n] = first + idiv(dint_diff(last, first), 2)
+        self.pend_d[n] = d_mm
+        self.pend_dok[n] = d_ok
+        self.pend_n = n + 1
+
     # -- body -----------------------------------------------------------------------------------
+    @host
     def __call__(self, pos: int, lower: RecordCounter, upper: RecordCounter,
                  enable: bool = True, q_cnt: int = 0) -> int:
+        """One call with the two record counters' outputs (a Python convenience)."""
+        return self.body(pos, enable, q_cnt,
+                         lower.done, lower.c, lower.first, lower.run_c, lower.run_first,
+                         lower.run_last, lower.run_d_mm, lower.run_d_ok,
+                         upper.done, upper.c, upper.first, upper.run_first, upper.run_last,
+                         upper.run_d_mm, upper.run_d_ok)
+
+    def body(self, pos, enable, q_cnt, l_done, l_c, l_first, l_run_c, l_run_first, l_run_last,
+             l_run_d_mm, l_run_d_ok, u_done, u_c, u_first, u_run_first, u_run_last, u_run_d_mm,
+             u_run_d_ok) -> int:
         self.n_new = 0
         self.n_retract = 0
         if not enable:
             self.reset()
-            return 0
-        m = self.m_cnt + (q_cnt if self.model == M_ADAPTIVE else 0)
-        if upper.done:
-            i = self.up_i
-            self.up_centre[i] = upper.run_first + dint_diff(upper.run_last, upper.run_first) // 2
-            self.up_d[i] = upper.run_d_mm
-            self.up_dok[i] = upper.run_d_ok
-            self.up_width[i] = dint_diff(upper.run_last, upper.run_first)
+            return self.n_new
+        m: DINT = self.m_cnt + (q_cnt if self.model == M_ADAPTIVE else 0)
+        if u_done:
+            i: INT = self.up_i
+            self.up_centre[i] = u_run_first + idiv(dint_diff(u_run_last, u_run_first), 2)
+            self.up_d[i] = u_run_d_mm
+            self.up_dok[i] = u_run_d_ok
+            self.up_width[i] = dint_diff(u_run_last, u_run_first)
             self.up_valid[i] = True
             self.up_i = (i + 1) & 3
         if self.has_ref and dint_diff(pos, self.ref_pos) > (
                 self.b_cnt + self.skips * self.s_cnt + m):
             self.has_ref = False  # the chain is lost: start again as before the first plant
-        if lower.done:
-            if self.pend_n == self.PEND:
-                idx = self._height_match(m)
-                self._decide(idx >= 0, idx, q_cnt)
-            n = self.pend_n
-            self.pend_c[n] = lower.run_c
-            self.pend_first[n] = lower.run_first
-            self.pend_last[n] = lower.run_last
-            self.pend_centre[n] = lower.run_first + dint_diff(lower.run_last, lower.run_first) // 2
-            self.pend_d[n] = lower.run_d_mm
-            self.pend_dok[n] = lower.run_d_ok
-            self.pend_n = n + 1
+        # a full queue: the oldest candidate is decided now, whatever is still in progress
+        force: BOOL = l_done and self.pend_n == self.PEND
+        if l_done and not force:
+            self._push(l_run_c, l_run_first, l_run_last, l_run_d_mm, l_run_d_ok)
+        reach: DINT
+        idx: INT
         while self.pend_n > 0:
-            if self.model == M_DIAMETER or self._too_thin(0):
-                self._decide(False, -1, q_cnt)
-                continue
-            reach = self.pend_last[0] if self._is_leaf(0) else self.pend_centre[0]
-            if dint_diff(pos, reach) <= m:
-                break
-            if upper.c > 0 and dint_diff(upper.first, reach) <= m:
-                break  # an upper run that may still match is in progress
-            if lower.c > 0 and dint_diff(lower.first, reach) <= 2 * m:
-                break  # a lower run that may be nearer to the same upper run is in progress
-            idx = self._height_match(m)
+            idx = -1
+            if force or not (self.model == M_DIAMETER or self._too_thin(0)):
+                if not force:
+                    reach = self.pend_last[0] if self._is_leaf(0) else self.pend_centre[0]
+                    if (dint_diff(pos, reach) <= m or
+                            # an upper run that may still match is in progress
+                            u_c > 0 and dint_diff(u_first, reach) <= m or
+                            # a lower run that may be nearer to the same upper run is in progress
+                            l_c > 0 and dint_diff(l_first, reach) <= 2 * m):
+                        break
+                idx = self._height_match(m)
             self._decide(idx >= 0, idx, q_cnt)
+            if force:
+                force = False
+                self._push(l_run_c, l_run_first, l_run_last, l_run_d_mm, l_run_d_ok)
         return self.n_new
 
 
 class EncoderSpeed:
-    """Belt speed from HSC0 over the last ``window`` scans (speed wheel feedback, sec. 2.1.2).
+    """Belt speed from HSC0 over the last ``window`` scans (speed wheel feedback, sec. 2.1.2);
+    ``window`` is at most HIST."""
 
-    VAR_INPUT  hc : DINT; now : TIME; END_VAR
-    VAR_OUTPUT mm_per_s : REAL; END_VAR
-    VAR        hist_c : ARRAY OF DINT; hist_t : ARRAY OF TIME; i, filled : INT;
-               counts_per_mm : REAL; END_VAR
-    """
-
+    HIST = 10
+    VAR_INPUT = {"hc": DINT, "now": TIME, "counts_per_mm": REAL, "window": INT}
+    VAR_OUTPUT = {"mm_per_s": REAL}
+    VAR = {"hist_c": ARRAY(10, DINT), "hist_t": ARRAY(10, TIME), "i": INT, "filled": INT}
     __slots__ = ("counts_per_mm", "window", "hist_c", "hist_t", "i", "filled", "mm_per_s")
 
     def __init__(self, counts_per_mm: float = 10.0, window: int = 10) -> None:
+        if not 1 <= window <= self.HIST:
+            raise ValueError(f"window must be 1..{self.HIST} scans, got {window!r}")
         self.counts_per_mm = counts_per_mm
         self.window = window
-        self.hist_c = [0] * window
-        self.hist_t = [0] * window
+        self.hist_c = [0] * self.HIST
+        self.hist_t = [0] * self.HIST
         self.i = 0
         self.filled = 0
         self.mm_per_s = 0.0
 
     def __call__(self, hc: int, now: int) -> float:
-        i = self.i
-        if self.filled == self.window:
-            dt = now - self.hist_t[i]
+        slot: INT = self.i
+        j: INT = slot if self.filled == self.window else 0   # the oldest sample kept
+        dt: TIME
+        if self.filled > 0:
+            dt = now - self.hist_t[j]
             if dt > 0:
-                self.mm_per_s = dint_diff(hc, self.hist_c[i]) / self.counts_per_mm * 1000.0 / dt
-        elif self.filled > 0:
-            dt = now - self.hist_t[0]
-            if dt > 0:
-                self.mm_per_s = dint_diff(hc, self.hist_c[0]) / self.counts_per_mm * 1000.0 / dt
-        self.hist_c[i] = hc
-        self.hist_t[i] = now
-        self.i = (i + 1) % self.window
+                self.mm_per_s = f32(f32(f32(f32(float(dint_diff(hc, self.hist_c[j]))) /
+                                            self.counts_per_mm) * 1000.0) / f32(float(dt)))
+        self.hist_c[slot] = hc
+        self.hist_t[slot] = now
+        self.i = imod(slot + 1, self.window)
         if self.filled < self.window:
             self.filled += 1
         return self.mm_per_s
@@ -499,15 +540,22 @@ class AvoidanceScheduler:
     once); the comb is open while any queued window covers the current position. A full queue
     sets ``overflow``, which the program treats as a fault (comb open).
 
-    VAR_INPUT  n_new : INT; new_pos : ARRAY[0..4] OF DINT; pos : DINT; speed_mm_s : REAL; END_VAR
-    VAR_OUTPUT comb_open : BOOL; count : INT; overflow : BOOL; END_VAR
-    VAR        q_open, q_close : ARRAY[0..15] OF DINT; head, count : INT; parameters; END_VAR
+    ``cancel`` withdraws the plant queued as ``cancel_pos`` (see :meth:`cancel`).
     """
 
     SIZE = 16
-    __slots__ = ("L_cnt", "zone_cnt", "margin_cnt", "open_ms", "lag_ms", "scan_ms", "counts_per_mm", "q_open",
-                 "q_close", "q_plant", "q_id", "head", "count", "comb_open", "overflow", "served",
-                 "cancelled")
+    VAR_INPUT = {"n_new": INT, "new_pos": ARRAY(5, DINT), "pos": DINT, "speed_mm_s": REAL,
+                 "cancel_now": BOOL, "cancel_pos": DINT,
+                 # parameters
+                 "L_cnt": DINT, "zone_cnt": DINT, "margin_cnt": DINT, "open_ms": INT,
+                 "lag_ms": INT, "scan_ms": INT, "counts_per_mm": REAL}
+    VAR_OUTPUT = {"comb_open": BOOL, "count": INT, "overflow": BOOL, "served": INT,
+                  "cancelled": INT}
+    VAR = {"q_open": ARRAY(16, DINT), "q_close": ARRAY(16, DINT), "q_plant": ARRAY(16, DINT),
+           "q_id": ARRAY(16, DINT), "head": INT}
+    __slots__ = ("L_cnt", "zone_cnt", "margin_cnt", "open_ms", "lag_ms", "scan_ms",
+                 "counts_per_mm", "q_open", "q_close", "q_plant", "q_id", "head", "count",
+                 "comb_open", "overflow", "served", "cancelled")
 
     def __init__(self, L_cnt: int = 1000, zone_cnt: int = 200, margin_cnt: int = 80,
                  open_ms: int = 60, lag_ms: int = 5, counts_per_mm: float = 10.0,
@@ -528,31 +576,46 @@ class AvoidanceScheduler:
         self.overflow = False
         self.served = 0
 
+    @host
     def cancel(self, plant_pos: int, pos: int) -> bool:
         """Withdraw the queued plant recognised at ``plant_pos`` if its window has not opened
-        yet (an opened window is left to run: the comb never closes on a plant)."""
-        j = 0
-        while j < self.count:
-            i = (self.head + j) % self.SIZE
-            if self.q_id[i] == plant_pos and dint_diff(pos, self.q_open[i]) < 0:
+        yet (an opened window is left to run: the comb never closes on a plant). In a scan the
+        program does this with the inputs ``cancel_now`` and ``cancel_pos``."""
+        return self._withdraw(plant_pos, pos)
+
+    def _withdraw(self, plant_pos: DINT, at: DINT) -> BOOL:
+        found: BOOL = False
+        j: INT = 0
+        i: INT
+        while j < self.count and not found:
+            i = imod(self.head + j, self.SIZE)
+            if self.q_id[i] == plant_pos and dint_diff(at, self.q_open[i]) < 0:
                 self.q_open[i] = self.q_close[i]   # an empty window: it never opens
                 self.cancelled += 1
-                return True
+                found = True
             j += 1
-        return False
+        return found
 
-    def __call__(self, n_new: int, new_pos: list[int], pos: int, speed_mm_s: float) -> bool:
-        k = 0
+    def __call__(self, n_new: int, new_pos: list[int], pos: int, speed_mm_s: float,
+                 cancel_now: bool = False, cancel_pos: int = 0) -> bool:
+        found: BOOL
+        if cancel_now:
+            found = self._withdraw(cancel_pos, pos)
+        v_cnt_ms: REAL
+        p: DINT
+        lead: DINT
+        tail: INT
+        k: INT = 0
         while k < n_new:
             if self.count >= self.SIZE:
                 self.overflow = True
             else:
-                v_cnt_ms = max(speed_mm_s, 0.0) / 1000.0 * self.counts_per_mm
-                p = new_pos[k] - int(v_cnt_ms * self.lag_ms)  # where the stem really was
+                v_cnt_ms = f32(f32(max(speed_mm_s, 0.0) / 1000.0) * self.counts_per_mm)
+                p = new_pos[k] - int(f32(v_cnt_ms * self.lag_ms))  # where the stem really was
                 # the command goes out at the first scan past open_at: one scan of travel early
                 lead = self.zone_cnt + self.margin_cnt + int(
-                    v_cnt_ms * (self.open_ms + self.scan_ms))
-                tail = (self.head + self.count) % self.SIZE
+                    f32(v_cnt_ms * (self.open_ms + self.scan_ms)))
+                tail = imod(self.head + self.count, self.SIZE)
                 self.q_plant[tail] = p
                 self.q_id[tail] = new_pos[k]
                 self.q_open[tail] = p + self.L_cnt - lead
@@ -561,15 +624,14 @@ class AvoidanceScheduler:
             k += 1
         # retire plants that have passed, oldest first
         while self.count > 0 and dint_diff(pos, self.q_close[self.head]) >= 0:
-            self.head = (self.head + 1) % self.SIZE
+            self.head = imod(self.head + 1, self.SIZE)
             self.count -= 1
             self.served += 1
-        opened = False
-        j = 0
+        opened: BOOL = False
+        j: INT = 0
         while j < self.count:
-            i = (self.head + j) % self.SIZE
-            if dint_diff(pos, self.q_open[i]) >= 0:
+            if dint_diff(pos, self.q_open[imod(self.head + j, self.SIZE)]) >= 0:
                 opened = True
             j += 1
         self.comb_open = opened
-        return opened
+        return self.comb_open

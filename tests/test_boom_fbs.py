@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from plc.decl import f32
 from plc.boom import (BOOM_FAULT, BOOM_HOLDING, BOOM_INIT, BOOM_RETURNING, BOOM_TRACKING,
                       BoomLoop, DelayCycle, GuidanceFilter, TravelWindow, speed_boundary_mm_s,
                       t_theory_ms)
@@ -103,7 +104,8 @@ def test_delay_cycle_only_ever_applies_a_latched_frame(steps):
         assert not c.has_target or c.target in pushed
         if fresh and idle and speed >= DelayCycle.MIN_SPEED_MM_S:
             assert c.state == DelayCycle.DELAY and c.latched == target
-            latched = (target, now + int(300.0 / speed * 1000.0 + 0.5))
+            # (in REAL arithmetic, as the PLC computes it)
+            latched = (target, now + int(f32(f32(f32(300.0 / speed) * 1000.0) + 0.5)))
         elif latched is not None:
             if now >= latched[1]:
                 assert c.state == DelayCycle.MOVE and c.target == latched[0]

@@ -3,7 +3,7 @@ mutation run of docs/testing.md showed no fast test pinned them down)."""
 
 import pytest
 
-from plc.soybean import (M_HEIGHT, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, AvoidanceScheduler,
+from plc.soybean import (spacing_fits, M_HEIGHT, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, AvoidanceScheduler,
                          SoybeanClassifier)
 from tests.test_soybean_fbs import Feed
 
@@ -19,12 +19,12 @@ def test_two_records_meet_the_diameter_condition_with_height():
 
 
 def test_the_spacing_window_includes_a_and_b():
-    c = SoybeanClassifier(model=M_UNOPTIMIZED, a_cnt=700, b_cnt=1300, skips=0)
-    assert c._spacing_from(700, 0) and c._spacing_from(1300, 0)
-    assert not c._spacing_from(699, 0) and not c._spacing_from(1301, 0)
-    c2 = SoybeanClassifier(model=M_UNOPTIMIZED, a_cnt=700, b_cnt=1300, skips=2)
-    assert c2._spacing_from(2000, 0) and c2._spacing_from(3300, 0)   # one and two missed
-    assert not c2._spacing_from(2000, 0, skips=0)                    # none bridged if asked
+    assert spacing_fits(700, 700, 1300, 1000, 0) and spacing_fits(1300, 700, 1300, 1000, 0)
+    assert not spacing_fits(699, 700, 1300, 1000, 0)
+    assert not spacing_fits(1301, 700, 1300, 1000, 0)
+    assert spacing_fits(2000, 700, 1300, 1000, 2) and spacing_fits(3300, 700, 1300, 1000, 2)
+    assert not spacing_fits(2000, 700, 1300, 1000, 0)                 # none bridged if asked
+    assert not spacing_fits(3301, 700, 1300, 1000, 2)                 # three missed: too many
 
 
 def test_two_plants_decided_in_one_call_are_both_reported():

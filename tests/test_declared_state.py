@@ -47,7 +47,7 @@ DECLARED = {
         "have_counter": False, "last_ok_ms": 0, "have_ok": False,
     },
     DelayCycle: {
-        "l1_mm": 2000.0, "t_theory": 2116.3333333333335, "move_timeout_ms": 3000, "state": 0,
+        "l1_mm": 2000.0, "t_theory": 2116.333251953125, "move_timeout_ms": 3000, "state": 0,
         "latched": 0.0, "move_start": 0, "target": 0.0, "has_target": False, "too_fast": False,
         "cycles": 0, "move_timeouts": 0,
     },

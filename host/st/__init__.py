@@ -1,0 +1,2 @@
+"""Structured text: the translator from plc/ (translate.py) and the interpreter of what it emits
+(interp.py)."""
