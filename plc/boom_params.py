@@ -3,10 +3,10 @@ docs and the Modbus map, with the paper's values where it gives them (Zheng et a
 
 from __future__ import annotations
 
-from plc.params import Param, ParamBlock
+from plc.params import Param, ParamBlock, ParamStruct
 
 __all__ = ["BOOM_PARAMS", "BOOM_PARAM_BASE", "BOOM_STATUS_BASE", "BOOM_STATUS_WORDS",
-           "BoomParams", "CONTROLLERS"]
+           "BoomParams", "CONTROLLERS", "BoomParamBlock"]
 
 CONTROLLERS = ("paper", "improved")
 BOOM_PARAM_BASE = 1300
@@ -58,7 +58,9 @@ class BoomParams(ParamBlock):
     BASE = BOOM_PARAM_BASE
     KIND = "boom"
     CHOICES = {"controller": CONTROLLERS}
+    RELATIONS = (("hold_ms", "<=", "lost_ms"),)
     __slots__ = tuple(p.name for p in BOOM_PARAMS)
 
-    def check_consistency(self) -> None:
-        self._require(self.hold_ms <= self.lost_ms, "hold_ms", "not exceed", "lost_ms")
+
+#: the block as the program holds it (ST: TYPE BoomParamBlock : STRUCT ... END_STRUCT)
+BoomParamBlock = ParamStruct.of(BoomParams, "BoomParamBlock")

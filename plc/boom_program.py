@@ -25,9 +25,11 @@ from __future__ import annotations
 
 from plc.boom import (BOOM_TRACKING, BoomLoop, DelayCycle, GuidanceFilter, TravelWindow,
                        t_theory_ms)
-from plc.boom_params import BOOM_PARAM_BASE, BOOM_PARAMS, BOOM_STATUS_BASE, BoomParams
-from plc.params import ParameterError
+from plc.boom_params import BOOM_STATUS_BASE, BOOM_STATUS_WORDS, BoomParamBlock, BoomParams
+from plc.decl import ARRAY, BOOL, DINT, INT, REAL, TIME, f32, host
 from plc.image import ProcessImage
+from plc.params import block_equal, block_valid
+from plc.program_io import ImageIO
 from plc.soybean import EncoderSpeed, dint_diff
 
 __all__ = ["BoomProgram", "GUIDANCE_BASE", "FAULT_LIMIT", "FAULT_LOST", "FAULT_TOO_FAST",
@@ -54,11 +56,66 @@ def put_guidance(image: ProcessImage, heading_deg: float, offset_cm: float, coun
 
 
 class BoomProgram:
-    """VAR filter : GuidanceFilter; cycle : DelayCycle; window : TravelWindow; loop : BoomLoop;
-    speed : EncoderSpeed; travel0 : DINT; END_VAR"""
+    """OB1 of the boom program (PROGRAM Boom in ST). ``now`` is CURRENT_TIME, ``first_scan``
+    SM0.1; the guidance block (VW1200..) comes in as ``g_*``, the parameter block as ``vw``
+    (V memory, clients write it) and ``pb`` (in force)."""
+
+    ST_NAME = "Boom"
+    VAR_INPUT = {"now": TIME, "first_scan": BOOL, "int0": BOOL}
+    VAR_OUTPUT = {}
+    #: I/O and the guidance words: variable -> (IEC address or None, type, S7 address, dir.)
+    LOCATED = {"hc1": ("%ID1004", DINT, "HC1", "in"),
+               "hc2": ("%ID1008", DINT, "HC2", "in"),
+               "limit_left": ("%IX0.4", BOOL, "I0.4", "in"),
+               "limit_right": ("%IX0.5", BOOL, "I0.5", "in"),
+               "g_heading": (None, INT, "VW1200", "in"),
+               "g_offset": (None, INT, "VW1202", "in"),
+               "g_counter": (None, INT, "VB1206", "in"),
+               "g_valid": (None, BOOL, "V1207.0", "in"),
+               "g_new": (None, BOOL, "V1207.1", "in"),
+               "q_pwm": ("%QX0.0", BOOL, "Q0.0", "out"),
+               "q_left": ("%QX0.2", BOOL, "Q0.2", "out"),
+               "q_right": ("%QX0.3", BOOL, "Q0.3", "out")}
+    PARAMS_BLOCK = BoomParams
+    PARAMS_VAR = "vw"
+    STATUS_VAR = "status"
+    STATUS_BASE = BOOM_STATUS_BASE
+    VAR = {
+        "hc1": DINT, "hc2": DINT, "limit_left": BOOL, "limit_right": BOOL, "g_heading": INT,
+        "g_offset": INT, "g_counter": INT, "g_valid": BOOL, "g_new": BOOL, "q_pwm": BOOL,
+        "q_left": BOOL, "q_right": BOOL,
+        "vw": BoomParamBlock, "pb": BoomParamBlock,
+        "status": ARRAY(len(BOOM_STATUS_WORDS), INT),
+        "filter": GuidanceFilter, "cycle": DelayCycle, "window": TravelWindow,
+        "loop": BoomLoop, "speed": EncoderSpeed,
+        "travel0": DINT, "have_travel0": BOOL, "faults": INT, "moving": BOOL,
+        "param_errors": INT, "target_mm": REAL,
+        # from the parameter block (_apply)
+        "improved": BOOL, "boom_cpm": REAL, "wheel_cpm": REAL, "mid_mm": REAL, "lo_mm": REAL,
+        "hi_mm": REAL, "tol_mm": REAL,
+    }
 
     def __init__(self, params: BoomParams | None = None) -> None:
         p = params if params is not None else BoomParams()
+        self.now = 0
+        self.first_scan = False
+        self.int0 = False
+        self.hc1 = 0
+        self.hc2 = 0
+        self.limit_left = False
+        self.limit_right = False
+        self.g_heading = 0
+        self.g_offset = 0
+        self.g_counter = 0
+        self.g_valid = False
+        self.g_new = False
+        self.q_pwm = False
+        self.q_left = False
+        self.q_right = False
+        self.pb = BoomParamBlock()
+        self.pb.set_words(p.to_words())
+        self.vw = self.pb.copy()
+        self.status = [0] * len(BOOM_STATUS_WORDS)
         # the FBs are configured from the parameter block by _apply (the one place that does)
         self.filter = GuidanceFilter()
         self.cycle = DelayCycle()
@@ -70,117 +127,126 @@ class BoomProgram:
         self.faults = 0
         self.moving = False
         self.param_errors = 0
-        self._pblock = b""
-        self._apply(p)
-        self.target_mm = p.stroke_mm / 2
+        self.improved = False
+        self.boom_cpm = 0.0
+        self.wheel_cpm = 0.0
+        self.mid_mm = 0.0
+        self.lo_mm = 0.0
+        self.hi_mm = 0.0
+        self.tol_mm = 0.0
+        self._apply()
+        self.target_mm = self.mid_mm
 
-    def _apply(self, p: BoomParams) -> None:
-        """Take a parameter block into the FBs (their state, queues and counters stay)."""
-        self.params = p
-        f = self.filter
-        f.max_heading_deg, f.max_offset_cm = p.max_heading_x10_deg / 10.0, float(p.max_offset_cm)
-        f.hold_ms, f.lost_ms = p.hold_ms, p.lost_ms
-        self.improved = p.controller == 1
-        c = self.cycle
-        c.l1_mm = float(p.l1_mm)
-        c.t_theory = t_theory_ms(p.t1_ms, p.t2_ms, p.stroke_mm, p.actuator_mm_s)
-        c.move_timeout_ms = int(p.stroke_mm / p.actuator_mm_s * 1000.0) + 500
-        w = self.window
-        w.l1_mm, w.half_window_mm = float(p.l1_mm), float(p.half_window_mm)
-        w.vision_lag_ms, w.lead_ms = float(p.vision_lag_ms), float(p.lead_ms)
-        lp = self.loop
-        lp.stroke_mm, lp.tolerance_mm = float(p.stroke_mm), p.tolerance_x10_mm / 10.0
-        lp.soft_margin_mm = float(p.soft_margin_mm)
-        self.boom_cpm = p.boom_counts_per_mm_x10 / 10.0
-        self.wheel_cpm = p.wheel_counts_per_m / 1000.0
+    # -- host side ------------------------------------------------------------------------------
+    _io = None
+
+    @host
+    def scan(self, image: ProcessImage, now_ms: int) -> None:
+        io = self._io or self._bind()
+        io.read(self, image, now_ms)
+        self.body()
+        io.write(self, image)
+
+    @classmethod
+    def _bind(cls) -> ImageIO:
+        cls._io = ImageIO(cls)
+        return cls._io
+
+    @property
+    def params(self) -> BoomParams:
+        """The block in force, as a validated :class:`BoomParams`."""
+        return BoomParams.from_words(self.pb.words())
+
+    # -- parameters -----------------------------------------------------------------------------
+    def _apply(self) -> None:
+        """Take the block in force into the FBs (their state, queues and counters stay)."""
+        stroke: REAL = float(self.pb.stroke_mm)
+        self.filter.max_heading_deg = f32(float(self.pb.max_heading_x10_deg) / 10.0)
+        self.filter.max_offset_cm = float(self.pb.max_offset_cm)
+        self.filter.hold_ms = self.pb.hold_ms
+        self.filter.lost_ms = self.pb.lost_ms
+        self.improved = self.pb.controller == 1
+        self.cycle.l1_mm = float(self.pb.l1_mm)
+        self.cycle.t_theory = t_theory_ms(float(self.pb.t1_ms), float(self.pb.t2_ms), stroke,
+                                          float(self.pb.actuator_mm_s))
+        self.cycle.move_timeout_ms = int(f32(f32(stroke / float(self.pb.actuator_mm_s)) *
+                                             1000.0)) + 500
+        self.window.l1_mm = float(self.pb.l1_mm)
+        self.window.half_window_mm = float(self.pb.half_window_mm)
+        self.window.vision_lag_ms = float(self.pb.vision_lag_ms)
+        self.window.lead_ms = float(self.pb.lead_ms)
+        self.tol_mm = f32(float(self.pb.tolerance_x10_mm) / 10.0)
+        self.loop.stroke_mm = stroke
+        self.loop.tolerance_mm = self.tol_mm
+        self.loop.soft_margin_mm = float(self.pb.soft_margin_mm)
+        self.mid_mm = f32(stroke / 2.0)
+        self.lo_mm = float(self.pb.soft_margin_mm)
+        self.hi_mm = f32(stroke - self.lo_mm)
+        self.boom_cpm = f32(float(self.pb.boom_counts_per_mm_x10) / 10.0)
+        self.wheel_cpm = f32(float(self.pb.wheel_counts_per_m) / 1000.0)
         self.speed.counts_per_mm = self.wheel_cpm
 
-    def _check_params(self, image: ProcessImage) -> None:
-        n = 2 * len(BOOM_PARAMS)
-        block = bytes(image.V[BOOM_PARAM_BASE:BOOM_PARAM_BASE + n])
-        if block == self._pblock:
-            return
-        words = [image.get_word("V", BOOM_PARAM_BASE + 2 * i, signed=True)
-                 for i in range(len(BOOM_PARAMS))]
-        try:
-            p = BoomParams.from_words(words)
-        except ParameterError:
-            self.param_errors += 1
-            self._write_params(image)   # refused: the values in force go back
-            return
-        self._apply(p)
-        self._pblock = block
-
-    def _write_params(self, image: ProcessImage) -> None:
-        for i, w in enumerate(self.params.to_words()):
-            image.set_word("V", BOOM_PARAM_BASE + 2 * i, w)
-        self._pblock = bytes(image.V[BOOM_PARAM_BASE:BOOM_PARAM_BASE + 2 * len(BOOM_PARAMS)])
-
-    def scan(self, image: ProcessImage, now_ms: int) -> None:
-        if image.SM[0] & 0x02:           # SM0.1: publish the parameter block
-            self._write_params(image)
-        else:
-            self._check_params(image)
-        p = self.params
-        hc_boom = image.HC[1]
-        hc_wheel = image.HC[2]
+    # -- OB1 --------------------------------------------------------------------------------------
+    def body(self) -> None:
+        if self.first_scan:
+            self.vw = self.pb.copy()           # SM0.1: publish the block in force
+            self._apply()
+        elif not block_equal(self.vw, self.pb):
+            if block_valid(self.vw):
+                self.pb = self.vw.copy()
+                self._apply()
+            else:
+                self.param_errors += 1
+                self.vw = self.pb.copy()       # refused: the values in force go back
         if not self.have_travel0:
-            self.travel0, self.have_travel0 = hc_wheel, True
-        travel_mm = dint_diff(hc_wheel, self.travel0) / self.wheel_cpm
-        speed = self.speed(hc_wheel, now_ms)
-        pos_mm = hc_boom / self.boom_cpm
-        limit_left = image.I[0] & 0x10 != 0
-        limit_right = image.I[0] & 0x20 != 0
+            self.travel0 = self.hc2
+            self.have_travel0 = True
+        travel_mm: REAL = f32(f32(float(dint_diff(self.hc2, self.travel0))) / self.wheel_cpm)
+        v: REAL = self.speed(self.hc2, self.now)
+        pos_mm: REAL = f32(f32(float(self.hc1)) / self.boom_cpm)
         # guidance from the CAN receiver
-        b = GUIDANCE_BASE
-        flags = image.V[b + 7]
-        heading = image.get_word("V", b, signed=True) / 100.0
-        offset = image.get_word("V", b + 2, signed=True) / 100.0
-        counter = image.V[b + 6]
-        f = self.filter
-        fresh = f(flags & 0x02 != 0, flags & 0x01 != 0, heading, offset, counter, now_ms)
-        mid = p.stroke_mm / 2
-        push_target = mid + 10.0 * f.offset
-        loop = self.loop
-        c = self.cycle
+        fresh: BOOL = self.filter(self.g_new, self.g_valid,
+                                  f32(float(self.g_heading) / 100.0),
+                                  f32(float(self.g_offset) / 100.0), self.g_counter, self.now)
+        push_target: REAL = f32(self.mid_mm + f32(10.0 * self.filter.offset))
         if self.improved:
-            w = self.window
-            w(fresh, push_target, travel_mm, speed)
-            self.target_mm = w.target if w.has_target else mid
+            self.window(fresh, push_target, travel_mm, v)
+            self.target_mm = self.window.target if self.window.has_target else self.mid_mm
         else:
-            lo, hi = loop.soft_margin_mm, loop.stroke_mm - loop.soft_margin_mm
-            reached = abs(min(max(c.target, lo), hi) - pos_mm) <= loop.tolerance_mm
-            c(fresh, push_target, speed, reached, now_ms)
-            self.target_mm = c.target if c.has_target else mid
+            reached: BOOL = abs(f32(min(max(self.cycle.target, self.lo_mm), self.hi_mm) -
+                                    pos_mm)) <= self.tol_mm
+            self.cycle(fresh, push_target, v, reached, self.now)
+            self.target_mm = self.cycle.target if self.cycle.has_target else self.mid_mm
         # formula (7)'s boundary binds the paper's cycle; ours queues by travel
-        too_fast = not self.improved and c.too_fast
-        tol = loop.tolerance_mm
+        too_fast: BOOL = not self.improved and self.cycle.too_fast
+        self.loop.tolerance_mm = self.tol_mm
         if self.improved:
             # hysteresis: start only beyond twice the tolerance, then run to the tolerance
-            err = abs(self.target_mm - pos_mm)
-            if not self.moving and err <= 2 * tol and loop.state == BOOM_TRACKING:
-                loop.tolerance_mm = 2 * tol
-        loop(True, pos_mm, self.target_mm, limit_left, limit_right,
-             hold=f.holding and not f.lost, return_mid=f.lost)
-        loop.tolerance_mm = tol
-        self.moving = loop.left or loop.right
-        faults = 0
-        if limit_left or limit_right:
-            faults |= FAULT_LIMIT
-        if f.lost:
-            faults |= FAULT_LOST
+            if (not self.moving and abs(f32(self.target_mm - pos_mm)) <= f32(2.0 * self.tol_mm)
+                    and self.loop.state == BOOM_TRACKING):
+                self.loop.tolerance_mm = f32(2.0 * self.tol_mm)
+        self.loop(True, pos_mm, self.target_mm, self.limit_left, self.limit_right,
+                  self.filter.holding and not self.filter.lost, self.filter.lost)
+        self.loop.tolerance_mm = self.tol_mm
+        self.moving = self.loop.left or self.loop.right
+        now_faults: INT = 0
+        if self.limit_left or self.limit_right:
+            now_faults += FAULT_LIMIT
+        if self.filter.lost:
+            now_faults += FAULT_LOST
         if too_fast:
-            faults |= FAULT_TOO_FAST
-        self.faults = faults
-        q0 = image.Q[0] & ~0x0D & 0xFF
-        if loop.pwm:
-            q0 |= 0x01
-        if loop.left:
-            q0 |= 0x04
-        if loop.right:
-            q0 |= 0x08
-        image.Q[0] = q0
-        base = BOOM_STATUS_BASE
-        for k, v in enumerate((int(pos_mm * 10), int(loop.goal * 10), loop.state, faults,
-                               int(speed), f.accepted, f.replaced, f.skipped, f.repeated)):
-            image.set_word("V", base + 2 * k, v)
+            now_faults += FAULT_TOO_FAST
+        self.faults = now_faults
+        self.q_pwm = self.loop.pwm != 0
+        self.q_left = self.loop.left
+        self.q_right = self.loop.right
+        # status words (BOOM_STATUS_WORDS order)
+        self.status[0] = int(f32(pos_mm * 10.0))
+        self.status[1] = int(f32(self.loop.goal * 10.0))
+        self.status[2] = self.loop.state
+        self.status[3] = self.faults
+        self.status[4] = int(v)
+        self.status[5] = self.filter.accepted
+        self.status[6] = self.filter.replaced
+        self.status[7] = self.filter.skipped
+        self.status[8] = self.filter.repeated

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Param", "ParameterError", "ParamBlock"]
+__all__ = ["Param", "ParameterError", "ParamBlock", "ParamStruct", "block_equal",
+           "block_valid"]
 
 
 class ParameterError(ValueError):
@@ -45,6 +46,11 @@ class ParamBlock:
     BASE = 0
     KIND = "block"
     CHOICES: dict[str, tuple[str, ...]] = {}
+    #: cross checks, each (a, relation, b) with relation "<" or "<=": the program checks them
+    #: in V memory too (its ST FUNCTION <STRUCT>_valid is generated from the same data)
+    RELATIONS: tuple[tuple[str, str, str], ...] = ()
+    #: the STRUCT the program holds the block in (set by :func:`ParamStruct.of`)
+    STRUCT: type = None
     __slots__ = ()
 
     def __init__(self, **values) -> None:
@@ -79,7 +85,11 @@ class ParamBlock:
         self.set(name, value)
 
     def check_consistency(self) -> None:
-        """Cross checks between parameters; raise ParameterError naming both."""
+        """The cross checks of RELATIONS; raise ParameterError naming both parameters."""
+        for a, rel, b in self.RELATIONS:
+            ok = getattr(self, a) < getattr(self, b) if rel == "<" else \
+                getattr(self, a) <= getattr(self, b)
+            self._require(ok, a, "be below" if rel == "<" else "not exceed", b)
 
     def _require(self, ok: bool, a: str, relation: str, b: str) -> None:
         if not ok:
@@ -102,3 +112,64 @@ class ParamBlock:
     @classmethod
     def from_words(cls, words):
         return cls(**{p.name: w for p, w in zip(cls.TABLE, words)})
+
+
+class ParamStruct:
+    """A parameter block as the program holds it: the STRUCT of INT fields of V memory, in table
+    order. Nothing is checked on assignment (a client may write any word): the program checks a
+    block with :func:`block_valid` before it takes it."""
+
+    TABLE: tuple[Param, ...] = ()
+    RELATIONS: tuple[tuple[str, str, str], ...] = ()
+    __slots__ = ()
+    __iec_struct__ = True
+
+    def __init__(self) -> None:
+        for p in self.TABLE:
+            setattr(self, p.name, p.default)
+
+    @classmethod
+    def of(cls, block_cls: type, name: str) -> type:
+        """The STRUCT type of a ParamBlock class (named ``name`` in ST)."""
+        st = type(name, (cls,), {"__slots__": tuple(p.name for p in block_cls.TABLE),
+                                 "TABLE": block_cls.TABLE, "RELATIONS": block_cls.RELATIONS,
+                                 "__module__": block_cls.__module__,
+                                 "__doc__": f"The {block_cls.KIND} parameter block in V memory "
+                                            f"from VW{block_cls.BASE}, in table order."})
+        block_cls.STRUCT = st
+        return st
+
+    def copy(self):
+        """A copy (an ST assignment of a STRUCT copies it)."""
+        new = object.__new__(type(self))
+        for p in self.TABLE:
+            setattr(new, p.name, getattr(self, p.name))
+        return new
+
+    def words(self) -> list[int]:
+        return [getattr(self, p.name) for p in self.TABLE]
+
+    def set_words(self, words) -> None:
+        for p, w in zip(self.TABLE, words):
+            setattr(self, p.name, w)
+
+
+def block_equal(a: ParamStruct, b: ParamStruct) -> bool:
+    """Every field of a equals b's (ST: the generated FUNCTION <STRUCT>_equal)."""
+    for p in a.TABLE:
+        if getattr(a, p.name) != getattr(b, p.name):
+            return False
+    return True
+
+
+def block_valid(s: ParamStruct) -> bool:
+    """Every field in its range and every relation holds (ST: the generated FUNCTION
+    <STRUCT>_valid, the same checks as :class:`ParamBlock`)."""
+    for p in s.TABLE:
+        if not p.lo <= getattr(s, p.name) <= p.hi:
+            return False
+    for a, rel, b in s.RELATIONS:
+        x, y = getattr(s, a), getattr(s, b)
+        if not (x < y if rel == "<" else x <= y):
+            return False
+    return True

@@ -549,13 +549,13 @@ class AvoidanceScheduler:
                  # parameters
                  "L_cnt": DINT, "zone_cnt": DINT, "margin_cnt": DINT, "open_ms": INT,
                  "lag_ms": INT, "scan_ms": INT, "counts_per_mm": REAL}
-    VAR_OUTPUT = {"comb_open": BOOL, "count": INT, "overflow": BOOL, "served": INT,
-                  "cancelled": INT}
+    VAR_OUTPUT = {"comb_open": BOOL, "count": INT, "overflow": BOOL, "overflows": INT,
+                  "served": INT, "cancelled": INT}
     VAR = {"q_open": ARRAY(16, DINT), "q_close": ARRAY(16, DINT), "q_plant": ARRAY(16, DINT),
            "q_id": ARRAY(16, DINT), "head": INT}
     __slots__ = ("L_cnt", "zone_cnt", "margin_cnt", "open_ms", "lag_ms", "scan_ms",
                  "counts_per_mm", "q_open", "q_close", "q_plant", "q_id", "head", "count",
-                 "comb_open", "overflow", "served", "cancelled")
+                 "comb_open", "overflow", "overflows", "served", "cancelled")
 
     def __init__(self, L_cnt: int = 1000, zone_cnt: int = 200, margin_cnt: int = 80,
                  open_ms: int = 60, lag_ms: int = 5, counts_per_mm: float = 10.0,
@@ -574,6 +574,7 @@ class AvoidanceScheduler:
         self.count = 0
         self.comb_open = False
         self.overflow = False
+        self.overflows = 0
         self.served = 0
 
     @host
@@ -609,6 +610,7 @@ class AvoidanceScheduler:
         while k < n_new:
             if self.count >= self.SIZE:
                 self.overflow = True
+                self.overflows += 1     # plants the queue had no room for
             else:
                 v_cnt_ms = f32(f32(max(speed_mm_s, 0.0) / 1000.0) * self.counts_per_mm)
                 p = new_pos[k] - int(f32(v_cnt_ms * self.lag_ms))  # where the stem really was

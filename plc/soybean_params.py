@@ -9,10 +9,10 @@ one; the source column says where each comes from.
 
 from __future__ import annotations
 
-from plc.params import Param, ParamBlock, ParameterError
+from plc.params import Param, ParamBlock, ParameterError, ParamStruct
 
 __all__ = ["Param", "PARAMS", "PARAM_BASE", "ParameterError", "SoybeanParams", "MODELS",
-           "MODEL_CODES", "STATUS_BASE", "STATUS_WORDS"]
+           "MODEL_CODES", "STATUS_BASE", "STATUS_WORDS", "SoybeanParamBlock"]
 
 
 #: the classifier variants; the INT code selects one in V memory
@@ -95,14 +95,14 @@ class SoybeanParams(ParamBlock):
     BASE = PARAM_BASE
     KIND = "soybean"
     CHOICES = {"model": MODELS}
+    RELATIONS = (("d_min_mm", "<", "d_max_mm"), ("spacing_a_mm", "<=", "spacing_b_mm"),
+                 ("c_min", "<", "c_leaf"))
     __slots__ = tuple(p.name for p in PARAMS)
-
-    def check_consistency(self) -> None:
-        self._require(self.d_min_mm < self.d_max_mm, "d_min_mm", "be below", "d_max_mm")
-        self._require(self.spacing_a_mm <= self.spacing_b_mm, "spacing_a_mm", "not exceed",
-                      "spacing_b_mm")
-        self._require(self.c_min < self.c_leaf, "c_min", "be below", "c_leaf")
 
     @property
     def model_name(self) -> str:
         return MODELS[self.model]
+
+
+#: the block as the program holds it (ST: TYPE SoybeanParamBlock : STRUCT ... END_STRUCT)
+SoybeanParamBlock = ParamStruct.of(SoybeanParams, "SoybeanParamBlock")

@@ -26,14 +26,17 @@ past the end of the fault (not weeding beats cutting a seedling).
 
 from __future__ import annotations
 
+from plc.decl import ARRAY, BOOL, DINT, INT, REAL, TIME, f32, host, idiv
 from plc.image import ProcessImage
+from plc.params import block_equal, block_valid
+from plc.program_io import ImageIO
 from plc.soybean import (M_ADAPTIVE, AvoidanceScheduler, EncoderSpeed, RecordCounter,
                          SoybeanClassifier, dint_diff)
-from plc.soybean_params import (PARAM_BASE, PARAMS, STATUS_BASE, ParameterError,
+from plc.soybean_params import (PARAMS, STATUS_BASE, STATUS_WORDS, SoybeanParamBlock,
                                 SoybeanParams)
 
 __all__ = ["SoybeanProgram", "FAULT_LOWER_BROKEN", "FAULT_UPPER_BROKEN", "FAULT_LOWER_STUCK",
-           "FAULT_UPPER_STUCK", "FAULT_QUEUE", "RAW_OVERFLOW"]
+           "FAULT_UPPER_STUCK", "FAULT_QUEUE", "RAW_OVERFLOW", "ISR_SIZE"]
 
 FAULT_LOWER_BROKEN = 1
 FAULT_UPPER_BROKEN = 2
@@ -41,25 +44,69 @@ FAULT_LOWER_STUCK = 4
 FAULT_UPPER_STUCK = 8
 FAULT_QUEUE = 16
 RAW_OVERFLOW = 32767
-_ISR_SIZE = 64
-_PBLOCK_BYTES = 2 * len(PARAMS)
+ISR_SIZE = 64
 
 
 class SoybeanProgram:
-    """VAR lower, upper : RecordCounter; classifier : SoybeanClassifier; speed : EncoderSpeed;
-    scheduler : AvoidanceScheduler; isr_hc, isr_lo, isr_up : ARRAY[0..63]; isr_n : INT;
-    faults, fault_events : INT; hold_active : BOOL; hold_from : DINT; END_VAR"""
+    """OB1 and INT0 of the soybean program (PROGRAM Soybean in ST).
+
+    ``now`` is CURRENT_TIME, ``first_scan`` is SM0.1; ``int0`` TRUE makes the call the timed
+    interrupt (it samples the inputs into the ring buffer and returns). ``vw`` is the parameter
+    block as V memory holds it (clients write it), ``pb`` the block in force: a changed ``vw``
+    is checked and taken, or refused and written back.
+    """
+
+    ST_NAME = "Soybean"
+    VAR_INPUT = {"now": TIME, "first_scan": BOOL, "int0": BOOL}
+    VAR_OUTPUT = {}
+    #: I/O: variable -> (IEC address, type, S7-200 SMART address, direction)
+    LOCATED = {"hc0": ("%ID1000", DINT, "HC0", "in"),
+               "raw_lo": ("%IW16", INT, "AIW16", "in"),
+               "raw_up": ("%IW18", INT, "AIW18", "in"),
+               "q_comb": ("%QX0.0", BOOL, "Q0.0", "out"),
+               "q_fault": ("%QX0.1", BOOL, "Q0.1", "out")}
+    PARAMS_BLOCK = SoybeanParams
+    PARAMS_VAR = "vw"
+    STATUS_VAR = "status"
+    STATUS_BASE = STATUS_BASE
+    VAR = {
+        "hc0": DINT, "raw_lo": INT, "raw_up": INT, "q_comb": BOOL, "q_fault": BOOL,
+        "vw": SoybeanParamBlock, "pb": SoybeanParamBlock,
+        "status": ARRAY(len(STATUS_WORDS), INT),
+        "lower": RecordCounter, "upper": RecordCounter, "classifier": SoybeanClassifier,
+        "speed": EncoderSpeed, "scheduler": AvoidanceScheduler,
+        "isr_hc": ARRAY(ISR_SIZE, DINT), "isr_lo": ARRAY(ISR_SIZE, INT),
+        "isr_up": ARRAY(ISR_SIZE, INT), "isr_n": INT, "isr_lost": INT,
+        "faults": INT, "fault_events": INT, "hold_active": BOOL, "hold_from": DINT,
+        "param_errors": INT, "comb_open": BOOL, "lower_stuck": BOOL, "upper_stuck": BOOL,
+        "overflows_seen": INT,
+        # from the parameter block (_apply)
+        "counts_per_mm": REAL, "slope": REAL, "intercept": REAL, "stuck_cnt": DINT,
+        "hold_cnt": DINT, "wire_break_raw": INT, "sensor_ms": INT, "adaptive": BOOL,
+    }
 
     def __init__(self, params: SoybeanParams | None = None) -> None:
-        self.params = params if params is not None else SoybeanParams()
+        p = params if params is not None else SoybeanParams()
+        self.now = 0
+        self.first_scan = False
+        self.int0 = False
+        self.hc0 = 0
+        self.raw_lo = 0
+        self.raw_up = 0
+        self.q_comb = False
+        self.q_fault = False
+        self.pb = SoybeanParamBlock()
+        self.pb.set_words(p.to_words())
+        self.vw = self.pb.copy()
+        self.status = [0] * len(STATUS_WORDS)
         self.lower = RecordCounter()
         self.upper = RecordCounter()
         self.classifier = SoybeanClassifier()
         self.speed = EncoderSpeed()
         self.scheduler = AvoidanceScheduler()
-        self.isr_hc = [0] * _ISR_SIZE
-        self.isr_lo = [0] * _ISR_SIZE
-        self.isr_up = [0] * _ISR_SIZE
+        self.isr_hc = [0] * ISR_SIZE
+        self.isr_lo = [0] * ISR_SIZE
+        self.isr_up = [0] * ISR_SIZE
         self.isr_n = 0
         self.isr_lost = 0
         self.faults = 0
@@ -70,167 +117,183 @@ class SoybeanProgram:
         self.comb_open = False
         self.lower_stuck = False
         self.upper_stuck = False
-        self._pblock = b""
-        self._apply(self.params)
+        self.overflows_seen = 0
+        self.counts_per_mm = 0.0
+        self.slope = 0.0
+        self.intercept = 0.0
+        self.stuck_cnt = 0
+        self.hold_cnt = 0
+        self.wire_break_raw = 0
+        self.sensor_ms = 0
+        self.adaptive = False
+        self._apply()
 
-    # -- parameters ---------------------------------------------------------------------------
-    def _apply(self, p: SoybeanParams) -> None:
-        self.params = p
-        cpm = p.counts_per_m / 1000.0
-        self.counts_per_mm = cpm
-        self.slope = p.cal_slope_x1e7 * 1e-7 * 10.0     # mm per count
-        self.intercept = p.cal_intercept_x1000 * 1e-3 * 10.0  # mm
-        for rc in (self.lower, self.upper):
-            rc.d_min, rc.d_max, rc.n = float(p.d_min_mm), float(p.d_max_mm), float(p.n_mm)
-            rc.settle = p.model == M_ADAPTIVE   # settling points extend a run (ours)
-        c = self.classifier
-        c.model = p.model
-        c.m_cnt = int(p.m_mm * cpm)
-        c.a_cnt = int(p.spacing_a_mm * cpm)
-        c.b_cnt = int(p.spacing_b_mm * cpm)
-        c.s_cnt = (c.a_cnt + c.b_cnt) // 2
-        c.skips = p.spacing_skips
-        c.c_min, c.c_leaf = p.c_min, p.c_leaf
-        c.stem_min_cnt = int(p.stem_min_x10_mm * cpm / 10.0)
-        c.leaf_max_cnt = int(p.leaf_max_x10_mm * cpm / 10.0)
-        c.dz_mm = float(p.n_mm)
-        c.upper_min_cnt = int(p.upper_min_x10_mm * cpm / 10.0)
-        self.speed.counts_per_mm = cpm
-        s = self.scheduler
-        s.L_cnt = int(p.sensor_to_comb_mm * cpm)
-        s.zone_cnt = int(p.comb_zone_mm * cpm)
-        s.margin_cnt = int(p.comb_margin_mm * cpm)
-        s.open_ms = p.servo_open_ms
-        s.lag_ms = p.sensor_lag_ms
-        s.counts_per_mm = cpm
-        self.stuck_cnt = int(p.stuck_mm * cpm)
-        self.hold_cnt = int(p.fault_hold_mm * cpm)
-        self.wire_break_raw = p.wire_break_raw
-        self.sensor_ms = p.sensor_sample_ms
-        self.adaptive = p.model == M_ADAPTIVE
+    # -- host side: the image, the block as a validated ParamBlock ---------------------------
+    _io = None
+
+    @host
+    def scan(self, image: ProcessImage, now_ms: int) -> None:
+        io = self._io or self._bind()
+        io.read(self, image, now_ms)
+        self.body()
+        io.write(self, image)
+
+    @host
+    def interrupt(self, image: ProcessImage, t_ms: int) -> None:
+        io = self._io or self._bind()
+        io.read(self, image, t_ms, int0=True)
+        self.body()
+
+    @classmethod
+    def _bind(cls) -> ImageIO:
+        cls._io = ImageIO(cls)
+        return cls._io
+
+    @property
+    def params(self) -> SoybeanParams:
+        """The block in force, as a validated :class:`SoybeanParams`."""
+        return SoybeanParams.from_words(self.pb.words())
 
     @property
     def interrupt_period_ms(self) -> int:
         """Timed interrupt 0 runs only for the adaptive model (0 = disabled)."""
-        return self.params.interrupt_ms if self.adaptive else 0
+        return self.pb.interrupt_ms if self.pb.model == M_ADAPTIVE else 0
 
-    def _write_params(self, image: ProcessImage) -> None:
-        for i, w in enumerate(self.params.to_words()):
-            image.set_word("V", PARAM_BASE + 2 * i, w)
-        self._pblock = bytes(image.V[PARAM_BASE:PARAM_BASE + _PBLOCK_BYTES])
-
-    def _check_params(self, image: ProcessImage) -> None:
-        block = image.V[PARAM_BASE:PARAM_BASE + _PBLOCK_BYTES]
-        if block == self._pblock:
-            return
-        words = [image.get_word("V", PARAM_BASE + 2 * i, signed=True) for i in range(len(PARAMS))]
-        try:
-            p = SoybeanParams.from_words(words)
-        except ParameterError:
-            self.param_errors += 1
-            self._write_params(image)  # refuse: the block goes back to the values in force
-            return
-        self._apply(p)
-        self._pblock = bytes(block)
-
-    # -- INT0: timed interrupt ------------------------------------------------------------------
-    def interrupt(self, image: ProcessImage, t_ms: int) -> None:
-        n = self.isr_n
-        if n >= _ISR_SIZE:
-            self.isr_lost += 1
-            return
-        self.isr_hc[n] = image.HC[0]
-        self.isr_lo[n] = image.AIW[8]
-        self.isr_up[n] = image.AIW[9]
-        self.isr_n = n + 1
+    # -- parameters ---------------------------------------------------------------------------
+    def _apply(self) -> None:
+        """Take the block in force into the FBs (their state, queues and counters stay)."""
+        cpm: REAL = f32(float(self.pb.counts_per_m) / 1000.0)
+        self.counts_per_mm = cpm
+        self.slope = f32(float(self.pb.cal_slope_x1e7) / 1000000.0)        # mm per count
+        self.intercept = f32(float(self.pb.cal_intercept_x1000) / 100.0)    # mm
+        self.lower.d_min = float(self.pb.d_min_mm)
+        self.lower.d_max = float(self.pb.d_max_mm)
+        self.lower.n = float(self.pb.n_mm)
+        self.upper.d_min = float(self.pb.d_min_mm)
+        self.upper.d_max = float(self.pb.d_max_mm)
+        self.upper.n = float(self.pb.n_mm)
+        self.adaptive = self.pb.model == M_ADAPTIVE
+        self.lower.settle = self.adaptive     # settling points extend a run (ours)
+        self.upper.settle = self.adaptive
+        self.classifier.model = self.pb.model
+        self.classifier.m_cnt = int(f32(float(self.pb.m_mm) * cpm))
+        self.classifier.a_cnt = int(f32(float(self.pb.spacing_a_mm) * cpm))
+        self.classifier.b_cnt = int(f32(float(self.pb.spacing_b_mm) * cpm))
+        self.classifier.s_cnt = idiv(self.classifier.a_cnt + self.classifier.b_cnt, 2)
+        self.classifier.skips = self.pb.spacing_skips
+        self.classifier.c_min = self.pb.c_min
+        self.classifier.c_leaf = self.pb.c_leaf
+        self.classifier.stem_min_cnt = int(f32(f32(float(self.pb.stem_min_x10_mm) * cpm) / 10.0))
+        self.classifier.leaf_max_cnt = int(f32(f32(float(self.pb.leaf_max_x10_mm) * cpm) / 10.0))
+        self.classifier.dz_mm = float(self.pb.n_mm)
+        self.classifier.upper_min_cnt = int(f32(f32(float(self.pb.upper_min_x10_mm) * cpm) /
+                                                10.0))
+        self.speed.counts_per_mm = cpm
+        self.scheduler.L_cnt = int(f32(float(self.pb.sensor_to_comb_mm) * cpm))
+        self.scheduler.zone_cnt = int(f32(float(self.pb.comb_zone_mm) * cpm))
+        self.scheduler.margin_cnt = int(f32(float(self.pb.comb_margin_mm) * cpm))
+        self.scheduler.open_ms = self.pb.servo_open_ms
+        self.scheduler.lag_ms = self.pb.sensor_lag_ms
+        self.scheduler.counts_per_mm = cpm
+        self.stuck_cnt = int(f32(float(self.pb.stuck_mm) * cpm))
+        self.hold_cnt = int(f32(float(self.pb.fault_hold_mm) * cpm))
+        self.wire_break_raw = self.pb.wire_break_raw
+        self.sensor_ms = self.pb.sensor_sample_ms
 
     # -- OB1 --------------------------------------------------------------------------------------
-    def _broken(self, raw: int) -> bool:
+    def _broken(self, raw: INT) -> BOOL:
         return raw >= RAW_OVERFLOW or raw < self.wire_break_raw
 
-    def _record(self, hc: int, raw_lo: int, raw_up: int, q_cnt: int, enable: bool) -> None:
-        wb = self.wire_break_raw
-        lo_ok = wb <= raw_lo < RAW_OVERFLOW
-        up_ok = wb <= raw_up < RAW_OVERFLOW
-        lower, upper = self.lower, self.upper
-        slope, intercept = self.slope, self.intercept
-        lower(slope * raw_lo + intercept, lo_ok, hc)
-        upper(slope * raw_up + intercept, up_ok, hc)
-        stuck = self.stuck_cnt
-        self.lower_stuck = lower.c > 0 and dint_diff(hc, lower.first) > stuck
-        self.upper_stuck = upper.c > 0 and dint_diff(hc, upper.first) > stuck
-        ok = enable and lo_ok and up_ok and not self.lower_stuck and not self.upper_stuck
-        c = self.classifier
-        n = c(hc, lower, upper, ok, q_cnt)
-        if c.n_retract:
-            self.scheduler.cancel(c.retract_pos[c.retracted & 3], hc)
-        if n:
-            self.scheduler(n, c.new_pos, hc, self.speed.mm_per_s)
+    def _record(self, hc: DINT, raw_lo: INT, raw_up: INT, q_cnt: DINT, enable: BOOL) -> None:
+        """One record of both sensors: the record counters, the classifier, the scheduler."""
+        lo_ok: BOOL = self.wire_break_raw <= raw_lo < RAW_OVERFLOW
+        up_ok: BOOL = self.wire_break_raw <= raw_up < RAW_OVERFLOW
+        self.lower(f32(f32(self.slope * raw_lo) + self.intercept), lo_ok, hc)
+        self.upper(f32(f32(self.slope * raw_up) + self.intercept), up_ok, hc)
+        self.lower_stuck = self.lower.c > 0 and dint_diff(hc, self.lower.first) > self.stuck_cnt
+        self.upper_stuck = self.upper.c > 0 and dint_diff(hc, self.upper.first) > self.stuck_cnt
+        self.classifier.body(
+            hc, enable and lo_ok and up_ok and not self.lower_stuck and not self.upper_stuck,
+            q_cnt, self.lower.done, self.lower.c, self.lower.first, self.lower.run_c,
+            self.lower.run_first, self.lower.run_last, self.lower.run_d_mm, self.lower.run_d_ok,
+            self.upper.done, self.upper.c, self.upper.first, self.upper.run_first,
+            self.upper.run_last, self.upper.run_d_mm, self.upper.run_d_ok)
+        if self.classifier.n_new > 0 or self.classifier.n_retract > 0:
+            # a withdrawn plant's window is cancelled, then the new plants are queued
+            self.scheduler(self.classifier.n_new, self.classifier.new_pos, hc,
+                           self.speed.mm_per_s, self.classifier.n_retract > 0,
+                           self.classifier.retract_pos[self.classifier.retracted & 3])
 
-    def scan(self, image: ProcessImage, now_ms: int) -> None:
-        if image.SM[0] & 0x02:          # SM0.1 first scan: publish the parameter block
-            self._write_params(image)
-        else:
-            self._check_params(image)
-        hc = image.HC[0]
-        raw_lo = image.AIW[8]
-        raw_up = image.AIW[9]
-        speed = self.speed(hc, now_ms)
-        q_cnt = int(speed * self.sensor_ms / 1000.0 * self.counts_per_mm)
-        healthy = self.faults == 0
-        if self.adaptive and self.isr_n:
-            i = 0
-            while i < self.isr_n:
+    def body(self) -> None:
+        n: INT = self.isr_n
+        if self.int0:
+            # INT0, the timed interrupt: HC0, AIW16 and AIW18 into the ring buffer
+            if n >= ISR_SIZE:
+                self.isr_lost += 1
+            else:
+                self.isr_hc[n] = self.hc0
+                self.isr_lo[n] = self.raw_lo
+                self.isr_up[n] = self.raw_up
+                self.isr_n = n + 1
+            return
+        if self.first_scan:
+            self.vw = self.pb.copy()               # SM0.1: publish the block in force
+            self._apply()
+        elif not block_equal(self.vw, self.pb):
+            if block_valid(self.vw):
+                self.pb = self.vw.copy()
+                self._apply()
+            else:
+                self.param_errors += 1
+                self.vw = self.pb.copy()           # refused: the values in force go back
+        hc: DINT = self.hc0
+        v: REAL = self.speed(hc, self.now)
+        q_cnt: DINT = int(f32(f32(f32(v * self.sensor_ms) / 1000.0) * self.counts_per_mm))
+        healthy: BOOL = self.faults == 0
+        if self.adaptive and n > 0:
+            i: INT = 0
+            while i < n:
                 self._record(self.isr_hc[i], self.isr_lo[i], self.isr_up[i], q_cnt, healthy)
                 i += 1
-            self.isr_n = 0
         else:
-            self.isr_n = 0
-            self._record(hc, raw_lo, raw_up, q_cnt, healthy)
+            self._record(hc, self.raw_lo, self.raw_up, q_cnt, healthy)
+        self.isr_n = 0
         # faults from this scan's values
-        faults = 0
-        if self._broken(raw_lo):
-            faults |= FAULT_LOWER_BROKEN
-        if self._broken(raw_up):
-            faults |= FAULT_UPPER_BROKEN
+        now_faults: INT = 0
+        if self._broken(self.raw_lo):
+            now_faults += FAULT_LOWER_BROKEN
+        if self._broken(self.raw_up):
+            now_faults += FAULT_UPPER_BROKEN
         if self.lower_stuck:
-            faults |= FAULT_LOWER_STUCK
+            now_faults += FAULT_LOWER_STUCK
         if self.upper_stuck:
-            faults |= FAULT_UPPER_STUCK
-        if self.scheduler.overflow:
-            faults |= FAULT_QUEUE
-            self.scheduler.overflow = False
-        if faults and not self.faults:
+            now_faults += FAULT_UPPER_STUCK
+        if self.scheduler.overflows != self.overflows_seen:
+            now_faults += FAULT_QUEUE
+            self.overflows_seen = self.scheduler.overflows
+        if now_faults != 0 and self.faults == 0:
+            # (the classifier forgets what it had half seen: it is called disabled from now)
             self.fault_events += 1
-            self.classifier.reset()
-        if self.faults and not faults:
+        if self.faults != 0 and now_faults == 0:
             self.hold_active = True      # keep the comb open for plants not classified
             self.hold_from = hc
-        self.faults = faults
+        self.faults = now_faults
         if self.hold_active and dint_diff(hc, self.hold_from) >= self.hold_cnt:
             self.hold_active = False
-        sched = self.scheduler(0, self.classifier.new_pos, hc, speed)
-        comb = sched or faults != 0 or self.hold_active
-        self.comb_open = comb
-        q0 = image.Q[0] & 0xFC
-        if comb:
-            q0 |= 0x01
-        if faults:
-            q0 |= 0x02
-        image.Q[0] = q0
-        self._write_status(image, speed, raw_lo, raw_up)
-
-    def _write_status(self, image: ProcessImage, speed: float, raw_lo: int, raw_up: int) -> None:
-        c = self.classifier
-        base = STATUS_BASE
-        V = image.V
-        values = (c.plants, c.objects, c.rejected, self.faults, self.fault_events,
-                  int(speed), self.lower.c, self.upper.c,
-                  int((self.slope * raw_lo + self.intercept) * 10.0),
-                  int((self.slope * raw_up + self.intercept) * 10.0),
-                  self.scheduler.count, 1 if self.comb_open else 0)
-        for k, v in enumerate(values):
-            v &= 0xFFFF
-            a = base + 2 * k
-            V[a] = v >> 8
-            V[a + 1] = v & 0xFF
+        sched: BOOL = self.scheduler(0, self.classifier.new_pos, hc, v)
+        self.comb_open = sched or self.faults != 0 or self.hold_active
+        self.q_comb = self.comb_open
+        self.q_fault = self.faults != 0
+        # status words (STATUS_WORDS order)
+        self.status[0] = self.classifier.plants
+        self.status[1] = self.classifier.objects
+        self.status[2] = self.classifier.rejected
+        self.status[3] = self.faults
+        self.status[4] = self.fault_events
+        self.status[5] = int(v)
+        self.status[6] = self.lower.c
+        self.status[7] = self.upper.c
+        self.status[8] = int(f32(f32(f32(self.slope * self.raw_lo) + self.intercept) * 10.0))
+        self.status[9] = int(f32(f32(f32(self.slope * self.raw_up) + self.intercept) * 10.0))
+        self.status[10] = self.scheduler.count
+        self.status[11] = 1 if self.comb_open else 0

@@ -221,8 +221,9 @@ def soybean_scenario(k: int) -> dict:
                 scan_ms=10, isr_ms=2)
 
 
-def run_soybean(sc: dict, watch=None) -> dict:
-    prog = SoybeanProgram(SoybeanParams(model=sc["model"]))
+def run_soybean(sc: dict, watch=None, engine: str = "python") -> dict:
+    from host.st.engine import make_program
+    prog = make_program(SoybeanProgram(SoybeanParams(model=sc["model"])), engine)
     img = ProcessImage()
     origin = sc["origin"]
     rel = 0
@@ -350,9 +351,10 @@ def boom_scenario(k: int) -> dict:
                 origin=_pick(rng, (0, 0x7FFFFFFF - 3000, _int(rng, -10 ** 9, 10 ** 9))))
 
 
-def run_boom(sc: dict, watch=None) -> dict:
+def run_boom(sc: dict, watch=None, engine: str = "python") -> dict:
+    from host.st.engine import make_program
     params = BoomParams(controller=sc["controller"])
-    prog = BoomProgram(params)
+    prog = make_program(BoomProgram(params), engine)
     img = ProcessImage()
     stroke = float(params.stroke_mm)
     pos = sc["start_mm"]

@@ -9,19 +9,11 @@ from __future__ import annotations
 import inspect
 import math
 import struct
-from functools import lru_cache
 
-from host.st.command import ST_DIR
-from host.st.interp import load
+from host.st.engine import st_program
 from host.st.translate import st_name
 from plc import decl
 from plc.decl import REAL, Array, IecType
-
-
-@lru_cache(maxsize=1)
-def st_program():
-    """The committed export, parsed and compiled once."""
-    return load({p.name: p.read_text() for p in sorted(ST_DIR.glob("*.st"))})
 
 
 def _bits(x: float) -> int:

@@ -38,7 +38,7 @@ DECLARED = {
         "L_cnt": 1000, "zone_cnt": 200, "margin_cnt": 80, "open_ms": 60, "lag_ms": 5,
         "scan_ms": 10, "counts_per_mm": 10.0, "q_open": [0] * 16, "q_close": [0] * 16,
         "q_plant": [0] * 16, "q_id": [0] * 16, "head": 0, "count": 0, "comb_open": False,
-        "overflow": False, "served": 0, "cancelled": 0,
+        "overflow": False, "overflows": 0, "served": 0, "cancelled": 0,
     },
     GuidanceFilter: {
         "max_heading_deg": 5.0, "max_offset_cm": 20.0, "hold_ms": 300, "lost_ms": 2000,
@@ -61,17 +61,22 @@ DECLARED = {
         "right": False, "pwm": 0, "state": 0, "at_target": False, "goal": 250.0,
     },
     SoybeanProgram: {
-        "isr_hc": [0] * 64, "isr_lo": [0] * 64, "isr_up": [0] * 64, "isr_n": 0, "isr_lost": 0,
-        "faults": 0, "fault_events": 0, "hold_active": False, "hold_from": 0, "param_errors": 0,
-        "comb_open": False, "lower_stuck": False, "upper_stuck": False, "_pblock": b'',
-        "counts_per_mm": 10.0, "slope": 0.007239, "intercept": 80.05000000000001,
+        "now": 0, "first_scan": False, "int0": False, "hc0": 0, "raw_lo": 0, "raw_up": 0,
+        "q_comb": False, "q_fault": False, "status": [0] * 12, "isr_hc": [0] * 64,
+        "isr_lo": [0] * 64, "isr_up": [0] * 64, "isr_n": 0, "isr_lost": 0, "faults": 0,
+        "fault_events": 0, "hold_active": False, "hold_from": 0, "param_errors": 0,
+        "comb_open": False, "lower_stuck": False, "upper_stuck": False, "overflows_seen": 0,
+        "counts_per_mm": 10.0, "slope": 0.00723899994045496, "intercept": 80.05000305175781,
         "stuck_cnt": 450, "hold_cnt": 1500, "wire_break_raw": 4976, "sensor_ms": 4,
         "adaptive": False,
     },
     BoomProgram: {
+        "now": 0, "first_scan": False, "int0": False, "hc1": 0, "hc2": 0, "limit_left": False,
+        "limit_right": False, "g_heading": 0, "g_offset": 0, "g_counter": 0, "g_valid": False,
+        "g_new": False, "q_pwm": False, "q_left": False, "q_right": False, "status": [0] * 9,
         "travel0": 0, "have_travel0": False, "faults": 0, "moving": False, "param_errors": 0,
-        "_pblock": b'', "improved": False, "boom_cpm": 4.0, "wheel_cpm": 1.0,
-        "target_mm": 250.0,
+        "target_mm": 250.0, "improved": False, "boom_cpm": 4.0, "wheel_cpm": 1.0,
+        "mid_mm": 250.0, "lo_mm": 2.0, "hi_mm": 498.0, "tol_mm": 2.0,
     },
 }
 
@@ -122,3 +127,35 @@ def test_every_declared_variable_keeps_its_type_through_a_run(table, k):
     make, run = dt.RUNNERS[table]
     run(make(k), watch=watch)
     assert wrong == {}
+
+
+def _holds(t, v) -> bool:
+    """v is a value of IEC type t as the Python holds it."""
+    from plc.decl import Array, IecType
+    if isinstance(t, Array):
+        return isinstance(v, list) and len(v) == t.size and all(_holds(t.elem, x) for x in v)
+    if isinstance(t, IecType):
+        if t.kind == "bool":
+            return type(v) is bool
+        if t.kind == "real":
+            return type(v) is float
+        return type(v) is int
+    return isinstance(v, t)
+
+
+@pytest.mark.parametrize("cls", list(DECLARED), ids=lambda c: c.__name__)
+def test_every_variable_holds_its_declared_type_from_the_start(cls):
+    """The declarations of plc/decl.py (which the ST export reads) match what a default
+    instance holds: every declared variable exists, of its declared type; every stored one is
+    declared (nothing the ST would lose)."""
+    from plc import decl
+    obj = cls()
+    d = decl.declared(cls)
+    body = cls.__dict__.get("body") or cls.__dict__.get("__call__")
+    import inspect
+    passed = set(list(inspect.signature(body).parameters)[1:])
+    wrong = {n: type(getattr(obj, n, None)).__name__ for n, (sec, t) in d.items()
+             if not (sec == "VAR_INPUT" and n in passed) and not _holds(t, getattr(obj, n, None))}
+    assert wrong == {}
+    slots = set(getattr(cls, "__slots__", ()))
+    assert slots <= set(d) | {"_io"}, slots - set(d)

@@ -280,7 +280,7 @@ TestProgramMachine = ProgramMachine.TestCase
 # -- the program fed raw AIW values and HC0 directly ----------------------------------------------
 
 from plc.soybean_program import (FAULT_QUEUE, FAULT_UPPER_STUCK,  # noqa: E402
-                                 _ISR_SIZE)
+                                 ISR_SIZE)
 
 
 class RawFeed:
@@ -395,11 +395,11 @@ def test_int0_buffer_overflow_counts_lost_samples_and_keeps_the_first_64():
     f.scan(FAR, FAR, 0)
     prog, img = f.prog, f.img
     assert prog.interrupt_period_ms == 2 and prog.isr_n == 0
-    for k in range(_ISR_SIZE + 6):              # the main scan stalled: INT0 ran 70 times
+    for k in range(ISR_SIZE + 6):              # the main scan stalled: INT0 ran 70 times
         img.HC[0] = 1000 + k
         prog.interrupt(img, 10 + 2 * k)
-    assert prog.isr_n == _ISR_SIZE and prog.isr_lost == 6
-    assert prog.isr_hc[_ISR_SIZE - 1] == 1000 + _ISR_SIZE - 1   # the newest ones are lost
+    assert prog.isr_n == ISR_SIZE and prog.isr_lost == 6
+    assert prog.isr_hc[ISR_SIZE - 1] == 1000 + ISR_SIZE - 1   # the newest ones are lost
     prog.scan(img, 200)
     assert prog.isr_n == 0
     prog.interrupt(img, 202)

@@ -295,3 +295,26 @@ def test_the_boom_functions_compute_like_their_st(a, b, c, d):
     prog = st_program()
     assert prog.function("t_theory_ms", a, b, c, d) == bm.t_theory_ms(a, b, c, d)
     assert prog.function("speed_boundary_mm_s", a, b) == bm.speed_boundary_mm_s(a, b)
+
+
+# -- the two PROGRAMs: whole scenarios, Python engine against ST engine -------------------------
+
+from tests import decision_tables as dt  # noqa: E402
+
+_RECORDED = dt.load()
+
+
+@pytest.mark.parametrize("k", range(dt.SCENARIOS["soybean"]))
+def test_the_soybean_program_as_st_decides_as_recorded(k):
+    """Every scenario of the soybean decision table (every model, INT0 for the adaptive one,
+    faults, parameter writes good and bad, encoder origins near the wrap) run on the generated
+    PROGRAM Soybean: every output edge, every status word digest and the parameter block equal
+    the Python's recorded ones."""
+    got = dt.run_soybean(dt.soybean_scenario(k), engine="st")
+    assert got == _RECORDED["soybean"][k], dt.first_difference(_RECORDED["soybean"][k], got)
+
+
+@pytest.mark.parametrize("k", range(dt.SCENARIOS["boom"]))
+def test_the_boom_program_as_st_decides_as_recorded(k):
+    got = dt.run_boom(dt.boom_scenario(k), engine="st")
+    assert got == _RECORDED["boom"][k], dt.first_difference(_RECORDED["boom"][k], got)

@@ -17,8 +17,12 @@ Anything outside the emitted subset is refused with :class:`STRuntimeError` nami
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import pickle
 import struct
+from pathlib import Path
 
 import blark
 from blark import transform as tf
@@ -138,6 +142,7 @@ class _Pou:
         self.consts: dict[str, tuple] = {}    # name -> (type, value)
         self.ret = None
         self.inputs: list[str] = []
+        self.located: dict[str, str] = {}
 
 
 def _tok(x) -> str:
@@ -218,6 +223,10 @@ class _Compiler:
 
     @staticmethod
     def coerce(t, v):
+        if hasattr(v, "_copy"):
+            return v._copy()
+        if isinstance(t, _Arr):
+            return list(v)
         if t == "BOOL":
             return bool(v)
         if t == "REAL":
@@ -226,6 +235,15 @@ class _Compiler:
 
     def declare(self, pou: _Pou) -> None:
         for block in pou.node.declarations:
+            if isinstance(block, tf.LocatedVariableDeclarations):
+                for item in block.items:
+                    name = _tok(item.name.name)
+                    t = self.type_of_spec(item.init.spec)
+                    pou.sections[name] = "VAR"
+                    pou.types[name] = t
+                    pou.inits[name] = self.init_value(t, item.init.value)
+                    pou.located[name] = str(item.location)
+                continue
             sec = {tf.InputDeclarations: "VAR_INPUT", tf.OutputDeclarations: "VAR_OUTPUT",
                    tf.VariableDeclarations: "VAR", tf.TemporaryVariableDeclarations: "VAR_TEMP",
                    tf.FunctionVariableDeclarations: "VAR"}.get(type(block))
@@ -246,7 +264,7 @@ class _Compiler:
                 for dv in item.variables:
                     name = _tok(dv.variable.name)
                     if dv.location is not None:
-                        raise STRuntimeError(f"{pou.name}: located variable {name}")
+                        pou.located[name] = str(dv.location)
                     if constant:
                         pou.consts[name] = (t, self.init_value(t, val))
                         continue
@@ -254,6 +272,9 @@ class _Compiler:
                     pou.types[name] = t
                     pou.inits[name] = self.init_value(t, val) if isinstance(t, _Arr) or \
                         t in ("BOOL", "REAL") or _is_int(t) else None
+                    if pou.inits[name] is None and t not in self.prog.pous \
+                            and t not in self.prog.structs:
+                        raise STRuntimeError(f"{pou.name}: {name} of unknown type {t}")
                     if sec == "VAR_INPUT":
                         pou.inputs.append(name)
 
@@ -410,6 +431,14 @@ class _Compiler:
 
     def assign_conv(self, code, et, t):
         """Python code for value ``code`` of type ``et`` stored in a variable of type t."""
+        if isinstance(t, _Arr):
+            if not isinstance(et, _Arr) or (et.lo, et.hi, et.elem) != (t.lo, t.hi, t.elem):
+                raise STRuntimeError(f"{self.pou.name}: {et} assigned to {t}")
+            return f"list({code})"
+        if isinstance(t, str) and t in self.prog.structs:
+            if et != t:
+                raise STRuntimeError(f"{self.pou.name}: {et} assigned to {t}")
+            return f"{code}._copy()"
         if t == "BOOL":
             if et != "BOOL":
                 raise STRuntimeError(f"{self.pou.name}: {et} assigned to BOOL")
@@ -576,13 +605,69 @@ class _Compiler:
         raise STRuntimeError(f"{self.pou.name}: function {name}")
 
 
+def _struct_class(name, inits):
+    names = tuple(inits)
+
+    def __init__(self):
+        for k, v in inits.items():
+            setattr(self, k, list(v) if isinstance(v, list) else v)
+
+    def _copy(self):
+        new = object.__new__(type(self))
+        for k in names:
+            v = getattr(self, k)
+            setattr(new, k, list(v) if isinstance(v, list) else v)
+        return new
+
+    return type(name, (), {"__slots__": names, "__init__": __init__, "_copy": _copy,
+                           "_fields": names})
+
+
+def _cache_path(sources: dict[str, str]):
+    """Where the compiled form of these sources is kept: blark's Earley parser takes about
+    half a millisecond per character, so a parsed and compiled export is kept, keyed by the
+    sources and this interpreter's own code (any change to either parses again)."""
+    h = hashlib.sha256(Path(__file__).read_bytes())
+    for name in sorted(sources):
+        h.update(name.encode() + b"\0" + sources[name].encode() + b"\0")
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "fieldplc" / "st" / f"{h.hexdigest()[:32]}.pickle"
+
+
+def _store(path, obj) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        with open(tmp, "wb") as f:
+            pickle.dump(obj, f)
+        os.replace(tmp, path)
+    except OSError:
+        pass     # no cache where the home is read-only: the next load parses again
+
+
 class STProgram:
     """Parsed and compiled ST: build FB instances with :meth:`instance`, call FUNCTIONs with
     :meth:`function`."""
 
-    def __init__(self, sources: dict[str, str]) -> None:
+    def __init__(self, sources: dict[str, str], cache: bool = True) -> None:
         self.pous: dict[str, _Pou] = {}
         self.structs: dict[str, dict] = {}
+        self._raw_structs: dict[str, dict] = {}
+        self._struct_defs: dict[str, tuple] = {}
+        path = _cache_path(sources) if cache else None
+        if path is not None and path.exists():
+            try:
+                with open(path, "rb") as f:
+                    self.pous, self._struct_defs = pickle.load(f)
+            except Exception:  # a damaged or foreign cache file: compile again
+                self.pous, self._struct_defs = {}, {}
+        if not self.pous:
+            self._parse(sources)
+            if path is not None:
+                _store(path, (self.pous, self._struct_defs))
+        self._link()
+
+    def _parse(self, sources) -> None:
         for fname, text in sources.items():
             try:
                 tree = blark.parse_source_code(text, fn=fname).transform()
@@ -596,29 +681,60 @@ class STProgram:
                         _tok(item.return_type)
                 elif isinstance(item, tf.FunctionBlock):
                     p = _Pou("FUNCTION_BLOCK", _tok(item.name), item)
+                elif isinstance(item, tf.Program):
+                    p = _Pou("PROGRAM", _tok(item.name), item)
+                elif isinstance(item, tf.DataTypeDeclaration) and isinstance(
+                        item.declaration, tf.StructureTypeDeclaration):
+                    self._struct(item.declaration)
+                    continue
                 else:
                     raise STRuntimeError(f"{fname}: {type(item).__name__} is not interpreted")
                 if p.name in self.pous:
                     raise STRuntimeError(f"{fname}: {p.name} declared twice")
                 self.pous[p.name] = p
         comp = _Compiler(self)
+        for name, fields in self._raw_structs.items():
+            types, inits = {}, {}
+            for f, init in fields.items():
+                t = comp.type_of_spec(init.spec)
+                types[f] = t
+                inits[f] = comp.init_value(t, init.value)
+            self._struct_defs[name] = (types, inits)
+            self.structs[name] = types
         for p in self.pous.values():
             comp.declare(p)
+        for p in self.pous.values():
+            p.code = comp.compile(p)
+            p.node = None          # the tree is not needed once compiled (nor cached)
+
+    def _link(self) -> None:
+        """Build the struct classes, execute every POU's compiled code, build the FB classes."""
+        self.struct_classes = {}
+        for name, (types, inits) in self._struct_defs.items():
+            self.structs[name] = types
+            self.struct_classes[name] = _struct_class(name, inits)
         env = dict(_HELPERS)
         self._env = env
         self.classes = {}
         for p in self.pous.values():
-            src = comp.compile(p)
             ns: dict = {}
             try:
-                exec(compile(src, f"<st {p.name}>", "exec"), env, ns)  # noqa: S102 - our compiler
+                exec(compile(p.code, f"<st {p.name}>", "exec"), env, ns)  # noqa: S102
             except SyntaxError as e:  # pragma: no cover - a compiler bug
-                raise STRuntimeError(f"{p.name}: {e}\n{src}") from e
-            p.code = src
+                raise STRuntimeError(f"{p.name}: {e}\n{p.code}") from e
             if p.kind == "FUNCTION":
                 env[f"_fn_{p.name}"] = ns["_body"]
             else:
                 self.classes[p.name] = self._fb_class(p, ns["_body"])
+
+    def _struct(self, d) -> None:
+        name = _tok(d.name)
+        fields = {}
+        for el in d.declarations:
+            for dv in el.variables:
+                fields[_tok(dv.variable.name)] = el.init
+        self._raw_structs[name] = fields
+        self.structs[name] = {}
 
     def _fb_class(self, p: _Pou, body):
         names = [n for n, s in p.sections.items() if s != "VAR_TEMP"]
@@ -629,6 +745,8 @@ class STProgram:
                 t = p.types[n]
                 if isinstance(t, str) and t in prog.pous:
                     setattr(self, n, prog.instance(t))
+                elif isinstance(t, str) and t in prog.struct_classes:
+                    setattr(self, n, prog.struct_classes[t]())
                 else:
                     v = p.inits[n]
                     setattr(self, n, list(v) if isinstance(v, list) else v)
@@ -668,10 +786,14 @@ class STProgram:
             if s == "VAR_TEMP":
                 continue
             v = getattr(inst, n)
-            out[n] = self.state(v) if hasattr(v, "_pou") else (list(v) if isinstance(v, list)
-                                                                  else v)
+            if hasattr(v, "_fields"):
+                out[n] = {k: getattr(v, k) for k in v._fields}
+            else:
+                out[n] = self.state(v) if hasattr(v, "_pou") else (
+                    list(v) if isinstance(v, list) else v)
         return out
 
 
-def load(sources: dict[str, str]) -> STProgram:
-    return STProgram(sources)
+def load(sources: dict[str, str], cache: bool = True) -> STProgram:
+    """Parse (with blark) and compile ST sources {file name: text}."""
+    return STProgram(sources, cache=cache)

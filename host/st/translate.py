@@ -24,7 +24,7 @@ from plc.decl import BOOL, DINT, INT, REAL, SINT, TIME, Array, IecType
 __all__ = ["STError", "translate_module", "MODULES", "export"]
 
 #: the modules whose POUs are exported, in dependency order (file name = last part)
-MODULES = ("plc.iec", "plc.soybean", "plc.boom")
+MODULES = ("plc.iec", "plc.soybean", "plc.boom", "plc.soybean_program", "plc.boom_program")
 
 _BITS_OF = {"SINT": "BYTE", "INT": "WORD", "DINT": "DWORD", "UINT": "WORD", "WORD": "WORD"}
 _INT_RANK = {"SINT": 1, "INT": 2, "UINT": 2, "WORD": 2, "DINT": 3, "TIME": 3}
@@ -69,6 +69,14 @@ def type_name(t) -> str:
 
 def st_name(cls) -> str:
     return cls.__dict__.get("ST_NAME", cls.__name__)
+
+
+def is_struct(t) -> bool:
+    return isinstance(t, type) and getattr(t, "__iec_struct__", False)
+
+
+def is_fb_type(t) -> bool:
+    return isinstance(t, type) and decl.is_fb(t)
 
 
 def _fmt_value(t, v) -> str:
@@ -223,7 +231,7 @@ class _Body:
         """s of type t as type ``to`` (explicit IEC conversions)."""
         if isinstance(t, _Lit):
             return self.lit(t.value, to)
-        if t is to or type_name(t) == type_name(to):
+        if t is to or (not isinstance(t, tuple) and type_name(t) == type_name(to)):
             return s
         if to is REAL and t.kind in ("int", "time"):
             return f"{t.name}_TO_REAL({s})"
@@ -310,7 +318,11 @@ class _Body:
         if (isinstance(base, ast.Attribute) and isinstance(base.value, ast.Name)
                 and base.value.id == "self"):
             inst_t = self.pou.vars.get(base.attr)
-            if isinstance(inst_t, type):
+            if is_struct(inst_t):
+                if node.attr not in inst_t.__slots__:
+                    self.err(node, f"{inst_t.__name__} has no field {node.attr}")
+                return f"{base.attr}.{node.attr}", INT
+            if is_fb_type(inst_t):
                 return f"{base.attr}.{node.attr}", self.attr_type(node, inst_t, node.attr)
         self.err(node, f"attribute {ast.unparse(node)!r}")
 
@@ -409,6 +421,16 @@ class _Body:
 
     def x_Call(self, node):
         f = node.func
+        if (isinstance(f, ast.Name) and f.id == "f32" and len(node.args) == 1
+                and isinstance(node.args[0], ast.Call)
+                and isinstance(node.args[0].func, ast.Name) and node.args[0].func.id == "float"):
+            self._in_f32 = True
+            try:
+                return self.x_Call(node.args[0])
+            finally:
+                self._in_f32 = False
+        in_f32 = getattr(self, "_in_f32", False)
+        self._in_f32 = False
         if node.keywords and not (isinstance(f, ast.Attribute)):
             self.err(node, "keyword arguments to a function")
         if isinstance(f, ast.Name):
@@ -433,6 +455,10 @@ class _Body:
                 self.err(node, f"int() of {type_name(t)}")
             if name == "float" and len(args) == 1:
                 s, t = args[0]
+                if isinstance(t, IecType) and t.bits > 24 and t.kind in ("int", "time") \
+                        and not in_f32:
+                    self.err(node, f"float() of a {t.name} is exact in Python but rounded on "
+                                   f"the PLC: write f32(float(...))")
                 return self.conv(s, t, REAL), REAL
             if name in ("f32", "wrap_dint") and len(args) == 1:
                 s, t = args[0]
@@ -446,6 +472,15 @@ class _Body:
                 if _kind(t) not in ("int", "time", "lit_int"):
                     self.err(node, f"{name}() of {type_name(t)}")
                 return f"({a} {'/' if name == 'idiv' else 'MOD'} {b})", t
+            if name in ("block_equal", "block_valid"):
+                want = 2 if name == "block_equal" else 1
+                if len(args) != want or not all(is_struct(t) for _, t in args) or \
+                        len({type_name(t) for _, t in args}) != 1:
+                    self.err(node, f"{name}() of {want} parameter blocks of one STRUCT type")
+                sname = type_name(args[0][1])
+                self.tr.structs[sname] = args[0][1]
+                fname = f"{sname}_{'equal' if want == 2 else 'valid'}"
+                return f"{fname}({', '.join(a for a, _ in args)})", BOOL
             fn = self.tr.globals.get(name)
             if callable(fn) and getattr(fn, "__iec_function__", False):
                 sig = self.tr.function_sig(fn)
@@ -549,7 +584,7 @@ class _Body:
             if (isinstance(base, ast.Attribute) and isinstance(base.value, ast.Name)
                     and base.value.id == "self"):
                 inst_t = self.pou.vars.get(base.attr)
-                if isinstance(inst_t, type):
+                if is_fb_type(inst_t):
                     sec, t = decl.declared(inst_t).get(node.attr, (None, None))
                     if sec != "VAR_INPUT":
                         self.err(node, f"{base.attr}.{node.attr} is not an input of "
@@ -563,6 +598,16 @@ class _Body:
 
     def assign(self, node, tnode, value) -> None:
         tgt, tt = self.target(tnode)
+        if is_struct(tt):
+            v = value
+            if (isinstance(v, ast.Call) and isinstance(v.func, ast.Attribute)
+                    and v.func.attr == "copy" and not v.args):
+                v = v.func.value
+            s, t = self.expr(v)
+            if t is not tt:
+                self.err(node, f"{type_name(tt)} assigned from {ast.unparse(value)!r}")
+            self.emit(f"{tgt} := {s};")
+            return
         if isinstance(tt, (Array, type)):
             self.err(node, "assignment of a whole ARRAY or FB instance")
         # an FB call or multi-statement helper on the right: call it, then take its result
@@ -720,6 +765,12 @@ class _Body:
         ``want_result``, or None when ``call`` is neither (an expression call)."""
         f = call.func
         self._node = call
+        if (isinstance(f, ast.Attribute) and f.attr == "body"
+                and isinstance(f.value, ast.Attribute) and isinstance(f.value.value, ast.Name)
+                and f.value.value.id == "self" and is_fb_type(self.pou.vars.get(f.value.attr))):
+            # inst.body(...): the FB's scan body called directly (the Python skips __call__)
+            return self.fb_call(call, f.value.attr, self.pou.vars[f.value.attr], want_result,
+                                method="body")
         if not (isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name)
                 and f.value.id == "self"):
             if want_result:
@@ -727,7 +778,7 @@ class _Body:
             self.err(call, f"call of {ast.unparse(f)}() as a statement")
         name = f.attr
         inst_t = self.pou.vars.get(name)
-        if isinstance(inst_t, type):
+        if is_fb_type(inst_t):
             return self.fb_call(call, name, inst_t, want_result)
         meth = getattr(self.cls, name, None)
         if not inspect.isfunction(meth) or getattr(meth, "__iec_host__", False):
@@ -738,9 +789,9 @@ class _Body:
             return None    # an expression helper: inlined by the expression translator
         return self.inline_stmt(call, fnode, want_result)
 
-    def fb_call(self, call, name, cls, want_result):
+    def fb_call(self, call, name, cls, want_result, method="__call__"):
         ins = cls.VAR_INPUT
-        body_meth = self.tr.call_params(cls)
+        body_meth = self.tr.call_params(cls, method)
         args = []
         if len(call.args) > len(body_meth):
             self.err(call, f"{name}() given {len(call.args)} positional inputs")
@@ -808,6 +859,7 @@ class _Module:
         self.tr.call_params = self.call_params
         self.tr.returned_output = self.returned_output
         self.tr.used_functions = set()
+        self.tr.structs = {}
         self._sigs = {}
 
     def function_sig(self, fn):
@@ -827,9 +879,9 @@ class _Module:
     def body_method(cls):
         return cls.__dict__.get("body") or cls.__dict__.get("__call__")
 
-    def call_params(self, cls):
+    def call_params(self, cls, method="__call__"):
         """The inputs a Python call passes by position, in order."""
-        sig = inspect.signature(cls.__call__)
+        sig = inspect.signature(getattr(cls, method))
         return [p for p in list(sig.parameters)[1:]
                 if sig.parameters[p].kind is inspect.Parameter.POSITIONAL_OR_KEYWORD]
 
@@ -852,7 +904,7 @@ class _Module:
                     and obj.__module__ == mod.__name__:
                 out.append(("FUNCTION", obj))
             elif decl.is_fb(obj) and obj.__module__ == mod.__name__:
-                out.append(("FUNCTION_BLOCK", obj))
+                out.append(("PROGRAM" if "LOCATED" in obj.__dict__ else "FUNCTION_BLOCK", obj))
         out.sort(key=lambda p: (p[0] != "FUNCTION", p[1].__code__.co_firstlineno
                                 if p[0] == "FUNCTION" else inspect.getsourcelines(p[1])[1]))
         return out
@@ -904,8 +956,8 @@ class _Module:
         lines.append("END_VAR")
         return lines
 
-    def fb(self, cls) -> str:
-        pou = _Pou(self.tr, st_name(cls), "FUNCTION_BLOCK")
+    def fb(self, cls, kind="FUNCTION_BLOCK") -> str:
+        pou = _Pou(self.tr, st_name(cls), kind)
         d = decl.declared(cls)
         for n, (_, t) in d.items():
             pou.vars[n] = t
@@ -934,24 +986,70 @@ class _Module:
             if not hasattr(inst, n):
                 self.tr.err(fnode, f"{cls.__name__}.{n} is declared but a default instance "
                                    f"does not have it")
-        lines = [f"FUNCTION_BLOCK {pou.name}"]
+        lines = [f"{kind} {pou.name}"]
         lines += self._doc(cls)
         lines += self._decl_block("VAR_INPUT", cls.VAR_INPUT, inst)
         lines += self._decl_block("VAR_OUTPUT", cls.VAR_OUTPUT, inst)
-        lines += self._decl_block("VAR", cls.VAR, inst)
+        located = cls.__dict__.get("LOCATED", {})
+        if located:
+            lines.append("VAR")
+            for n, (iec, t, s7, direction) in located.items():
+                at = f" AT {iec}" if iec else ""
+                lines.append(f"    {n}{at} : {type_name(t)};   (* {s7} *)")
+            lines.append("END_VAR")
+        for n, t in cls.VAR.items():
+            if is_struct(t):
+                self.tr.structs[type_name(t)] = t
+        lines += self._decl_block("VAR", {n: t for n, t in cls.VAR.items()
+                                          if n not in located}, inst)
         lines += self._decl_block("VAR_TEMP", pou.temps, None)
         lines += self._const_block(pou.consts)
         lines += b.lines
-        lines.append("END_FUNCTION_BLOCK")
+        lines.append(f"END_{kind}")
         return "\n".join(lines)
+
+    @staticmethod
+    def struct_type(t) -> list[str]:
+        lines = [f"TYPE {type_name(t)} :", "STRUCT"]
+        for p in t.TABLE:
+            init = f" := {p.default}" if p.default else ""
+            lines.append(f"    {p.name} : INT{init};   (* {p.unit} *)")
+        lines += ["END_STRUCT", "END_TYPE"]
+        return lines
+
+    @staticmethod
+    def struct_functions(t) -> list[str]:
+        n = type_name(t)
+        eq = [f"FUNCTION {n}_equal : BOOL",
+              f"(* Every field of a equals b's. *)",
+              "VAR_INPUT", f"    a : {n};", f"    b : {n};", "END_VAR"]
+        terms = [f"(a.{p.name} = b.{p.name})" for p in t.TABLE]
+        eq.append(f"    {n}_equal := " + " AND\n        ".join(terms) + ";")
+        eq.append("END_FUNCTION")
+        va = [f"FUNCTION {n}_valid : BOOL",
+              "(* Every field in its range and every cross check holds (the checks of "
+              "plc/params.py's table). *)",
+              "VAR_INPUT", f"    p : {n};", "END_VAR"]
+        terms = [f"(p.{p.name} >= {p.lo}) AND (p.{p.name} <= {p.hi})"
+                 if p.lo > -32768 or p.hi < 32767 else "TRUE" for p in t.TABLE]
+        terms = [x for x in terms if x != "TRUE"]
+        terms += [f"(p.{a} {rel} p.{b})" for a, rel, b in t.RELATIONS]
+        va.append(f"    {n}_valid := " + " AND\n        ".join(terms) + ";")
+        va.append("END_FUNCTION")
+        return eq + [""] + va
 
     def text(self) -> str:
         mod = self.tr.module
-        parts = [f"(* {mod.__name__}: generated by `fieldplc export-st` from "
-                 f"{self.tr.relfile}; do not edit *)"]
+        head = [f"(* {mod.__name__}: generated by `fieldplc export-st` from "
+                f"{self.tr.relfile}; do not edit *)"]
+        parts = []
         for kind, obj in self.pous():
-            parts.append(self.function(obj) if kind == "FUNCTION" else self.fb(obj))
-        return "\n\n".join(parts) + "\n"
+            parts.append(self.function(obj) if kind == "FUNCTION" else self.fb(obj, kind))
+        types = []
+        for t in self.tr.structs.values():
+            types.append("\n".join(self.struct_type(t)))
+            types.append("\n".join(self.struct_functions(t)))
+        return "\n\n".join(head + types + parts) + "\n"
 
 
 def translate_module(name: str) -> str:

@@ -529,6 +529,7 @@ VAR_OUTPUT
     comb_open : BOOL;
     count : INT;
     overflow : BOOL;
+    overflows : INT;
     served : INT;
     cancelled : INT;
 END_VAR
@@ -579,6 +580,7 @@ END_VAR
     WHILE (k < n_new) DO
         IF (count >= SIZE) THEN
             overflow := TRUE;
+            overflows := (overflows + 1);
         ELSE
             v_cnt_ms := ((MAX(speed_mm_s, 0.0) / 1000.0) * counts_per_mm);
             p := (new_pos[k] - TRUNC((v_cnt_ms * INT_TO_REAL(lag_ms))));

@@ -1,0 +1,87 @@
+"""The process image <-> a PROGRAM's variables: what the CPU's I/O update does between scans.
+
+A PROGRAM of plc/ declares its I/O as data (``LOCATED``: variable -> IEC address, type, S7-200
+SMART address), its parameter block (``PARAMS_VAR``, a STRUCT at ``ParamBlock.BASE`` in V
+memory) and its status words (``STATUS_VAR``, an ARRAY of INT at ``STATUS_BASE``). :class:`ImageIO`
+copies the image into those variables before the scan body and back after it. The same copy
+feeds the Python program and its generated ST (host/st), so both see the same words.
+"""
+
+from __future__ import annotations
+
+import struct
+
+from plc.decl import BOOL
+from plc.image import ProcessImage, parse_address
+
+__all__ = ["ImageIO"]
+
+
+class ImageIO:
+    """Reads and writes the located variables, the V-memory parameter block and the status
+    words of one PROGRAM class."""
+
+    def __init__(self, cls) -> None:
+        self.inputs = []      # (name, kind, index, bit)
+        self.outputs = []
+        for name, (_iec, t, s7, direction) in cls.LOCATED.items():
+            a = parse_address(s7)
+            if a.area == "HC":
+                kind, index, bit = "HC", a.index, None
+            elif a.area == "AIW":
+                kind, index, bit = "AIW", a.index // 2, None
+            elif t is BOOL and a.width == "X" and a.area in ("I", "Q", "M", "V"):
+                kind, index, bit = a.area, a.index, a.bit
+            elif a.area == "V" and a.width in ("B", "W"):
+                kind, index, bit = "V" + a.width, a.index, None
+            else:
+                raise ValueError(f"{cls.__name__}.{name}: {s7} is not bound")
+            (self.inputs if direction == "in" else self.outputs).append((name, kind, index, bit))
+        block = cls.PARAMS_BLOCK
+        self.params_var = cls.PARAMS_VAR
+        self.param_names = [p.name for p in block.TABLE]
+        self.params_base = block.BASE
+        self._pstruct = struct.Struct(f">{len(self.param_names)}h")
+        self.status_var = cls.STATUS_VAR
+        self.status_base = cls.STATUS_BASE
+        self.status_n = cls.VAR[cls.STATUS_VAR].size
+        self._sstruct = struct.Struct(f">{self.status_n}H")
+
+    def read(self, prog, image: ProcessImage, now_ms: int, int0: bool = False) -> None:
+        """The image into the PROGRAM's inputs (an interrupt reads only the located inputs)."""
+        prog.now = now_ms
+        prog.int0 = int0
+        prog.first_scan = image.SM[0] & 0x02 != 0
+        for name, kind, index, bit in self.inputs:
+            if kind == "HC":
+                v = image.HC[index]
+            elif kind == "AIW":
+                v = image.AIW[index]
+            elif kind == "VW":
+                v = image.get_word("V", index, signed=True)
+            elif kind == "VB":
+                v = image.V[index]
+            else:
+                v = getattr(image, kind)[index] >> bit & 1 == 1
+            setattr(prog, name, v)
+        if int0:
+            return
+        b = self.params_base
+        vw = getattr(prog, self.params_var)
+        for name, w in zip(self.param_names,
+                           self._pstruct.unpack_from(image.V, b)):
+            setattr(vw, name, w)
+
+    def write(self, prog, image: ProcessImage) -> None:
+        """The PROGRAM's outputs, parameter block and status words into the image."""
+        for name, kind, index, bit in self.outputs:
+            area = getattr(image, kind)
+            if getattr(prog, name):
+                area[index] |= 1 << bit
+            else:
+                area[index] &= ~(1 << bit) & 0xFF
+        vw = getattr(prog, self.params_var)
+        self._pstruct.pack_into(image.V, self.params_base,
+                                *[getattr(vw, n) for n in self.param_names])
+        self._sstruct.pack_into(image.V, self.status_base,
+                                *[v & 0xFFFF for v in getattr(prog, self.status_var)])
