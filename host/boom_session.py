@@ -11,6 +11,7 @@ import numpy as np
 from host.can_link import GuidanceReceiver, GuidanceSender, open_bus
 from host.runtime import RealClock, Runtime, VirtualClock, stop_on_signals
 from plc.boom_params import BoomParams
+from host.st.engine import make_program
 from plc.boom_program import BoomProgram
 from sim.boom_world import (ActuatorSpec, BoomBench, CameraSpec, GuidanceCamera, LinearActuator,
                             RowLayout, Vehicle, WobbleSpec)
@@ -49,8 +50,8 @@ def tracking_metrics(deviation_mm: list[float]) -> dict:
 def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | None = None,
                  length_m: float | None = None, seed: int = 1, realtime: bool = False,
                  l1_mm: int | None = None, extra_drivers=(), camera_off_ms: int | None = None,
-                 params: dict | None = None, wrap=None, duration_ms: int | None = None
-                 ) -> tuple[dict, BoomBench, BoomProgram]:
+                 params: dict | None = None, wrap=None, duration_ms: int | None = None,
+                 engine: str = "python") -> tuple[dict, BoomBench, BoomProgram]:
     """One run of ``scenario`` (or a layout name with ``speed_m_s`` and ``length_m`` recorded)
     with ``controller``; ``camera_off_ms`` silences the camera from that time on (a broken
     camera: the guidance times out); ``wrap(program)`` may wrap the program for the runtime
@@ -88,7 +89,7 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
 
     bench = BoomBench(rows, vehicle, camera, actuator, on_frame, record_from_mm=rec0,
                       record_to_mm=rec1)
-    program = BoomProgram(p)
+    program = make_program(BoomProgram(p), engine)
     # receiver first: the guidance that arrived before a scan is in V memory for it
     rt = Runtime(wrap(program) if wrap else program, [GuidanceReceiver(rx), bench, *extra_drivers],
                  clock=RealClock() if realtime else VirtualClock(), keep_samples=realtime)

@@ -63,7 +63,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             res = run_session(args.seconds, args.speed, args.model, args.seed, args.realtime,
                               on_scan=lambda now, prog: step(_live(now, prog)),
                               extra_drivers=extra,
-                              log_prefix=args.log)
+                              log_prefix=args.log, engine=args.engine)
         except (ValueError, RuntimeError) as exc:
             raise UsageError(str(exc)) from None
     if modbus is not None:
@@ -98,7 +98,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from host.datalog import LogError, replay
 
     try:
-        rep = replay(args.logs)
+        rep = replay(args.logs, engine=args.engine)
     except LogError as exc:
         raise UsageError(str(exc)) from None
     obj = rep.as_json()
@@ -174,7 +174,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     try:
         res = run_session(args.seconds, args.speed, args.model, args.seed, True,
                           extra_drivers=[*extra, Status()], row_seconds=args.seconds or 3600.0,
-                          on_start=started, log_prefix=args.log)
+                          on_start=started, log_prefix=args.log, engine=args.engine)
     except (ValueError, RuntimeError) as exc:
         raise UsageError(str(exc)) from None
     finally:
@@ -255,7 +255,7 @@ def _serve_boom(args: argparse.Namespace) -> int:
         m, bench, prog = run_tracking(scenario, args.controller, args.speed,
                                       seconds * args.speed, args.seed, realtime=True,
                                       duration_ms=int(seconds * 1000),
-                                      extra_drivers=[modbus, Status()])
+                                      extra_drivers=[modbus, Status()], engine=args.engine)
     except (ValueError, RuntimeError) as exc:
         raise UsageError(str(exc)) from None
     sys.stderr.write("\n")
@@ -364,7 +364,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         total = 4 * 4 * args.repeats
         with progress(total, "Table 3 passes", not args.quiet) as step:
             res = S.points_experiment(seed=args.seed, repeats=args.repeats, progress=step,
-                                      ai_model=args.ai)
+                                      ai_model=args.ai, engine=args.engine)
         res["bars_missed"] = S.points_bars(res)
         if args.plots:
             from host.experiments.soybean_plots import write_figures
@@ -388,7 +388,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         total = S.total_passes(passes)
         with progress(total, "Tables 4-5 passes", not args.quiet) as step:
             res = S.recognition_experiment(seed=args.seed, passes=passes, progress=step,
-                                           ai_model=args.ai)
+                                           ai_model=args.ai, engine=args.engine)
         res["bars_missed"] = S.recognition_bars(res)
         if args.json:
             _emit_json(res)
@@ -441,13 +441,13 @@ def _seed_sweep(args: argparse.Namespace) -> int:
     with progress(len(seeds), f"{args.name} seeds", not args.quiet) as step:
         if args.name == "soybean-points":
             res = K.points_sweep(seeds, repeats=args.repeats, jobs=jobs, progress=step,
-                                 ai_model=args.ai)
+                                 ai_model=args.ai, engine=args.engine)
         elif args.name == "soybean-recognition":
             res = K.recognition_sweep(seeds, passes=_recognition_passes(args), jobs=jobs,
-                                      progress=step, ai_model=args.ai)
+                                      progress=step, ai_model=args.ai, engine=args.engine)
         else:
             res = K.boom_sweep(seeds, passes=_boom_passes(args), field_passes=args.field_passes,
-                               jobs=jobs, progress=step)
+                               jobs=jobs, progress=step, engine=args.engine)
     if args.json:
         _emit_json(res)
         return 0
@@ -503,7 +503,7 @@ def _boom_tracking(args: argparse.Namespace) -> int:
     with progress(B.total_runs(passes, args.field_passes), "boom-tracking runs",
                   not args.quiet) as step:
         res = B.tracking_experiment(seed=seed, passes=passes, field_passes=args.field_passes,
-                                    progress=step, tracks=tracks)
+                                    progress=step, tracks=tracks, engine=args.engine)
     res["bars_missed"] = B.tracking_bars(res)
     if args.plots:
         from host.experiments.boom_plots import write_tracks
@@ -542,6 +542,12 @@ def _boom_tracking(args: argparse.Namespace) -> int:
 
 # -- parser -----------------------------------------------------------------------------------
 
+def _engine_arg(s) -> None:
+    s.add_argument("--engine", choices=("python", "st"), default="python",
+                   help="run the programs as their Python (default) or as the generated ST of "
+                        "plc/st/ in the interpreter (the same outputs scan by scan)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="fieldplc",
@@ -567,6 +573,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="serve the image over Modbus TCP on 127.0.0.1:PORT (needs --realtime)")
     s.add_argument("--log", metavar="PREFIX", help="write the 10 ms data log to PREFIX-NNNN.csv")
     s.add_argument("--plots", metavar="DIR", help="with --log: plot the session into DIR")
+    _engine_arg(s)
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_run)
@@ -574,6 +581,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("replay", help="re-run the program on a data log and compare every "
                                       "output scan by scan")
     s.add_argument("logs", nargs="+", metavar="LOG", help="log files (parts in order)")
+    _engine_arg(s)
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_replay)
 
@@ -594,6 +602,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--log", metavar="PREFIX", help="write the 10 ms data log to PREFIX-NNNN.csv")
     s.add_argument("--servo", metavar="URL",
                    help="send the comb command to a servo drive (Modbus RTU at socket://HOST:PORT)")
+    _engine_arg(s)
     s.add_argument("--sim-servo", type=int, metavar="PORT", default=0,
                    help="also run the simulated servo drive on 127.0.0.1:PORT and link to it")
     s.add_argument("--json", action="store_true", help="print one JSON object when stopped")
@@ -624,6 +633,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--passes", type=int, default=None,
                    help="soybean-recognition passes of the 8 plants (default 20); "
                         "boom-tracking runs a sand-track cell (default 12)")
+    _engine_arg(s)
     s.add_argument("--field-passes", type=int, default=6,
                    help="boom-tracking runs a field cell (default 6)")
     s.add_argument("--plots", metavar="DIR", help="soybean-points: write Figures 18, 19, 23, "
@@ -633,7 +643,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_experiment)
 
     from host.st import command as st_command
+    from host.st import compare as st_compare
     st_command.add_parser(sub)
+    st_compare.add_parser(sub)
 
     s = sub.add_parser("bench", help="measure scan cost, virtual-time speed and more")
     s.add_argument("--only", metavar="PART,...", help="comma-separated parts to run "

@@ -191,8 +191,9 @@ class _Feed(Driver):
             image.V[PARAM_BASE:PARAM_BASE + _PBYTES] = bytes.fromhex(r["params"])
 
 
-def replay(paths: list[str]) -> ReplayReport:
-    """Re-run the soybean program on the logged inputs and compare every logged output."""
+def replay(paths: list[str], engine: str = "python") -> ReplayReport:
+    """Re-run the soybean program on the logged inputs and compare every logged output
+    (``engine="st"``: its generated ST)."""
     files: list[str] = []
     for p in paths:
         found = sorted(glob.glob(p)) if any(c in p for c in "*?[") else [p]
@@ -205,7 +206,8 @@ def replay(paths: list[str]) -> ReplayReport:
         params = SoybeanParams.from_words(words)
     except ParameterError as exc:
         raise LogError(f"{files[0]}: bad start parameters: {exc}") from None
-    program = SoybeanProgram(params)
+    from host.st.engine import make_program
+    program = make_program(SoybeanProgram(params), engine)
     rt = Runtime(program, [feed], clock=VirtualClock(), keep_samples=False)
     scans = mismatches = 0
     first = None

@@ -12,6 +12,7 @@ import numpy as np
 from host.experiments.soybean import DetectionTap
 from host.runtime import RealClock, Runtime, VirtualClock, stop_on_signals
 from plc.soybean_params import MODEL_CODES, SoybeanParams
+from host.st.engine import make_program
 from plc.soybean_program import SoybeanProgram
 from sim.conveyor import TachoEncoder
 from sim.plants import WeedStats, draw_plant_population, lay_out_row
@@ -22,7 +23,7 @@ __all__ = ["run_session"]
 
 def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
                 realtime: bool, on_scan=None, extra_drivers=(), row_seconds: float | None = None,
-                on_start=None, log_prefix: str | None = None) -> dict:
+                on_start=None, log_prefix: str | None = None, engine: str = "python") -> dict:
     """Run the bench for ``seconds`` (None: until a stop is requested, real time only) with a
     row long enough for ``row_seconds`` of belt (default: ``seconds``)."""
     if not 0.1 <= speed_m_s <= 2.0:
@@ -36,7 +37,7 @@ def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
     objects = lay_out_row(rng, plants, weed_stats=WeedStats())
     bench = SoybeanBench(objects, speed_m_s, rng,
                          encoder=TachoEncoder(origin=int(rng.integers(-2**31, 2**31))))
-    program = SoybeanProgram(SoybeanParams(model=MODEL_CODES[model]))
+    program = make_program(SoybeanProgram(SoybeanParams(model=MODEL_CODES[model])), engine)
     drivers = [bench, *extra_drivers]
     log = None
     if log_prefix:
@@ -56,7 +57,7 @@ def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
     s = rt.stats.summary()
     return {
         "model": model, "speed_m_s": speed_m_s, "seconds": rt.now_ms / 1000.0,
-        "realtime": realtime, "seed": seed,
+        "realtime": realtime, "seed": seed, "engine": engine,
         "plants": len(plants_o),
         "plants_safe": round(sum(o.safe for o in plants_o) / max(len(plants_o), 1), 4),
         "plants_recognised": round(sum(o.recognised for o in plants_o) / max(len(plants_o), 1), 4),

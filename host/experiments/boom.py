@@ -86,11 +86,12 @@ FIELD_RUNS = tuple((nav, v, field_scenario(nav, v, vm, vs)) for nav, v, vm, vs, 
 
 
 def _pool(scenario: Scenario, controller: str, seeds: list[int],
-          progress: Callable[[], None] | None, keep: list | None = None) -> dict:
+          progress: Callable[[], None] | None, keep: list | None = None,
+          engine: str = "python") -> dict:
     dev: list[float] = []
     both = 0
     for s in seeds:
-        m, bench, _ = run_tracking(scenario, controller, seed=s)
+        m, bench, _ = run_tracking(scenario, controller, seed=s, engine=engine)
         dev += bench.deviation_mm
         both += m["both_commanded"]
         if keep is not None and not keep:
@@ -111,7 +112,7 @@ def total_runs(passes: int = 12, field_passes: int = 6) -> int:
 
 def tracking_experiment(seed: int = DEFAULT_SEED, passes: int = 12, field_passes: int = 6,
                         progress: Callable[[], None] | None = None,
-                        tracks: dict | None = None) -> dict:
+                        tracks: dict | None = None, engine: str = "python") -> dict:
     """The whole boom-tracking experiment as DESIGN.md sec. 6 gives its JSON. ``tracks``, when
     given, receives the first pass's bench of every sand-track cell (for the plots)."""
     if not 1 <= passes <= 200 or not 1 <= field_passes <= 200:
@@ -128,14 +129,14 @@ def tracking_experiment(seed: int = DEFAULT_SEED, passes: int = 12, field_passes
         for ctl in CONTROLLERS:
             keep: list = []
             layouts.setdefault(layout, {})[ctl] = _pool(sand_track(layout), ctl, cell_seeds,
-                                                        progress, keep)
+                                                        progress, keep, engine)
             if tracks is not None:
                 tracks[(layout, ctl)] = keep[0]
     field = []
     for nav, v, scenario in FIELD_RUNS:
         cell_seeds = seeds(field_seq, field_passes)
         for ctl in CONTROLLERS:
-            m = _pool(scenario, ctl, cell_seeds, progress)
+            m = _pool(scenario, ctl, cell_seeds, progress, engine=engine)
             field.append({"navigation": nav, "speed_m_s": v, "controller": ctl, **m})
     sweep: dict = {}
     for v in SWEEP_SPEEDS:
@@ -144,7 +145,8 @@ def tracking_experiment(seed: int = DEFAULT_SEED, passes: int = 12, field_passes
             if v == 0.5:
                 m = layouts[layout]["improved"]
             else:
-                m = _pool(sand_track(layout, v), "improved", seeds(sweep_seq, passes), progress)
+                m = _pool(sand_track(layout, v), "improved", seeds(sweep_seq, passes), progress,
+                          engine=engine)
             sweep.setdefault(key, {})[layout] = m
     return {"layouts": layouts, "field": field, "improved_speed_sweep": sweep,
             "seed": seed, "passes": passes, "field_passes": field_passes}

@@ -84,9 +84,9 @@ def _stats(values: list[float]) -> dict:
 
 # -- soybean recognition (Tables 4 and 5) ---------------------------------------------------------
 
-def _recognition_job(seed: int, passes: int, ai_model: str) -> dict:
+def _recognition_job(seed: int, passes: int, ai_model: str, engine: str = "python") -> dict:
     from host.experiments import soybean as S
-    r = S.recognition_experiment(seed=seed, passes=passes, ai_model=ai_model)
+    r = S.recognition_experiment(seed=seed, passes=passes, ai_model=ai_model, engine=engine)
     return {"seed": seed, "rates": r["rates"], "weeds_as_plants": r["weeds_as_plants"],
             "bars_missed": S.recognition_bars(r)}
 
@@ -114,10 +114,10 @@ def diameter_window(plants: int = 160, tolerance: float | None = None) -> dict:
 
 def recognition_sweep(seeds: list[int], passes: int = 20, jobs: int = 1,
                       progress: Callable[..., None] | None = None,
-                      ai_model: str = "instant") -> dict:
+                      ai_model: str = "instant", engine: str = "python") -> dict:
     from host.experiments import soybean as S
-    per = run_seeds(partial(_recognition_job, passes=passes, ai_model=ai_model), seeds, jobs,
-                    progress)
+    per = run_seeds(partial(_recognition_job, passes=passes, ai_model=ai_model, engine=engine),
+                    seeds, jobs, progress)
     paper = {**S.PAPER_TABLE4, **S.PAPER_TABLE5}
     cells: dict = {}
     weeds: dict = {}
@@ -144,18 +144,18 @@ def recognition_sweep(seeds: list[int], passes: int = 20, jobs: int = 1,
 
 # -- soybean points (Table 3) ---------------------------------------------------------------------
 
-def _points_job(seed: int, repeats: int, ai_model: str) -> dict:
+def _points_job(seed: int, repeats: int, ai_model: str, engine: str = "python") -> dict:
     from host.experiments import soybean as S
-    r = S.points_experiment(seed=seed, repeats=repeats, ai_model=ai_model)
+    r = S.points_experiment(seed=seed, repeats=repeats, ai_model=ai_model, engine=engine)
     return {"seed": seed, "points": r["points"], "bars_missed": S.points_bars(r)}
 
 
 def points_sweep(seeds: list[int], repeats: int = 3, jobs: int = 1,
                  progress: Callable[..., None] | None = None,
-                 ai_model: str = "instant") -> dict:
+                 ai_model: str = "instant", engine: str = "python") -> dict:
     from host.experiments import soybean as S
-    per = run_seeds(partial(_points_job, repeats=repeats, ai_model=ai_model), seeds, jobs,
-                    progress)
+    per = run_seeds(partial(_points_job, repeats=repeats, ai_model=ai_model, engine=engine),
+                    seeds, jobs, progress)
     cells: dict = {}
     for speed, row in per[0]["points"].items():
         for d in row:
@@ -171,18 +171,18 @@ def points_sweep(seeds: list[int], repeats: int = 3, jobs: int = 1,
 
 # -- boom tracking --------------------------------------------------------------------------------
 
-def _boom_job(seed: int, passes: int, field_passes: int) -> dict:
+def _boom_job(seed: int, passes: int, field_passes: int, engine: str = "python") -> dict:
     from host.experiments import boom as B
-    r = B.tracking_experiment(seed=seed, passes=passes, field_passes=field_passes)
+    r = B.tracking_experiment(seed=seed, passes=passes, field_passes=field_passes, engine=engine)
     return {"seed": seed, "layouts": r["layouts"], "field": r["field"],
             "improved_speed_sweep": r["improved_speed_sweep"],
             "bars_missed": B.tracking_bars(r)}
 
 
 def boom_sweep(seeds: list[int], passes: int = 12, field_passes: int = 6, jobs: int = 1,
-               progress: Callable[..., None] | None = None) -> dict:
-    per = run_seeds(partial(_boom_job, passes=passes, field_passes=field_passes), seeds, jobs,
-                    progress)
+               progress: Callable[..., None] | None = None, engine: str = "python") -> dict:
+    per = run_seeds(partial(_boom_job, passes=passes, field_passes=field_passes, engine=engine),
+                    seeds, jobs, progress)
     keys = ("mean_abs_cm", "within_15cm")
 
     def across(key: str) -> dict:

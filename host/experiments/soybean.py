@@ -16,6 +16,7 @@ import numpy as np
 
 from host.runtime import Runtime, VirtualClock
 from plc.soybean_params import MODEL_CODES, MODELS, SoybeanParams
+from host.st.engine import make_program
 from plc.soybean_program import SoybeanProgram
 from sim.conveyor import TachoEncoder
 from sim.plants import (PlantStats, WeedStats, draw_plant_population, draw_plants, lay_out_row,
@@ -92,7 +93,7 @@ def _speed_key(v: float) -> str:
 def run_pass(objects, speed_m_s: float, model: str, seed: int,
              params: dict | None = None, fault: Callable | None = None,
              attach: Callable | None = None, origin: int | None = None,
-             ai_model: str = "instant"
+             ai_model: str = "instant", engine: str = "python"
              ) -> tuple[list[Outcome], SoybeanBench, SoybeanProgram, DetectionTap]:
     """One pass of ``objects`` at ``speed_m_s`` with the program running ``model``; the EM AE04
     converts as ``ai_model`` says (sim.ranging.AI_MODELS).
@@ -106,7 +107,7 @@ def run_pass(objects, speed_m_s: float, model: str, seed: int,
     bench = SoybeanBench(objects, speed_m_s, rng, encoder=TachoEncoder(origin=origin),
                          ai_model=ai_model)
     p = SoybeanParams(model=MODEL_CODES[model], **(params or {}))
-    program = SoybeanProgram(p)
+    program = make_program(SoybeanProgram(p), engine)
     tap = DetectionTap(program, bench)
     drivers = [bench, tap]
     if fault is not None:
@@ -137,7 +138,7 @@ def run_pass(objects, speed_m_s: float, model: str, seed: int,
 def points_experiment(seed: int = DEFAULT_SEED, repeats: int = 3,
                       speeds=(0.2, 0.3, 0.4, 0.5), diameters=(3, 5, 8, 10),
                       progress: Callable[[], None] | None = None,
-                      ai_model: str = "instant") -> dict:
+                      ai_model: str = "instant", engine: str = "python") -> dict:
     ss = np.random.SeedSequence(seed)
     out: dict = {}
     for v in speeds:
@@ -149,7 +150,7 @@ def points_experiment(seed: int = DEFAULT_SEED, repeats: int = 3,
                 s = int(child.generate_state(1)[0])
                 x = 150.0 + float(np.random.default_rng(s).uniform(0.0, 10.0))
                 _, bench, program, tap = run_pass([rod(float(d), x)], v, "paper-optimized", s,
-                                                  ai_model=ai_model)
+                                                  ai_model=ai_model, engine=engine)
                 counts.append(max((c for c, _ in tap.lower_runs), default=0))
                 if progress:
                     progress()
@@ -206,7 +207,7 @@ def recognition_experiment(seed: int = DEFAULT_SEED, passes: int = 20, n_plants:
                            plant_stats: PlantStats = PlantStats(),
                            weed_stats: WeedStats = WeedStats(),
                            progress: Callable[[], None] | None = None,
-                           ai_model: str = "instant") -> dict:
+                           ai_model: str = "instant", engine: str = "python") -> dict:
     """Recognition rate of every model at its speeds, and the share of weeds taken for plants.
 
     The 8 plants are drawn once from a population of 30; each pass lays them out anew (planting
@@ -234,7 +235,8 @@ def recognition_experiment(seed: int = DEFAULT_SEED, passes: int = 20, n_plants:
             safe = seen = 0
             rec = 0
             for k in range(passes):
-                outs, *_ = run_pass(layouts[k], v, model, pass_seeds[k], ai_model=ai_model)
+                outs, *_ = run_pass(layouts[k], v, model, pass_seeds[k], ai_model=ai_model,
+                                    engine=engine)
                 for o in outs:
                     seen += 1
                     safe += o.safe
@@ -243,7 +245,8 @@ def recognition_experiment(seed: int = DEFAULT_SEED, passes: int = 20, n_plants:
                     progress()
             w_total = w_taken = w_weeded = p_total = p_safe = 0
             for k in range(passes):
-                outs, *_ = run_pass(weedy[k], v, model, weed_seeds[k], ai_model=ai_model)
+                outs, *_ = run_pass(weedy[k], v, model, weed_seeds[k], ai_model=ai_model,
+                                    engine=engine)
                 for o in outs:
                     if o.kind == "weed":
                         w_total += 1
