@@ -69,7 +69,8 @@ class _Timed:
                 "p99": round(percentile(d, 99) / 1000.0, 2)}
 
 
-def _soybean_run(model: str, seconds: float = 60.0, seed: int = 1) -> tuple[dict, float]:
+def _soybean_run(model: str, seconds: float = 60.0, seed: int = 1,
+                 engine: str = "python") -> tuple[dict, float]:
     """The soybean program on the simulated bench with plants and weeds for ``seconds`` of
     belt time at 0.3 m/s; returns the program's scan cost and the bench's real-time factor."""
     import numpy as np
@@ -86,13 +87,14 @@ def _soybean_run(model: str, seconds: float = 60.0, seed: int = 1) -> tuple[dict
     objects = lay_out_row(rng, plants, weed_stats=WeedStats())
     params = SoybeanParams(model=MODEL_CODES[model])
     # the real-time factor: the bench as it runs (no timing wrapper)
-    rt = Runtime(SoybeanProgram(params), [SoybeanBench(objects, speed, rng)],
-                 clock=VirtualClock(), keep_samples=False)
+    from host.st.engine import make_program
+    rt = Runtime(make_program(SoybeanProgram(params), engine),
+                 [SoybeanBench(objects, speed, rng)], clock=VirtualClock(), keep_samples=False)
     t0 = time.perf_counter()
     rt.run(duration_ms=int(seconds * 1000))
     wall = time.perf_counter() - t0
     # the program's own cost, scan by scan, on the same row
-    program = _Timed(SoybeanProgram(params))
+    program = _Timed(make_program(SoybeanProgram(params), engine))
     Runtime(program, [SoybeanBench(objects, speed, np.random.default_rng(seed))],
             clock=VirtualClock(), keep_samples=False).run(duration_ms=int(seconds * 1000))
     return program.summary_us(), round(seconds / wall, 1)
@@ -105,7 +107,7 @@ def bench_soybean() -> dict:
             "realtime_factor": {"soybean": rtf, "soybean_adaptive": rtf_a}}
 
 
-def bench_boom() -> dict:
+def bench_boom(engine: str = "python", suffix: str = "") -> dict:
     """The boom program's scan cost (paper and improved controllers) while tracking the S-shaped
     sand track with guidance over the virtual CAN bus, and the tracking experiment's speed in
     virtual time (simulated seconds per wall second, the whole run: field, camera, CAN, OB1)."""
@@ -113,19 +115,19 @@ def bench_boom() -> dict:
     from host.boom_session import run_tracking
 
     out: dict = {"scan_us": {}, "realtime_factor": {}}
-    for ctl, key in (("paper", "boom"), ("improved", "boom_improved")):
+    for ctl, key in (("paper", "boom" + suffix), ("improved", "boom_improved" + suffix)):
         timed: list = []
 
         def wrap(program):
             timed.append(_Timed(program))
             return timed[-1]
 
-        run_tracking(sand_track("s-shape"), ctl, seed=1, wrap=wrap)
+        run_tracking(sand_track("s-shape"), ctl, seed=1, wrap=wrap, engine=engine)
         out["scan_us"][key] = timed[0].summary_us()
         sim = wall = 0.0
         for scenario in (sand_track("oblique"), FIELD_RUNS[4][2]):
             t0 = time.perf_counter()
-            m, _, _ = run_tracking(scenario, ctl, seed=2)
+            m, _, _ = run_tracking(scenario, ctl, seed=2, engine=engine)
             wall += time.perf_counter() - t0
             sim += m["simulated_s"]
         out["realtime_factor"][key] = round(sim / wall, 1)
@@ -197,11 +199,35 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                          "saturated_lateness_p99_ms": round(percentile(lat_sat, 99) / 1e6, 4)}}
 
 
+def bench_st() -> dict:
+    """Both programs run as their generated ST (``--engine st``): scan cost and virtual-time
+    factor on the same benches as the soybean and boom parts, beside the Python engine's
+    measured in the same run (``st.ratio``: ST median scan cost / Python's)."""
+    from host.st.engine import st_program
+    st_program()                       # parse (or load the compiled cache) before timing
+    out: dict = {"scan_us": {}, "realtime_factor": {}, "st": {"ratio": {}}}
+    for model, key in (("paper-optimized", "soybean"), ("adaptive", "soybean_adaptive")):
+        for engine in ("python", "st"):
+            cost, rtf = _soybean_run(model, engine=engine)
+            k = key + ("_st" if engine == "st" else "")
+            out["scan_us"][k] = cost
+            out["realtime_factor"][k] = rtf
+        out["st"]["ratio"][key] = round(out["scan_us"][key + "_st"]["median"] /
+                                        out["scan_us"][key]["median"], 2)
+    for engine, suffix in (("python", ""), ("st", "_st")):
+        _merge(out, bench_boom(engine, suffix))
+    for key in ("boom", "boom_improved"):
+        out["st"]["ratio"][key] = round(out["scan_us"][key + "_st"]["median"] /
+                                        out["scan_us"][key]["median"], 2)
+    return out
+
+
 PARTS: dict[str, Callable[[], dict]] = {
     "runtime": bench_runtime,
     "soybean": bench_soybean,
     "boom": bench_boom,
     "modbus": bench_modbus,
+    "st": bench_st,
 }
 
 

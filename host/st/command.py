@@ -34,11 +34,24 @@ def write_export(out: Path) -> dict[str, str]:
     return files
 
 
+def write_plcopen(path: Path) -> None:
+    from host.st.plcopen import write
+    if path.is_dir():
+        raise ExportError(f"--plcopen {path} is a directory")
+    try:
+        write(str(path))
+    except OSError as e:
+        raise ExportError(f"cannot write --plcopen {path}: {e.strerror or e}") from None
+
+
 def add_parser(sub) -> None:
     s = sub.add_parser("export-st", help="write the IEC 61131-3 structured text of every POU "
                                          "(the port to a real PLC)")
     s.add_argument("--out", metavar="DIR", default=None,
                    help=f"folder for the .st files (default: plc/st of this checkout)")
+    s.add_argument("--plcopen", metavar="FILE.xml", default=None,
+                   help="also write every POU and data type as one PLCopen TC6 XML (v2.01) "
+                        "project, for OpenPLC Editor, Beremiz and CODESYS")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=run)
 
@@ -47,6 +60,8 @@ def run(args) -> int:
     out = Path(args.out) if args.out else ST_DIR
     try:
         files = write_export(out)
+        if args.plcopen:
+            write_plcopen(Path(args.plcopen))
     except ExportError as e:
         print(f"fieldplc export-st: error: {e}", file=sys.stderr)
         return 2
@@ -54,8 +69,11 @@ def run(args) -> int:
                    if ln.startswith(("FUNCTION_BLOCK ", "FUNCTION ", "PROGRAM "))]
             for name, text in files.items()}
     if args.json:
-        sys.stdout.write(json.dumps({"out": os.fspath(out), "files": pous}) + "\n")
+        sys.stdout.write(json.dumps({"out": os.fspath(out), "files": pous,
+                                     "plcopen": args.plcopen}) + "\n")
     else:
         for name, names in pous.items():
             print(f"{out / name}: {', '.join(names)}")
+        if args.plcopen:
+            print(f"{args.plcopen}: PLCopen TC6 XML project")
     return 0

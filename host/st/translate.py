@@ -802,7 +802,14 @@ class _Body:
             s, t = self.expr(a)
             self._node = call
             args.append(f"{pname} := {self.conv(s, t, ins[pname])}")
-        self.emit(f"{name}({', '.join(args)});")
+        line = f"{name}({', '.join(args)});"
+        if len(line) + 4 * self.indent <= 100:
+            self.emit(line)
+        else:             # one input per line
+            pad = " " * (len(name) + 1)
+            for i, a in enumerate(args):
+                self.emit((f"{name}(" if i == 0 else pad) + a +
+                          (");" if i == len(args) - 1 else ","))
         if want_result:
             out = self.tr.returned_output(cls)
             if out is None:
@@ -909,7 +916,7 @@ class _Module:
                                 if p[0] == "FUNCTION" else inspect.getsourcelines(p[1])[1]))
         return out
 
-    def function(self, fn) -> str:
+    def function(self, fn) -> "PouRecord":
         sig = self.function_sig(fn)
         pou = _Pou(self.tr, fn.__name__, "FUNCTION")
         pou.ret = sig["ret"]
@@ -917,46 +924,23 @@ class _Module:
             pou.vars[a] = t
         b = _Body(self.tr, pou)
         b.body(sig["node"].body, top=True)
-        lines = [f"FUNCTION {fn.__name__} : {type_name(sig['ret'])}"]
-        lines += self._doc(fn)
-        lines += ["VAR_INPUT"] + [f"    {a} : {type_name(t)};" for a, t in sig["args"]] + ["END_VAR"]
-        lines += self._decl_block("VAR", pou.temps, None)
-        lines += self._const_block(pou.consts)
-        lines += b.lines
-        lines.append("END_FUNCTION")
-        return "\n".join(lines)
+        blocks = [("VAR_INPUT", [Var(a, t) for a, t in sig["args"]]),
+                  ("VAR", [Var(n, t) for n, t in pou.temps.items()]),
+                  ("VAR CONSTANT", [Var(n, t, v) for n, (t, v) in pou.consts.items()])]
+        return PouRecord(fn.__name__, "FUNCTION", self._doc(fn), blocks, b.lines, sig["ret"])
 
     @staticmethod
-    def _doc(obj):
+    def _doc(obj) -> str:
         d = inspect.getdoc(obj) or ""
         first = d.strip().split("\n\n")[0].replace("\n", " ").strip()
-        if not first:
-            return []
-        first = first.replace("(*", "( *").replace("*)", "* )")
-        return ["(* " + first + " *)"]
+        return first.replace("(*", "( *").replace("*)", "* )")
 
     @staticmethod
-    def _decl_block(kw, d, inst):
-        if not d:
-            return []
-        lines = [kw]
-        for n, t in d.items():
-            init = _init(t, getattr(inst, n)) if inst is not None and hasattr(inst, n) else ""
-            lines.append(f"    {n} : {type_name(t)}{init};")
-        lines.append("END_VAR")
-        return lines
+    def _vars(d, inst) -> list:
+        return [Var(n, t, getattr(inst, n) if inst is not None and hasattr(inst, n)
+                    and not isinstance(t, type) else None) for n, t in d.items()]
 
-    @staticmethod
-    def _const_block(consts):
-        if not consts:
-            return []
-        lines = ["VAR CONSTANT"]
-        for n, (t, v) in consts.items():
-            lines.append(f"    {n} : {t.name} := {_fmt_value(t, v)};")
-        lines.append("END_VAR")
-        return lines
-
-    def fb(self, cls, kind="FUNCTION_BLOCK") -> str:
+    def fb(self, cls, kind="FUNCTION_BLOCK") -> "PouRecord":
         pou = _Pou(self.tr, st_name(cls), kind)
         d = decl.declared(cls)
         for n, (_, t) in d.items():
@@ -986,70 +970,128 @@ class _Module:
             if not hasattr(inst, n):
                 self.tr.err(fnode, f"{cls.__name__}.{n} is declared but a default instance "
                                    f"does not have it")
-        lines = [f"{kind} {pou.name}"]
-        lines += self._doc(cls)
-        lines += self._decl_block("VAR_INPUT", cls.VAR_INPUT, inst)
-        lines += self._decl_block("VAR_OUTPUT", cls.VAR_OUTPUT, inst)
         located = cls.__dict__.get("LOCATED", {})
-        if located:
-            lines.append("VAR")
-            for n, (iec, t, s7, direction) in located.items():
-                at = f" AT {iec}" if iec else ""
-                lines.append(f"    {n}{at} : {type_name(t)};   (* {s7} *)")
-            lines.append("END_VAR")
-        for n, t in cls.VAR.items():
+        for t in cls.VAR.values():
             if is_struct(t):
                 self.tr.structs[type_name(t)] = t
-        lines += self._decl_block("VAR", {n: t for n, t in cls.VAR.items()
-                                          if n not in located}, inst)
-        lines += self._decl_block("VAR_TEMP", pou.temps, None)
-        lines += self._const_block(pou.consts)
-        lines += b.lines
-        lines.append(f"END_{kind}")
-        return "\n".join(lines)
+        blocks = [("VAR_INPUT", self._vars(cls.VAR_INPUT, inst)),
+                  ("VAR_OUTPUT", self._vars(cls.VAR_OUTPUT, inst)),
+                  ("VAR", [Var(n, t, None, iec, s7) for n, (iec, t, s7, _d) in located.items()]),
+                  ("VAR", self._vars({n: t for n, t in cls.VAR.items() if n not in located},
+                                     inst)),
+                  ("VAR_TEMP", [Var(n, t) for n, t in pou.temps.items()]),
+                  ("VAR CONSTANT", [Var(n, t, v) for n, (t, v) in pou.consts.items()])]
+        return PouRecord(pou.name, kind, self._doc(cls), blocks, b.lines)
 
     @staticmethod
-    def struct_type(t) -> list[str]:
-        lines = [f"TYPE {type_name(t)} :", "STRUCT"]
-        for p in t.TABLE:
-            init = f" := {p.default}" if p.default else ""
-            lines.append(f"    {p.name} : INT{init};   (* {p.unit} *)")
-        lines += ["END_STRUCT", "END_TYPE"]
-        return lines
+    def struct_type(t) -> "TypeRecord":
+        return TypeRecord(type_name(t), [Var(p.name, INT, p.default, None, p.unit)
+                                         for p in t.TABLE],
+                          f"The parameter block in V memory, in table order.")
 
     @staticmethod
-    def struct_functions(t) -> list[str]:
+    def struct_functions(t) -> list:
         n = type_name(t)
-        eq = [f"FUNCTION {n}_equal : BOOL",
-              f"(* Every field of a equals b's. *)",
-              "VAR_INPUT", f"    a : {n};", f"    b : {n};", "END_VAR"]
         terms = [f"(a.{p.name} = b.{p.name})" for p in t.TABLE]
-        eq.append(f"    {n}_equal := " + " AND\n        ".join(terms) + ";")
-        eq.append("END_FUNCTION")
-        va = [f"FUNCTION {n}_valid : BOOL",
-              "(* Every field in its range and every cross check holds (the checks of "
-              "plc/params.py's table). *)",
-              "VAR_INPUT", f"    p : {n};", "END_VAR"]
+        eq = PouRecord(f"{n}_equal", "FUNCTION", "Every field of a equals b's.",
+                       [("VAR_INPUT", [Var("a", t), Var("b", t)])],
+                       [f"    {n}_equal := " + " AND\n        ".join(terms) + ";"], BOOL)
         terms = [f"(p.{p.name} >= {p.lo}) AND (p.{p.name} <= {p.hi})"
-                 if p.lo > -32768 or p.hi < 32767 else "TRUE" for p in t.TABLE]
-        terms = [x for x in terms if x != "TRUE"]
+                 for p in t.TABLE if p.lo > -32768 or p.hi < 32767]
         terms += [f"(p.{a} {rel} p.{b})" for a, rel, b in t.RELATIONS]
-        va.append(f"    {n}_valid := " + " AND\n        ".join(terms) + ";")
-        va.append("END_FUNCTION")
-        return eq + [""] + va
+        va = PouRecord(f"{n}_valid", "FUNCTION",
+                       "Every field in its range and every cross check holds (the checks of "
+                       "plc/params.py's table).", [("VAR_INPUT", [Var("p", t)])],
+                       [f"    {n}_valid := " + " AND\n        ".join(terms) + ";"], BOOL)
+        return [eq, va]
+
+    def records(self) -> tuple[list, list]:
+        """(types, POUs) of this module, in the order the ST file has them."""
+        pous = []
+        for kind, obj in self.pous():
+            pous.append(self.function(obj) if kind == "FUNCTION" else self.fb(obj, kind))
+        types, funcs = [], []
+        for t in self.tr.structs.values():
+            types.append(self.struct_type(t))
+            funcs += self.struct_functions(t)
+        return types, funcs + pous
 
     def text(self) -> str:
         mod = self.tr.module
         head = [f"(* {mod.__name__}: generated by `fieldplc export-st` from "
                 f"{self.tr.relfile}; do not edit *)"]
-        parts = []
-        for kind, obj in self.pous():
-            parts.append(self.function(obj) if kind == "FUNCTION" else self.fb(obj, kind))
-        types = []
-        for t in self.tr.structs.values():
-            types.append("\n".join(self.struct_type(t)))
-            types.append("\n".join(self.struct_functions(t)))
-        return "\n\n".join(head + types + parts) + "\n"
+        types, pous = self.records()
+        return "\n\n".join(head + [t.st() for t in types] + [p.st() for p in pous]) + "\n"
+
+
+class Var:
+    """One declared variable: name, type, initial value (None: the type's default or an FB
+    instance's own), IEC address, comment."""
+
+    __slots__ = ("name", "type", "value", "address", "comment")
+
+    def __init__(self, name, t, value=None, address=None, comment=None) -> None:
+        self.name, self.type, self.value = name, t, value
+        self.address, self.comment = address, comment
+
+    def init_text(self) -> str:
+        if self.value is None or isinstance(self.type, type):
+            return ""
+        return _init(self.type, self.value)
+
+    def st(self, constant=False) -> str:
+        at = f" AT {self.address}" if self.address else ""
+        init = f" := {_fmt_value(self.type, self.value)}" if constant else self.init_text()
+        note = f"   (* {self.comment} *)" if self.comment else ""
+        return f"    {self.name}{at} : {type_name(self.type)}{init};{note}"
+
+
+class PouRecord:
+    """A POU as the export has it: rendered as ST (:meth:`st`) and as PLCopen XML
+    (host/st/plcopen.py) from this one record."""
+
+    def __init__(self, name, kind, doc, blocks, body, ret=None) -> None:
+        self.name, self.kind, self.doc, self.ret = name, kind, doc, ret
+        self.blocks = [(kw, vs) for kw, vs in blocks if vs]
+        self.body = body
+
+    def declaration_lines(self) -> list[str]:
+        out = []
+        for kw, vs in self.blocks:
+            out.append(kw)
+            out += [v.st(constant=kw == "VAR CONSTANT") for v in vs]
+            out.append("END_VAR")
+        return out
+
+    def st(self) -> str:
+        head = f"{self.kind} {self.name}" + (f" : {type_name(self.ret)}" if self.ret else "")
+        lines = [head] + ([f"(* {self.doc} *)"] if self.doc else [])
+        lines += self.declaration_lines() + self.body + [f"END_{self.kind}"]
+        return "\n".join(lines)
+
+
+class TypeRecord:
+    """A STRUCT data type."""
+
+    def __init__(self, name, fields, doc="") -> None:
+        self.name, self.fields, self.doc = name, fields, doc
+
+    def st(self) -> str:
+        lines = [f"TYPE {self.name} :", "STRUCT"]
+        for f in self.fields:
+            init = f" := {f.value}" if f.value else ""
+            lines.append(f"    {f.name} : INT{init};   (* {f.comment} *)")
+        return "\n".join(lines + ["END_STRUCT", "END_TYPE"])
+
+
+def records() -> tuple[list, list]:
+    """(types, POUs) of the whole export, every module in order."""
+    types, pous = [], []
+    for m in MODULES:
+        t, p = _Module(importlib.import_module(m)).records()
+        types += t
+        pous += p
+    return types, pous
 
 
 def translate_module(name: str) -> str:

@@ -197,7 +197,12 @@ END_VAR
     speed(hc := hc2, now := now);
     v := speed.mm_per_s;
     pos_mm := (DINT_TO_REAL(hc1) / boom_cpm);
-    filter(new_frame := g_new, valid := g_valid, heading_deg := (INT_TO_REAL(g_heading) / 100.0), offset_cm := (INT_TO_REAL(g_offset) / 100.0), counter := g_counter, now := now);
+    filter(new_frame := g_new,
+           valid := g_valid,
+           heading_deg := (INT_TO_REAL(g_heading) / 100.0),
+           offset_cm := (INT_TO_REAL(g_offset) / 100.0),
+           counter := g_counter,
+           now := now);
     fresh := filter.fresh;
     push_target := (mid_mm + (10.0 * filter.offset));
     IF improved THEN
@@ -205,7 +210,11 @@ END_VAR
         target_mm := SEL(window.has_target, mid_mm, window.target);
     ELSE
         reached := (ABS((MIN(MAX(cycle.target, lo_mm), hi_mm) - pos_mm)) <= tol_mm);
-        cycle(fresh := fresh, target_mm := push_target, speed_mm_s := v, reached := reached, now := now);
+        cycle(fresh := fresh,
+              target_mm := push_target,
+              speed_mm_s := v,
+              reached := reached,
+              now := now);
         target_mm := SEL(cycle.has_target, mid_mm, cycle.target);
     END_IF;
     too_fast := (NOT improved AND cycle.too_fast);
@@ -215,7 +224,13 @@ END_VAR
             loop.tolerance_mm := (2.0 * tol_mm);
         END_IF;
     END_IF;
-    loop(enable := TRUE, pos_mm := pos_mm, target_mm := target_mm, limit_left := limit_left, limit_right := limit_right, hold := (filter.holding AND NOT (filter.lost)), return_mid := filter.lost);
+    loop(enable := TRUE,
+         pos_mm := pos_mm,
+         target_mm := target_mm,
+         limit_left := limit_left,
+         limit_right := limit_right,
+         hold := (filter.holding AND NOT (filter.lost)),
+         return_mid := filter.lost);
     loop.tolerance_mm := tol_mm;
     moving := (loop.left OR loop.right);
     now_faults := 0;

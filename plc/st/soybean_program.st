@@ -283,13 +283,39 @@ END_VAR
             record_enable := healthy;
             record_lo_ok := ((wire_break_raw <= record_raw_lo) AND (record_raw_lo < RAW_OVERFLOW));
             record_up_ok := ((wire_break_raw <= record_raw_up) AND (record_raw_up < RAW_OVERFLOW));
-            lower(d_mm := ((slope * INT_TO_REAL(record_raw_lo)) + intercept), ok := record_lo_ok, pos := record_hc);
-            upper(d_mm := ((slope * INT_TO_REAL(record_raw_up)) + intercept), ok := record_up_ok, pos := record_hc);
+            lower(d_mm := ((slope * INT_TO_REAL(record_raw_lo)) + intercept),
+                  ok := record_lo_ok,
+                  pos := record_hc);
+            upper(d_mm := ((slope * INT_TO_REAL(record_raw_up)) + intercept),
+                  ok := record_up_ok,
+                  pos := record_hc);
             lower_stuck := ((lower.c > 0) AND (dint_diff(record_hc, lower.first) > stuck_cnt));
             upper_stuck := ((upper.c > 0) AND (dint_diff(record_hc, upper.first) > stuck_cnt));
-            classifier(pos := record_hc, enable := (record_enable AND record_lo_ok AND record_up_ok AND NOT lower_stuck AND NOT upper_stuck), q_cnt := record_q_cnt, l_done := lower.done, l_c := lower.c, l_first := lower.first, l_run_c := lower.run_c, l_run_first := lower.run_first, l_run_last := lower.run_last, l_run_d_mm := lower.run_d_mm, l_run_d_ok := lower.run_d_ok, u_done := upper.done, u_c := upper.c, u_first := upper.first, u_run_first := upper.run_first, u_run_last := upper.run_last, u_run_d_mm := upper.run_d_mm, u_run_d_ok := upper.run_d_ok);
+            classifier(pos := record_hc,
+                       enable := (record_enable AND record_lo_ok AND record_up_ok AND NOT lower_stuck AND NOT upper_stuck),
+                       q_cnt := record_q_cnt,
+                       l_done := lower.done,
+                       l_c := lower.c,
+                       l_first := lower.first,
+                       l_run_c := lower.run_c,
+                       l_run_first := lower.run_first,
+                       l_run_last := lower.run_last,
+                       l_run_d_mm := lower.run_d_mm,
+                       l_run_d_ok := lower.run_d_ok,
+                       u_done := upper.done,
+                       u_c := upper.c,
+                       u_first := upper.first,
+                       u_run_first := upper.run_first,
+                       u_run_last := upper.run_last,
+                       u_run_d_mm := upper.run_d_mm,
+                       u_run_d_ok := upper.run_d_ok);
             IF ((classifier.n_new > 0) OR (classifier.n_retract > 0)) THEN
-                scheduler(n_new := classifier.n_new, new_pos := classifier.new_pos, pos := record_hc, speed_mm_s := speed.mm_per_s, cancel_now := (classifier.n_retract > 0), cancel_pos := classifier.retract_pos[WORD_TO_INT(INT_TO_WORD(classifier.retracted) AND 3)]);
+                scheduler(n_new := classifier.n_new,
+                          new_pos := classifier.new_pos,
+                          pos := record_hc,
+                          speed_mm_s := speed.mm_per_s,
+                          cancel_now := (classifier.n_retract > 0),
+                          cancel_pos := classifier.retract_pos[WORD_TO_INT(INT_TO_WORD(classifier.retracted) AND 3)]);
             END_IF;
             i := (i + 1);
         END_WHILE;
@@ -301,13 +327,39 @@ END_VAR
         record_enable := healthy;
         record_lo_ok := ((wire_break_raw <= record_raw_lo) AND (record_raw_lo < RAW_OVERFLOW));
         record_up_ok := ((wire_break_raw <= record_raw_up) AND (record_raw_up < RAW_OVERFLOW));
-        lower(d_mm := ((slope * INT_TO_REAL(record_raw_lo)) + intercept), ok := record_lo_ok, pos := record_hc);
-        upper(d_mm := ((slope * INT_TO_REAL(record_raw_up)) + intercept), ok := record_up_ok, pos := record_hc);
+        lower(d_mm := ((slope * INT_TO_REAL(record_raw_lo)) + intercept),
+              ok := record_lo_ok,
+              pos := record_hc);
+        upper(d_mm := ((slope * INT_TO_REAL(record_raw_up)) + intercept),
+              ok := record_up_ok,
+              pos := record_hc);
         lower_stuck := ((lower.c > 0) AND (dint_diff(record_hc, lower.first) > stuck_cnt));
         upper_stuck := ((upper.c > 0) AND (dint_diff(record_hc, upper.first) > stuck_cnt));
-        classifier(pos := record_hc, enable := (record_enable AND record_lo_ok AND record_up_ok AND NOT lower_stuck AND NOT upper_stuck), q_cnt := record_q_cnt, l_done := lower.done, l_c := lower.c, l_first := lower.first, l_run_c := lower.run_c, l_run_first := lower.run_first, l_run_last := lower.run_last, l_run_d_mm := lower.run_d_mm, l_run_d_ok := lower.run_d_ok, u_done := upper.done, u_c := upper.c, u_first := upper.first, u_run_first := upper.run_first, u_run_last := upper.run_last, u_run_d_mm := upper.run_d_mm, u_run_d_ok := upper.run_d_ok);
+        classifier(pos := record_hc,
+                   enable := (record_enable AND record_lo_ok AND record_up_ok AND NOT lower_stuck AND NOT upper_stuck),
+                   q_cnt := record_q_cnt,
+                   l_done := lower.done,
+                   l_c := lower.c,
+                   l_first := lower.first,
+                   l_run_c := lower.run_c,
+                   l_run_first := lower.run_first,
+                   l_run_last := lower.run_last,
+                   l_run_d_mm := lower.run_d_mm,
+                   l_run_d_ok := lower.run_d_ok,
+                   u_done := upper.done,
+                   u_c := upper.c,
+                   u_first := upper.first,
+                   u_run_first := upper.run_first,
+                   u_run_last := upper.run_last,
+                   u_run_d_mm := upper.run_d_mm,
+                   u_run_d_ok := upper.run_d_ok);
         IF ((classifier.n_new > 0) OR (classifier.n_retract > 0)) THEN
-            scheduler(n_new := classifier.n_new, new_pos := classifier.new_pos, pos := record_hc, speed_mm_s := speed.mm_per_s, cancel_now := (classifier.n_retract > 0), cancel_pos := classifier.retract_pos[WORD_TO_INT(INT_TO_WORD(classifier.retracted) AND 3)]);
+            scheduler(n_new := classifier.n_new,
+                      new_pos := classifier.new_pos,
+                      pos := record_hc,
+                      speed_mm_s := speed.mm_per_s,
+                      cancel_now := (classifier.n_retract > 0),
+                      cancel_pos := classifier.retract_pos[WORD_TO_INT(INT_TO_WORD(classifier.retracted) AND 3)]);
         END_IF;
     END_IF;
     isr_n := 0;
