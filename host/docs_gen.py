@@ -1,11 +1,18 @@
-"""Generate the parameter and status tables of docs/ from the tables the program uses.
+"""Generate the tables and ST listings of docs/ from what the programs use.
 
     python -m host.docs_gen            # rewrite docs/soybean-parameters.md, docs/modbus-map.md
-    python -m host.docs_gen --check    # exit 1 if the file is stale (the tests run this)
+                                       # and the generated regions of docs/porting.md
+    python -m host.docs_gen --check    # exit 1 if a file is stale (the tests run this)
+
+A generated region of a hand-written page sits between ``<!-- generated: WHAT -->`` and
+``<!-- end generated -->``; WHAT is ``st POU`` (that POU's listing from plc/st/), ``io-map``
+(the I/O, HSC, V-memory and Modbus map of both programs) or ``st-pous`` (every POU of the
+export and its file).
 """
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
@@ -81,9 +88,92 @@ def soybean_parameters_markdown() -> str:
     return "\n".join(lines) + "\n"
 
 
+PORTING_DOC = DOCS / "porting.md"
+_REGION = re.compile(r"(<!-- generated: (?P<what>[^>]+?) -->\n)(?P<body>.*?)(<!-- end generated -->)",
+                     re.S)
+
+
+def _st_listing(name: str) -> str:
+    """The listing of one POU from the committed export (plc/st/)."""
+    from host.st.command import ST_DIR
+    for path in sorted(ST_DIR.glob("*.st")):
+        lines = path.read_text().splitlines()
+        for i, ln in enumerate(lines):
+            m = re.match(r"^(FUNCTION_BLOCK|FUNCTION|PROGRAM|TYPE) (\w+)\b", ln)
+            if m and m.group(2) == name:
+                end = "END_TYPE" if m.group(1) == "TYPE" else f"END_{m.group(1)}"
+                j = lines.index(end, i)
+                return (f"From `plc/st/{path.name}` (`fieldplc export-st`):\n\n```\n" +
+                        "\n".join(lines[i:j + 1]) + "\n```\n")
+    raise KeyError(f"no POU {name} in plc/st/")
+
+
+def _io_map() -> str:
+    from plc.boom_program import BoomProgram
+    from plc.soybean_program import SoybeanProgram
+    out = []
+    for cls, serve in ((SoybeanProgram, "`fieldplc serve`"),
+                       (BoomProgram, "`fieldplc serve --program boom`")):
+        st_name = cls.__dict__.get("ST_NAME", cls.__name__)
+        out += [f"**PROGRAM {st_name}** ({serve})", "",
+                "| variable | IEC address | S7-200 SMART | type | direction |",
+                "| --- | --- | --- | --- | --- |"]
+        for n, (iec, t, s7, direction) in cls.LOCATED.items():
+            out.append(f"| `{n}` | {f'`{iec}`' if iec else '(V memory)'} | `{s7}` | {t.name} | "
+                       f"{direction} |")
+        block = cls.PARAMS_BLOCK
+        n_par = len(block.TABLE)
+        out.append(f"| `{cls.PARAMS_VAR}` (STRUCT {block.STRUCT.__name__}) | - | "
+                   f"`VW{block.BASE}`..`VW{block.BASE + 2 * n_par - 2}` | {n_par} INT | "
+                   f"in/out (parameters) |")
+        n_st = cls.VAR[cls.STATUS_VAR].size
+        out.append(f"| `{cls.STATUS_VAR}` (ARRAY[0..{n_st - 1}] OF INT) | - | "
+                   f"`VW{cls.STATUS_BASE}`..`VW{cls.STATUS_BASE + 2 * n_st - 2}` | {n_st} INT | "
+                   f"out (status) |")
+        out.append("| `now` | - | (a 1 ms timer or `TIME()`) | TIME | in: CURRENT_TIME |")
+        out.append("| `first_scan` | - | `SM0.1` | BOOL | in |")
+        out.append("")
+    out += ["The IEC addresses are those of the PLCopen / CODESYS targets: analog words at "
+            "`%IW<n>` as `AIW<n>`, the high-speed counters' current values as input double "
+            "words `%ID1000` + 4 n (HC0, HC1, HC2), digital I/O bit for bit. Every word of both "
+            "parameter blocks and status areas, with its Modbus holding register, range, "
+            "default and source, is in [modbus-map.md](modbus-map.md) (Modbus: coils = Q, "
+            "discrete inputs = I, input register k = AIW(2k), holding register k = "
+            "VW(HoldStart + 2k))."]
+    return "\n".join(out) + "\n"
+
+
+def _st_pous() -> str:
+    from host.st.command import ST_DIR
+    out = ["| file | POUs |", "| --- | --- |"]
+    for path in sorted(ST_DIR.glob("*.st")):
+        names = [ln.split()[1] for ln in path.read_text().splitlines()
+                 if re.match(r"^(FUNCTION_BLOCK|FUNCTION|PROGRAM|TYPE) ", ln)]
+        out.append(f"| `plc/st/{path.name}` | {', '.join(names)} |")
+    return "\n".join(out) + "\n"
+
+
+def porting_markdown(text: str) -> str:
+    """docs/porting.md with every generated region rendered anew."""
+    def render(m):
+        what = m.group("what").strip()
+        if what.startswith("st "):
+            body = _st_listing(what[3:].strip())
+        elif what == "io-map":
+            body = _io_map()
+        elif what == "st-pous":
+            body = _st_pous()
+        else:
+            raise KeyError(f"unknown generated region {what!r}")
+        return m.group(1) + body + m.group(4)
+    return _REGION.sub(render, text)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     docs = {DOC: soybean_parameters_markdown(), MODBUS_DOC: modbus_map_markdown()}
+    if PORTING_DOC.exists():
+        docs[PORTING_DOC] = porting_markdown(PORTING_DOC.read_text())
     if "--check" in argv:
         stale = [p for p, text in docs.items()
                  if (p.read_text() if p.exists() else "") != text]

@@ -27,17 +27,18 @@ ROOT = Path(__file__).resolve().parent.parent
 #: (what, file, the original line's text, the bug)
 MUTANTS = [
     ("RecordCounter's jump test > n made >= n", "plc/soybean.py",
-     "abs(self.d_prev - d_mm) > self.n", "abs(self.d_prev - d_mm) >= self.n"),
+     "abs(f32(self.d_prev - d_mm)) > self.n", "abs(f32(self.d_prev - d_mm)) >= self.n"),
     ("the upper-sensor stuck fault bit never set", "plc/soybean_program.py",
-     "            faults |= FAULT_UPPER_STUCK\n", "            pass\n"),
+     "            now_faults += FAULT_UPPER_STUCK\n", "            pass\n"),
     ("the avoidance-queue overflow fault never set", "plc/soybean_program.py",
-     "            faults |= FAULT_QUEUE\n", "            pass\n"),
+     "            now_faults += FAULT_QUEUE\n", "            pass\n"),
     ("the boom's too-fast fault never set", "plc/boom_program.py",
-     "            faults |= FAULT_TOO_FAST\n", "            pass\n"),
+     "            now_faults += FAULT_TOO_FAST\n", "            pass\n"),
     ("the scheduler's sensor-lag correction with the wrong sign", "plc/soybean.py",
-     "p = new_pos[k] - int(v_cnt_ms * self.lag_ms)", "p = new_pos[k] + int(v_cnt_ms * self.lag_ms)"),
+     "p = new_pos[k] - int(f32(v_cnt_ms * self.lag_ms))",
+     "p = new_pos[k] + int(f32(v_cnt_ms * self.lag_ms))"),
     ("dint_diff without its wrap", "plc/soybean.py",
-     "return ((a - b + 0x80000000) & 0xFFFFFFFF) - 0x80000000", "return a - b"),
+     "return wrap_dint(a - b)", "return a - b"),
 ]
 
 #: the fast tests of plc/: mutmut's test selection in pyproject.toml; ``--origin-properties``
