@@ -90,10 +90,9 @@ def raw_status(raw: int, range_: str = "0-20") -> int:
 
 
 class LinearCalibration:
-    """``eng = slope * raw + intercept``, the form of the paper's formulas (1) and (2).
-
-    VAR slope : REAL; intercept : REAL; END_VAR
-    """
+    """``eng = slope * raw + intercept``, the form of the paper's formulas (1) and (2): a
+    host-side calibration (fitting, docs, the simulator); in the programs the two words of the
+    parameter block become ``slope`` and ``intercept`` REALs (plc/soybean_program.py)."""
 
     __slots__ = ("slope", "intercept", "unit")
 

@@ -7,26 +7,56 @@
 
 from __future__ import annotations
 
+from plc.decl import BOOL, INT, TIME, host
 from plc.iec import CTU, R_TRIG, TON
 from plc.image import ProcessImage
+from plc.program_io import ImageIO
 
 
 class BlinkCounter:
-    """VAR t_on, t_off : TON; blinks : CTU; reset_edge : R_TRIG; END_VAR"""
+    """The blinker and counter of the module docstring (PROGRAM BlinkCounter in ST)."""
+
+    ST_NAME = "BlinkCounter"
+    VAR_INPUT = {"now": TIME, "first_scan": BOOL, "int0": BOOL}
+    VAR_OUTPUT = {}
+    LOCATED = {"reset_in": ("%IX0.0", BOOL, "I0.0", "in"),
+               "lamp": ("%QX0.0", BOOL, "Q0.0", "out"),
+               "blinks_out": (None, INT, "VW0", "out")}
+    VAR = {"reset_in": BOOL, "lamp": BOOL, "blinks_out": INT, "half_ms": TIME,
+           "t_on": TON, "t_off": TON, "blinks": CTU, "reset_edge": R_TRIG}
 
     def __init__(self, half_period_ms: int = 500) -> None:
+        self.now = 0
+        self.first_scan = False
+        self.int0 = False
+        self.reset_in = False
+        self.lamp = False
+        self.blinks_out = 0
+        self.half_ms = half_period_ms
         self.t_on = TON(PT=half_period_ms)
         self.t_off = TON(PT=half_period_ms)
         self.blinks = CTU(PV=32767)
         self.reset_edge = R_TRIG()
 
+    _io = None
+
+    @host
     def scan(self, image: ProcessImage, now_ms: int) -> None:
-        first_scan = image.SM[0] & 0x02 != 0               # SM0.1
-        reset = self.reset_edge(CLK=image.I[0] & 0x01 != 0)  # I0.0
+        io = self._io or self._bind()
+        io.read(self, image, now_ms)
+        self.body()
+        io.write(self, image)
+
+    @classmethod
+    def _bind(cls) -> ImageIO:
+        cls._io = ImageIO(cls)
+        return cls._io
+
+    def body(self) -> None:
+        reset: BOOL = self.reset_edge(CLK=self.reset_in)          # I0.0 rising edge
         # two timers chasing each other make the classic ladder blinker
-        self.t_on(IN=not self.t_off.Q, now=now_ms)
-        self.t_off(IN=self.t_on.Q, now=now_ms)
-        lamp = self.t_on.Q
-        image.set_bit("Q", 0, 0, lamp)                      # Q0.0
-        self.blinks(CU=lamp, R=reset or first_scan)
-        image.set_word("V", 0, self.blinks.CV)              # VW0
+        self.t_on(IN=not self.t_off.Q, PT=self.half_ms, now=self.now)
+        self.t_off(IN=self.t_on.Q, PT=self.half_ms, now=self.now)
+        self.lamp = self.t_on.Q                                   # Q0.0
+        self.blinks(CU=self.lamp, R=reset or self.first_scan, PV=32767)
+        self.blinks_out = self.blinks.CV                          # VW0

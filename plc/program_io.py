@@ -37,14 +37,14 @@ class ImageIO:
             else:
                 raise ValueError(f"{cls.__name__}.{name}: {s7} is not bound")
             (self.inputs if direction == "in" else self.outputs).append((name, kind, index, bit))
-        block = cls.PARAMS_BLOCK
-        self.params_var = cls.PARAMS_VAR
-        self.param_names = [p.name for p in block.TABLE]
-        self.params_base = block.BASE
+        block = getattr(cls, "PARAMS_BLOCK", None)      # a program may have none
+        self.params_var = getattr(cls, "PARAMS_VAR", None)
+        self.param_names = [p.name for p in block.TABLE] if block is not None else []
+        self.params_base = block.BASE if block is not None else 0
         self._pstruct = struct.Struct(f">{len(self.param_names)}h")
-        self.status_var = cls.STATUS_VAR
-        self.status_base = cls.STATUS_BASE
-        self.status_n = cls.VAR[cls.STATUS_VAR].size
+        self.status_var = getattr(cls, "STATUS_VAR", None)
+        self.status_base = getattr(cls, "STATUS_BASE", 0)
+        self.status_n = cls.VAR[self.status_var].size if self.status_var else 0
         self._sstruct = struct.Struct(f">{self.status_n}H")
 
     def read(self, prog, image: ProcessImage, now_ms: int, int0: bool = False) -> None:
@@ -64,7 +64,7 @@ class ImageIO:
             else:
                 v = getattr(image, kind)[index] >> bit & 1 == 1
             setattr(prog, name, v)
-        if int0:
+        if int0 or self.params_var is None:
             return
         b = self.params_base
         vw = getattr(prog, self.params_var)
@@ -75,11 +75,16 @@ class ImageIO:
     def write(self, prog, image: ProcessImage) -> None:
         """The PROGRAM's outputs, parameter block and status words into the image."""
         for name, kind, index, bit in self.outputs:
+            if kind == "VW":
+                image.set_word("V", index, getattr(prog, name) & 0xFFFF)
+                continue
             area = getattr(image, kind)
             if getattr(prog, name):
                 area[index] |= 1 << bit
             else:
                 area[index] &= ~(1 << bit) & 0xFF
+        if self.params_var is None:
+            return
         vw = getattr(prog, self.params_var)
         self._pstruct.pack_into(image.V, self.params_base,
                                 *[getattr(vw, n) for n in self.param_names])

@@ -6,10 +6,15 @@ import pytest
 
 from plc.boom import BoomLoop, DelayCycle, GuidanceFilter, TravelWindow
 from plc.boom_program import BoomProgram
+from plc.examples import BlinkCounter
 from plc.soybean import AvoidanceScheduler, EncoderSpeed, RecordCounter, SoybeanClassifier
 from plc.soybean_program import SoybeanProgram
 
 DECLARED = {
+    BlinkCounter: {
+        "now": 0, "first_scan": False, "int0": False, "reset_in": False, "lamp": False,
+        "blinks_out": 0, "half_ms": 500,
+    },
     RecordCounter: {
         "d_min": 120.0, "d_max": 280.0, "n": 9.0, "settle": False, "x": False, "c": 0,
         "done": False, "run_c": 0, "run_first": 0, "run_last": 0, "run_d_mm": 0.0,

@@ -393,13 +393,17 @@ def test_stateful_modbus_traffic(bench):
                                                                deadline=None))
 
 
-def test_serve_boom_maps_the_boom_parameter_block():
+@pytest.mark.parametrize("engine", ["python", "st"])
+def test_serve_boom_maps_the_boom_parameter_block(engine):
+    """... on either engine: the generated ST checks and takes a write as the Python does."""
     import json as _json
 
+    from host.st.engine import st_program
     from plc.boom_params import BOOM_PARAMS, BoomParams
+    st_program()     # compiled once here (and cached), not in the server's first seconds
     port = free_port()
     p = subprocess.Popen([sys.executable, "-m", "host.cli", "serve", "--program", "boom",
-                          "--port", str(port), "--seconds", "6", "--json"],
+                          "--port", str(port), "--seconds", "6", "--json", "--engine", engine],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         c = _connect(port)

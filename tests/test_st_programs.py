@@ -66,3 +66,25 @@ def test_run_on_the_st_engine_reports_what_the_python_does(capsys):
     assert out["st"]["engine"] == "st"
 
 
+
+
+@pytest.mark.parametrize("half", [500, 120])
+def test_the_example_program_blinks_alike_on_either_engine(half):
+    from host.runtime import Runtime, VirtualClock
+    from host.st.engine import make_program
+    from plc.examples import BlinkCounter
+
+    seen = {}
+    for engine in ("python", "st"):
+        rt = Runtime(make_program(BlinkCounter(half), engine), clock=VirtualClock())
+        rows = []
+        for k in range(700):
+            if k in (333, 334, 600):
+                rt.image.I[0] |= 1          # I0.0: reset the counter on its rising edge
+            else:
+                rt.image.I[0] &= 0xFE
+            rt.scan_at(10 * k)
+            rows.append((rt.image.Q[0], rt.image.read("VW0")))
+        seen[engine] = rows
+    assert seen["st"] == seen["python"]
+    assert max(w for _, w in seen["python"]) >= 3 and any(q & 1 for q, _ in seen["python"])

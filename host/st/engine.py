@@ -34,12 +34,25 @@ class STEngine:
         cls = type(python_program)
         object.__setattr__(self, "_cls", cls)
         st = st_program().instance(st_name(cls))
-        # the parameter block the Python program was built with; the first scan (SM0.1)
-        # publishes it and applies it to the FBs, as the Python does
-        pv = getattr(python_program, cls.PARAMS_VAR)
-        for p in cls.PARAMS_BLOCK.TABLE:
-            setattr(st.pb, p.name, getattr(python_program.pb, p.name))
-            setattr(getattr(st, cls.PARAMS_VAR), p.name, getattr(pv, p.name))
+        # the Python program's state before its first scan (its parameter block, what its
+        # constructor configured); the first scan (SM0.1) then runs as the Python's does
+        from plc import decl
+        from host.st.translate import is_fb_type, is_struct
+        for name, (_sec, t) in decl.declared(cls).items():
+            if is_fb_type(t) or not hasattr(python_program, name):
+                continue
+            v = getattr(python_program, name)
+            if is_struct(t):
+                for p in t.TABLE:
+                    setattr(getattr(st, name), p.name, getattr(v, p.name))
+            elif isinstance(v, list):
+                setattr(st, name, list(v))
+            elif isinstance(t, decl.IecType) and t.kind in ("int", "time"):
+                setattr(st, name, t.wrap(int(v)))
+            elif t is decl.REAL:
+                setattr(st, name, decl.f32(v))
+            else:
+                setattr(st, name, v)
         object.__setattr__(self, "st", st)
         object.__setattr__(self, "_io", ImageIO(cls))
         object.__setattr__(self, "engine", "st")
@@ -55,6 +68,8 @@ class STEngine:
 
     @property
     def params(self):
+        if getattr(self._cls, "PARAMS_BLOCK", None) is None:
+            raise AttributeError(f"{self._cls.__name__} has no parameter block")
         return self._cls.PARAMS_BLOCK.from_words(
             [getattr(self.st.pb, p.name) for p in self._cls.PARAMS_BLOCK.TABLE])
 

@@ -24,7 +24,8 @@ from plc.decl import BOOL, DINT, INT, REAL, SINT, TIME, Array, IecType
 __all__ = ["STError", "translate_module", "MODULES", "export"]
 
 #: the modules whose POUs are exported, in dependency order (file name = last part)
-MODULES = ("plc.iec", "plc.soybean", "plc.boom", "plc.soybean_program", "plc.boom_program")
+MODULES = ("plc.iec", "plc.soybean", "plc.boom", "plc.soybean_program", "plc.boom_program",
+           "plc.examples")
 
 _BITS_OF = {"SINT": "BYTE", "INT": "WORD", "DINT": "DWORD", "UINT": "WORD", "WORD": "WORD"}
 _INT_RANK = {"SINT": 1, "INT": 2, "UINT": 2, "WORD": 2, "DINT": 3, "TIME": 3}
