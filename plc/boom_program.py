@@ -147,10 +147,9 @@ class BoomProgram:
         self.body()
         io.write(self, image)
 
-    @classmethod
-    def _bind(cls) -> ImageIO:
-        cls._io = ImageIO(cls)
-        return cls._io
+    def _bind(self) -> ImageIO:
+        self._io = ImageIO(type(self))
+        return self._io
 
     @property
     def params(self) -> BoomParams:

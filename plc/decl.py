@@ -20,7 +20,7 @@ tests read the same declarations. Nothing here runs in a scan.
 
 from __future__ import annotations
 
-import struct
+from array import array
 
 __all__ = ["IecType", "Array", "BOOL", "SINT", "INT", "DINT", "UINT", "WORD", "REAL", "TIME",
            "ARRAY", "function", "host", "f32", "idiv", "imod", "wrap_dint", "declared",
@@ -121,17 +121,16 @@ def declared(cls) -> dict:
 # ST does these implicitly; the Python spells them so that both compute the same bits. The
 # translator emits f32(x) and wrap_dint(x) as x, idiv as the integer "/" and imod as MOD.
 
-_F32 = struct.Struct("<f")
+_F32 = array("f", [0.0])   # one single-precision slot: storing a float rounds it
 
 
 def f32(x: float) -> float:
-    """x rounded to IEEE-754 single precision (a REAL). A float64 operation on two REALs rounded
-    once to single gives the single-precision result (53 >= 2 * 24 + 2 bits), so writing
-    ``f32(a * b)`` at every REAL operation makes the Python compute what the PLC does."""
-    try:
-        return _F32.unpack(_F32.pack(x))[0]
-    except OverflowError:   # beyond the largest REAL: IEEE-754 rounds to infinity
-        return x * float("inf")
+    """x rounded to IEEE-754 single precision (a REAL), to nearest, ties to even, beyond the
+    largest REAL to infinity. A float64 operation on two REALs rounded once to single gives the
+    single-precision result (53 >= 2 * 24 + 2 bits), so writing ``f32(a * b)`` at every REAL
+    operation makes the Python compute what the PLC does."""
+    _F32[0] = x
+    return _F32[0]
 
 
 def idiv(a: int, b: int) -> int:

@@ -47,10 +47,9 @@ class BlinkCounter:
         self.body()
         io.write(self, image)
 
-    @classmethod
-    def _bind(cls) -> ImageIO:
-        cls._io = ImageIO(cls)
-        return cls._io
+    def _bind(self) -> ImageIO:
+        self._io = ImageIO(type(self))
+        return self._io
 
     def body(self) -> None:
         reset: BOOL = self.reset_edge(CLK=self.reset_in)          # I0.0 rising edge

@@ -5,6 +5,7 @@ declare one table; the program, the Modbus server and the docs all read that sam
 from __future__ import annotations
 
 from dataclasses import dataclass
+from operator import attrgetter
 
 __all__ = ["Param", "ParameterError", "ParamBlock", "ParamStruct", "block_equal",
            "block_valid"]
@@ -131,7 +132,8 @@ class ParamStruct:
     @classmethod
     def of(cls, block_cls: type, name: str) -> type:
         """The STRUCT type of a ParamBlock class (named ``name`` in ST)."""
-        st = type(name, (cls,), {"__slots__": tuple(p.name for p in block_cls.TABLE),
+        names = tuple(p.name for p in block_cls.TABLE)
+        st = type(name, (cls,), {"__slots__": names, "FIELDS": attrgetter(*names),
                                  "TABLE": block_cls.TABLE, "RELATIONS": block_cls.RELATIONS,
                                  "__module__": block_cls.__module__,
                                  "__doc__": f"The {block_cls.KIND} parameter block in V memory "
@@ -147,7 +149,7 @@ class ParamStruct:
         return new
 
     def words(self) -> list[int]:
-        return [getattr(self, p.name) for p in self.TABLE]
+        return list(self.FIELDS(self))
 
     def set_words(self, words) -> None:
         for p, w in zip(self.TABLE, words):
@@ -156,10 +158,7 @@ class ParamStruct:
 
 def block_equal(a: ParamStruct, b: ParamStruct) -> bool:
     """Every field of a equals b's (ST: the generated FUNCTION <STRUCT>_equal)."""
-    for p in a.TABLE:
-        if getattr(a, p.name) != getattr(b, p.name):
-            return False
-    return True
+    return a.FIELDS(a) == a.FIELDS(b)
 
 
 def block_valid(s: ParamStruct) -> bool:

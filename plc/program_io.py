@@ -10,6 +10,7 @@ feeds the Python program and its generated ST (host/st), so both see the same wo
 from __future__ import annotations
 
 import struct
+from operator import attrgetter
 
 from plc.decl import BOOL
 from plc.image import ProcessImage, parse_address
@@ -19,7 +20,7 @@ __all__ = ["ImageIO"]
 
 class ImageIO:
     """Reads and writes the located variables, the V-memory parameter block and the status
-    words of one PROGRAM class."""
+    words of one PROGRAM instance (one per instance: it remembers the block it last wrote)."""
 
     def __init__(self, cls) -> None:
         self.inputs = []      # (name, kind, index, bit)
@@ -42,6 +43,8 @@ class ImageIO:
         self.param_names = [p.name for p in block.TABLE] if block is not None else []
         self.params_base = block.BASE if block is not None else 0
         self._pstruct = struct.Struct(f">{len(self.param_names)}h")
+        self._pfields = attrgetter(*self.param_names) if len(self.param_names) > 1 else None
+        self._pbytes = b""      # the block as the last write left it in V memory
         self.status_var = getattr(cls, "STATUS_VAR", None)
         self.status_base = getattr(cls, "STATUS_BASE", 0)
         self.status_n = cls.VAR[self.status_var].size if self.status_var else 0
@@ -67,6 +70,8 @@ class ImageIO:
         if int0 or self.params_var is None:
             return
         b = self.params_base
+        if image.V[b:b + self._pstruct.size] == self._pbytes:
+            return      # nobody wrote the block since the last scan: vw holds it already
         vw = getattr(prog, self.params_var)
         for name, w in zip(self.param_names,
                            self._pstruct.unpack_from(image.V, b)):
@@ -86,7 +91,8 @@ class ImageIO:
         if self.params_var is None:
             return
         vw = getattr(prog, self.params_var)
-        self._pstruct.pack_into(image.V, self.params_base,
-                                *[getattr(vw, n) for n in self.param_names])
+        b = self.params_base
+        self._pstruct.pack_into(image.V, b, *self._pfields(vw))
+        self._pbytes = bytes(image.V[b:b + self._pstruct.size])
         self._sstruct.pack_into(image.V, self.status_base,
                                 *[v & 0xFFFF for v in getattr(prog, self.status_var)])

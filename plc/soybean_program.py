@@ -144,10 +144,9 @@ class SoybeanProgram:
         io.read(self, image, t_ms, int0=True)
         self.body()
 
-    @classmethod
-    def _bind(cls) -> ImageIO:
-        cls._io = ImageIO(cls)
-        return cls._io
+    def _bind(self) -> ImageIO:
+        self._io = ImageIO(type(self))
+        return self._io
 
     @property
     def params(self) -> SoybeanParams:
