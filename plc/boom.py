@@ -237,7 +237,9 @@ class TravelWindow:
         y: REAL
         k: INT
         for k in range(self.count):
-            i = imod(self.head + k, self.SIZE)
+            i = self.head + k                  # (head < SIZE and k < count <= SIZE)
+            if i >= self.SIZE:
+                i -= self.SIZE
             dx = f32(self.q_due[i] - c)
             if dx > w:
                 break

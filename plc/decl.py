@@ -135,12 +135,16 @@ def f32(x: float) -> float:
 
 def idiv(a: int, b: int) -> int:
     """Integer division as in IEC 61131-3 (and C): truncated toward zero."""
+    if a >= 0 and b > 0:
+        return a // b
     q = abs(a) // abs(b)
     return q if (a >= 0) == (b >= 0) else -q
 
 
 def imod(a: int, b: int) -> int:
     """MOD as in IEC 61131-3: the remainder of the truncated division (sign of a)."""
+    if a >= 0 and b > 0:
+        return a % b
     return a - b * idiv(a, b)
 
 

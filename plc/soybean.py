@@ -631,8 +631,12 @@ class AvoidanceScheduler:
             self.served += 1
         opened: BOOL = False
         j: INT = 0
-        while j < self.count:
-            if dint_diff(pos, self.q_open[imod(self.head + j, self.SIZE)]) >= 0:
+        i: INT
+        while j < self.count and not opened:
+            i = self.head + j                  # (head < SIZE and j < count <= SIZE)
+            if i >= self.SIZE:
+                i -= self.SIZE
+            if dint_diff(pos, self.q_open[i]) >= 0:
                 opened = True
             j += 1
         self.comb_open = opened

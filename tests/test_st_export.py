@@ -4,7 +4,6 @@ equal to the ST."""
 
 from __future__ import annotations
 
-import blark
 import pytest
 
 from host.cli import main
@@ -22,11 +21,20 @@ def test_the_committed_export_is_current(tmp_path):
     assert set(made) == {m.rsplit(".", 1)[-1] + ".st" for m in MODULES}
 
 
-@pytest.mark.parametrize("name", sorted(p.name for p in ST_DIR.glob("*.st")))
-def test_every_file_parses_with_blark(name):
-    text = (ST_DIR / name).read_text()
-    tree = blark.parse_source_code(text, fn=name).transform()
-    assert tree.items, name
+def test_every_file_parses_with_blark():
+    """blark parses every file of the export, each POU of it (the interpreter's load parses
+    with blark and compiles the trees; reparse=True makes it parse even where a compiled form
+    is kept, and renews that cache for the other tests, so the suite parses once)."""
+    import re
+
+    from host.st.interp import load
+    sources = {p.name: p.read_text() for p in sorted(ST_DIR.glob("*.st"))}
+    prog = load(sources, reparse=True)
+    for name, text in sources.items():
+        pous = re.findall(r"^(?:FUNCTION_BLOCK|FUNCTION|PROGRAM) (\w+)", text, re.M)
+        assert pous and set(pous) <= set(prog.pous), name
+        types = re.findall(r"^TYPE (\w+)", text, re.M)
+        assert set(types) <= set(prog.structs), name
 
 
 def test_the_export_holds_every_fb_of_plc():

@@ -17,11 +17,13 @@ Anything outside the emitted subset is refused with :class:`STRuntimeError` nami
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import math
 import os
 import pickle
 import struct
+from contextlib import contextmanager
 from pathlib import Path
 
 import blark
@@ -634,6 +636,22 @@ def _cache_path(sources: dict[str, str]):
     return Path(base) / "fieldplc" / "st" / f"{h.hexdigest()[:32]}.pickle"
 
 
+@contextmanager
+def _locked(path):
+    """An exclusive lock beside the cache file (nothing when the folder cannot be made)."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(str(path) + ".lock", os.O_CREAT | os.O_RDWR, 0o644)
+    except OSError:
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
 def _store(path, obj) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -649,23 +667,32 @@ class STProgram:
     """Parsed and compiled ST: build FB instances with :meth:`instance`, call FUNCTIONs with
     :meth:`function`."""
 
-    def __init__(self, sources: dict[str, str], cache: bool = True) -> None:
+    def __init__(self, sources: dict[str, str], cache: bool = True,
+                 reparse: bool = False) -> None:
         self.pous: dict[str, _Pou] = {}
         self.structs: dict[str, dict] = {}
         self._raw_structs: dict[str, dict] = {}
         self._struct_defs: dict[str, tuple] = {}
         path = _cache_path(sources) if cache else None
-        if path is not None and path.exists():
-            try:
-                with open(path, "rb") as f:
-                    self.pous, self._struct_defs = pickle.load(f)
-            except Exception:  # a damaged or foreign cache file: compile again
-                self.pous, self._struct_defs = {}, {}
-        if not self.pous:
+        if path is None:
             self._parse(sources)
-            if path is not None:
-                _store(path, (self.pous, self._struct_defs))
+        elif reparse or not self._load_cache(path):
+            # one process parses, the others wait for its cache (blark's parse is slow)
+            with _locked(path):
+                if reparse or not self._load_cache(path):
+                    self._parse(sources)
+                    _store(path, (self.pous, self._struct_defs))
         self._link()
+
+    def _load_cache(self, path) -> bool:
+        """The kept compiled form, if there is a sound one (written whole by os.replace)."""
+        try:
+            with open(path, "rb") as f:
+                self.pous, self._struct_defs = pickle.load(f)
+            return bool(self.pous)
+        except Exception:  # missing, damaged or foreign: compile again
+            self.pous, self._struct_defs = {}, {}
+            return False
 
     def _parse(self, sources) -> None:
         for fname, text in sources.items():
@@ -794,6 +821,7 @@ class STProgram:
         return out
 
 
-def load(sources: dict[str, str], cache: bool = True) -> STProgram:
-    """Parse (with blark) and compile ST sources {file name: text}."""
-    return STProgram(sources, cache=cache)
+def load(sources: dict[str, str], cache: bool = True, reparse: bool = False) -> STProgram:
+    """Parse (with blark) and compile ST sources {file name: text}; the compiled form is kept
+    (``cache``), and ``reparse`` parses even when it is there (and renews it)."""
+    return STProgram(sources, cache=cache, reparse=reparse)

@@ -225,7 +225,10 @@ END_VAR
     sxx := 0.0;
     sxy := 0.0;
     FOR k := 0 TO count - 1 DO
-        i := ((head + k) MOD SIZE);
+        i := (head + k);
+        IF (i >= SIZE) THEN
+            i := (i - SIZE);
+        END_IF;
         dx := (q_due[i] - c);
         IF (dx > w) THEN
             EXIT;

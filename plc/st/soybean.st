@@ -555,6 +555,7 @@ VAR_TEMP
     k : INT;
     opened : BOOL;
     j : INT;
+    i : INT;
 END_VAR
 VAR CONSTANT
     SIZE : INT := 16;
@@ -601,8 +602,12 @@ END_VAR
     END_WHILE;
     opened := FALSE;
     j := 0;
-    WHILE (j < count) DO
-        IF (dint_diff(pos, q_open[((head + j) MOD SIZE)]) >= 0) THEN
+    WHILE ((j < count) AND NOT opened) DO
+        i := (head + j);
+        IF (i >= SIZE) THEN
+            i := (i - SIZE);
+        END_IF;
+        IF (dint_diff(pos, q_open[i]) >= 0) THEN
             opened := TRUE;
         END_IF;
         j := (j + 1);
