@@ -67,6 +67,15 @@ def _wrapper(name):
 _WRAP = {n: _wrapper(n) for n in _INT_BITS}
 
 
+def _wrap(t: str, code: str) -> str:
+    """Python code for ``code`` wrapped to integer type t, inline (no call per operation)."""
+    bits, signed = _INT_BITS[t]
+    if signed:
+        half = 1 << (bits - 1)
+        return f"(((({code}) + {half}) & {(1 << bits) - 1}) - {half})"
+    return f"(({code}) & {(1 << bits) - 1})"
+
+
 def _idiv(a, b):
     if b == 0:
         raise STRuntimeError("integer division by zero")
@@ -456,7 +465,7 @@ class _Compiler:
             return code
         if _is_int(t):
             if et is _LINT:
-                return f"_w_{t}({code})"
+                return _wrap(t, f"{code}")
             if not _is_int(et):
                 raise STRuntimeError(f"{self.pou.name}: {et} assigned to {t}")
             if et == t or (et != "TIME" and t != "TIME" and _RANK[et] <= _RANK[t]
@@ -465,7 +474,7 @@ class _Compiler:
             if (et == "TIME") != (t == "TIME"):
                 raise STRuntimeError(f"{self.pou.name}: {et} assigned to {t} without a "
                                      f"conversion")
-            return f"_w_{t}({code})"
+            return _wrap(t, f"{code}")
         raise STRuntimeError(f"{self.pou.name}: assignment to {t}")
 
     def expr(self, e):
@@ -496,7 +505,7 @@ class _Compiler:
                 if t == "REAL":
                     return f"(-{code})", t
                 if _is_int(t):
-                    return f"_w_{t}(-{code})", t
+                    return _wrap(t, f"-{code}"), t
             raise STRuntimeError(f"{self.pou.name}: unary {op} of {t}")
         if isinstance(e, tf.BinaryOperation):
             return self.binop(e)
@@ -553,9 +562,9 @@ class _Compiler:
                 return f"_f32({a} {op} {b})", "REAL"
             raise STRuntimeError(f"{self.pou.name}: {op} on REAL")
         if op in ("+", "-", "*"):
-            return f"_w_{t}({a} {op} {b})", t
+            return _wrap(t, f"{a} {op} {b}"), t
         if op == "/":
-            return f"_w_{t}(_idiv({a}, {b}))", t
+            return _wrap(t, f"_idiv({a}, {b})"), t
         if op == "MOD":
             return f"_imod({a}, {b})", t
         raise STRuntimeError(f"{self.pou.name}: operator {op}")
@@ -570,7 +579,7 @@ class _Compiler:
         if up == "ABS" and len(args) == 1:
             code, t = args[0]
             if _is_int(t):
-                return f"_w_{t}(abs({code}))", t
+                return _wrap(t, f"abs({code})"), t
             return f"abs({code})", t
         if up in ("MIN", "MAX") and len(args) >= 2:
             t = args[0][1]
@@ -595,7 +604,7 @@ class _Compiler:
             if dst == "REAL":
                 return f"_f32(float({code}))", "REAL"
             if dst in _INT_BITS and src in _INT_BITS:
-                return f"_w_{dst}({code})", dst
+                return _wrap(dst, f"{code}"), dst
             raise STRuntimeError(f"{self.pou.name}: conversion {name}")
         fn = self.prog.pous.get(name)
         if fn is not None and fn.kind == "FUNCTION":
