@@ -37,11 +37,28 @@ def test_every_file_parses_with_blark():
         assert set(types) <= set(prog.structs), name
 
 
-def test_the_export_holds_every_fb_of_plc():
+def test_the_export_holds_every_fb_function_and_program_of_plc():
+    import importlib
+    import inspect
+
+    from host.st.translate import st_name
+    from plc import decl
     prog = st_program()
+    want = {}
+    for m in MODULES:
+        mod = importlib.import_module(m)
+        for obj in vars(mod).values():
+            if decl.is_fb(obj) and obj.__module__ == m:
+                want[st_name(obj)] = "PROGRAM" if "LOCATED" in obj.__dict__ else "FUNCTION_BLOCK"
+            elif inspect.isfunction(obj) and getattr(obj, "__iec_function__", False):
+                want[obj.__name__] = "FUNCTION"
+    assert {n: prog.pous[n].kind for n in want} == want
     for cls in (iec.TP, iec.TON, iec.TOF, iec.R_TRIG, iec.F_TRIG, iec.CTU, iec.CTD, iec.CTUD,
                 iec.SR, iec.RS):
-        assert prog.pous["FP_" + cls.__name__].kind == "FUNCTION_BLOCK"
+        assert want["FP_" + cls.__name__] == "FUNCTION_BLOCK"
+    assert {"RecordCounter", "SoybeanClassifier", "EncoderSpeed", "AvoidanceScheduler",
+            "GuidanceFilter", "DelayCycle", "TravelWindow", "BoomLoop", "dint_diff"} <= set(want)
+    assert want["Soybean"] == want["Boom"] == "PROGRAM"
 
 
 def test_a_bad_out_is_a_clear_error(tmp_path, capsys):
