@@ -41,7 +41,9 @@ def _start(program, drivers, seconds=20.0):
 def test_commands_reach_the_drive_and_status_comes_back():
     port = free_port()
     drive = SimServoDrive(port).start()
-    link = ServoLink(f"socket://127.0.0.1:{port}")
+    # a generous reply timeout: "no timeouts" below says that the drive answers every request,
+    # not that a loaded CI machine answers within the default 50 ms
+    link = ServoLink(f"socket://127.0.0.1:{port}", timeout_s=0.5)
     prog = Command()
     rt, th = _start(prog, [link])
     state_word = LINK_STATUS_BASE
