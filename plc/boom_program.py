@@ -26,10 +26,9 @@ from __future__ import annotations
 from plc.boom import (BOOM_TRACKING, BoomLoop, DelayCycle, GuidanceFilter, TravelWindow,
                        t_theory_ms)
 from plc.boom_params import BOOM_STATUS_BASE, BOOM_STATUS_WORDS, BoomParamBlock, BoomParams
-from plc.decl import ARRAY, BOOL, DINT, INT, REAL, TIME, f32, host
+from plc.decl import ARRAY, BOOL, DINT, INT, REAL, TIME, f32
 from plc.image import ProcessImage
-from plc.params import block_equal, block_valid
-from plc.program_io import ImageIO
+from plc.program_io import ScanProgram
 from plc.soybean import EncoderSpeed, dint_diff
 
 __all__ = ["BoomProgram", "GUIDANCE_BASE", "FAULT_LIMIT", "FAULT_LOST", "FAULT_TOO_FAST",
@@ -55,7 +54,7 @@ def put_guidance(image: ProcessImage, heading_deg: float, offset_cm: float, coun
     image.set_word("V", b + 8, quality_pct)
 
 
-class BoomProgram:
+class BoomProgram(ScanProgram):
     """OB1 of the boom program (PROGRAM Boom in ST). ``now`` is CURRENT_TIME, ``first_scan``
     SM0.1; the guidance block (VW1200..) comes in as ``g_*``, the parameter block as ``vw``
     (V memory, clients write it) and ``pb`` (in force)."""
@@ -137,20 +136,7 @@ class BoomProgram:
         self._apply()
         self.target_mm = self.mid_mm
 
-    # -- host side ------------------------------------------------------------------------------
-    _io = None
-
-    @host
-    def scan(self, image: ProcessImage, now_ms: int) -> None:
-        io = self._io or self._bind()
-        io.read(self, image, now_ms)
-        self.body()
-        io.write(self, image)
-
-    def _bind(self) -> ImageIO:
-        self._io = ImageIO(type(self))
-        return self._io
-
+    # -- host side (the image: ScanProgram) -----------------------------------------------------
     @property
     def params(self) -> BoomParams:
         """The block in force, as a validated :class:`BoomParams`."""
@@ -187,16 +173,7 @@ class BoomProgram:
 
     # -- OB1 --------------------------------------------------------------------------------------
     def body(self) -> None:
-        if self.first_scan:
-            self.vw = self.pb.copy()           # SM0.1: publish the block in force
-            self._apply()
-        elif not block_equal(self.vw, self.pb):
-            if block_valid(self.vw):
-                self.pb = self.vw.copy()
-                self._apply()
-            else:
-                self.param_errors += 1
-                self.vw = self.pb.copy()       # refused: the values in force go back
+        self._check_block()
         if not self.have_travel0:
             self.travel0 = self.hc2
             self.have_travel0 = True

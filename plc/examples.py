@@ -7,13 +7,13 @@
 
 from __future__ import annotations
 
-from plc.decl import BOOL, INT, TIME, host
+from plc.decl import BOOL, INT, TIME
 from plc.iec import CTU, R_TRIG, TON
 from plc.image import ProcessImage
-from plc.program_io import ImageIO
+from plc.program_io import ScanProgram
 
 
-class BlinkCounter:
+class BlinkCounter(ScanProgram):
     """The blinker and counter of the module docstring (PROGRAM BlinkCounter in ST)."""
 
     ST_NAME = "BlinkCounter"
@@ -37,19 +37,6 @@ class BlinkCounter:
         self.t_off = TON(PT=half_period_ms)
         self.blinks = CTU(PV=32767)
         self.reset_edge = R_TRIG()
-
-    _io = None
-
-    @host
-    def scan(self, image: ProcessImage, now_ms: int) -> None:
-        io = self._io or self._bind()
-        io.read(self, image, now_ms)
-        self.body()
-        io.write(self, image)
-
-    def _bind(self) -> ImageIO:
-        self._io = ImageIO(type(self))
-        return self._io
 
     def body(self) -> None:
         reset: BOOL = self.reset_edge(CLK=self.reset_in)          # I0.0 rising edge

@@ -12,10 +12,11 @@ from __future__ import annotations
 import struct
 from operator import attrgetter
 
-from plc.decl import BOOL
+from plc.decl import BOOL, host
 from plc.image import ProcessImage, parse_address
+from plc.params import block_equal, block_valid
 
-__all__ = ["ImageIO"]
+__all__ = ["ImageIO", "ScanProgram"]
 
 
 class ImageIO:
@@ -96,3 +97,44 @@ class ImageIO:
         self._pbytes = bytes(image.V[b:b + self._pstruct.size])
         self._sstruct.pack_into(image.V, self.status_base,
                                 *[v & 0xFFFF for v in getattr(prog, self.status_var)])
+
+
+class ScanProgram:
+    """What every PROGRAM of plc/ shares: the image copied in and out around ``body()``
+    (host side), and the check of the V-memory parameter block (``vw`` against ``pb``) that
+    its body runs first (translated: inlined into each PROGRAM's ST)."""
+
+    _io = None
+
+    @host
+    def scan(self, image: ProcessImage, now_ms: int) -> None:
+        io = self._io or self._bind()
+        io.read(self, image, now_ms)
+        self.body()
+        io.write(self, image)
+
+    @host
+    def interrupt(self, image: ProcessImage, t_ms: int) -> None:
+        io = self._io or self._bind()
+        io.read(self, image, t_ms, int0=True)
+        self.body()
+
+    @host
+    def _bind(self) -> ImageIO:
+        self._io = ImageIO(type(self))
+        return self._io
+
+    def _check_block(self) -> None:
+        """SM0.1 publishes the block in force and applies it; later a changed ``vw`` is taken
+        if every value is in range and every cross check holds, else counted in
+        ``param_errors`` and written back."""
+        if self.first_scan:
+            self.vw = self.pb.copy()
+            self._apply()
+        elif not block_equal(self.vw, self.pb):
+            if block_valid(self.vw):
+                self.pb = self.vw.copy()
+                self._apply()
+            else:
+                self.param_errors += 1
+                self.vw = self.pb.copy()       # refused: the values in force go back

@@ -26,10 +26,9 @@ past the end of the fault (not weeding beats cutting a seedling).
 
 from __future__ import annotations
 
-from plc.decl import ARRAY, BOOL, DINT, INT, REAL, TIME, f32, host, idiv
+from plc.decl import ARRAY, BOOL, DINT, INT, REAL, TIME, f32, idiv
 from plc.image import ProcessImage
-from plc.params import block_equal, block_valid
-from plc.program_io import ImageIO
+from plc.program_io import ScanProgram
 from plc.soybean import (M_ADAPTIVE, AvoidanceScheduler, EncoderSpeed, RecordCounter,
                          SoybeanClassifier, dint_diff)
 from plc.soybean_params import (PARAMS, STATUS_BASE, STATUS_WORDS, SoybeanParamBlock,
@@ -47,7 +46,7 @@ RAW_OVERFLOW = 32767
 ISR_SIZE = 64
 
 
-class SoybeanProgram:
+class SoybeanProgram(ScanProgram):
     """OB1 and INT0 of the soybean program (PROGRAM Soybean in ST).
 
     ``now`` is CURRENT_TIME, ``first_scan`` is SM0.1; ``int0`` TRUE makes the call the timed
@@ -128,26 +127,7 @@ class SoybeanProgram:
         self.adaptive = False
         self._apply()
 
-    # -- host side: the image, the block as a validated ParamBlock ---------------------------
-    _io = None
-
-    @host
-    def scan(self, image: ProcessImage, now_ms: int) -> None:
-        io = self._io or self._bind()
-        io.read(self, image, now_ms)
-        self.body()
-        io.write(self, image)
-
-    @host
-    def interrupt(self, image: ProcessImage, t_ms: int) -> None:
-        io = self._io or self._bind()
-        io.read(self, image, t_ms, int0=True)
-        self.body()
-
-    def _bind(self) -> ImageIO:
-        self._io = ImageIO(type(self))
-        return self._io
-
+    # -- host side: the block as a validated ParamBlock (the image: ScanProgram) -----------
     @property
     def params(self) -> SoybeanParams:
         """The block in force, as a validated :class:`SoybeanParams`."""
@@ -235,16 +215,7 @@ class SoybeanProgram:
                 self.isr_up[n] = self.raw_up
                 self.isr_n = n + 1
             return
-        if self.first_scan:
-            self.vw = self.pb.copy()               # SM0.1: publish the block in force
-            self._apply()
-        elif not block_equal(self.vw, self.pb):
-            if block_valid(self.vw):
-                self.pb = self.vw.copy()
-                self._apply()
-            else:
-                self.param_errors += 1
-                self.vw = self.pb.copy()           # refused: the values in force go back
+        self._check_block()
         hc: DINT = self.hc0
         v: REAL = self.speed(hc, self.now)
         q_cnt: DINT = int(f32(f32(f32(v * self.sensor_ms) / 1000.0) * self.counts_per_mm))

@@ -16,6 +16,7 @@ from __future__ import annotations
 import ast
 import importlib
 import inspect
+import sys
 import textwrap
 
 from plc import decl
@@ -503,6 +504,7 @@ class _Body:
         src = textwrap.dedent(inspect.getsource(meth))
         fnode = ast.parse(src).body[0]
         ast.increment_lineno(fnode, meth.__code__.co_firstlineno - 1)
+        fnode.module = sys.modules[meth.__module__]     # a base class's helper: its module
         return fnode
 
     def _strip_doc(self, body):
@@ -828,6 +830,11 @@ class _Body:
         vals = [(p, self.expr(bound[p.arg])) for p in params]
         self.inline_stack.append(hname)
         self.locals = {}
+        saved_mod = self.tr.globals, self.tr.relfile
+        mod = getattr(fnode, "module", None)
+        if mod is not None:
+            self.tr.globals = vars(mod)
+            self.tr.relfile = "plc/" + mod.__file__.replace("\\", "/").rsplit("/plc/", 1)[-1]
         try:
             for p, (s, t) in vals:
                 pt = self.tr.ann_type(fnode, p.annotation)
@@ -851,6 +858,7 @@ class _Body:
         finally:
             self.inline_stack.pop()
             self.locals = saved
+            self.tr.globals, self.tr.relfile = saved_mod
         if want_result:
             if result is None:
                 self.err(call, f"{fnode.name}() returns nothing")
