@@ -1090,7 +1090,9 @@ class TypeRecord:
         for f in self.fields:
             init = f" := {f.value}" if f.value else ""
             lines.append(f"    {f.name} : INT{init};   (* {f.comment} *)")
-        return "\n".join(lines + ["END_STRUCT", "END_TYPE"])
+        # the 2nd edition's form, TYPE name : STRUCT ... END_STRUCT; END_TYPE (MATIEC needs the
+        # semicolon; CODESYS and TwinCAT take it)
+        return "\n".join(lines + ["END_STRUCT;", "END_TYPE"])
 
 
 def records() -> tuple[list, list]:

@@ -19,7 +19,7 @@ STRUCT
     lead_ms : INT := 30;   (* ms *)
     boom_counts_per_mm_x10 : INT := 40;   (* counts/mm x10 *)
     wheel_counts_per_m : INT := 1000;   (* counts/m *)
-END_STRUCT
+END_STRUCT;
 END_TYPE
 
 FUNCTION BoomParamBlock_equal : BOOL

@@ -28,7 +28,7 @@ STRUCT
     stem_min_x10_mm : INT := 42;   (* mm x10 *)
     upper_min_x10_mm : INT := 37;   (* mm x10 *)
     leaf_max_x10_mm : INT := 150;   (* mm x10 *)
-END_STRUCT
+END_STRUCT;
 END_TYPE
 
 FUNCTION SoybeanParamBlock_equal : BOOL
