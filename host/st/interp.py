@@ -111,7 +111,7 @@ def _ix(i, lo, hi, name):
 
 
 _HELPERS = {"_f32": f32, "_idiv": _idiv, "_imod": _imod, "_rdiv": _rdiv, "_trunc": _trunc,
-            "_ix": _ix, "_math": math, **{f"_w_{n}": w for n, w in _WRAP.items()}}
+            "_ix": _ix, "_math": math}
 
 
 # -- types -----------------------------------------------------------------------------------------

@@ -134,7 +134,6 @@ class _Pou:
         self.vars: dict[str, object] = {}   # name -> type (inputs, outputs, VAR)
         self.temps: dict[str, object] = {}  # VAR_TEMP
         self.consts: dict[str, tuple] = {}  # VAR CONSTANT name -> (type, value)
-        self.out_lines: list[str] = []
 
 
 class _Translator:
@@ -489,7 +488,6 @@ class _Body:
                 if len(args) != len(sig["args"]):
                     self.err(node, f"{name}() takes {len(sig['args'])} arguments")
                 conv = [self.conv(s, t, at) for (s, t), (_, at) in zip(args, sig["args"])]
-                self.tr.used_functions.add(name)
                 return f"{name}({', '.join(conv)})", sig["ret"]
             self.err(node, f"call of {name}()")
         if isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id == "self":
@@ -874,7 +872,6 @@ class _Module:
         self.tr.function_sig = self.function_sig
         self.tr.call_params = self.call_params
         self.tr.returned_output = self.returned_output
-        self.tr.used_functions = set()
         self.tr.structs = {}
         self._sigs = {}
 
