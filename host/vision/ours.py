@@ -1,0 +1,506 @@
+"""Our guidance-line extractor: a periodic row model fitted band by band.
+
+On flat ground, seen by a camera without roll, every image row shows the crop rows equally
+spaced: row i sits at ``u = w / 2 + c(v) + i * d(v)``, with the spacing d(v) linear in v (the
+perspective of a plane) and the centre c(v) linear for straight rows, curved for curved ones
+(the model of the CRBD ground truth). So:
+
+1. Excess green ``2G - R - B`` on a copy at most ``work_width`` pixels wide (INTER_AREA), an
+   Otsu threshold with a floor (no threshold to tune), the vegetation mask.
+2. The mask's column profile in ``bands`` horizontal bands; in each band the row period d and
+   phase c from the profile's strongest spatial frequency (a Hann-windowed DFT, peak refined
+   and evaluated at the exact period), and the share of the profile that is periodic (the
+   band's strength).
+3. d(v) fitted as a line and c(v), unwrapped from the bottom band up, as a quadratic, both by
+   weighted least squares with outlier bands dropped.
+4. Each row followed on its own: in every band the profile's centroid within a third of a
+   period of the model, then a quadratic per row through its band points (robust); these are
+   ``row_polylines``, and the rows' least-squares lines are ``rows``.
+5. The auxiliary lines are the two rows either side of the image centre at the bottom; the
+   guidance line is their midpoint row by row (on the ground it is the centre line between
+   them, exactly so for a camera without roll); heading and offset at the aiming point by the
+   pinhole camera (host.vision.localize.exact_point).
+
+Confidence: the strength of the bands that agree with the model times the share of the bands
+that do.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from host.vision.localize import heading_offset
+from host.vision.result import Detection
+from sim.camera import CameraGeometry
+
+__all__ = ["detect_ours", "vegetation_mask", "band_periods", "OURS_DEFAULTS"]
+
+OURS_DEFAULTS = {"work_width": 480, "bands": 24}
+_MIN_STRENGTH = 0.12
+_EXG = np.array([[-1.0, 2.0, -1.0]], dtype=np.float32)   # B, G, R weights
+# the row models tried, simplest first: (degree of the centre c(v), of the spacing d(v))
+_MODELS = ((1, 1), (2, 1))
+_CENTRAL_ROWS = 0
+_COMB_MARGIN = 1.05    # the comb's model must hold this much more vegetation to stand
+_BEND_GAIN = 0.5      # a bent row model must leave at most this share of a straight one's
+_FLOOR = 12            # excess green below this is never vegetation (8-bit units)
+
+
+def vegetation_mask(bgr: np.ndarray) -> np.ndarray:
+    """Excess green (2G - R - B) above Otsu's threshold, never below a floor: float32 0 / 1."""
+    exg = cv2.transform(bgr, _EXG)        # 2G - R - B, saturated to 0..255 (uint8)
+    t, _ = cv2.threshold(exg, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    _, mask = cv2.threshold(exg, max(t, _FLOOR), 1.0, cv2.THRESH_BINARY)
+    return mask.astype(np.float32)
+
+
+class _Spectra:
+    """The bands' Hann-windowed, finely zero-padded spectra: the fundamental's phase and
+    strength at any period by interpolation between bins."""
+
+    def __init__(self, profiles: np.ndarray) -> None:
+        nb, w = profiles.shape
+        self.w = w
+        self.n = 1 << int(math.ceil(math.log2(max(64, w) * 8)))
+        win = np.hanning(w)
+        self.ws = float(win.sum())
+        mean = (profiles * win).sum(axis=1, keepdims=True) / self.ws
+        p = profiles - mean
+        self.var = (p * p * win).sum(axis=1) / self.ws
+        self.spec = np.fft.rfft((p * win).astype(np.float32), n=self.n, axis=1)
+        # the power spectrum as a share of each band's variance (for harmonic_power)
+        amp2 = (np.abs(self.spec) * (2.0 / self.ws)) ** 2 / 2.0
+        self.share = np.where(self.var[:, None] > 1e-12,
+                              amp2 / np.maximum(self.var, 1e-12)[:, None], 0.0)
+
+    def at(self, d: np.ndarray):
+        """Centre phase (relative to the image centre, -d/2..d/2) and strength (share of the
+        band's variance in the fundamental) at period ``d`` (one per band, or (K, bands))."""
+        d = np.asarray(d, dtype=float)
+        k = np.clip(self.n / np.maximum(d, 1e-6), 0, self.spec.shape[1] - 2)
+        k0 = np.floor(k).astype(int)
+        f = k - k0
+        rows = np.arange(self.spec.shape[0])
+        rows = np.broadcast_to(rows, d.shape)
+        z = self.spec[rows, k0] * (1 - f) + self.spec[rows, k0 + 1] * f
+        amp = 2.0 * np.abs(z) / self.ws
+        var = np.broadcast_to(self.var, d.shape)
+        strength = np.where(var > 1e-12, amp * amp / 2.0 / np.maximum(var, 1e-12), 0.0)
+        # p ~ A cos(2 pi u / d - phi), arg z = -phi: peaks at u = -arg(z) d / (2 pi) + m d
+        peak = -np.angle(z) / (2 * math.pi) * d
+        c = (peak - self.w / 2.0 + d / 2.0) % d - d / 2.0
+        return c, np.minimum(strength, 1.0)
+
+
+    def harmonic_power(self, d: np.ndarray, harmonics: int = 4) -> np.ndarray:
+        """Share of each band's variance in the first ``harmonics`` harmonics of period d."""
+        d = np.asarray(d, dtype=float)
+        rows = np.broadcast_to(np.arange(self.share.shape[0]), d.shape)
+        top = self.share.shape[1] - 2
+        total = np.zeros(d.shape)
+        for m in range(1, harmonics + 1):
+            k = self.n * m / np.maximum(d, 1e-6)
+            ok = k <= top * 0.8              # below the profile's Nyquist frequency
+            kc = np.clip(k, 0, top)
+            k0 = kc.astype(int)
+            f = kc - k0
+            v = self.share[rows, k0] * (1 - f) + self.share[rows, k0 + 1] * f
+            total += np.where(ok, v, 0.0)
+        return total
+
+
+def band_periods(spectra: "_Spectra", d_min: float, d_max: float):
+    """Each band's strongest period in d_min..d_max (the spectrum's peak), its centre phase and
+    strength."""
+    k_lo = max(1, int(math.floor(spectra.n / d_max)))
+    k_hi = min(spectra.spec.shape[1] - 1, int(math.ceil(spectra.n / d_min)))
+    if k_hi <= k_lo:
+        nb = spectra.spec.shape[0]
+        return np.full(nb, np.nan), np.full(nb, np.nan), np.zeros(nb)
+    mag = np.abs(spectra.spec[:, k_lo:k_hi + 1])
+    kk = np.argmax(mag, axis=1) + k_lo
+    d = spectra.n / kk.astype(float)
+    c, st = spectra.at(d)
+    st = np.where(mag[np.arange(mag.shape[0]), kk - k_lo] > 0, st, 0.0)
+    return d, c, st
+
+
+_NBINS = 48
+
+
+def _fold(prof: np.ndarray, d: np.ndarray, origin: np.ndarray | None = None):
+    """Each band's profile folded modulo its period d[b] (phase measured from the image
+    centre), smoothed circularly: (bands, _NBINS). The comb of rows matched with all its
+    harmonics, sharper than the fundamental alone when few periods are in view."""
+    nb, w = prof.shape
+    if origin is None:
+        origin = np.full(nb, w / 2.0)
+    u = np.arange(w, dtype=np.float64)[None, :] - np.asarray(origin, dtype=float)[:, None]
+    ph = (u / d[:, None]) % 1.0
+    idx = (np.minimum((ph * _NBINS).astype(int), _NBINS - 1) + _NBINS * np.arange(nb)[:, None])
+    hist = np.bincount(idx.ravel(), weights=prof.ravel(), minlength=nb * _NBINS).reshape(
+        nb, _NBINS)
+    cnt = np.bincount(idx.ravel(), minlength=nb * _NBINS).reshape(nb, _NBINS)
+    hist = hist / np.maximum(cnt, 1)
+    # circular smoothing over +-2 bins (a row is about a tenth of a period wide)
+    k = np.array([1.0, 2.0, 3.0, 2.0, 1.0]) / 9.0
+    ext = np.concatenate([hist[:, -2:], hist, hist[:, :2]], axis=1)
+    return sum(k[i] * ext[:, i:i + _NBINS] for i in range(5))
+
+
+def _fold_peak(prof: np.ndarray, d: np.ndarray, origin: np.ndarray | None = None):
+    """Phase (0..d from ``origin``, the image centre by default) of each band's folded peak at
+    period d, and the peak's contrast."""
+    f = _fold(prof, d, origin)
+    j = np.argmax(f, axis=1)
+    r = np.arange(f.shape[0])
+    y0, y1, y2 = f[r, (j - 1) % _NBINS], f[r, j], f[r, (j + 1) % _NBINS]
+    den = y0 - 2 * y1 + y2
+    dj = np.where(den < 0, 0.5 * (y0 - y2) / np.where(den < 0, den, -1.0), 0.0)
+    phase = ((j + 0.5 + np.clip(dj, -0.5, 0.5)) / _NBINS) * d
+    return phase % d, y1 - f.mean(axis=1)
+
+
+def _fold_phase(prof: np.ndarray, d: np.ndarray):
+    """Centre phase (-d/2..d/2 from the image centre) and contrast of each band at period d."""
+    phase, contrast = _fold_peak(prof, d)
+    return (phase + d / 2.0) % d - d / 2.0, contrast
+
+
+def _refine_spacing(spectra: "_Spectra", vc: np.ndarray, d_coef: np.ndarray) -> np.ndarray:
+    """d(v) as the line under which the bands' folded profiles are sharpest: the power of the
+    first four harmonics of the period (a folded profile's variance, by Parseval), two passes
+    of a 9 x 9 search over the spacing at the top and at the bottom band."""
+    va, vb = float(vc[0]), float(vc[-1])
+    da, db = float(np.polyval(d_coef, va)), float(np.polyval(d_coef, vb))
+    for span in (0.12, 0.03):
+        g = 1.0 + np.linspace(-span, span, 9)
+        A, B = np.meshgrid(da * g, db * g, indexing="ij")
+        A, B = A.ravel(), B.ravel()
+        dd = A[:, None] + (B - A)[:, None] * (vc[None, :] - va) / (vb - va)
+        ok = np.all(dd > 2.0, axis=1)
+        score = np.where(ok, spectra.harmonic_power(np.maximum(dd, 2.0)).sum(axis=1), -1.0)
+        i = int(np.argmax(score))
+        da, db = float(A[i]), float(B[i])
+    slope = (db - da) / (vb - va)
+    return np.array([slope, da - slope * va])
+
+
+def _wls(x, y, w, deg, drop, rounds=3):
+    """Weighted polynomial fit dropping points farther than ``drop(x)`` from it."""
+    keep = np.isfinite(y) & (w > 0)
+    coef = None
+    for _ in range(rounds):
+        if keep.sum() < deg + 1:
+            return coef, keep
+        coef = np.polyfit(x[keep], y[keep], deg, w=w[keep])
+        res = np.abs(np.polyval(coef, x) - y)
+        new = keep & (res <= drop(x))
+        if new.sum() == keep.sum():
+            break
+        keep = new if new.sum() >= deg + 1 else keep
+    return coef, keep
+
+
+def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
+                plane_z_m: float | None = None, work_width: int = 480, bands: int = 24,
+                row_spacing_m: float = 0.6) -> Detection:
+    h0, w0 = bgr.shape[:2]
+    det = Detection(w0, h0)
+    s = max(1, math.ceil(w0 / work_width))
+    # a bilinear reduction: the mask is averaged over bands and smoothed across anyway, and an
+    # area resize of a full HD frame costs more than the rest of the pipeline
+    small = cv2.resize(bgr, (max(1, w0 // s), max(1, h0 // s)), interpolation=cv2.INTER_LINEAR) \
+        if s > 1 else bgr
+    h, w = small.shape[:2]
+    if w < 16 or h < 16:
+        det.reason = f"image {w0}x{h0} is too small to find crop rows in"
+        return det
+    mask = vegetation_mask(small)
+    if mask.mean() < 0.002:
+        det.reason = "no vegetation in the image"
+        return det
+    nb = max(4, min(bands, h // 4))
+    edges = np.linspace(0, h, nb + 1).round().astype(int)
+    vc = (edges[:-1] + edges[1:] - 1) / 2.0
+    prof = np.add.reduceat(mask, edges[:-1], axis=0) / np.diff(edges)[:, None]
+    prof = cv2.GaussianBlur(prof, (0, 0), sigmaX=1.0, sigmaY=0.01, borderType=cv2.BORDER_CONSTANT)
+    spectra = _Spectra(prof)
+    d, c, st = band_periods(spectra, 6.0, w / 1.6)
+    good = st >= _MIN_STRENGTH
+    if good.sum() < 3:
+        det.reason = "no periodic crop rows in the image"
+        return det
+    # the spacing: a line in v, weighted by strength
+    d_coef, d_keep = _fit_spacing(vc, d, st, good)
+    if d_coef is None:
+        det.reason = "crop row spacing not consistent across the image"
+        return det
+    d_coef = _refine_spacing(spectra, vc, d_coef)
+    dm = np.polyval(d_coef, vc)
+    if np.any(dm[d_keep] <= 2.0):
+        det.reason = "crop row spacing not consistent across the image"
+        return det
+    # the centre: re-evaluate each band's phase at the model's period, then unwrap bottom-up
+    _, sz = spectra.at(np.maximum(dm, 3.0))
+    cz, _ = _fold_phase(prof, np.maximum(dm, 3.0))
+    use = sz >= _MIN_STRENGTH * 0.8
+    if use.sum() < 3:
+        det.reason = "crop rows too weak to follow"
+        return det
+    order = np.flatnonzero(use)[::-1]           # bottom band first
+    cu = np.full(nb, np.nan)
+    cu[order[0]] = cz[order[0]]
+    done = [order[0]]
+    for b in order[1:]:
+        if len(done) >= 2:
+            a0, a1 = done[-1], done[-min(3, len(done))]
+            pred = cu[a0] + (cu[a0] - cu[a1]) / (vc[a0] - vc[a1]) * (vc[b] - vc[a0])
+        else:
+            pred = cu[done[-1]]
+        m = round((pred - cz[b]) / dm[b])
+        cu[b] = cz[b] + m * dm[b]
+        done.append(b)
+    # straight unless bending halves the squared residuals (as for the refined model below)
+    c_coef, c_keep, c_ssr = None, use, None
+    for deg in range(1, min(3, int(use.sum()) // 3) + 1):
+        cf, ck = _wls(vc, cu, sz * use, deg, lambda x: 0.2 * np.polyval(d_coef, x))
+        if cf is None:
+            continue
+        r = (np.polyval(cf, vc) - cu)[ck]
+        ssr = float(np.sum(sz[ck] * r * r) / max(np.sum(sz[ck]), 1e-12))
+        if c_ssr is None or ssr < _BEND_GAIN * c_ssr:
+            c_coef, c_keep, c_ssr = cf, ck, ssr
+    if c_coef is None:
+        det.reason = "crop row centre not consistent across the image"
+        return det
+    keep = use & c_keep
+    if keep.sum() < 3:
+        det.reason = "crop row centre not consistent across the image"
+        return det
+    kept = np.flatnonzero(keep)
+    v_lo = float(edges[kept.min()])
+    v_top = max(0.0, v_lo - 0.5 * (edges[1] - edges[0]))
+    # the model refined on every row at once: each row's own centroid in every band, then
+    # u - w/2 = c(v) + i d(v) by weighted least squares (linear in the coefficients), twice;
+    # the rows are taken straight (c linear, as straight rows on flat ground are) unless
+    # bending them halves the squared residuals
+    best = None
+    cums = _Cums(prof)
+    for c_deg, d_deg in _MODELS:
+        if kept.size < c_deg + d_deg + 3:
+            break
+        cc = np.polyfit(vc[kept], np.polyval(c_coef, vc[kept]), c_deg)
+        dc = np.polyfit(vc[kept], np.polyval(d_coef, vc[kept]), d_deg)
+        refit = _joint_fit(cums, kept, vc, cc, dc, w, c_deg)
+        if refit is not None and (best is None or refit[2] < _BEND_GAIN * best[2]):
+            best = refit
+    if best is not None:
+        # once more about the chosen model: its rows' centroids measured where it puts them
+        again = _joint_fit(cums, kept, vc, best[0], best[1], w, len(best[0]) - 1)
+        best = again or best
+    # the refined model, unless the comb's holds clearly more of the vegetation on its rows (a
+    # real photograph's rows may not be the even lattice the refinement assumes)
+    if best is not None and _lattice_score(cums, kept, vc, c_coef, d_coef, w) <= \
+            _COMB_MARGIN * _lattice_score(cums, kept, vc, best[0], best[1], w):
+        c_coef, d_coef = best[0], best[1]
+    i_left = int(math.floor((-np.polyval(c_coef, h - 1.0)) / np.polyval(d_coef, h - 1.0)))
+    if np.polyval(d_coef, np.array([v_top, h - 1.0])).min() <= 2.0:
+        det.reason = "crop row spacing not consistent across the image"
+        return det
+
+    def row_u(i, v):
+        return w / 2.0 + np.polyval(c_coef, v) + i * np.polyval(d_coef, v)
+
+    # pixel index -> the frame's continuous coordinates (pixel i spans [i, i + 1))
+    sx, sy = w0 / w, h0 / h
+
+    def full(u, v):
+        return [float((u + 0.5) * sx), float((v + 0.5) * sy)]
+
+    # every row of the model in view over the bands it was fitted on
+    vv = np.linspace(v_top, h - 1.0, 24)
+    c_v, d_v = np.polyval(c_coef, vv), np.polyval(d_coef, vv)
+    i_lo = int(math.ceil(np.min((-w / 2.0 - c_v) / d_v)))
+    i_hi = int(math.floor(np.max((w / 2.0 - c_v) / d_v)))
+    det.row_polylines = []
+    vs_full = ((vv + 0.5) * sy).tolist()
+    for i in range(i_lo, i_hi + 1):
+        u = w / 2.0 + c_v + i * d_v
+        inside = (u >= 0) & (u <= w - 1)
+        if inside.sum() < 4:
+            continue
+        us_full = ((u + 0.5) * sx).tolist()
+        pl = [[us_full[k], vs_full[k]] for k in np.flatnonzero(inside)]
+        det.rows.append(pl[0] + pl[-1])
+        det.row_polylines.append(pl)
+    strength = float(np.mean(sz[keep]))
+    det.confidence = max(0.0, min(1.0, strength * 1.6 * keep.sum() / nb))
+    # the auxiliary rows: the two either side of the image centre at the bottom; the guidance
+    # line midway between them, image row by image row
+    for side, i in (("left", i_left), ("right", i_left + 1)):
+        setattr(det, side, full(row_u(i, v_top), v_top) + full(row_u(i, h - 1.0), h - 1.0))
+
+    def guide_u(v):
+        return w / 2.0 + np.polyval(c_coef, v) + (i_left + 0.5) * np.polyval(d_coef, v)
+
+    gv = np.linspace(v_top, h - 1.0, 16)
+    det.guidance_polyline = [full(guide_u(v), v) for v in gv]
+    det.guidance = full(guide_u(-0.5), -0.5) + full(guide_u(h - 1.0), h - 1.0)
+    det.model = (c_coef, d_coef, w, h)
+    geo = (geometry or CameraGeometry()).scaled(w0, h0)
+    if plane_z_m is None:
+        plane_z_m = _apparent_plane(geo, c_coef, d_coef, i_left, v_top, h, sx, sy,
+                                    row_spacing_m)
+    det.plane_z_m = plane_z_m
+    vv_full = np.linspace(-0.5, h - 1, 24)
+    xs, ys = (guide_u(vv_full) + 0.5) * sx, (vv_full + 0.5) * sy
+    try:
+        det.heading_deg, det.offset_cm, _ = heading_offset(geo, xs, ys, "exact", plane_z_m)
+    except ValueError as exc:
+        det.guidance = None
+        det.reason = str(exc)
+    return det
+
+
+def _apparent_plane(geo, c_coef, d_coef, i_left, v_top, h, sx, sy, spacing_m) -> float:
+    """The height of the plane the rows appear in: the leaves stand above the ground, so the
+    rows look as if they lay on a plane between the ground and the canopy. Two neighbouring
+    rows a known ``spacing_m`` apart meet the ground ``dx0`` apart; on a plane z above it the
+    same rays are dx0 (H - z) / H apart, so z = H (1 - spacing / dx0), the mean over the rows
+    of the view (bounded to the lower nine tenths of the camera's height)."""
+    vs = np.linspace(v_top, h - 1.0, 9)
+    u0 = geo.width / 2.0 / sx + np.polyval(c_coef, vs) + i_left * np.polyval(d_coef, vs)
+    u1 = u0 + np.polyval(d_coef, vs)
+    xa, _ = geo.ground((u0 + 0.5) * sx, (vs + 0.5) * sy, 0.0)
+    xb, _ = geo.ground((u1 + 0.5) * sx, (vs + 0.5) * sy, 0.0)
+    dx0 = np.abs(np.asarray(xb) - np.asarray(xa))
+    dx0 = dx0[np.isfinite(dx0) & (dx0 > 0)]
+    if dx0.size == 0:
+        return 0.0
+    z = geo.height_m * (1.0 - spacing_m / float(np.median(dx0)))
+    return float(min(max(z, 0.0), 0.9 * geo.height_m))
+
+
+def _joint_fit(cums, kept, vc, c_coef, d_coef, w, c_deg):
+    """Every row's centroid in every kept band (near the model), then the model's coefficients
+    by weighted least squares on all of them; points more than a tenth of a period off are
+    dropped and the fit repeated. Returns (c, d, weighted mean squared residual) or None when
+    too few points are left."""
+    vb = vc[kept]
+    c_b, d_b = np.polyval(c_coef, vb), np.polyval(d_coef, vb)
+    if _CENTRAL_ROWS:
+        i_left = int(math.floor(-c_b[-1] / d_b[-1]))
+        rows = np.arange(i_left - _CENTRAL_ROWS + 1, i_left + _CENTRAL_ROWS + 1, dtype=float)
+    else:
+        i_lo = int(math.floor(np.min((-w / 2.0 - c_b) / d_b)))
+        i_hi = int(math.ceil(np.max((w / 2.0 - c_b) / d_b)))
+        rows = np.arange(i_lo, i_hi + 1, dtype=float)
+    u0 = w / 2.0 + c_b[None, :] + rows[:, None] * d_b[None, :]          # (rows, bands)
+    u, m = _follow(cums, kept, u0, d_b)
+    ok = np.isfinite(u)
+    V = np.broadcast_to(vb[None, :], u.shape)[ok]
+    I = np.broadcast_to(rows[:, None], u.shape)[ok]
+    U, Wt = u[ok] - w / 2.0, m[ok]
+    if V.size < c_deg + 4:
+        return None
+    # columns: v^c_deg .. v^0 for c, then i * v^d_deg .. i for d
+    d_deg = len(d_coef) - 1
+    A = np.concatenate([V[:, None] ** np.arange(c_deg, -1, -1)[None, :],
+                        I[:, None] * V[:, None] ** np.arange(d_deg, -1, -1)[None, :]], axis=1)
+    keep = np.ones(V.size, dtype=bool)
+    sol = None
+    for _ in range(2):
+        if keep.sum() < c_deg + 4:
+            return None
+        sw = np.sqrt(Wt[keep])
+        sol = np.linalg.lstsq(A[keep] * sw[:, None], U[keep] * sw, rcond=None)[0]
+        d_here = np.abs(np.polyval(sol[c_deg + 1:], V))
+        new = np.abs(A @ sol - U) <= 0.1 * np.maximum(d_here, 1.0)
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    r = (A @ sol - U)[keep]
+    ssr = float(np.sum(Wt[keep] * r * r) / max(np.sum(Wt[keep]), 1e-12))
+    return sol[:c_deg + 1], sol[c_deg + 1:], ssr
+
+
+def _lattice_score(cums, kept, vc, c_coef, d_coef, w) -> float:
+    """The share of the kept bands' vegetation within a tenth of a period of the model's four
+    central rows (the two beside the path and their neighbours)."""
+    vb = vc[kept]
+    c_b, d_b = np.polyval(c_coef, vb), np.polyval(d_coef, vb)
+    if np.any(d_b <= 2.0):
+        return -1.0
+    i_left = int(math.floor(-c_b[-1] / d_b[-1]))
+    rows = np.arange(i_left - 1, i_left + 3, dtype=float)
+    u = w / 2.0 + c_b[None, :] + rows[:, None] * d_b[None, :]
+    half = d_b[None, :] / 10.0
+    cs = cums.cs[kept]
+    r = np.broadcast_to(np.arange(len(kept))[None, :], u.shape)
+    lo = np.clip(np.round(u - half), 0, w).astype(int)
+    hi = np.clip(np.round(u + half), 0, w).astype(int)
+    near = float(np.sum(cs[r, hi] - cs[r, lo]))
+    return near / max(float(np.sum(cs[:, -1])), 1e-9)
+
+
+class _Cums:
+    """Running sums of the band profiles (mass and mass x u) for windowed centroids."""
+
+    def __init__(self, prof: np.ndarray) -> None:
+        nb, w = prof.shape
+        uu = np.arange(w, dtype=np.float64)
+        z = np.zeros((nb, 1))
+        self.w = w
+        self.cs = np.concatenate([z, np.cumsum(prof, axis=1)], axis=1)
+        self.csu = np.concatenate([z, np.cumsum(prof * uu[None, :], axis=1)], axis=1)
+
+
+def _follow(cums: _Cums, kept, u0, d):
+    """Centroids of the vegetation within a quarter period of ``u0`` ((rows, kept bands), three
+    mean-shift steps) and their mass; NaN where a band has (almost) nothing there."""
+    w = cums.w
+    cs, csu = cums.cs[kept], cums.csu[kept]
+    r = np.broadcast_to(np.arange(len(kept))[None, :], u0.shape)
+    half = np.broadcast_to(np.asarray(d, dtype=float)[None, :] / 4.0, u0.shape)
+    u = np.array(u0, dtype=float)
+    for _ in range(3):
+        lo = np.clip(np.floor(u - half), 0, w).astype(int)
+        hi = np.clip(np.ceil(u + half) + 1, 0, w).astype(int)
+        m0 = cs[r, hi] - cs[r, lo]
+        m1 = csu[r, hi] - csu[r, lo]
+        u = np.where(m0 > 1e-6, m1 / np.maximum(m0, 1e-9), u)
+    dens = m0 / np.maximum(hi - lo, 1)
+    ok = (dens >= 0.02) & (u > 0) & (u < w - 1) & (np.abs(u - u0) <= half)
+    return np.where(ok, u, np.nan), np.where(ok, m0, 0.0)
+
+
+def _fit_spacing(vc, d, st, good):
+    """d(v) as a line by consensus: of the lines through every two strong bands, the one that
+    the most strength agrees with (within 12 %), refitted by least squares on its bands. The
+    spacing must stay positive over the image (the perspective of a plane)."""
+    idx = np.flatnonzero(good & np.isfinite(d))
+    if idx.size < 3:
+        return None, good
+    i, j = np.triu_indices(idx.size, 1)
+    vi, vj, di, dj = vc[idx[i]], vc[idx[j]], d[idx[i]], d[idx[j]]
+    slope = (dj - di) / (vj - vi)
+    icpt = di - slope * vi
+    fit = slope[:, None] * vc[None, idx] + icpt[:, None]          # (pairs, bands)
+    agree = np.abs(d[None, idx] - fit) <= 0.12 * np.abs(fit)
+    ok_pair = (slope * vc.min() + icpt > 2.0) & (slope * vc.max() + icpt > 2.0)
+    score = np.where(ok_pair, (agree * st[None, idx]).sum(axis=1), -1.0)
+    best = int(np.argmax(score))
+    if score[best] <= 0:
+        return None, good
+    keep = np.zeros_like(good)
+    keep[idx[agree[best]]] = True
+    if keep.sum() < 3:
+        return None, keep
+    coef = np.polyfit(vc[keep], d[keep], 1, w=st[keep])
+    if np.polyval(coef, vc).min() <= 2.0:
+        coef = np.array([slope[best], icpt[best]])
+    return coef, keep

@@ -1,0 +1,178 @@
+"""The paper's guidance-line pipeline (Zheng et al. 2023, sec. 2.2), step by step.
+
+1. Formula (1): normalized r, g, b; the grey is the coupled excess green (g - r) + (g - b).
+2. Otsu's threshold on the grey, then morphology: an opening (noise) and a closing (holes).
+3. ROI: the central part of the frame the vehicle's path runs through (``roi_width`` of it).
+4. Feature points: the ROI cut into m = 8 horizontal strips; in each strip the centroid of every
+   contour, left to right (vertical projection, sec. 2.2.3).
+5. Hough transform of the feature points' neighbourhoods (every pixel within ``radius_px`` of a
+   feature point votes; d rho = 1 px, d theta = 1 deg) with the accumulated threshold ``thr``
+   (35 best of 25 / 35 / 45, Table 2).
+6. Lines split into the left and right sets by the sign of their slope, Algorithm 1 on each
+   (T = 0.2: the element farthest from the set's mean is dropped while it is farther than T);
+   each auxiliary line is the mean of its set's inliers.
+7. The guidance line bisects the two auxiliary lines: the tangent formula (2) gives its slope,
+   it runs through their intersection.
+8. Heading and offset at the aiming point by formulas (5) and (6).
+
+The pipeline works at the paper's resolution: any frame is resampled to 1080 rows first, so the
+accumulated threshold keeps its meaning; the points and lines it reports are the input's.
+Slopes are dx/dy (pixels across per pixel down): near-vertical rows, a left row negative.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from host.vision.localize import heading_offset
+from host.vision.result import Detection
+from sim.camera import CameraGeometry
+
+__all__ = ["detect_paper", "coupled_grey", "feature_points", "slope_outlier_filter",
+           "tangent_bisector", "PAPER_DEFAULTS"]
+
+PAPER_DEFAULTS = {"thr": 35, "strips": 8, "outlier_t": 0.2, "roi_width": 0.4, "radius_px": 3}
+WORK_ROWS = 1080
+
+
+def coupled_grey(bgr: np.ndarray) -> np.ndarray:
+    """Formula (1) and the coupled G-R / G-B grey, scaled to 0..255 (uint8)."""
+    f = bgr.astype(np.float32)
+    s = f.sum(axis=2)
+    s[s == 0] = 1.0
+    b, g, r = f[..., 0] / s, f[..., 1] / s, f[..., 2] / s
+    grey = (g - r) + (g - b)                 # -1 .. 2 in theory; plants well above 0
+    return np.clip(grey * 255.0, 0, 255).astype(np.uint8)
+
+
+def segment(grey: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """Otsu, then an opening and a closing with kernels that scale with the frame."""
+    _, binary = cv2.threshold(grey, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    k_open = max(1, int(round(3 * scale))) | 1
+    k_close = max(1, int(round(7 * scale))) | 1
+    binary = cv2.morphologyEx(binary, cv2.MORPH_OPEN,
+                              cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k_open, k_open)))
+    return cv2.morphologyEx(binary, cv2.MORPH_CLOSE,
+                            cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k_close, k_close)))
+
+
+def feature_points(binary: np.ndarray, strips: int = 8, min_area: float = 4.0) -> list:
+    """Contour centroids of every strip, strip by strip from the top, left to right."""
+    h = binary.shape[0]
+    dh = h / strips
+    out = []
+    for i in range(strips):
+        y0, y1 = int(round(i * dh)), int(round((i + 1) * dh))
+        contours, _ = cv2.findContours(np.ascontiguousarray(binary[y0:y1]), cv2.RETR_EXTERNAL,
+                                       cv2.CHAIN_APPROX_SIMPLE)
+        pts = []
+        for c in contours:
+            m = cv2.moments(c)
+            if m["m00"] >= min_area:
+                pts.append((m["m10"] / m["m00"], y0 + m["m01"] / m["m00"]))
+        out.append(sorted(pts))
+    return out
+
+
+def slope_outlier_filter(slopes: list, t: float = 0.2) -> list:
+    """Algorithm 1: indices of the inliers of ``slopes``."""
+    idx = list(range(len(slopes)))
+    while idx:
+        mean = sum(slopes[i] for i in idx) / len(idx)
+        dev = [abs(slopes[i] - mean) for i in idx]
+        j = max(range(len(idx)), key=dev.__getitem__)
+        if dev[j] > t:
+            idx.pop(j)
+        else:
+            break
+    return idx
+
+
+def tangent_bisector(k1: float, k2: float) -> float:
+    """Formula (2) for slopes in dx/dy: the slope whose angle is equally far from both lines,
+    the bisector that lies between them (near the vertical)."""
+    a = (math.atan(k1) + math.atan(k2)) / 2.0
+    return math.tan(a)
+
+
+def _line_x(rho: float, theta: float, y: float) -> float:
+    return (rho - y * math.sin(theta)) / math.cos(theta)
+
+
+def detect_paper(bgr: np.ndarray, geometry: CameraGeometry | None = None,
+                 plane_z_m: float = 0.0, thr: int = 35, strips: int = 8,
+                 outlier_t: float = 0.2, roi_width: float = 0.4,
+                 radius_px: int = 3) -> Detection:
+    h0, w0 = bgr.shape[:2]
+    s = WORK_ROWS / h0
+    work = cv2.resize(bgr, (max(1, int(round(w0 * s))), WORK_ROWS),
+                      interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR) \
+        if s != 1 else bgr
+    h, w = work.shape[:2]
+    det = Detection(w0, h0)
+    binary = segment(coupled_grey(work), w / 1920.0)
+    x_lo = int(round(w * (0.5 - roi_width / 2)))
+    x_hi = int(round(w * (0.5 + roi_width / 2)))
+    roi = np.zeros_like(binary)
+    roi[:, x_lo:x_hi] = binary[:, x_lo:x_hi]
+    pts = [p for strip in feature_points(roi, strips) for p in strip]
+    if len(pts) < 2:
+        det.reason = "no plants in the region of interest"
+        return det
+    disks = np.zeros_like(binary)
+    for x, y in pts:
+        cv2.circle(disks, (int(round(x)), int(round(y))), radius_px, 255, -1)
+    lines = cv2.HoughLines(disks, 1, math.pi / 180.0, int(thr))
+    if lines is None:
+        det.reason = f"no line reaches the accumulated threshold {thr}"
+        return det
+    left, right = [], []
+    for rho, theta in lines[:, 0, :]:
+        c = math.cos(theta)
+        if abs(c) < 0.7:                 # more than 45 deg off the vertical: not a crop row
+            continue
+        k = -math.tan(theta)             # dx/dy of x cos(theta) + y sin(theta) = rho
+        seg = (_line_x(rho, theta, 0.0), _line_x(rho, theta, float(h)))
+        (left if k < 0 else right).append((k, seg))
+    for side in (left, right):
+        for k, (xt, xb) in side:
+            det.rows.append([xt / s, 0.0, xb / s, h0])
+    det.rows.sort(key=lambda r: r[0] + r[2])
+    if not left or not right:
+        det.reason = "no auxiliary line on the " + ("left" if not left else "right")
+        return det
+    aux = []
+    for side in (left, right):
+        keep = slope_outlier_filter([k for k, _ in side], outlier_t)
+        xt = float(np.mean([side[i][1][0] for i in keep]))
+        xb = float(np.mean([side[i][1][1] for i in keep]))
+        aux.append((xt, xb))
+    (lt, lb), (rt, rb) = aux
+    det.left = [lt / s, 0.0, lb / s, float(h0)]
+    det.right = [rt / s, 0.0, rb / s, float(h0)]
+    k1, k2 = (lb - lt) / h, (rb - rt) / h
+    k = tangent_bisector(k1, k2)
+    # through the auxiliary lines' intersection (their vanishing point), or, were they
+    # parallel, midway between them
+    if abs(k1 - k2) > 1e-9:
+        yv = (rt - lt) / (k1 - k2)
+        xv = lt + k1 * yv
+    else:
+        yv, xv = 0.0, (lt + rt) / 2.0
+    gt, gb = xv + k * (0.0 - yv), xv + k * (h - yv)
+    det.guidance = [gt / s, 0.0, gb / s, float(h0)]
+    geo = (geometry or CameraGeometry()).scaled(w0, h0)
+    ys = np.linspace(0.0, h0, 9)
+    xs = gt / s + (gb - gt) / s * ys / h0
+    try:
+        det.heading_deg, det.offset_cm, _ = heading_offset(geo, xs, ys, "paper", plane_z_m)
+    except ValueError as exc:
+        det.guidance = None
+        det.reason = str(exc)
+        return det
+    n_l, n_r = len(left), len(right)
+    det.confidence = min(1.0, min(n_l, n_r) / 3.0)
+    return det

@@ -1,0 +1,86 @@
+"""One call for every pipeline, and image files read with a clear refusal of what is not an
+image."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from host.vision.ours import detect_ours
+from host.vision.paper import detect_paper
+from host.vision.result import Detection, VisionError
+from sim.camera import CameraGeometry
+
+__all__ = ["PIPELINES", "detect", "load_image", "IMAGE_SUFFIXES"]
+
+PIPELINES = ("ours", "paper")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
+
+try:        # OpenCV's own warnings about broken files go to stderr otherwise
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+except AttributeError:      # pragma: no cover - builds without the logging module
+    pass
+
+
+def _truncated(data: bytes) -> str | None:
+    if data[:3] == b"\xff\xd8\xff":
+        tail = data.rstrip(b"\x00")[-2:]
+        if tail != b"\xff\xd9":
+            return "JPEG without its end marker (truncated)"
+    elif data[:8] == b"\x89PNG\r\n\x1a\n":
+        if b"IEND" not in data[-16:]:
+            return "PNG without its IEND chunk (truncated)"
+    return None
+
+
+def load_image(path: str | Path) -> np.ndarray:
+    """The image at ``path`` as BGR uint8; VisionError names what is wrong with it."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except IsADirectoryError:
+        raise VisionError(f"{p}: is a folder, not an image") from None
+    except OSError as exc:
+        raise VisionError(f"{p}: cannot be read ({exc.strerror or exc})") from None
+    if not data:
+        raise VisionError(f"{p}: empty file")
+    why = _truncated(data)
+    if why:
+        raise VisionError(f"{p}: {why}")
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if img is None or img.size == 0:
+        raise VisionError(f"{p}: not an image OpenCV can decode (corrupt or another format)")
+    return img
+
+
+def detect(image: np.ndarray, pipeline: str = "ours", geometry: CameraGeometry | None = None,
+           plane_z_m: float | None = None, **params) -> Detection:
+    """The guidance of one BGR frame by ``pipeline`` (``ours`` or ``paper``); ``geometry`` the
+    camera (the paper's by default, scaled to the frame), ``plane_z_m`` the height of the plane
+    the rows are localized in (mid-canopy). ``params`` go to the pipeline (``thr`` for the
+    paper's)."""
+    if pipeline not in PIPELINES:
+        raise VisionError(f"pipeline {pipeline!r} is not one of {', '.join(PIPELINES)}")
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim not in (2, 3):
+        raise VisionError("a frame must be a uint8 array, grey (h, w) or colour (h, w, 3)")
+    if image.ndim == 2:
+        image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    elif image.shape[2] == 4:
+        image = cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
+    elif image.shape[2] != 3:
+        raise VisionError(f"a colour frame needs 3 channels, this one has {image.shape[2]}")
+    if "thr" in params and not 1 <= int(params["thr"]) <= 10000:
+        raise VisionError(f"accumulated threshold {params['thr']} is outside 1..10000")
+    t0 = time.perf_counter()
+    h, w = image.shape[:2]
+    if h < 8 or w < 8:
+        det = Detection(w, h, reason=f"image {w}x{h} is too small to find crop rows in")
+    elif pipeline == "paper":
+        det = detect_paper(image, geometry, 0.0 if plane_z_m is None else plane_z_m, **params)
+    else:
+        det = detect_ours(image, geometry, plane_z_m, **params)
+    det.ms = (time.perf_counter() - t0) * 1000.0
+    return det
