@@ -11,9 +11,11 @@ the share that merely came out as ``found``).
 
 Frames (ours, the paper gives only Table 1's ranges): the vehicle between two rows, 8 cm or less
 off their centre line and heading within 2.5 deg of it (so that the guidance at the aiming point
-stays inside the distortion rule's 20 cm and 5 deg), rows
-straight, oblique (the row's own heading 2-4 deg) or curved (radius 20-50 m) in equal shares,
-weeds at 11-44 plants/m^2 (Table 1), vibration 0.4 deg sd, wind 0-3 m/s.
+stays inside the distortion rule's 20 cm and 5 deg),
+weeds at 11-44 plants/m^2 (Table 1), vibration 0.4 deg sd, wind 0-3 m/s. Rows straight or
+oblique (the row's own heading 2-4 deg) in equal shares, as the paper's field video; curved rows
+(radius 20-50 m) are for the pipelines that follow curves (``draw_frame(curved=True)``, the
+closed loop's S-shaped track).
 """
 
 from __future__ import annotations
@@ -50,13 +52,14 @@ ACCURATE_DEG, ACCURATE_CM = 5.0, 5.0
 
 
 def draw_frame(rng: np.random.Generator, growth_cm: float | None = None,
-               light: str | None = None, size=(1920, 1080), **scene):
-    """One random frame of the experiments' field (module docstring): (frame, truth, camera)."""
+               light: str | None = None, size=(1920, 1080), curved: bool = False, **scene):
+    """One random frame of the experiments' field (module docstring): (frame, truth, camera);
+    ``curved`` lets a third of the frames have curved rows."""
     growth = float(growth_cm if growth_cm is not None else rng.choice([30, 40]))
     band = light if light is not None else str(rng.choice(list(LIGHT_BANDS)))
     spec = SceneSpec(growth_cm=growth, light=band, weeds_per_m2=float(rng.uniform(11, 44)),
                      wind_m_s=float(rng.uniform(0.0, 3.0)), **scene)
-    kind = int(rng.integers(3))
+    kind = int(rng.integers(3 if curved else 2))
     offset_mm = float(rng.uniform(-80.0, 80.0))
     veh_heading = math.radians(float(rng.uniform(-2.5, 2.5)))
     x0 = float(rng.uniform(2000.0, 50000.0))

@@ -3,14 +3,16 @@
 1. Formula (1): normalized r, g, b; the grey is the coupled excess green (g - r) + (g - b).
 2. Otsu's threshold on the grey, then morphology: an opening (noise) and a closing (holes).
 3. ROI: the central part of the frame the vehicle's path runs through (``roi_width`` of it).
-4. Feature points: the ROI cut into m = 8 horizontal strips; in each strip the centroid of every
-   contour, left to right (vertical projection, sec. 2.2.3).
+4. Feature points: the ROI cut into m = 8 horizontal strips; in each strip the vertical
+   projection, its independent segments, the centroid of each (sec. 2.2.3 and the abstract's
+   "vertical projection method").
 5. Hough transform of the feature points' neighbourhoods (every pixel within ``radius_px`` of a
    feature point votes; d rho = 1 px, d theta = 1 deg) with the accumulated threshold ``thr``
    (35 best of 25 / 35 / 45, Table 2).
-6. Lines split into the left and right sets by the sign of their slope, Algorithm 1 on each
-   (T = 0.2: the element farthest from the set's mean is dropped while it is farther than T);
-   each auxiliary line is the mean of its set's inliers.
+6. Lines that run through the ROI split into the left and right sets by the sign of their
+   slope, Algorithm 1 on each (T = 0.2: the element farthest from the set's mean is dropped
+   while it is farther than T); each auxiliary line is the mean of its set's inliers, each
+   weighted by its accumulated votes.
 7. The guidance line bisects the two auxiliary lines: the tangent formula (2) gives its slope,
    it runs through their intersection.
 8. Heading and offset at the aiming point by formulas (5) and (6).
@@ -34,7 +36,7 @@ from sim.camera import CameraGeometry
 __all__ = ["detect_paper", "coupled_grey", "feature_points", "slope_outlier_filter",
            "tangent_bisector", "PAPER_DEFAULTS"]
 
-PAPER_DEFAULTS = {"thr": 35, "strips": 8, "outlier_t": 0.2, "roi_width": 0.4, "radius_px": 3}
+PAPER_DEFAULTS = {"thr": 35, "strips": 8, "outlier_t": 0.2, "roi_width": 0.4, "radius_px": 5}
 WORK_ROWS = 1080
 
 
@@ -59,21 +61,31 @@ def segment(grey: np.ndarray, scale: float = 1.0) -> np.ndarray:
                             cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k_close, k_close)))
 
 
-def feature_points(binary: np.ndarray, strips: int = 8, min_area: float = 4.0) -> list:
-    """Contour centroids of every strip, strip by strip from the top, left to right."""
-    h = binary.shape[0]
+def feature_points(binary: np.ndarray, strips: int = 8, level: float = 0.5) -> list:
+    """Sec. 2.2.3: each of ``strips`` horizontal strips projected vertically (the plant pixels of
+    every column counted); the projection, smoothed over a fortieth of the width, cut at
+    ``level`` of its maximum into independent segments, each segment's centroid a feature
+    point (x, the strip's middle row). Strip by strip from the top, left to right."""
+    h, w = binary.shape
     dh = h / strips
+    k = max(1, int(round(w / 20)))
+    box = np.ones(k) / k
     out = []
     for i in range(strips):
         y0, y1 = int(round(i * dh)), int(round((i + 1) * dh))
-        contours, _ = cv2.findContours(np.ascontiguousarray(binary[y0:y1]), cv2.RETR_EXTERNAL,
-                                       cv2.CHAIN_APPROX_SIMPLE)
+        proj = (binary[y0:y1] > 0).sum(axis=0).astype(np.float64)
+        proj = np.convolve(proj, box, mode="same")
+        top = proj.max()
         pts = []
-        for c in contours:
-            m = cv2.moments(c)
-            if m["m00"] >= min_area:
-                pts.append((m["m10"] / m["m00"], y0 + m["m01"] / m["m00"]))
-        out.append(sorted(pts))
+        if top > 0:
+            on = np.concatenate([[False], proj >= level * top, [False]])
+            starts = np.flatnonzero(on[1:] & ~on[:-1])
+            ends = np.flatnonzero(~on[1:] & on[:-1])
+            xs = np.arange(w, dtype=np.float64)
+            for a, b in zip(starts, ends):
+                m = proj[a:b]
+                pts.append((float((xs[a:b] * m).sum() / m.sum()) + 0.5, (y0 + y1) / 2.0))
+        out.append(pts)
     return out
 
 
@@ -105,7 +117,7 @@ def _line_x(rho: float, theta: float, y: float) -> float:
 def detect_paper(bgr: np.ndarray, geometry: CameraGeometry | None = None,
                  plane_z_m: float = 0.0, thr: int = 35, strips: int = 8,
                  outlier_t: float = 0.2, roi_width: float = 0.4,
-                 radius_px: int = 3) -> Detection:
+                 radius_px: int = 5) -> Detection:
     h0, w0 = bgr.shape[:2]
     s = WORK_ROWS / h0
     work = cv2.resize(bgr, (max(1, int(round(w0 * s))), WORK_ROWS),
@@ -125,20 +137,23 @@ def detect_paper(bgr: np.ndarray, geometry: CameraGeometry | None = None,
     disks = np.zeros_like(binary)
     for x, y in pts:
         cv2.circle(disks, (int(round(x)), int(round(y))), radius_px, 255, -1)
-    lines = cv2.HoughLines(disks, 1, math.pi / 180.0, int(thr))
+    lines = cv2.HoughLinesWithAccumulator(disks, 1, math.pi / 180.0, int(thr))
     if lines is None:
         det.reason = f"no line reaches the accumulated threshold {thr}"
         return det
     left, right = [], []
-    for rho, theta in lines[:, 0, :]:
+    for rho, theta, votes in np.asarray(lines).reshape(-1, 3):
         c = math.cos(theta)
         if abs(c) < 0.7:                 # more than 45 deg off the vertical: not a crop row
             continue
         k = -math.tan(theta)             # dx/dy of x cos(theta) + y sin(theta) = rho
         seg = (_line_x(rho, theta, 0.0), _line_x(rho, theta, float(h)))
-        (left if k < 0 else right).append((k, seg))
+        # a candidate row runs through the ROI, top to bottom
+        if not (x_lo <= seg[0] <= x_hi and x_lo <= seg[1] <= x_hi):
+            continue
+        (left if k < 0 else right).append((k, seg, float(votes)))
     for side in (left, right):
-        for k, (xt, xb) in side:
+        for k, (xt, xb), _ in side:
             det.rows.append([xt / s, 0.0, xb / s, h0])
     det.rows.sort(key=lambda r: r[0] + r[2])
     if not left or not right:
@@ -146,9 +161,10 @@ def detect_paper(bgr: np.ndarray, geometry: CameraGeometry | None = None,
         return det
     aux = []
     for side in (left, right):
-        keep = slope_outlier_filter([k for k, _ in side], outlier_t)
-        xt = float(np.mean([side[i][1][0] for i in keep]))
-        xb = float(np.mean([side[i][1][1] for i in keep]))
+        keep = slope_outlier_filter([k for k, _, _ in side], outlier_t)
+        wts = [side[i][2] for i in keep]           # each line as strong as its votes
+        xt = float(np.average([side[i][1][0] for i in keep], weights=wts))
+        xb = float(np.average([side[i][1][1] for i in keep], weights=wts))
         aux.append((xt, xb))
     (lt, lb), (rt, rb) = aux
     det.left = [lt / s, 0.0, lb / s, float(h0)]
