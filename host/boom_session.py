@@ -51,11 +51,15 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
                  length_m: float | None = None, seed: int = 1, realtime: bool = False,
                  l1_mm: int | None = None, extra_drivers=(), camera_off_ms: int | None = None,
                  params: dict | None = None, wrap=None, duration_ms: int | None = None,
-                 engine: str = "python") -> tuple[dict, BoomBench, BoomProgram]:
+                 engine: str = "python", camera_factory=None
+                 ) -> tuple[dict, BoomBench, BoomProgram]:
     """One run of ``scenario`` (or a layout name with ``speed_m_s`` and ``length_m`` recorded)
     with ``controller``; ``camera_off_ms`` silences the camera from that time on (a broken
     camera: the guidance times out); ``wrap(program)`` may wrap the program for the runtime
-    (timing); ``duration_ms`` runs that long instead of to the end of the recorded section.
+    (timing); ``duration_ms`` runs that long instead of to the end of the recorded section;
+    ``camera_factory(rows, vehicle, rng, l1_mm, spec)`` builds the camera instead of the
+    statistical GuidanceCamera (the closed loop's rendering camera; its ``poll`` may give None
+    for heading and offset: a frame without guidance, sent with valid = 0).
     Returns the metrics, the bench and the program."""
     if isinstance(scenario, str):
         scenario = Scenario(layout=scenario)
@@ -73,8 +77,10 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
                      length_mm=rec1 + 3000.0 + p.l1_mm, **sc.rows)
     vehicle = Vehicle(sc.speed_m_s, np.random.default_rng(rng.integers(2**32)),
                       wobble=sc.wobble)
-    camera = GuidanceCamera(rows, vehicle, np.random.default_rng(rng.integers(2**32)),
-                            l1_mm=float(p.l1_mm), spec=sc.camera)
+    make_camera = camera_factory or (lambda r, v, g, l1, spec: GuidanceCamera(
+        r, v, g, l1_mm=l1, spec=spec))
+    camera = make_camera(rows, vehicle, np.random.default_rng(rng.integers(2**32)),
+                         float(p.l1_mm), sc.camera)
     actuator = LinearActuator(ActuatorSpec(), start_mm=float(rng.uniform(0.0, 500.0)))
     channel = f"boom-{next(_channels)}"
     tx, rx = open_bus("virtual", channel), open_bus("virtual", channel)
@@ -82,6 +88,9 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
 
     def on_frame(heading, offset, counter):
         if camera_off_ms is not None and vehicle.x_mm / sc.speed_m_s >= camera_off_ms:
+            return
+        if heading is None or offset is None:
+            sender.send(0.0, 0.0, p.l1_mm / 10.0, valid=False, quality_pct=0)
             return
         h = max(-90.0, min(90.0, heading))
         o = max(-100.0, min(100.0, offset))

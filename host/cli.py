@@ -402,6 +402,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         return 0
     if args.name == "boom-tracking":
         return _boom_tracking(args)
+    from host.experiments import vision_command
+    if args.name in vision_command.NAMES:
+        return vision_command.run(args)
     raise UsageError(f"unknown experiment {args.name!r}")
 
 
@@ -617,8 +620,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_calibrate)
 
+    from host.experiments import vision_command
     s = sub.add_parser("experiment", help="run an experiment on the simulated bench")
-    s.add_argument("name", choices=("soybean-points", "soybean-recognition", "boom-tracking"))
+    s.add_argument("name", choices=("soybean-points", "soybean-recognition", "boom-tracking",
+                                    *vision_command.NAMES))
     s.add_argument("--seed", type=int, default=None, help="seed (default fixed)")
     s.add_argument("--seeds", metavar="A-B,...", default=None,
                    help="run once per seed (e.g. 1-24 or 1,5,9) and report every cell across "
@@ -637,15 +642,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--field-passes", type=int, default=6,
                    help="boom-tracking runs a field cell (default 6)")
     s.add_argument("--plots", metavar="DIR", help="soybean-points: write Figures 18, 19, 23, "
-                                                  "24; boom-tracking: boom tracks (Figure 19)")
+                                                  "24; boom-tracking, closed-loop: boom tracks "
+                                                  "(Figure 19); vision-kalman: Figure 18")
+    vision_command.add_arguments(s)
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_experiment)
 
     from host.st import command as st_command
     from host.st import compare as st_compare
+    from host.vision import command as vision_cli
     st_command.add_parser(sub)
     st_compare.add_parser(sub)
+    vision_cli.add_parser(sub)
 
     s = sub.add_parser("bench", help="measure scan cost, virtual-time speed and more")
     s.add_argument("--only", metavar="PART,...", help="comma-separated parts to run "

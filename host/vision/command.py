@@ -1,0 +1,352 @@
+"""``fieldplc vision detect|video|crbd``: the guidance line of images, of a frame sequence
+published on CAN, and the CRDA on a Crop Row Benchmark Dataset folder."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from host.vision.pipelines import IMAGE_SUFFIXES, PIPELINES, detect, load_image
+from host.vision.result import Detection, VisionError
+
+__all__ = ["add_parser", "run", "image_paths"]
+
+DEFAULT_SEED = 20230691
+
+
+class _Usage(Exception):
+    pass
+
+
+def _emit(obj: dict) -> None:
+    sys.stdout.write(json.dumps(obj) + "\n")
+    sys.stdout.flush()
+
+
+def image_paths(args: list[str]) -> list[Path]:
+    """Every IMAGE argument, and the images of every folder argument (sorted by name)."""
+    out: list[Path] = []
+    for a in args:
+        p = Path(a)
+        if p.is_dir():
+            found = sorted(q for q in p.iterdir() if q.suffix.lower() in IMAGE_SUFFIXES)
+            if not found:
+                raise _Usage(f"{p}: no images in this folder ({', '.join(IMAGE_SUFFIXES)})")
+            out += found
+        elif p.exists():
+            out.append(p)
+        else:
+            raise _Usage(f"{p}: no such file or folder")
+    return out
+
+
+def _params(args) -> dict:
+    if args.pipeline == "paper":
+        if args.threshold is not None and not 1 <= args.threshold <= 10000:
+            raise _Usage(f"--threshold must be in 1..10000, got {args.threshold}")
+        return {"thr": 35 if args.threshold is None else args.threshold}
+    if args.threshold is not None:
+        raise _Usage("--threshold is the paper's pipeline's accumulated threshold; ours has none")
+    return {}
+
+
+def _synthetic(n: int, seed: int, size=(1920, 1080)):
+    from host.experiments.vision import draw_frame
+
+    rng = np.random.default_rng(seed)
+    for k in range(n):
+        frame, truth, cam = draw_frame(rng, size=size)
+        yield f"synthetic-{k:03d}", frame, truth, cam
+
+
+def _draw(folder: str, name: str, frame, det: Detection, truth=None) -> str:
+    import cv2
+
+    from host.vision.draw import draw_detection
+
+    os.makedirs(folder, exist_ok=True)
+    path = os.path.join(folder, Path(name).stem + "-guidance.png")
+    if not cv2.imwrite(path, draw_detection(frame, det, truth)):
+        raise _Usage(f"--draw: cannot write {path}")
+    return path
+
+
+def cmd_detect(args) -> int:
+    params = _params(args)
+    results = []
+    if args.synthetic:
+        if not 1 <= args.synthetic <= 1000:
+            raise _Usage(f"--synthetic must be in 1..1000, got {args.synthetic}")
+        if args.images:
+            raise _Usage("give images or --synthetic N, not both")
+        for name, frame, truth, cam in _synthetic(args.synthetic, args.seed):
+            det = detect(frame, args.pipeline, geometry=cam.geometry, **params)
+            r = {"image": name, **det.as_json(),
+                 "truth": {"heading_deg": round(truth.heading_deg, 3),
+                           "offset_cm": round(truth.offset_cm, 3)}}
+            if args.draw:
+                r["drawn"] = _draw(args.draw, name, frame, det, truth.guidance_px)
+            results.append(r)
+    else:
+        if not args.images:
+            raise _Usage("give one or more images or folders (or --synthetic N)")
+        paths = image_paths(args.images)
+        for p in paths:
+            try:
+                frame = load_image(p)
+            except VisionError as exc:
+                if len(paths) == 1:
+                    raise _Usage(str(exc)) from None
+                results.append({"image": str(p), "error": str(exc)})
+                continue
+            det = detect(frame, args.pipeline, **params)
+            r = {"image": str(p), **det.as_json()}
+            if args.draw:
+                r["drawn"] = _draw(args.draw, p.name, frame, det)
+            results.append(r)
+    single = len(results) == 1 and not args.synthetic and len(args.images) == 1 and \
+        not Path(args.images[0]).is_dir()
+    if args.json:
+        _emit({k: v for k, v in results[0].items() if k != "image"} if single else
+              {"results": results})
+        return 0
+    for r in results:
+        if "error" in r:
+            print(f"{r['image']}: error: {r['error']}")
+        elif r["guidance"] is None:
+            print(f"{r['image']}: {r['width']}x{r['height']}, {len(r['rows'])} rows, no "
+                  f"guidance ({r.get('reason', '')}), {r['ms']:.1f} ms")
+        else:
+            t = r.get("truth")
+            print(f"{r['image']}: {r['width']}x{r['height']}, {len(r['rows'])} rows, heading "
+                  f"{r['heading_deg']:+.2f} deg, offset {r['offset_cm']:+.2f} cm, confidence "
+                  f"{r['confidence']:.2f}, {r['ms']:.1f} ms" +
+                  (f" (truth {t['heading_deg']:+.2f} deg, {t['offset_cm']:+.2f} cm)" if t
+                   else ""))
+        if r.get("drawn"):
+            print(f"  drawn: {r['drawn']}")
+    return 0
+
+
+def _frames_of(args):
+    """(name, frame, truth or None, geometry or None) of the sequence: a video file, a folder
+    of images (by name) or synthetic frames of a vehicle driving along a row."""
+    import cv2
+
+    if args.synthetic:
+        from sim.camera import SceneSpec, SyntheticCamera, curved_rows
+
+        rng = np.random.default_rng(args.seed)
+        line = curved_rows(0.0, 0.0, float(rng.choice([-1, 1]) * rng.uniform(20.0, 50.0)),
+                           start_mm=3000.0)
+        cam = SyntheticCamera(line, SceneSpec(growth_cm=30.0), seed=int(rng.integers(2**31)))
+        x, step = 3000.0, args.speed * 1000.0 / args.fps
+        for k in range(args.synthetic):
+            frame, truth = cam.render(x, line(x), 0.0, frame_seed=k)
+            yield f"synthetic-{k:04d}", frame, truth, cam.geometry
+            x += step
+        return
+    src = Path(args.source)
+    if src.is_dir():
+        for p in image_paths([str(src)]):
+            try:
+                yield p.name, load_image(p), None, None
+            except VisionError as exc:
+                print(f"fieldplc vision video: {exc}", file=sys.stderr)
+                yield p.name, None, None, None
+        return
+    if not src.exists():
+        raise _Usage(f"{src}: no such file or folder")
+    cap = cv2.VideoCapture(str(src))
+    if not cap.isOpened():
+        raise _Usage(f"{src}: not a video OpenCV can open (nor a folder of images)")
+    k = 0
+    try:
+        while True:
+            ok, frame = cap.read()
+            if not ok:
+                break
+            yield f"{src.name}#{k}", frame, None, None
+            k += 1
+    finally:
+        cap.release()
+    if k == 0:
+        raise _Usage(f"{src}: no frame could be decoded")
+
+
+def cmd_video(args) -> int:
+    from host.can_link import FrameError, GuidanceSender, open_bus
+    from host.vision.kalman import GuidanceTracker
+
+    params = _params(args)
+    if not 1.0 <= args.fps <= 240.0:
+        raise _Usage(f"--fps must be in 1..240, got {args.fps}")
+    if not 0.0 <= args.aim_distance_cm <= 1000.0:
+        raise _Usage(f"--aim-distance-cm must be in 0..1000, got {args.aim_distance_cm}")
+    if args.synthetic and not 1 <= args.synthetic <= 10000:
+        raise _Usage(f"--synthetic must be in 1..10000, got {args.synthetic}")
+    if not args.synthetic and not args.source:
+        raise _Usage("give a video file or a folder of frames (or --synthetic N)")
+    try:
+        bus = open_bus(args.can_interface, args.can_channel)
+    except (ValueError, OSError, ImportError) as exc:
+        raise _Usage(f"CAN bus {args.can_interface}:{args.can_channel}: {exc}") from None
+    tracker = GuidanceTracker()
+    sender = GuidanceSender(bus)
+    frames, valid, sent, errors = [], 0, 0, 0
+    try:
+        for name, frame, truth, geo in _frames_of(args):
+            if frame is None:
+                det = None
+                errors += 1
+            else:
+                det = detect(frame, args.pipeline, geometry=geo, **params)
+            f = tracker.update(det.heading_deg if det else None, det.offset_cm if det else None)
+            ok = f.valid and f.fresh
+            try:
+                if ok:
+                    h = max(-90.0, min(90.0, f.heading_deg))
+                    o = max(-100.0, min(100.0, f.offset_cm))
+                    sender.send(h, o, args.aim_distance_cm, valid=True,
+                                quality_pct=int(round(100 * (det.confidence if det else 0))))
+                else:
+                    # nothing fresh: the ECU is told so (valid = 0) and never sees a stale line
+                    sender.send(0.0, 0.0, args.aim_distance_cm, valid=False, quality_pct=0)
+                sent += 1
+            except FrameError as exc:
+                raise _Usage(str(exc)) from None
+            valid += ok
+            rec = {"frame": name, "valid": bool(ok),
+                   "raw_heading_deg": None if not det or not det.valid else
+                   round(det.heading_deg, 3),
+                   "raw_offset_cm": None if not det or not det.valid else round(det.offset_cm, 3),
+                   "heading_deg": round(f.heading_deg, 3) if ok else None,
+                   "offset_cm": round(f.offset_cm, 3) if ok else None,
+                   "distorted": f.distorted}
+            if truth is not None:
+                rec["true_offset_cm"] = round(truth.offset_cm, 3)
+            frames.append(rec)
+    finally:
+        bus.shutdown()
+    res = {"frames": len(frames), "valid": valid, "sent": sent, "unreadable": errors,
+           "distorted": tracker.distorted, "interface": args.can_interface,
+           "channel": args.can_channel, "pipeline": args.pipeline, "sequence": frames}
+    if args.json:
+        _emit(res)
+    else:
+        print(f"{len(frames)} frames, {valid} with guidance, {sent} GUIDANCE frames sent on "
+              f"{args.can_interface}:{args.can_channel} ({tracker.distorted} distorted, "
+              f"{errors} unreadable)")
+    return 0
+
+
+def cmd_crbd(args) -> int:
+    from host.vision.crda import crda, read_crp, read_tmg, rows_u_from_polylines
+
+    root = Path(args.folder)
+    img_dir, gt_dir = root / "images", root / "gt"
+    if not img_dir.is_dir() or not gt_dir.is_dir():
+        raise _Usage(f"{root}: a CRBD folder holds images/ and gt/ (and tmgem/)")
+    params = _params(args)
+    per, ours, tm, ms = [], [], [], []
+    for p in image_paths([str(img_dir)]):
+        gt_path = gt_dir / (p.stem + ".crp")
+        if not gt_path.exists():
+            continue
+        try:
+            frame = load_image(p)
+            gt = read_crp(gt_path)
+        except (VisionError, ValueError) as exc:
+            raise _Usage(str(exc)) from None
+        h, w = frame.shape[:2]
+        det = detect(frame, args.pipeline, **params)
+        score = crda(rows_u_from_polylines(det.row_polylines or
+                                           [[[r[0], r[1]], [r[2], r[3]]] for r in det.rows],
+                                           w, h), gt, w, h)
+        rec = {"image": p.name, "crda": round(score, 4), "ms": round(det.ms, 2)}
+        tmg = root / "tmgem" / (p.stem + ".tmg")
+        if tmg.exists():
+            rec["tmgem"] = round(crda(read_tmg(tmg), gt, w, h), 4)
+            tm.append(rec["tmgem"])
+        per.append(rec)
+        ours.append(score)
+        ms.append(det.ms)
+    if not per:
+        raise _Usage(f"{root}: no image with ground truth")
+    res = {"images": len(per), "pipeline": args.pipeline,
+           "crda_mean": round(float(np.mean(ours)), 4),
+           "crda_median": round(float(np.median(ours)), 4),
+           "tmgem_mean": round(float(np.mean(tm)), 4) if tm else None,
+           "tmgem_median": round(float(np.median(tm)), 4) if tm else None,
+           "ms_median": round(float(np.median(ms)), 2), "per_image": per}
+    if args.json:
+        _emit(res)
+    else:
+        print(f"{len(per)} images: CRDA (m = 3) mean {res['crda_mean']:.4f}, median "
+              f"{res['crda_median']:.4f}" + (f"; TMGEM mean {res['tmgem_mean']:.4f}, median "
+                                             f"{res['tmgem_median']:.4f}" if tm else ""))
+    return 0
+
+
+def add_parser(sub) -> None:
+    s = sub.add_parser("vision", help="the crop-row guidance line from camera frames")
+    vs = s.add_subparsers(dest="vision_command", metavar="detect|video|crbd")
+    vs.required = True
+
+    def common(p):
+        p.add_argument("--pipeline", choices=PIPELINES, default="ours",
+                       help="ours (default) or the paper's (sec. 2.2)")
+        p.add_argument("--threshold", type=int, default=None,
+                       help="the paper's accumulated Hough threshold (default 35)")
+        p.add_argument("--seed", type=int, default=DEFAULT_SEED,
+                       help="seed of the --synthetic frames (default fixed)")
+        p.add_argument("--json", action="store_true", help="print one JSON object")
+
+    d = vs.add_parser("detect", help="rows, auxiliary lines, guidance line, heading and offset "
+                                     "of images (any size)")
+    d.add_argument("images", nargs="*", metavar="IMAGE|DIR")
+    d.add_argument("--draw", metavar="DIR", help="write each image with the lines drawn")
+    d.add_argument("--synthetic", type=int, default=0, metavar="N",
+                   help="instead of images: N frames of the synthetic camera, with the truth")
+    common(d)
+    d.set_defaults(func=run, vision_func=cmd_detect)
+
+    v = vs.add_parser("video", help="a frame sequence through the Kalman filter, the guidance "
+                                    "published on CAN (the DBC's GUIDANCE)")
+    v.add_argument("source", nargs="?", metavar="FILE|DIR",
+                   help="a video file or a folder of frames (sorted by name)")
+    v.add_argument("--synthetic", type=int, default=0, metavar="N",
+                   help="instead: N frames of the synthetic camera driving along a row")
+    v.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
+    v.add_argument("--speed", type=float, default=0.5,
+                   help="--synthetic: the vehicle's speed in m/s (default 0.5)")
+    v.add_argument("--aim-distance-cm", type=float, default=200.0,
+                   help="the aiming point's distance to the nozzle, l1 (default 200 cm)")
+    v.add_argument("--can-interface", default="virtual",
+                   help="python-can interface (default virtual; socketcan, slcan, pcan ...)")
+    v.add_argument("--can-channel", default="fieldplc", help="python-can channel")
+    common(v)
+    v.set_defaults(func=run, vision_func=cmd_video)
+
+    c = vs.add_parser("crbd", help="CRDA (m = 3) on a Crop Row Benchmark Dataset folder, "
+                                   "beside TMGEM's")
+    c.add_argument("folder", metavar="DIR", help="holding images/, gt/ and tmgem/")
+    common(c)
+    c.set_defaults(func=run, vision_func=cmd_crbd)
+
+
+def run(args) -> int:
+    try:
+        if getattr(args, "seed", None) is None:
+            args.seed = DEFAULT_SEED
+        return args.vision_func(args)
+    except _Usage as exc:
+        print(f"fieldplc vision {args.vision_command}: error: {exc}", file=sys.stderr)
+        return 2
+    except VisionError as exc:
+        print(f"fieldplc vision {args.vision_command}: error: {exc}", file=sys.stderr)
+        return 2
