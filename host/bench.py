@@ -222,12 +222,52 @@ def bench_st() -> dict:
     return out
 
 
+def bench_vision(frames: int = 12, repeats: int = 3) -> dict:
+    """``vision_ms``: milliseconds per frame of both pipelines and of the classic baseline
+    (host.vision.baseline) on the same synthetic frames (the vision-accuracy experiment's
+    field), at 1920x1080 and downscaled to 640x360; each frame timed ``repeats`` times after a
+    warm-up. ``baseline_ratio``: baseline median / ours at 1920x1080."""
+    import cv2
+    import numpy as np
+
+    from host.experiments.vision import DEFAULT_SEED, draw_frame
+    from host.vision import detect
+    from host.vision.baseline import detect_baseline
+    from host.runtime import percentile
+
+    rng = np.random.default_rng(DEFAULT_SEED)
+    full = [draw_frame(rng) for _ in range(frames)]
+    sets = {"1920x1080": [(f, cam.geometry) for f, _, cam in full],
+            "640x360": [(cv2.resize(f, (640, 360), interpolation=cv2.INTER_AREA),
+                         cam.geometry.scaled(640, 360)) for f, _, cam in full]}
+    runs = {"ours": lambda f, g: detect(f, "ours", geometry=g),
+            "paper": lambda f, g: detect(f, "paper", geometry=g),
+            "baseline": lambda f, g: detect_baseline(f, g)}
+    out: dict = {}
+    for name, fn in runs.items():
+        for size, frs in sets.items():
+            fn(*frs[0])                                  # warm-up
+            ms = []
+            for _ in range(repeats):
+                for f, g in frs:
+                    t0 = time.perf_counter()
+                    fn(f, g)
+                    ms.append((time.perf_counter() - t0) * 1000.0)
+            ms.sort()
+            out.setdefault(name, {})[size] = {"median": round(percentile(ms, 50), 2),
+                                              "p95": round(percentile(ms, 95), 2)}
+    out["baseline_ratio"] = round(out["baseline"]["1920x1080"]["median"] /
+                                  out["ours"]["1920x1080"]["median"], 2)
+    return {"vision_ms": out}
+
+
 PARTS: dict[str, Callable[[], dict]] = {
     "runtime": bench_runtime,
     "soybean": bench_soybean,
     "boom": bench_boom,
     "modbus": bench_modbus,
     "st": bench_st,
+    "vision": bench_vision,
 }
 
 

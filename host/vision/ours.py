@@ -40,7 +40,6 @@ __all__ = ["detect_ours", "vegetation_mask", "band_periods", "OURS_DEFAULTS"]
 
 OURS_DEFAULTS = {"work_width": 480, "bands": 24}
 _MIN_STRENGTH = 0.12
-_EXG = np.array([[-1.0, 2.0, -1.0]], dtype=np.float32)   # B, G, R weights
 # the row models tried, simplest first: (degree of the centre c(v), of the spacing d(v))
 _MODELS = ((1, 1), (2, 1))
 _CENTRAL_ROWS = 0
@@ -51,7 +50,8 @@ _FLOOR = 12            # excess green below this is never vegetation (8-bit unit
 
 def vegetation_mask(bgr: np.ndarray) -> np.ndarray:
     """Excess green (2G - R - B) above Otsu's threshold, never below a floor: float32 0 / 1."""
-    exg = cv2.transform(bgr, _EXG)        # 2G - R - B, saturated to 0..255 (uint8)
+    f = bgr.astype(np.int16)
+    exg = np.clip(2 * f[..., 1] - f[..., 0] - f[..., 2], 0, 255).astype(np.uint8)
     t, _ = cv2.threshold(exg, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     _, mask = cv2.threshold(exg, max(t, _FLOOR), 1.0, cv2.THRESH_BINARY)
     return mask.astype(np.float32)
@@ -173,11 +173,11 @@ def _fold_phase(prof: np.ndarray, d: np.ndarray):
 def _refine_spacing(spectra: "_Spectra", vc: np.ndarray, d_coef: np.ndarray) -> np.ndarray:
     """d(v) as the line under which the bands' folded profiles are sharpest: the power of the
     first four harmonics of the period (a folded profile's variance, by Parseval), two passes
-    of a 9 x 9 search over the spacing at the top and at the bottom band."""
+    of a 7 x 7 search over the spacing at the top and at the bottom band."""
     va, vb = float(vc[0]), float(vc[-1])
     da, db = float(np.polyval(d_coef, va)), float(np.polyval(d_coef, vb))
     for span in (0.12, 0.03):
-        g = 1.0 + np.linspace(-span, span, 9)
+        g = 1.0 + np.linspace(-span, span, 7)
         A, B = np.meshgrid(da * g, db * g, indexing="ij")
         A, B = A.ravel(), B.ravel()
         dd = A[:, None] + (B - A)[:, None] * (vc[None, :] - va) / (vb - va)
@@ -348,7 +348,7 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
         return w / 2.0 + np.polyval(c_coef, v) + (i_left + 0.5) * np.polyval(d_coef, v)
 
     gv = np.linspace(v_top, h - 1.0, 16)
-    det.guidance_polyline = [full(guide_u(v), v) for v in gv]
+    det.guidance_polyline = np.stack([(guide_u(gv) + 0.5) * sx, (gv + 0.5) * sy], 1).tolist()
     det.guidance = full(guide_u(-0.5), -0.5) + full(guide_u(h - 1.0), h - 1.0)
     det.model = (c_coef, d_coef, w, h)
     geo = (geometry or CameraGeometry()).scaled(w0, h0)
