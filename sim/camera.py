@@ -323,8 +323,12 @@ class SyntheticCamera:
         gain = lux / _MID_LUX
         cos_h, sin_h = math.cos(heading_rad), math.sin(heading_rad)
         W, H = g.width, g.height
-        d_far = g.d_max_m + 0.5
-        half_w_m = (math.hypot(d_far, g.height_m) + 0.3) * math.tan(math.radians(g.hfov_deg) / 2)
+        # the field drawn around the view of the camera at rest (the tiles must not depend on
+        # a frame's vibration: a metre of field looks the same in every frame)
+        nominal = self.geometry
+        d_far = nominal.d_max_m + 0.5
+        half_w_m = (math.hypot(d_far, nominal.height_m) + 0.3) * \
+            math.tan(math.radians(nominal.hfov_deg) / 2) * 1.1
 
         def to_cam(xw, yw):
             dx, dy = xw - x_mm, yw - y_mm

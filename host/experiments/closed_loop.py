@@ -93,10 +93,12 @@ class VisionCamera:
         return out
 
 
-def _cells(field_runs: bool):
+def _cells(field_runs: bool, layouts=B.LAYOUTS, speeds=CLOSED_SPEEDS):
     cells = []
-    for layout in B.LAYOUTS:
-        for v in CLOSED_SPEEDS:
+    for layout in layouts:
+        if layout not in B.LAYOUTS:
+            raise ValueError(f"layout {layout!r} is not one of {', '.join(B.LAYOUTS)}")
+        for v in speeds:
             cells.append((layout, v, B.sand_track(layout, v)))
     if field_runs:
         for nav, v, sc in B.FIELD_RUNS:
@@ -108,15 +110,16 @@ def _cells(field_runs: bool):
 def closed_loop(seed: int = B.DEFAULT_SEED, passes: int = 1, pipeline: str = "ours",
                 size=(640, 360), record_m: float | None = None, field_runs: bool = True,
                 progress: Callable[[], None] | None = None, engine: str = "python",
-                tracks: dict | None = None) -> dict:
+                tracks: dict | None = None, layouts=B.LAYOUTS, speeds=CLOSED_SPEEDS) -> dict:
     """Every sand-track layout at 0.5, 1.0 and 1.5 m/s and the field rows with navigation on,
     both controllers, on the rendering camera and on boom-tracking's statistical one, the same
-    seeds. ``record_m`` shortens the recorded section (tests)."""
+    seeds. ``record_m`` shortens the recorded section, ``layouts`` and ``speeds`` choose the
+    sand-track cells (tests)."""
     if not 1 <= passes <= 50:
         raise ValueError(f"passes must be in 1..50, got {passes}")
     root = np.random.SeedSequence(seed)
     out: dict = {"vision": {}, "statistical": {}}
-    for (name, v, scenario), seq in zip(_cells(field_runs), root.spawn(64)):
+    for (name, v, scenario), seq in zip(_cells(field_runs, layouts, speeds), root.spawn(64)):
         if record_m is not None:
             scenario = replace(scenario, record_m=record_m)
         seeds = [int(s.generate_state(1)[0]) for s in seq.spawn(passes)]

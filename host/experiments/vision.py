@@ -10,8 +10,9 @@ auxiliary lines and a guidance line came out; we also require that line to be ri
 the share that merely came out as ``found``).
 
 Frames (ours, the paper gives only Table 1's ranges): the vehicle between two rows, 8 cm or less
-off their centre line and heading within 2.5 deg of it (so that the guidance at the aiming point
-stays inside the distortion rule's 20 cm and 5 deg),
+off their centre line and heading within 2.5 deg of it, and the guidance at the aiming point
+inside the distortion rule's 20 cm and 5 deg (a frame beyond is drawn again: the paper's rule
+would not pass it to the ECU),
 weeds at 11-44 plants/m^2 (Table 1), vibration 0.4 deg sd, wind 0-3 m/s. Rows straight or
 oblique (the row's own heading 2-4 deg) in equal shares, as the paper's field video; curved rows
 (radius 20-50 m) are for the pipelines that follow curves (``draw_frame(curved=True)``, the
@@ -59,23 +60,29 @@ def draw_frame(rng: np.random.Generator, growth_cm: float | None = None,
     band = light if light is not None else str(rng.choice(list(LIGHT_BANDS)))
     spec = SceneSpec(growth_cm=growth, light=band, weeds_per_m2=float(rng.uniform(11, 44)),
                      wind_m_s=float(rng.uniform(0.0, 3.0)), **scene)
-    kind = int(rng.integers(3 if curved else 2))
-    offset_mm = float(rng.uniform(-80.0, 80.0))
-    veh_heading = math.radians(float(rng.uniform(-2.5, 2.5)))
-    x0 = float(rng.uniform(2000.0, 50000.0))
-    if kind == 0:
-        line = straight_rows(0.0, 0.0)
-    elif kind == 1:
-        line = straight_rows(0.0, float(rng.choice([-1, 1]) * rng.uniform(2.0, 4.0)))
-    else:
-        # the row starts to bend at the camera (radius 20-50 m; the S of the sand track bends
-        # with 16 m at its sharpest)
-        r = float(rng.choice([-1, 1]) * rng.uniform(20.0, 50.0))
-        line = curved_rows(0.0, 0.0, r, start_mm=x0)
-    # the vehicle stands offset from the guidance line at x0
-    y0 = line(x0) - offset_mm
-    cam = SyntheticCamera(line, spec, seed=int(rng.integers(2**31)), size=size)
-    frame, truth = cam.render(x0, y0, veh_heading, frame_seed=int(rng.integers(2**31)))
+    cam = SyntheticCamera(straight_rows(), spec, seed=int(rng.integers(2**31)), size=size)
+    # a frame of the guidance the paper's rule passes (5 deg, 20 cm at the aiming point); the
+    # vehicle and the row drawn again until it does
+    for _ in range(50):
+        kind = int(rng.integers(3 if curved else 2))
+        offset_mm = float(rng.uniform(-80.0, 80.0))
+        veh_heading = math.radians(float(rng.uniform(-2.5, 2.5)))
+        x0 = float(rng.uniform(2000.0, 50000.0))
+        if kind == 0:
+            line = straight_rows(0.0, 0.0)
+        elif kind == 1:
+            line = straight_rows(0.0, float(rng.choice([-1, 1]) * rng.uniform(2.0, 4.0)))
+        else:
+            # the row starts to bend at the camera (radius 20-50 m; the S of the sand track
+            # bends with 16 m at its sharpest)
+            r = float(rng.choice([-1, 1]) * rng.uniform(20.0, 50.0))
+            line = curved_rows(0.0, 0.0, r, start_mm=x0)
+        cam.guidance_y_mm = line
+        # the vehicle stands offset from the guidance line at x0
+        frame, truth = cam.render(x0, line(x0) - offset_mm, veh_heading,
+                                  frame_seed=int(rng.integers(2**31)))
+        if abs(truth.heading_deg) <= 5.0 and abs(truth.offset_cm) <= 20.0:
+            break
     return frame, truth, cam
 
 

@@ -45,6 +45,7 @@ _MODELS = ((1, 1), (2, 1))
 _CENTRAL_ROWS = 0
 _COMB_MARGIN = 1.05    # the comb's model must hold this much more vegetation to stand
 _BEND_GAIN = 0.5      # a bent row model must leave at most this share of a straight one's
+_MIN_CONFIDENCE = 0.15  # below it the rows are reported but no guidance line
 _FLOOR = 12            # excess green below this is never vegetation (8-bit units)
 
 
@@ -290,6 +291,9 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
     # bending them halves the squared residuals
     best = None
     cums = _Cums(prof)
+    # every band strong enough takes part: the refinement measures the rows itself, and a
+    # curve the comb's straight centre missed is in the bands it dropped
+    kept = np.flatnonzero(use)
     for c_deg, d_deg in _MODELS:
         if kept.size < c_deg + d_deg + 3:
             break
@@ -339,6 +343,13 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
         det.row_polylines.append(pl)
     strength = float(np.mean(sz[keep]))
     det.confidence = max(0.0, min(1.0, strength * 1.6 * keep.sum() / nb))
+    if det.confidence < _MIN_CONFIDENCE:
+        # the rows are reported, the guidance is not: a line this weakly supported is more
+        # likely leaves or soil than the path (the ECU holds on no guidance, not on a wrong one)
+        det.reason = (f"crop rows too faint to guide by (confidence {det.confidence:.2f} < "
+                      f"{_MIN_CONFIDENCE})")
+        det.model = (c_coef, d_coef, w, h)
+        return det
     # the auxiliary rows: the two either side of the image centre at the bottom; the guidance
     # line midway between them, image row by image row
     for side, i in (("left", i_left), ("right", i_left + 1)):

@@ -9,7 +9,7 @@
 5. Hough transform of the feature points' neighbourhoods (every pixel within ``radius_px`` of a
    feature point votes; d rho = 1 px, d theta = 1 deg) with the accumulated threshold ``thr``
    (35 best of 25 / 35 / 45, Table 2).
-6. Lines that run through the ROI split into the left and right sets by the sign of their
+6. Lines that run through the ROI (over the middle four fifths of the height) split into the left and right sets by the sign of their
    slope, Algorithm 1 on each (T = 0.2: the element farthest from the set's mean is dropped
    while it is farther than T); each auxiliary line is the mean of its set's inliers, each
    weighted by its accumulated votes.
@@ -54,7 +54,7 @@ def segment(grey: np.ndarray, scale: float = 1.0) -> np.ndarray:
     """Otsu, then an opening and a closing with kernels that scale with the frame."""
     _, binary = cv2.threshold(grey, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     k_open = max(1, int(round(3 * scale))) | 1
-    k_close = max(1, int(round(7 * scale))) | 1
+    k_close = max(1, int(round(15 * scale))) | 1
     binary = cv2.morphologyEx(binary, cv2.MORPH_OPEN,
                               cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k_open, k_open)))
     return cv2.morphologyEx(binary, cv2.MORPH_CLOSE,
@@ -83,6 +83,8 @@ def feature_points(binary: np.ndarray, strips: int = 8, level: float = 0.5) -> l
             ends = np.flatnonzero(~on[1:] & on[:-1])
             xs = np.arange(w, dtype=np.float64)
             for a, b in zip(starts, ends):
+                if b - a > w / 4:            # a band of green wider than a row is no row
+                    continue
                 m = proj[a:b]
                 pts.append((float((xs[a:b] * m).sum() / m.sum()) + 0.5, (y0 + y1) / 2.0))
         out.append(pts)
@@ -138,7 +140,7 @@ def detect_paper(bgr: np.ndarray, geometry: CameraGeometry | None = None,
     for x, y in pts:
         cv2.circle(disks, (int(round(x)), int(round(y))), radius_px, 255, -1)
     lines = cv2.HoughLinesWithAccumulator(disks, 1, math.pi / 180.0, int(thr))
-    if lines is None:
+    if lines is None or len(lines) == 0:
         det.reason = f"no line reaches the accumulated threshold {thr}"
         return det
     left, right = [], []
@@ -148,8 +150,9 @@ def detect_paper(bgr: np.ndarray, geometry: CameraGeometry | None = None,
             continue
         k = -math.tan(theta)             # dx/dy of x cos(theta) + y sin(theta) = rho
         seg = (_line_x(rho, theta, 0.0), _line_x(rho, theta, float(h)))
-        # a candidate row runs through the ROI, top to bottom
-        if not (x_lo <= seg[0] <= x_hi and x_lo <= seg[1] <= x_hi):
+        # a candidate row runs through the ROI (over the middle four fifths of the height)
+        if not (x_lo <= _line_x(rho, theta, 0.1 * h) <= x_hi and
+                x_lo <= _line_x(rho, theta, 0.9 * h) <= x_hi):
             continue
         (left if k < 0 else right).append((k, seg, float(votes)))
     for side in (left, right):
@@ -167,6 +170,10 @@ def detect_paper(bgr: np.ndarray, geometry: CameraGeometry | None = None,
         xb = float(np.average([side[i][1][1] for i in keep], weights=wts))
         aux.append((xt, xb))
     (lt, lb), (rt, rb) = aux
+    # two rows either side of the path, not one line twice
+    if not (lb < w / 2.0 < rb) or rb - lb < 0.05 * w:
+        det.reason = "the auxiliary lines do not straddle the path"
+        return det
     det.left = [lt / s, 0.0, lb / s, float(h0)]
     det.right = [rt / s, 0.0, rb / s, float(h0)]
     k1, k2 = (lb - lt) / h, (rb - rt) / h

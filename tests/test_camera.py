@@ -1,0 +1,111 @@
+"""The synthetic camera (sim/camera.py): its geometry, its truth and its determinism."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sim.camera import (CameraGeometry, SceneSpec, SyntheticCamera, curved_rows,
+                        straight_rows)
+
+SMALL = (640, 360)
+
+
+@given(st.floats(-1.5, 1.5), st.floats(0.3, 2.4), st.floats(0.0, 0.4),
+       st.floats(-2.0, 2.0), st.floats(-2.0, 2.0))
+@settings(max_examples=200, deadline=None)
+def test_a_ground_point_comes_back_from_its_pixel(x, y, z, pitch, roll):
+    g = CameraGeometry(height_m=1.5, pitch_deg=pitch, roll_deg=roll)
+    u, v, zc = g.project(x, y, z)
+    assert zc > 0
+    gx, gy = g.ground(u, v, z)
+    assert abs(float(gx) - x) < 1e-9 and abs(float(gy) - y) < 1e-9
+
+
+def test_the_paper_camera_sees_from_under_it_to_two_metres_ahead():
+    g = CameraGeometry()                # 1.2 m, 60 deg below the horizontal, 90 deg across
+    assert g.focal_px == pytest.approx(960.0)
+    assert g.vfov_deg == pytest.approx(2 * math.degrees(math.atan(540 / 960)))
+    # the top edge's ray is 60 - vfov/2 = 30.64 deg below the horizontal
+    assert g.d_max_m == pytest.approx(1.2 / math.tan(math.radians(60 - g.vfov_deg / 2)))
+    assert g.d_min_m == pytest.approx(1.2 * math.tan(math.radians(30 - g.vfov_deg / 2)), abs=1e-9)
+    # the centre column's pixel at the optical axis meets the ground 1.2 / tan 60 ahead
+    assert float(g.ground(960, 540)[1]) == pytest.approx(1.2 / math.tan(math.radians(60)))
+
+
+@pytest.mark.parametrize("kw, words", [
+    ({"hfov_deg": 170}, "field of view"), ({"height_m": 0.0}, "camera height"),
+    ({"depression_deg": 20}, "horizon"), ({"width": 0}, "image size")])
+def test_impossible_cameras_are_refused(kw, words):
+    with pytest.raises(ValueError, match=words):
+        CameraGeometry(**kw)
+
+
+@pytest.mark.parametrize("kw, words", [
+    ({"light": "noon"}, "light band"), ({"growth_cm": 300}, "growth height"),
+    ({"weeds_per_m2": -1}, "weed density"), ({"row_spacing_m": 0.0}, "row spacing")])
+def test_impossible_scenes_are_refused(kw, words):
+    with pytest.raises(ValueError, match=words):
+        SceneSpec(**kw)
+
+
+def test_same_seed_same_frame_other_seed_other_frame():
+    a, ta = SyntheticCamera(straight_rows(), seed=5, size=SMALL).render(4000.0, frame_seed=3)
+    b, tb = SyntheticCamera(straight_rows(), seed=5, size=SMALL).render(4000.0, frame_seed=3)
+    c, _ = SyntheticCamera(straight_rows(), seed=6, size=SMALL).render(4000.0, frame_seed=3)
+    assert a.tobytes() == b.tobytes() and ta.as_json() == tb.as_json()
+    assert a.tobytes() != c.tobytes()
+
+
+def test_a_frame_does_not_depend_on_the_frames_before_it():
+    cam = SyntheticCamera(straight_rows(), seed=5, size=SMALL)
+    cam.render(1000.0, frame_seed=1)
+    cam.render(9000.0, frame_seed=2)
+    a, _ = cam.render(4000.0, frame_seed=3)
+    b, _ = SyntheticCamera(straight_rows(), seed=5, size=SMALL).render(4000.0, frame_seed=3)
+    assert a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("offset_mm, heading_deg", [(0.0, 0.0), (80.0, 0.0), (-50.0, 2.0)])
+def test_the_truth_is_the_guidance_line_in_the_vehicles_frame(offset_mm, heading_deg):
+    cam = SyntheticCamera(straight_rows(), SceneSpec(vibration_deg=0.0), size=SMALL)
+    _, t = cam.render(5000.0, -offset_mm, math.radians(heading_deg))
+    # the row line is at y = 0; the vehicle stands -offset beside it heading h: the line is
+    # offset to its right and turns by -h; at the aiming point D ahead the offset grows by
+    # -D tan(h)
+    assert t.heading_deg == pytest.approx(-heading_deg, abs=1e-6)
+    d = t.aim_m
+    expect = (offset_mm / 1000.0 / math.cos(math.radians(heading_deg))
+              - d * math.tan(math.radians(heading_deg))) * 100.0
+    assert t.offset_cm == pytest.approx(expect, abs=0.05)
+    # the truth's line in the image runs from the top to the bottom, left-right of the centre
+    us = [u for u, _ in t.guidance_px]
+    assert len(us) > 5 and min(v for _, v in t.guidance_px) < 30
+
+
+def test_curved_rows_turn_at_the_aiming_point():
+    cam = SyntheticCamera(curved_rows(0.0, 0.0, 20.0, start_mm=5000.0),
+                          SceneSpec(vibration_deg=0.0), size=SMALL)
+    _, t = cam.render(5000.0, 0.0, 0.0)
+    # radius 20 m from the camera on: the tangent at D ahead is atan(D / 20 m)
+    assert t.heading_deg == pytest.approx(math.degrees(math.atan(t.aim_m / 20.0)), abs=0.2)
+
+
+def test_taller_maize_covers_more_of_the_frame():
+    ratios = []
+    for h in (30, 40, 80):
+        cam = SyntheticCamera(straight_rows(), SceneSpec(growth_cm=h, weeds_per_m2=0), seed=2,
+                              size=SMALL)
+        ratios.append(cam.render(5000.0, frame_seed=1)[1].target_pixel_ratio)
+    assert ratios[0] < ratios[1] < ratios[2]      # Table 1: the ratio grows with the stage
+
+
+def test_the_top_light_band_overexposes():
+    mid, _ = SyntheticCamera(straight_rows(), SceneSpec(light="mid", shadow=False), seed=2,
+                             size=SMALL).render(5000.0, frame_seed=1)
+    high, _ = SyntheticCamera(straight_rows(), SceneSpec(light="high", shadow=False), seed=2,
+                              size=SMALL).render(5000.0, frame_seed=1)
+    assert (high == 255).mean() > 10 * max((mid == 255).mean(), 1e-4)
+    assert high.mean() > mid.mean() * 1.2

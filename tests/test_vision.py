@@ -1,0 +1,339 @@
+"""The guidance-line pipelines (host/vision): known lines, curves, weeds, light, the paper's
+building blocks, the Kalman tracker, localization, CRDA and inputs that are not images."""
+
+import math
+from dataclasses import replace
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from host.vision import VisionError, detect, load_image
+from host.vision.crda import crda, rows_u_from_polylines
+from host.vision.kalman import GuidanceTracker, ScalarKalman
+from host.vision.localize import exact_point, heading_offset, paper_point
+from host.vision.paper import coupled_grey, slope_outlier_filter, tangent_bisector
+from sim.camera import CameraGeometry, SceneSpec, SyntheticCamera, curved_rows, straight_rows
+
+
+def _frame(offset_mm=0.0, heading_deg=0.0, line=None, size=(960, 540), seed=3, **scene):
+    spec = SceneSpec(**{"vibration_deg": 0.0, "shadow": False, **scene})
+    line = line or straight_rows()
+    cam = SyntheticCamera(line, spec, seed=seed, size=size)
+    x = 6000.0 + 701.0 * seed
+    frame, truth = cam.render(x, line(x) - offset_mm, math.radians(heading_deg), frame_seed=seed)
+    return frame, truth, cam
+
+
+def _errors(pipeline, frame, truth, cam, **kw):
+    det = detect(frame, pipeline, geometry=cam.geometry,
+                 plane_z_m=None if pipeline == "ours" else truth.plane_z_m, **kw)
+    assert det.valid, det.reason
+    g = np.asarray(truth.guidance_px)
+    rh, ro, _ = heading_offset(cam.geometry, g[:, 0], g[:, 1],
+                               "exact" if pipeline == "ours" else "paper", truth.plane_z_m)
+    return det, det.heading_deg - rh, det.offset_cm - ro
+
+
+# -- ours -----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("offset_mm, heading_deg", [(0.0, 0.0), (60.0, 0.0), (-60.0, 0.0),
+                                                    (0.0, 2.0), (40.0, -2.0)])
+def test_ours_finds_known_lines(offset_mm, heading_deg):
+    errs = []
+    for seed in (3, 4, 5):
+        _, dh, do = _errors("ours", *_frame(offset_mm, heading_deg, seed=seed))
+        errs.append((abs(dh), abs(do)))
+    e = np.mean(errs, axis=0)
+    assert e[0] < 1.5 and e[1] < 2.5, errs
+    assert max(a for a, _ in errs) < 5.0 and max(b for _, b in errs) < 5.0
+
+
+def test_ours_reports_the_rows_left_to_right_and_the_two_beside_the_path():
+    frame, truth, cam = _frame(30.0, 1.0)
+    det = detect(frame, "ours", geometry=cam.geometry)
+    bottoms = [r[2] for r in det.rows]
+    assert bottoms == sorted(bottoms) and len(det.rows) >= 4
+    # the auxiliary lines straddle the image centre at the bottom, the guidance between them
+    assert det.left[2] < frame.shape[1] / 2 < det.right[2]
+    assert det.left[2] < det.guidance[2] < det.right[2]
+    assert 0.0 < det.confidence <= 1.0
+    j = det.as_json()
+    for key in ("width", "height", "rows", "left", "right", "guidance", "heading_deg",
+                "offset_cm", "confidence", "ms", "row_polylines"):
+        assert key in j
+
+
+@pytest.mark.xfail(strict=True, reason="issue 12 open: the row model takes a 20 m curve for "
+                   "a straight row (the rows' windows do not follow the bend)")
+def test_ours_follows_curved_rows():
+    line = curved_rows(0.0, 0.0, 20.0, start_mm=6000.0 + 701.0 * 3)
+    frame, truth, cam = _frame(line=line)
+    det = detect(frame, "ours", geometry=cam.geometry)
+    assert det.valid, det.reason
+    # the guidance polyline bends the way the rows do: its top leans right of its straight chord
+    g = np.asarray(det.guidance_polyline)
+    chord = g[0, 0] + (g[-1, 0] - g[0, 0]) * (g[:, 1] - g[0, 1]) / (g[-1, 1] - g[0, 1])
+    assert np.max(np.abs(g[:, 0] - chord)) > 3.0
+    # and it lies on the true line within a few pixels where both are
+    t = np.asarray(truth.guidance_px)
+    tu = np.interp(g[:, 1], t[:, 1], t[:, 0])
+    assert np.median(np.abs(g[:, 0] - tu)) < 0.01 * frame.shape[1]
+    assert abs(det.heading_deg - truth.heading_deg) < 3.0
+
+
+@pytest.mark.parametrize("scene", [{"weeds_per_m2": 44.0}, {"light": "high"},
+                                   {"light": "low", "shadow": True}])
+def test_ours_holds_in_weeds_light_and_shadow(scene):
+    errs = []
+    for seed in (3, 4):
+        _, dh, do = _errors("ours", *_frame(30.0, 1.0, seed=seed, **scene))
+        errs.append((abs(dh), abs(do)))
+    assert max(a for a, _ in errs) < 5.0 and max(b for _, b in errs) < 5.0, errs
+
+
+def test_ours_in_tall_maize_guides_right_or_not_at_all():
+    """At 80 cm the leaves close over the rows (sec. 3.1): a line the rows hardly support is
+    withheld, never passed on wrong."""
+    for seed in (3, 4, 5):
+        frame, truth, cam = _frame(30.0, 1.0, seed=seed, growth_cm=80.0)
+        det = detect(frame, "ours", geometry=cam.geometry)
+        if not det.valid:
+            assert "confidence" in det.reason or det.reason
+            continue
+        g = np.asarray(truth.guidance_px)
+        rh, ro, _ = heading_offset(cam.geometry, g[:, 0], g[:, 1], "exact", truth.plane_z_m)
+        assert abs(det.heading_deg - rh) < 5.0 and abs(det.offset_cm - ro) < 5.0
+
+
+def test_ours_works_at_any_size():
+    frame, truth, cam = _frame(size=(1920, 1080))
+    ref = detect(frame, "ours", geometry=cam.geometry)
+    for w, h in ((1280, 720), (640, 360), (333, 187)):
+        small = cv2.resize(frame, (w, h), interpolation=cv2.INTER_AREA)
+        det = detect(small, "ours", geometry=cam.geometry.scaled(w, h))
+        assert det.valid, (w, h, det.reason)
+        assert det.width == w and det.height == h
+        assert abs(det.offset_cm - ref.offset_cm) < 3.0
+
+
+# -- the paper's pipeline -------------------------------------------------------------------
+
+def test_algorithm_1_drops_the_farthest_slope_until_all_are_within_t():
+    slopes = [0.10, 0.12, 0.11, 0.9, 0.13, -0.5]
+    keep = slope_outlier_filter(slopes, 0.2)
+    assert sorted(keep) == [0, 1, 2, 4]
+    assert slope_outlier_filter([0.1, 0.2, 0.25], 0.2) == [0, 1, 2]
+    assert slope_outlier_filter([], 0.2) == []
+
+
+@given(st.floats(-2, 2), st.floats(-2, 2))
+def test_the_tangent_formula_bisects_the_two_lines(k1, k2):
+    k = tangent_bisector(k1, k2)
+    a1 = abs(math.atan(k) - math.atan(k1))
+    a2 = abs(math.atan(k) - math.atan(k2))
+    assert a1 == pytest.approx(a2, abs=1e-9)                    # formula (2)
+    assert min(k1, k2) - 1e-12 <= k <= max(k1, k2) + 1e-12
+
+
+def test_coupled_grey_is_bright_for_green_and_dark_for_soil():
+    img = np.zeros((2, 2, 3), np.uint8)
+    img[0, 0] = (60, 160, 80)        # maize (BGR)
+    img[0, 1] = (140, 130, 125)      # soil, B above R and G (Figure 4a)
+    img[1, 0] = (255, 255, 255)      # over-exposed
+    g = coupled_grey(img)
+    assert g[0, 0] > 60 and g[0, 1] == 0 and g[1, 0] == 0
+
+
+def _drawn_rows(offset_mm, heading_deg):
+    """Soil with the crop rows of a frame drawn as even green bands: what the paper's pipeline
+    is built for, with the frame's truth."""
+    _, truth, cam = _frame(offset_mm, heading_deg, size=(1920, 1080), weeds_per_m2=0.0)
+    img = np.full((1080, 1920, 3), (120, 125, 130), np.uint8)
+    for r in truth.rows_px:
+        cv2.polylines(img, [np.asarray(r).round().astype(np.int32)], False, (50, 170, 70), 40)
+    return img, truth, cam
+
+
+@pytest.mark.parametrize("offset_mm, heading_deg", [(0.0, 0.0), (40.0, 1.0), (-60.0, -1.5)])
+def test_the_paper_pipeline_finds_clean_rows(offset_mm, heading_deg):
+    img, truth, cam = _drawn_rows(offset_mm, heading_deg)
+    det, dh, do = _errors("paper", img, truth, cam, thr=35)
+    assert abs(dh) < 1.5 and abs(do) < 3.0
+    assert det.left[2] < 960 < det.right[2]
+    # ours on the same frame
+    _, dh, do = _errors("ours", img, truth, cam)
+    assert abs(dh) < 0.5 and abs(do) < 1.0
+
+
+def test_a_threshold_nothing_reaches_gives_no_guidance():
+    frame, truth, cam = _frame(size=(960, 540))
+    det = detect(frame, "paper", geometry=cam.geometry, thr=5000)
+    assert not det.valid and "threshold" in det.reason
+    with pytest.raises(VisionError, match="threshold"):
+        detect(frame, "paper", thr=0)
+
+
+# -- localization ----------------------------------------------------------------------------
+
+def test_formulas_5_and_6_by_hand():
+    g = CameraGeometry()
+    H, d_min, d_max = 1.2, g.d_min_m, g.d_max_m
+    # top edge, centre column: y1 = H tan(alpha + theta) = D_max, x1 = 0
+    x1, y1 = paper_point(g, 960.0, 0.0)
+    assert float(y1) == pytest.approx(d_max) and float(x1) == 0.0
+    # bottom edge: y1 = H tan(alpha) = D_min
+    assert float(paper_point(g, 960.0, 1080.0)[1]) == pytest.approx(d_min)
+    # half way: alpha + theta / 2, linear in the pixel row
+    alpha = math.atan(d_min / H)
+    theta = math.atan(d_max / H) - alpha
+    assert float(paper_point(g, 960.0, 540.0)[1]) == pytest.approx(H * math.tan(alpha + theta / 2))
+    # formula (6) at the top edge: W / 2 = D_max tan(45 deg); the right edge is W / 2 out
+    assert float(paper_point(g, 1920.0, 0.0)[0]) == pytest.approx(d_max)
+    assert float(paper_point(g, 1440.0, 0.0)[0]) == pytest.approx(d_max / 2)
+
+
+def test_exact_localization_is_the_pinhole():
+    g = CameraGeometry()
+    u, v, _ = g.project(0.3, 1.5)
+    x, y = exact_point(g, u, v)
+    assert (float(x), float(y)) == pytest.approx((0.3, 1.5))
+    # a guidance line 10 cm right of the camera and parallel to the travel
+    ys = np.linspace(0.2, 2.5, 12)
+    uu, vv, _ = g.project(np.full_like(ys, 0.1), ys)
+    h, o, aim = heading_offset(g, uu, vv, "exact")
+    assert h == pytest.approx(0.0, abs=1e-6) and o == pytest.approx(10.0, abs=1e-6)
+    assert aim == pytest.approx(g.d_max_m)
+
+
+# -- the Kalman tracker ----------------------------------------------------------------------
+
+def test_the_kalman_filter_converges_on_a_constant():
+    k = ScalarKalman()
+    for _ in range(300):
+        x = k.update(7.0 + 0.0)
+    assert x == pytest.approx(7.0)
+    k = ScalarKalman()
+    k.update(0.0)
+    rng = np.random.default_rng(1)
+    xs = [k.update(5.0 + float(rng.normal(0, 1.0))) for _ in range(400)]
+    assert abs(np.mean(xs[200:]) - 5.0) < 0.3
+    assert np.std(xs[200:]) < 0.35          # far below the input's 1.0
+
+
+def test_the_kalman_lag_on_a_ramp_is_bounded():
+    k = ScalarKalman()
+    lag = []
+    for i in range(400):
+        x = k.update(0.02 * i)
+        lag.append(0.02 * i - x)
+    # the steady-state lag of a random walk filter on a ramp is slope (1 - K) / K, K its gain
+    assert 0.0 < lag[-1] < 0.02 * 15
+    assert abs(lag[-1] - lag[-50]) < 1e-3     # it no longer grows
+
+
+def test_one_outlier_does_not_throw_the_guidance():
+    t = GuidanceTracker()
+    for _ in range(30):
+        t.update(1.0, 5.0)
+    f = t.update(40.0, 90.0)              # a distorted frame: the previous one stands
+    assert f.distorted and f.offset_cm == pytest.approx(5.0, abs=0.05)
+    f = t.update(1.0, 5.0)
+    assert f.offset_cm == pytest.approx(5.0, abs=0.05)
+
+
+def test_a_frame_without_guidance_is_not_fresh_and_a_run_of_them_invalidates():
+    t = GuidanceTracker(max_missing=3)
+    t.update(1.0, 2.0)
+    for i in range(3):
+        f = t.update(None, None)
+        assert f.valid and not f.fresh
+    f = t.update(None, None)
+    assert not f.valid and f.offset_cm is None
+
+
+@given(st.lists(st.floats(-20, 20), min_size=1, max_size=60))
+@settings(max_examples=200)
+def test_the_filtered_offset_stays_within_what_was_seen(zs):
+    t = GuidanceTracker()
+    for z in zs:
+        f = t.update(0.0, z)
+        assert min(zs) - 1e-9 <= f.offset_cm <= max(zs) + 1e-9
+
+
+# -- CRDA ------------------------------------------------------------------------------------
+
+def _gt(h=240, c=5.0, d0=20.0, d1=120.0):
+    v = np.arange(h, dtype=float)
+    return np.stack([np.full(h, c), d0 + (d1 - d0) * v / (h - 1)], 1)
+
+
+def test_crda_is_one_for_the_truth_and_zero_a_tenth_of_a_period_off():
+    gt = _gt()
+    rows = np.stack([gt[:, 0] + i * gt[:, 1] + 160 for i in (-1, 0, 1)], 1)
+    assert crda(rows, gt, 320, 240) == pytest.approx(1.0)
+    assert crda(rows + 0.1 * gt[:, 1:2], gt, 320, 240) == pytest.approx(0.0, abs=1e-9)
+    half = crda(rows + 0.05 * gt[:, 1:2], gt, 320, 240)
+    assert half == pytest.approx(0.75)
+    # any three adjacent ground-truth rows count (the best placement)
+    shifted = rows + gt[:, 1:2]
+    assert crda(shifted, gt, 320, 240) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="one line per image row"):
+        crda(rows[:10], gt, 320, 240)
+
+
+def test_crda_from_polylines_takes_the_three_rows_about_the_centre():
+    gt = _gt()
+    v = np.arange(240.0)
+    pls = [[[float(gt[int(y), 0] + i * gt[int(y), 1] + 160), float(y)] for y in v[::20]]
+           for i in (-2, -1, 0, 1, 2)]
+    u = rows_u_from_polylines(pls, 320, 240)
+    assert u.shape == (240, 3)
+    assert crda(u, gt, 320, 240) > 0.99
+
+
+# -- what is not an image --------------------------------------------------------------------
+
+def test_files_that_are_not_images_are_refused_clearly(tmp_path):
+    good = _frame(size=(320, 180))[0]
+    ok, png = cv2.imencode(".png", good)
+    ok, jpg = cv2.imencode(".jpg", good)
+    cases = {"empty.png": (b"", "empty file"),
+             "notes.jpg": (b"this is not an image\n", "not an image"),
+             "cut.jpg": (jpg.tobytes()[: len(jpg) // 2], "truncated"),
+             "cut.png": (png.tobytes()[: len(png) // 2], "truncated"),
+             "noise.png": (bytes(range(256)) * 8, "not an image")}
+    for name, (data, words) in cases.items():
+        p = tmp_path / name
+        p.write_bytes(data)
+        with pytest.raises(VisionError, match=words):
+            load_image(p)
+    with pytest.raises(VisionError, match="folder"):
+        load_image(tmp_path)
+    with pytest.raises(VisionError, match="cannot be read"):
+        load_image(tmp_path / "missing.png")
+
+
+@pytest.mark.parametrize("pipeline", ["ours", "paper"])
+@pytest.mark.parametrize("img", [np.zeros((360, 640, 3), np.uint8),
+                                 np.full((360, 640, 3), (40, 200, 40), np.uint8),
+                                 np.zeros((1, 1, 3), np.uint8),
+                                 np.zeros((2, 500, 3), np.uint8),
+                                 np.full((240, 320), 128, np.uint8)],
+                         ids=["black", "all-green", "1x1", "2x500", "grey"])
+def test_frames_without_rows_give_no_guidance(pipeline, img):
+    det = detect(img, pipeline)
+    assert not det.valid and det.reason
+    j = det.as_json()
+    assert j["guidance"] is None and j["heading_deg"] is None and j["offset_cm"] is None
+
+
+def test_frames_of_the_wrong_kind_are_refused():
+    with pytest.raises(VisionError, match="uint8"):
+        detect(np.zeros((10, 10, 3), np.float32))
+    with pytest.raises(VisionError, match="3 channels"):
+        detect(np.zeros((10, 10, 2), np.uint8))
+    with pytest.raises(VisionError, match="pipeline"):
+        detect(np.zeros((10, 10, 3), np.uint8), "magic")

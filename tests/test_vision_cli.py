@@ -1,0 +1,188 @@
+"""``fieldplc vision`` and the vision experiments end to end: JSON shapes, drawings, CAN, CRDA
+on a CRBD-like folder, and the closed loop on a short track."""
+
+import json
+import math
+
+import can
+import cv2
+import numpy as np
+import pytest
+
+from host.can_link import decode_guidance, open_bus
+from host.cli import main
+from sim.camera import SceneSpec, SyntheticCamera, straight_rows
+
+KEYS = {"width", "height", "rows", "left", "right", "guidance", "heading_deg", "offset_cm",
+        "confidence", "ms"}
+
+
+def _run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture(scope="module")
+def frames(tmp_path_factory):
+    d = tmp_path_factory.mktemp("frames")
+    cam = SyntheticCamera(straight_rows(), SceneSpec(vibration_deg=0.0), seed=4, size=(640, 360))
+    truths = []
+    for k in range(4):
+        f, t = cam.render(5000.0 + 17.0 * k, 40.0, 0.0, frame_seed=k)
+        cv2.imwrite(str(d / f"f{k:02d}.png"), f)
+        truths.append(t)
+    return d, truths
+
+
+def test_detect_one_image_prints_the_design_json(capsys, frames):
+    d, truths = frames
+    code, out, _ = _run(capsys, "vision", "detect", str(d / "f00.png"), "--json")
+    assert code == 0
+    j = json.loads(out)
+    assert KEYS <= set(j) and j["width"] == 640 and j["height"] == 360
+    assert j["guidance"] is not None and len(j["rows"]) >= 3
+    assert abs(j["offset_cm"] - truths[0].offset_cm) < 5.0
+    assert all(len(r) == 4 for r in j["rows"]) and "row_polylines" in j
+
+
+def test_detect_a_folder_with_a_bad_file_reports_each(capsys, frames, tmp_path):
+    d, _ = frames
+    for k in range(2):
+        (tmp_path / f"a{k}.png").write_bytes((d / f"f{k:02d}.png").read_bytes())
+    (tmp_path / "b.png").write_bytes(b"not a png")
+    cv2.imwrite(str(tmp_path / "c.png"), np.zeros((50, 50, 3), np.uint8))
+    code, out, _ = _run(capsys, "vision", "detect", str(tmp_path), "--json", "--draw",
+                        str(tmp_path / "drawn"))
+    assert code == 0
+    res = json.loads(out)["results"]
+    assert [r["image"].rsplit("/", 1)[-1] for r in res] == ["a0.png", "a1.png", "b.png", "c.png"]
+    assert "not an image" in res[2]["error"]
+    assert res[3]["guidance"] is None and res[3]["reason"]
+    assert (tmp_path / "drawn" / "a0-guidance.png").exists()
+    assert cv2.imread(str(tmp_path / "drawn" / "a0-guidance.png")).shape == (360, 640, 3)
+
+
+def test_detect_a_single_bad_file_is_an_error_with_the_reason(capsys, tmp_path):
+    p = tmp_path / "x.jpg"
+    p.write_bytes(b"")
+    code, out, err = _run(capsys, "vision", "detect", str(p), "--json")
+    assert code == 2 and out == "" and "empty file" in err
+    code, _, err = _run(capsys, "vision", "detect", str(tmp_path / "none.png"))
+    assert code == 2 and "no such file" in err
+    code, _, err = _run(capsys, "vision", "detect", str(p), "--threshold", "30")
+    assert code == 2 and "threshold" in err
+
+
+def test_detect_synthetic_frames_carry_their_truth(capsys):
+    code, out, _ = _run(capsys, "vision", "detect", "--synthetic", "1", "--seed", "5", "--json")
+    assert code == 0
+    r = json.loads(out)["results"][0]
+    assert r["guidance"] is not None and abs(r["offset_cm"] - r["truth"]["offset_cm"]) < 5.0
+
+
+def test_video_publishes_guidance_on_can(capsys, frames, tmp_path):
+    d, _ = frames
+    for p in sorted(d.iterdir()):
+        (tmp_path / p.name).write_bytes(p.read_bytes())
+    cv2.imwrite(str(tmp_path / "f99.png"), np.zeros((360, 640, 3), np.uint8))   # no rows
+    listener = open_bus("virtual", "vision-video-test")
+    try:
+        code, out, _ = _run(capsys, "vision", "video", str(tmp_path), "--json",
+                            "--can-channel", "vision-video-test")
+        assert code == 0
+        res = json.loads(out)
+        got = []
+        while True:
+            m = listener.recv(timeout=0.2)
+            if m is None:
+                break
+            got.append(decode_guidance(m))
+    finally:
+        listener.shutdown()
+    assert res["frames"] == 5 and res["sent"] == 5 and len(got) == 5
+    assert [g.valid for g in got] == [True] * 4 + [False]
+    assert [g.frame_counter for g in got] == [0, 1, 2, 3, 4]
+    assert abs(got[3].offset_cm - res["sequence"][3]["offset_cm"]) < 0.01
+
+
+def test_video_refuses_the_multicast_interface(capsys, frames):
+    d, _ = frames
+    code, _, err = _run(capsys, "vision", "video", str(d), "--can-interface", "udp_multicast")
+    assert code == 2 and "udp_multicast" in err
+
+
+def _crbd_like(folder, n=2):
+    """A folder laid out as CRBD's, from frames of drawn rows with their ground truth."""
+    (folder / "images").mkdir()
+    (folder / "gt").mkdir()
+    for k in range(n):
+        cam = SyntheticCamera(straight_rows(0.0, 1.0 * k), SceneSpec(vibration_deg=0.0),
+                              seed=7 + k, size=(320, 240))
+        _, t = cam.render(5000.0, 30.0, 0.0, frame_seed=k)
+        img = np.full((240, 320, 3), (110, 120, 135), np.uint8)
+        for r in t.rows_px:
+            cv2.polylines(img, [np.asarray(r).round().astype(np.int32)], False, (40, 160, 60), 6)
+        cv2.imwrite(str(folder / "images" / f"crop_row_{k:03d}.JPG"), img)
+        rows = [np.asarray(r) for r in t.rows_px]
+        lines = []
+        for v in range(240):
+            us = sorted(float(np.interp(v + 0.5, r[:, 1], r[:, 0])) for r in rows)
+            centre = min(us, key=lambda u: abs(u - 160))
+            spacing = float(np.median(np.diff(us)))
+            lines.append(f"{centre - 160:.3f}\t{spacing:.3f}")
+        (folder / "gt" / f"crop_row_{k:03d}.crp").write_text("\n".join(lines) + "\n")
+
+
+def test_crbd_scores_a_folder(capsys, tmp_path):
+    _crbd_like(tmp_path)
+    code, out, _ = _run(capsys, "vision", "crbd", str(tmp_path), "--json")
+    assert code == 0
+    res = json.loads(out)
+    assert res["images"] == 2 and res["crda_mean"] > 0.8 and res["tmgem_mean"] is None
+    code, _, err = _run(capsys, "vision", "crbd", str(tmp_path / "images"))
+    assert code == 2 and "gt/" in err
+
+
+def test_vision_experiments_print_their_json(capsys, tmp_path):
+    code, out, _ = _run(capsys, "experiment", "vision-accuracy", "--frames", "2", "--json",
+                        "--quiet", "--seed", "3")
+    assert code == 0
+    r = json.loads(out)
+    assert set(r["paper"]["thresholds"]) == {"25", "35", "45"}
+    for e in [r["ours"], *r["paper"]["thresholds"].values()]:
+        assert {"accuracy", "angle_err_deg_mean", "angle_err_deg_std", "offset_err_cm_mean",
+                "offset_err_cm_std", "frames"} <= set(e) and e["frames"] == 2
+    code, out, _ = _run(capsys, "experiment", "vision-kalman", "--frames", "6", "--json",
+                        "--quiet", "--plots", str(tmp_path))
+    assert code == 0
+    k = json.loads(out)
+    assert len(k["series"]) == 6 and (tmp_path / "vision-kalman.png").exists()
+    code, _, err = _run(capsys, "experiment", "vision-accuracy", "--frames", "0", "--quiet")
+    assert code == 2 and "frames" in err
+
+
+def test_the_robustness_table_has_every_cell(capsys):
+    code, out, _ = _run(capsys, "experiment", "vision-robustness", "--frames", "1", "--json",
+                        "--quiet")
+    assert code == 0
+    r = json.loads(out)
+    for p in ("paper", "ours"):
+        assert set(r[p]) == {"30", "40", "80"}
+        for bands in r[p].values():
+            assert set(bands) == {"low", "mid", "high"}
+            for c in bands.values():
+                assert {"success", "target_pixel_ratio", "ms"} <= set(c)
+
+
+def test_the_closed_loop_drives_the_boom_onto_the_row():
+    from host.experiments.closed_loop import closed_loop
+
+    kw = dict(record_m=1.5, field_runs=False, layouts=("parallel",), speeds=(1.0,),
+              size=(320, 180))
+    a = closed_loop(**kw)
+    for ctl in ("paper", "improved"):
+        m = a["vision"][ctl]["1"]["parallel"]
+        assert m["points"] >= 5 and m["within_15cm"] == 1.0 and m["mean_abs_cm"] < 6.0
+        assert m["both_commanded"] == 0
+    assert closed_loop(**kw) == a                     # same seed, same run
