@@ -2,10 +2,12 @@
 synthetic camera (sim.camera), for both pipelines.
 
 Protocol, as the paper's: a frame's reference is the true guidance line drawn on the frame (the
-paper's "manually extracted guidance line", sec. 2.4.2: through the camera as it actually stood,
-vibration and all), localized by the same formulas as the pipeline's own line; a frame is
+paper's "manually extracted guidance line", sec. 2.4.2), through the camera as it actually stood
+(vibration and all), localized by the same formulas as the pipeline's own line; a frame is
 identified accurately when the heading differs by less than 5 deg and the offset by less than
-5 cm. Table 1's success is the same criterion (the paper counted a frame successful when two
+5 cm. The true line is the stems' (``FrameTruth.guidance_px``), not an annotator's fit through
+the plants the frame shows (``manual_px``): with some ten plants of each row in view the
+annotator's line is itself a degree and centimetres off, and the sprayer needs the stems. Table 1's success is the same criterion (the paper counted a frame successful when two
 auxiliary lines and a guidance line came out; we also require that line to be right, and report
 the share that merely came out as ``found``).
 
@@ -91,7 +93,7 @@ def frame_errors(frame, truth, cam, pipeline: str, **params) -> dict:
     method = "paper" if pipeline == "paper" else "exact"
     geo = cam.geometry
     det = detect(frame, pipeline, geometry=geo, plane_z_m=truth.plane_z_m, **params)
-    g = np.asarray(truth.manual_px or truth.guidance_px, dtype=float)
+    g = np.asarray(truth.guidance_px, dtype=float)
     ref_h, ref_o, _ = heading_offset(replace(geo, pitch_deg=0.0, roll_deg=0.0), g[:, 0], g[:, 1],
                                      method, truth.plane_z_m)
     out = {"found": det.valid, "ms": det.ms, "target_pixel_ratio": truth.target_pixel_ratio,

@@ -43,7 +43,6 @@ _MIN_STRENGTH = 0.12
 # the row models tried, simplest first: (degree of the centre c(v), of the spacing d(v))
 _MODELS = ((1, 1), (2, 1))
 _CENTRAL_ROWS = 0
-_COMB_MARGIN = 1.05    # the comb's model must hold this much more vegetation to stand
 _BEND_GAIN = 0.5      # a bent row model must leave at most this share of a straight one's
 _MIN_CONFIDENCE = 0.15  # below it the rows are reported but no guidance line
 _FLOOR = 12            # excess green below this is never vegetation (8-bit units)
@@ -306,10 +305,11 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
         # once more about the chosen model: its rows' centroids measured where it puts them
         again = _joint_fit(cums, kept, vc, best[0], best[1], w, len(best[0]) - 1)
         best = again or best
-    # the refined model, unless the comb's holds clearly more of the vegetation on its rows (a
-    # real photograph's rows may not be the even lattice the refinement assumes)
-    if best is not None and _lattice_score(cums, kept, vc, c_coef, d_coef, w) <= \
-            _COMB_MARGIN * _lattice_score(cums, kept, vc, best[0], best[1], w):
+    # the refined model, unless the comb's rows lie closer to the vegetation's own centroids
+    # around them (a real photograph's rows may not be the even lattice the refinement
+    # assumes); both measured the same way
+    if best is not None and _lattice_residual(cums, kept, vc, c_coef, d_coef, w) >= \
+            _lattice_residual(cums, kept, vc, best[0], best[1], w):
         c_coef, d_coef = best[0], best[1]
     i_left = int(math.floor((-np.polyval(c_coef, h - 1.0)) / np.polyval(d_coef, h - 1.0)))
     if np.polyval(d_coef, np.array([v_top, h - 1.0])).min() <= 2.0:
@@ -439,23 +439,25 @@ def _joint_fit(cums, kept, vc, c_coef, d_coef, w, c_deg):
     return sol[:c_deg + 1], sol[c_deg + 1:], ssr
 
 
-def _lattice_score(cums, kept, vc, c_coef, d_coef, w) -> float:
-    """The share of the kept bands' vegetation within a tenth of a period of the model's four
-    central rows (the two beside the path and their neighbours)."""
+def _lattice_residual(cums, kept, vc, c_coef, d_coef, w) -> float:
+    """How far the vegetation's centroids lie from a lattice's rows: every row's centroid in
+    every kept band within a quarter period of the row, its distance to the row capped at a
+    tenth of the period, in periods, squared and averaged by mass; rows the bands do not show
+    count as capped. Lower is better."""
     vb = vc[kept]
     c_b, d_b = np.polyval(c_coef, vb), np.polyval(d_coef, vb)
     if np.any(d_b <= 2.0):
-        return -1.0
-    i_left = int(math.floor(-c_b[-1] / d_b[-1]))
-    rows = np.arange(i_left - 1, i_left + 3, dtype=float)
-    u = w / 2.0 + c_b[None, :] + rows[:, None] * d_b[None, :]
-    half = d_b[None, :] / 10.0
-    cs = cums.cs[kept]
-    r = np.broadcast_to(np.arange(len(kept))[None, :], u.shape)
-    lo = np.clip(np.round(u - half), 0, w).astype(int)
-    hi = np.clip(np.round(u + half), 0, w).astype(int)
-    near = float(np.sum(cs[r, hi] - cs[r, lo]))
-    return near / max(float(np.sum(cs[:, -1])), 1e-9)
+        return math.inf
+    i_lo = int(math.floor(np.min((-w / 2.0 - c_b) / d_b)))
+    i_hi = int(math.ceil(np.max((w / 2.0 - c_b) / d_b)))
+    rows = np.arange(i_lo, i_hi + 1, dtype=float)
+    u0 = w / 2.0 + c_b[None, :] + rows[:, None] * d_b[None, :]
+    inside = (u0 > 0) & (u0 < w - 1)
+    u, m = _follow(cums, kept, u0, d_b)
+    r = np.where(np.isfinite(u), np.minimum(np.abs(u - u0) / d_b[None, :], 0.1), 0.1)
+    wt = np.where(np.isfinite(u), m, np.median(m[np.isfinite(u)]) if np.isfinite(u).any()
+                  else 1.0) * inside
+    return float(np.sum(wt * r * r) / max(np.sum(wt), 1e-12))
 
 
 class _Cums:
