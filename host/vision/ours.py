@@ -38,7 +38,7 @@ from sim.camera import CameraGeometry
 
 __all__ = ["detect_ours", "vegetation_mask", "band_periods", "OURS_DEFAULTS"]
 
-OURS_DEFAULTS = {"work_width": 480, "bands": 24}
+OURS_DEFAULTS = {"work_width": 320, "bands": 24}
 _MIN_STRENGTH = 0.12
 # the row models tried, simplest first: (degree of the centre c(v), of the spacing d(v))
 _MODELS = ((1, 1), (2, 1))
@@ -206,7 +206,7 @@ def _wls(x, y, w, deg, drop, rounds=3):
 
 
 def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
-                plane_z_m: float | None = None, work_width: int = 480, bands: int = 24,
+                plane_z_m: float | None = None, work_width: int = 320, bands: int = 24,
                 row_spacing_m: float = 0.6) -> Detection:
     h0, w0 = bgr.shape[:2]
     det = Detection(w0, h0)
@@ -301,10 +301,6 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
         refit = _joint_fit(cums, kept, vc, cc, dc, w, c_deg)
         if refit is not None and (best is None or refit[2] < _BEND_GAIN * best[2]):
             best = refit
-    if best is not None:
-        # once more about the chosen model: its rows' centroids measured where it puts them
-        again = _joint_fit(cums, kept, vc, best[0], best[1], w, len(best[0]) - 1)
-        best = again or best
     # the refined model, unless the comb's rows lie closer to the vegetation's own centroids
     # around them (a real photograph's rows may not be the even lattice the refinement
     # assumes); both measured the same way
@@ -473,14 +469,14 @@ class _Cums:
 
 
 def _follow(cums: _Cums, kept, u0, d):
-    """Centroids of the vegetation within a quarter period of ``u0`` ((rows, kept bands), three
+    """Centroids of the vegetation within a quarter period of ``u0`` ((rows, kept bands), two
     mean-shift steps) and their mass; NaN where a band has (almost) nothing there."""
     w = cums.w
     cs, csu = cums.cs[kept], cums.csu[kept]
     r = np.broadcast_to(np.arange(len(kept))[None, :], u0.shape)
     half = np.broadcast_to(np.asarray(d, dtype=float)[None, :] / 4.0, u0.shape)
     u = np.array(u0, dtype=float)
-    for _ in range(3):
+    for _ in range(2):
         lo = np.clip(np.floor(u - half), 0, w).astype(int)
         hi = np.clip(np.ceil(u + half) + 1, 0, w).astype(int)
         m0 = cs[r, hi] - cs[r, lo]
