@@ -92,7 +92,10 @@ def frame_errors(frame, truth, cam, pipeline: str, **params) -> dict:
     """One frame through ``pipeline``: its result against the reference (module docstring)."""
     method = "paper" if pipeline == "paper" else "exact"
     geo = cam.geometry
-    det = detect(frame, pipeline, geometry=geo, plane_z_m=truth.plane_z_m, **params)
+    # the paper's localizes on the canopy's middle, which its operator knows (formula (5)'s H
+    # is measured from the canopy); ours finds the rows' plane from their known spacing
+    det = detect(frame, pipeline, geometry=geo,
+                 plane_z_m=truth.plane_z_m if pipeline == "paper" else None, **params)
     g = np.asarray(truth.guidance_px, dtype=float)
     ref_h, ref_o, _ = heading_offset(replace(geo, pitch_deg=0.0, roll_deg=0.0), g[:, 0], g[:, 1],
                                      method, truth.plane_z_m)
@@ -181,20 +184,27 @@ def vision_kalman(seed: int = DEFAULT_SEED, frames: int = 50, speed_m_s: float =
     rng = np.random.default_rng(seed)
     spec = SceneSpec(growth_cm=40.0, light="mid", lux_w=7.43, weeds_per_m2=34.0, wind_m_s=2.89,
                      vibration_deg=0.8)
-    line = curved_rows(0.0, 0.0, float(rng.choice([-1, 1]) * rng.uniform(15.0, 30.0)))
+    x = float(rng.uniform(2000.0, 20000.0))
+    # a row bending gently from here on (radius 60-120 m), the vehicle weaving about it by
+    # 4 cm over 5 m of travel (a driver's corrections)
+    line = curved_rows(0.0, 0.0, float(rng.choice([-1, 1]) * rng.uniform(60.0, 120.0)),
+                       start_mm=x)
     cam = SyntheticCamera(line, spec, seed=int(rng.integers(2**31)))
     tracker = GuidanceTracker()
-    x = float(rng.uniform(2000.0, 20000.0))
     dt_ms = 1000.0 / 30.0
-    y_off = float(rng.uniform(-60.0, 60.0))
+    y_off = float(rng.uniform(-40.0, 40.0))
+    phase = float(rng.uniform(0.0, 2 * math.pi))
+    wave_mm = 5000.0
     series = []
     for k in range(frames):
-        # the vehicle weaves slowly about the line (a driver's correction every few seconds)
-        off = y_off + 40.0 * math.sin(2 * math.pi * k / 90.0)
-        psi = math.atan(40.0 * 2 * math.pi / 90.0 / (speed_m_s * dt_ms) *
-                        math.cos(2 * math.pi * k / 90.0) / 1000.0)
+        arg = 2 * math.pi * x / wave_mm + phase
+        off = y_off + 40.0 * math.sin(arg)
+        d_off = 40.0 * 2 * math.pi / wave_mm * math.cos(arg)
+        d_line = (line(x + 1.0) - line(x - 1.0)) / 2.0
+        psi = math.atan(d_line - d_off)           # the vehicle's path: y = line(x) - off(x)
         frame, truth = cam.render(x, line(x) - off, psi, frame_seed=k)
-        det = detect(frame, pipeline, geometry=cam.geometry, plane_z_m=truth.plane_z_m)
+        det = detect(frame, pipeline, geometry=cam.geometry,
+                     plane_z_m=truth.plane_z_m if pipeline == "paper" else None)
         f = tracker.update(det.heading_deg, det.offset_cm)
         series.append({"frame": k, "true_heading_deg": truth.heading_deg,
                        "true_offset_cm": truth.offset_cm, "raw_heading_deg": det.heading_deg,
