@@ -42,7 +42,6 @@ OURS_DEFAULTS = {"work_width": 320, "bands": 24}
 _MIN_STRENGTH = 0.12
 # the row models tried, simplest first: (degree of the centre c(v), of the spacing d(v))
 _MODELS = ((1, 1), (2, 1))
-_CENTRAL_ROWS = 0
 _BEND_GAIN = 0.5      # a bent row model must leave at most this share of a straight one's
 _MIN_CONFIDENCE = 0.15  # below it the rows are reported but no guidance line
 _FLOOR = 12            # excess green below this is never vegetation (8-bit units)
@@ -399,13 +398,9 @@ def _joint_fit(cums, kept, vc, c_coef, d_coef, w, c_deg):
     too few points are left."""
     vb = vc[kept]
     c_b, d_b = np.polyval(c_coef, vb), np.polyval(d_coef, vb)
-    if _CENTRAL_ROWS:
-        i_left = int(math.floor(-c_b[-1] / d_b[-1]))
-        rows = np.arange(i_left - _CENTRAL_ROWS + 1, i_left + _CENTRAL_ROWS + 1, dtype=float)
-    else:
-        i_lo = int(math.floor(np.min((-w / 2.0 - c_b) / d_b)))
-        i_hi = int(math.ceil(np.max((w / 2.0 - c_b) / d_b)))
-        rows = np.arange(i_lo, i_hi + 1, dtype=float)
+    i_lo = int(math.floor(np.min((-w / 2.0 - c_b) / d_b)))
+    i_hi = int(math.ceil(np.max((w / 2.0 - c_b) / d_b)))
+    rows = np.arange(i_lo, i_hi + 1, dtype=float)
     u0 = w / 2.0 + c_b[None, :] + rows[:, None] * d_b[None, :]          # (rows, bands)
     u, m = _follow(cums, kept, u0, d_b)
     ok = np.isfinite(u)
