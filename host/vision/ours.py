@@ -43,7 +43,7 @@ _MIN_STRENGTH = 0.12
 # the row models tried, simplest first: (degree of the centre c(v), of the spacing d(v))
 _MODELS = ((1, 1), (2, 1))
 _BEND_GAIN = 0.5      # a bent row model must leave at most this share of a straight one's
-_MIN_CONFIDENCE = 0.15  # below it the rows are reported but no guidance line
+_MIN_CONFIDENCE = 0.25  # below it the rows are reported but no guidance line
 _FLOOR = 12            # excess green below this is never vegetation (8-bit units)
 
 
