@@ -43,7 +43,7 @@ _MIN_STRENGTH = 0.12
 # the row models tried, simplest first: (degree of the centre c(v), of the spacing d(v))
 _MODELS = ((1, 1), (2, 1))
 _BEND_GAIN = 0.5      # a bent row model must leave at most this share of a straight one's
-_MIN_CONFIDENCE = 0.25  # below it the rows are reported but no guidance line
+_MIN_CONFIDENCE = 0.2   # below it the rows are reported but no guidance line
 _FLOOR = 12            # excess green below this is never vegetation (8-bit units)
 
 
@@ -336,8 +336,11 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
         pl = [[us_full[k], vs_full[k]] for k in np.flatnonzero(inside)]
         det.rows.append(pl[0] + pl[-1])
         det.row_polylines.append(pl)
-    strength = float(np.mean(sz[keep]))
-    det.confidence = max(0.0, min(1.0, strength * 1.6 * keep.sum() / nb))
+    # confidence: how periodic the bands are, how many of them, and how close the vegetation's
+    # own centroids lie to the final lattice's rows (1 on them, 0 a tenth of a period off)
+    strength = float(np.mean(sz[use]))
+    fit = 1.0 - min(1.0, _lattice_residual(cums, kept, vc, c_coef, d_coef, w) / 0.01)
+    det.confidence = max(0.0, min(1.0, strength * 1.6 * use.sum() / nb * fit))
     if det.confidence < _MIN_CONFIDENCE:
         # the rows are reported, the guidance is not: a line this weakly supported is more
         # likely leaves or soil than the path (the ECU holds on no guidance, not on a wrong one)
