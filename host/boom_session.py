@@ -103,12 +103,15 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
     rt = Runtime(wrap(program) if wrap else program, [GuidanceReceiver(rx), bench, *extra_drivers],
                  clock=RealClock() if realtime else VirtualClock(), keep_samples=realtime)
     try:
-        with stop_on_signals(rt):
+        with stop_on_signals(rt) as stop:
             rt.run(duration_ms=duration_ms if duration_ms is not None
                    else int((rec1 + 200.0) / sc.speed_m_s))
     finally:
         tx.shutdown()
         rx.shutdown()
+    if stop.signalled and not realtime:
+        # an experiment's run stopped by Ctrl-C / SIGTERM: the experiment stops with it
+        raise KeyboardInterrupt
     m = tracking_metrics(bench.deviation_mm)
     m["both_commanded"] = actuator.both_commanded
     m["simulated_s"] = rt.now_ms / 1000.0

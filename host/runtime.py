@@ -325,22 +325,32 @@ def _restore_priority(old) -> None:
         pass
 
 
+class _Signalled:
+    """What ``stop_on_signals`` yields: ``signalled`` turns True when a signal asked to stop."""
+
+    signalled = False
+
+
 @contextmanager
-def stop_on_signals(runtime: Runtime) -> Iterator[None]:
+def stop_on_signals(runtime: Runtime) -> Iterator[_Signalled]:
     """Within the block, SIGINT and SIGTERM ask ``runtime`` to stop cleanly after the current
-    scan. Only possible in the main thread; elsewhere the block runs without handlers."""
+    scan; the object yielded tells afterwards whether that happened (a caller running many
+    runs, an experiment, stops there instead of going on with the next). Only possible in the
+    main thread; elsewhere the block runs without handlers."""
+    flag = _Signalled()
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield flag
         return
     previous = {}
 
     def handler(signum, frame):  # noqa: ARG001
+        flag.signalled = True
         runtime.request_stop()
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         previous[sig] = signal.signal(sig, handler)
     try:
-        yield
+        yield flag
     finally:
         for sig, h in previous.items():
             signal.signal(sig, h)

@@ -84,3 +84,38 @@ def test_bars_report_what_is_missed(default_run):
 def test_bad_pass_counts_are_refused(capsys):
     assert main(["experiment", "boom-tracking", "--passes", "0", "--quiet"]) == 2
     assert "--passes (0)" in capsys.readouterr().err
+
+
+def test_a_signal_stops_the_experiment_not_only_its_current_run():
+    """Ctrl-C or SIGTERM during an experiment's run ends the experiment (KeyboardInterrupt,
+    which the command line reports as interrupted), instead of going on with the next run."""
+    import os
+    import signal
+
+    from host.boom_session import run_tracking
+
+    class Kill:
+        name = "kill"
+
+        def __init__(self):
+            self.scans = 0
+
+        def open(self, image):
+            pass
+
+        def read_inputs(self, image, now_ms):
+            self.scans += 1
+            if self.scans == 50:
+                os.kill(os.getpid(), signal.SIGTERM)
+
+        def write_outputs(self, image, now_ms):
+            pass
+
+        def close(self):
+            pass
+
+    k = Kill()
+    with pytest.raises(KeyboardInterrupt):
+        run_tracking("parallel", "paper", length_m=2.0, extra_drivers=[k])
+    assert 50 <= k.scans < 60
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
