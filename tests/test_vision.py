@@ -2,7 +2,6 @@
 building blocks, the Kalman tracker, localization, CRDA and inputs that are not images."""
 
 import math
-from dataclasses import replace
 
 import cv2
 import numpy as np

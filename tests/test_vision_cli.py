@@ -2,9 +2,7 @@
 on a CRBD-like folder, and the closed loop on a short track."""
 
 import json
-import math
 
-import can
 import cv2
 import numpy as np
 import pytest
