@@ -7,8 +7,9 @@
    projection, its independent segments, the centroid of each (sec. 2.2.3 and the abstract's
    "vertical projection method").
 5. Hough transform of the feature points' neighbourhoods (every pixel within ``radius_px`` of a
-   feature point votes; d rho = 1 px, d theta = 1 deg) with the accumulated threshold ``thr``
-   (35 best of 25 / 35 / 45, Table 2).
+   feature point votes, 6 px: the paper gives no radius; of 5, 6, 7 and 9 px, 6 is where 35
+   does best on our frames; d rho = 1 px, d theta = 1 deg) with the accumulated threshold
+   ``thr`` (35 best of 25 / 35 / 45, Table 2).
 6. Lines that run through the ROI (over the middle four fifths of the height) split into the left and right sets by the sign of their
    slope, Algorithm 1 on each (T = 0.2: the element farthest from the set's mean is dropped
    while it is farther than T); each auxiliary line is the mean of its set's inliers, each
@@ -36,7 +37,7 @@ from sim.camera import CameraGeometry
 __all__ = ["detect_paper", "coupled_grey", "feature_points", "slope_outlier_filter",
            "tangent_bisector", "PAPER_DEFAULTS"]
 
-PAPER_DEFAULTS = {"thr": 35, "strips": 8, "outlier_t": 0.2, "roi_width": 0.4, "radius_px": 5}
+PAPER_DEFAULTS = {"thr": 35, "strips": 8, "outlier_t": 0.2, "roi_width": 0.4, "radius_px": 6}
 WORK_ROWS = 1080
 
 
@@ -119,7 +120,7 @@ def _line_x(rho: float, theta: float, y: float) -> float:
 def detect_paper(bgr: np.ndarray, geometry: CameraGeometry | None = None,
                  plane_z_m: float = 0.0, thr: int = 35, strips: int = 8,
                  outlier_t: float = 0.2, roi_width: float = 0.4,
-                 radius_px: int = 5) -> Detection:
+                 radius_px: int = 6) -> Detection:
     h0, w0 = bgr.shape[:2]
     s = WORK_ROWS / h0
     work = cv2.resize(bgr, (max(1, int(round(w0 * s))), WORK_ROWS),
