@@ -7,8 +7,8 @@
    projection, its independent segments, the centroid of each (sec. 2.2.3 and the abstract's
    "vertical projection method").
 5. Hough transform of the feature points' neighbourhoods (every pixel within ``radius_px`` of a
-   feature point votes, 6 px: the paper gives no radius; of 5, 6, 7 and 9 px, 6 is where 35
-   does best on our frames; d rho = 1 px, d theta = 1 deg) with the accumulated threshold
+   feature point votes, 6 px: the paper gives no radius; of 5, 6, 7 and 9 px, 6 gave
+   threshold 35 its highest accuracy on 30 development frames; d rho = 1 px, d theta = 1 deg) with the accumulated threshold
    ``thr`` (35 best of 25 / 35 / 45, Table 2).
 6. Lines that run through the ROI (over the middle four fifths of the height) split into the left and right sets by the sign of their
    slope, Algorithm 1 on each (T = 0.2: the element farthest from the set's mean is dropped
