@@ -64,7 +64,6 @@ class CameraGeometry:
     hfov_deg: float = 90.0
     pitch_deg: float = 0.0
     roll_deg: float = 0.0
-    manual_px: list = field(default_factory=list)       # the annotator's guidance line
 
     def __post_init__(self) -> None:
         if self.width < 1 or self.height < 1:
@@ -200,10 +199,7 @@ class FrameTruth:
     """The frame's truth: the guidance line on the ground in the vehicle's frame (heading to the
     axis, positive to the right; offset at the aiming point ``aim_m`` ahead of the camera,
     positive to the right) and in the image (``guidance_px``: the stems' line at the plane
-    ``plane_z_m``, through the actual, vibrating camera). ``manual_px`` is the guidance line an
-    annotator draws on the frame (the paper's manually extracted line, sec. 2.4.2): midway
-    between the least-squares lines through the plants of the two rows beside the path as the
-    frame shows them (each plant at the centroid of its visible leaves)."""
+    ``plane_z_m``, through the actual, vibrating camera)."""
 
     heading_deg: float
     offset_cm: float
@@ -215,7 +211,6 @@ class FrameTruth:
     lux_w: float = 0.0
     pitch_deg: float = 0.0
     roll_deg: float = 0.0
-    manual_px: list = field(default_factory=list)       # the annotator's guidance line
 
     def as_json(self) -> dict:
         return {"heading_deg": round(self.heading_deg, 4), "offset_cm": round(self.offset_cm, 4),
@@ -377,14 +372,10 @@ class SyntheticCamera:
                 + plants[:, 2]
             X, Y = to_cam(plants[:, 0], yw)
             sel = in_view(X, Y, 0.9)
-            Xs, Ys, Zs, col, depth, owner = self._leaves(X[sel], Y[sel], plants[sel, 3], frng)
+            Xs, Ys, Zs, col, depth = self._leaves(X[sel], Y[sel], plants[sel, 3], frng)
             order = np.argsort(-depth, kind="stable")     # far to near
             u, v, zc = g.project(Xs[order], Ys[order], Zs[order])
             self._paint(img, mask, u, v, zc, col[order])
-            seen = _apparent_centres(u, v, zc, owner[order], int(sel.sum()), W, H)
-            seen_rows = plants[sel, 1]
-        else:
-            seen, seen_rows = np.zeros((0, 3)), np.zeros(0)
         # the vehicle's shadow: a dark band over one side of the near field (lit by the sky
         # only, so bluer)
         if s.shadow and frng.random() < 0.5:
@@ -406,7 +397,7 @@ class SyntheticCamera:
                                     (H, W)).astype(np.float32)
             img = cv2.add(img, cv2.merge([glare, glare, glare]))
         frame = cv2.convertScaleAbs(img, alpha=gain)      # the exposure; saturates at 255
-        truth = self._truth(g, x_mm, heading_rad, to_cam, mask, lux, seen, seen_rows)
+        truth = self._truth(g, x_mm, heading_rad, to_cam, mask, lux)
         return frame, truth
 
     def _line(self, x_mm: np.ndarray) -> np.ndarray:
@@ -466,8 +457,7 @@ class SyntheticCamera:
         shade = 0.82 + 0.3 * d[..., 5]
         col = _LEAF_BGR[None, None, :] * shade[..., None]
         depth = cy[..., 3]
-        owner = np.broadcast_to(np.arange(P)[:, None], real.shape)[real]
-        return (Xs[real], Ys[real], Zs[real], col[real], depth[real], owner)
+        return (Xs[real], Ys[real], Zs[real], col[real], depth[real])
 
     def _weeds(self, X, Y, seeds):
         """Small rosettes of 5 leaves (4-vertex polygons) at (X, Y)."""
@@ -493,8 +483,7 @@ class SyntheticCamera:
         young maize plant is spread from the ground to its height)."""
         return 0.5 * self.scene.growth_cm / 100.0
 
-    def _truth(self, g: CameraGeometry, x_mm, heading_rad, to_cam, mask, lux, seen,
-               seen_rows) -> FrameTruth:
+    def _truth(self, g: CameraGeometry, x_mm, heading_rad, to_cam, mask, lux) -> FrameTruth:
         s = self.scene
         nominal = replace(g, pitch_deg=0.0, roll_deg=0.0)
         aim = nominal.d_max_m
@@ -534,47 +523,5 @@ class SyntheticCamera:
             if keep.sum() >= 2:
                 rows.append([[float(a), float(b)] for a, b in zip(u[keep], v[keep])][::-1])
         ratio = float(mask.mean())
-        manual = _manual_line(seen, seen_rows, m, g.height)
         return FrameTruth(heading, Xg * 100.0, aim, pz, guid, rows, ratio, lux,
-                          g.pitch_deg, g.roll_deg, manual)
-
-
-def _apparent_centres(u, v, zc, owner, plants: int, width: int, height: int) -> np.ndarray:
-    """Each plant's centroid in the image (area-weighted over its leaves' polygons, leaves in
-    front of the camera whose centroid is in the frame): rows (u, v, area), area 0 where the
-    frame shows none of it."""
-    x1, y1 = np.roll(u, -1, axis=1), np.roll(v, -1, axis=1)
-    cross = u * y1 - x1 * v
-    area = 0.5 * cross.sum(axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cx = ((u + x1) * cross).sum(axis=1) / (6.0 * area)
-        cy = ((v + y1) * cross).sum(axis=1) / (6.0 * area)
-    bad = ~np.isfinite(cx) | (np.abs(area) < 1.0)
-    cx = np.where(bad, u.mean(axis=1), cx)
-    cy = np.where(bad, v.mean(axis=1), cy)
-    a = np.abs(area)
-    ok = np.all(zc > 0.08, axis=1) & (cx >= 0) & (cx < width) & (cy >= 0) & (cy < height)
-    a = np.where(ok, a, 0.0)
-    tot = np.bincount(owner, weights=a, minlength=plants)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        pu = np.bincount(owner, weights=a * np.where(ok, cx, 0.0), minlength=plants) / tot
-        pv = np.bincount(owner, weights=a * np.where(ok, cy, 0.0), minlength=plants) / tot
-    return np.stack([pu, pv, tot], axis=1)
-
-
-def _manual_line(seen: np.ndarray, seen_rows: np.ndarray, gap: int, height: int) -> list:
-    """The annotator's guidance line (FrameTruth.manual_px): the rows either side of gap
-    ``gap`` (crop rows gap - 1 and gap), each a least-squares line (a parabola when eight or
-    more plants are in view: the rows may curve) through its plants' centroids weighted by
-    their area, and the line midway between them from the top of the frame to the bottom."""
-    fits = []
-    for j in (gap - 1, gap):
-        sel = (seen_rows == j) & (seen[:, 2] > 0)
-        if sel.sum() < 3:
-            return []
-        pu, pv, a = seen[sel, 0], seen[sel, 1], seen[sel, 2]
-        deg = 2 if sel.sum() >= 8 else 1
-        fits.append(np.polyfit(pv, pu, deg, w=np.sqrt(a)))
-    vs = np.linspace(0.0, float(height), 25)
-    us = (np.polyval(fits[0], vs) + np.polyval(fits[1], vs)) / 2.0
-    return [[float(a), float(b)] for a, b in zip(us, vs)]
+                          g.pitch_deg, g.roll_deg)

@@ -123,12 +123,12 @@ def closed_loop(seed: int = B.DEFAULT_SEED, passes: int = 1, pipeline: str = "ou
         if record_m is not None:
             scenario = replace(scenario, record_m=record_m)
         seeds = [int(s.generate_state(1)[0]) for s in seq.spawn(passes)]
+        # each pass's guidance, extracted once for both controllers
+        caches: dict = {s: {} for s in seeds}
         for ctl in CONTROLLERS:
             dev_v, dev_s, both = [], [], 0
             for k, s in enumerate(seeds):
-                cache = _CACHE.setdefault((name, v, s, pipeline, size, scenario.record_m), {})
-
-                def factory(rows, vehicle, rng, l1, spec, cache=cache):
+                def factory(rows, vehicle, rng, l1, spec, cache=caches[s]):
                     return VisionCamera(rows, vehicle, rng, l1, spec, pipeline=pipeline,
                                         size=size, cache=cache)
 
@@ -138,7 +138,7 @@ def closed_loop(seed: int = B.DEFAULT_SEED, passes: int = 1, pipeline: str = "ou
                 both += m["both_commanded"]
                 if tracks is not None and k == 0:
                     tracks[(name, v, ctl)] = bench
-                m2, bench2, _ = run_tracking(scenario, ctl, seed=s, engine=engine)
+                _, bench2, _ = run_tracking(scenario, ctl, seed=s, engine=engine)
                 dev_s += bench2.deviation_mm
                 if progress:
                     progress()
@@ -148,12 +148,8 @@ def closed_loop(seed: int = B.DEFAULT_SEED, passes: int = 1, pipeline: str = "ou
             out["vision"].setdefault(ctl, {}).setdefault(key, {})[name] = cell_v
             out["statistical"].setdefault(ctl, {}).setdefault(key, {})[name] = \
                 tracking_metrics(dev_s)
-        _CACHE.clear()
     out.update(seed=seed, passes=passes, pipeline=pipeline, size=f"{size[0]}x{size[1]}")
     return out
-
-
-_CACHE: dict = {}
 
 
 def total_runs(passes: int = 1, field_runs: bool = True) -> int:

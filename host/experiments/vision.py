@@ -5,9 +5,9 @@ Protocol, as the paper's: a frame's reference is the true guidance line drawn on
 paper's "manually extracted guidance line", sec. 2.4.2), through the camera as it actually stood
 (vibration and all), localized by the same formulas as the pipeline's own line; a frame is
 identified accurately when the heading differs by less than 5 deg and the offset by less than
-5 cm. The true line is the stems' (``FrameTruth.guidance_px``), not an annotator's fit through
-the plants the frame shows (``manual_px``): with some ten plants of each row in view the
-annotator's line is itself a degree and centimetres off, and the sprayer needs the stems. Table 1's success is the same criterion (the paper counted a frame successful when two
+5 cm. The true line is the stems' (``FrameTruth.guidance_px``), not a fit through the plants the
+frame shows: with some ten plants of each row in view such a fit is itself a degree and
+centimetres off, and the sprayer needs the stems. Table 1's success is the same criterion (the paper counted a frame successful when two
 auxiliary lines and a guidance line came out; we also require that line to be right, and report
 the share that merely came out as ``found``).
 

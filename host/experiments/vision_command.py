@@ -45,10 +45,7 @@ def _emit(obj) -> None:
 def run(args) -> int:
     try:
         return _run(args)
-    except _Usage as exc:
-        print(f"fieldplc experiment {args.name}: error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:
+    except (_Usage, ValueError) as exc:
         print(f"fieldplc experiment {args.name}: error: {exc}", file=sys.stderr)
         return 2
 

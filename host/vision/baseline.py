@@ -10,7 +10,7 @@ import math
 import cv2
 import numpy as np
 
-from host.vision.localize import heading_offset
+from host.vision.localize import camera_for, localize_guidance
 from host.vision.result import Detection
 from sim.camera import CameraGeometry
 
@@ -57,10 +57,6 @@ def detect_baseline(bgr: np.ndarray, geometry: CameraGeometry | None = None,
     gb = (lines["left"][1] + lines["right"][1]) / 2.0
     det.guidance = [gt, 0.0, gb, float(h)]
     ys = np.linspace(0.0, h, 9)
-    try:
-        det.heading_deg, det.offset_cm, _ = heading_offset(
-            (geometry or CameraGeometry()).scaled(w, h), gt + (gb - gt) * ys / h, ys, "exact",
-            plane_z_m)
-    except ValueError as exc:
-        det.guidance, det.reason = None, str(exc)
+    localize_guidance(det, camera_for(geometry, w, h), gt + (gb - gt) * ys / h, ys, "exact",
+                      plane_z_m)
     return det

@@ -344,9 +344,6 @@ def run(args) -> int:
         if getattr(args, "seed", None) is None:
             args.seed = DEFAULT_SEED
         return args.vision_func(args)
-    except _Usage as exc:
-        print(f"fieldplc vision {args.vision_command}: error: {exc}", file=sys.stderr)
-        return 2
-    except VisionError as exc:
+    except (_Usage, VisionError) as exc:
         print(f"fieldplc vision {args.vision_command}: error: {exc}", file=sys.stderr)
         return 2

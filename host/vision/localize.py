@@ -17,13 +17,13 @@ import numpy as np
 
 from sim.camera import CameraGeometry
 
-__all__ = ["paper_point", "exact_point", "heading_offset", "default_geometry"]
+__all__ = ["paper_point", "exact_point", "heading_offset", "camera_for", "localize_guidance"]
 
 
-def default_geometry(width: int, height: int) -> CameraGeometry:
-    """The paper's camera (1.2 m above the canopy, 60 deg depression, 90 deg across) at this
-    image size: what an image of unknown origin is localized with."""
-    return CameraGeometry(width=width, height=height)
+def camera_for(geometry: CameraGeometry | None, width: int, height: int) -> CameraGeometry:
+    """``geometry`` at this image size; the paper's camera (1.2 m above the canopy, 60 deg
+    depression, 90 deg across) when None: what an image of unknown origin is localized with."""
+    return (geometry or CameraGeometry()).scaled(width, height)
 
 
 def paper_point(geo: CameraGeometry, x0, y0, plane_z_m: float = 0.0):
@@ -71,3 +71,16 @@ def heading_offset(geo: CameraGeometry, xs, ys, method: str = "exact",
     else:
         x_aim = float(k * aim + b)
     return math.degrees(math.atan(k)), x_aim * 100.0, aim
+
+
+def localize_guidance(det, geo: CameraGeometry, xs, ys, method: str,
+                      plane_z_m: float = 0.0) -> bool:
+    """Sets ``det``'s heading and offset from its guidance line's image points (xs, ys); when
+    the line does not meet the ground ahead, clears its guidance and gives the reason."""
+    try:
+        det.heading_deg, det.offset_cm, _ = heading_offset(geo, xs, ys, method, plane_z_m)
+    except ValueError as exc:
+        det.guidance = None
+        det.reason = str(exc)
+        return False
+    return True

@@ -32,13 +32,12 @@ import math
 import cv2
 import numpy as np
 
-from host.vision.localize import heading_offset
+from host.vision.localize import camera_for, localize_guidance
 from host.vision.result import Detection
 from sim.camera import CameraGeometry
 
-__all__ = ["detect_ours", "vegetation_mask", "band_periods", "OURS_DEFAULTS"]
+__all__ = ["detect_ours", "vegetation_mask", "band_periods"]
 
-OURS_DEFAULTS = {"work_width": 320, "bands": 24}
 _MIN_STRENGTH = 0.12
 # the row models tried, simplest first: (degree of the centre c(v), of the spacing d(v))
 _MODELS = ((1, 1), (2, 1))
@@ -360,18 +359,14 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
     det.guidance_polyline = np.stack([(guide_u(gv) + 0.5) * sx, (gv + 0.5) * sy], 1).tolist()
     det.guidance = full(guide_u(-0.5), -0.5) + full(guide_u(h - 1.0), h - 1.0)
     det.model = (c_coef, d_coef, w, h)
-    geo = (geometry or CameraGeometry()).scaled(w0, h0)
+    geo = camera_for(geometry, w0, h0)
     if plane_z_m is None:
         plane_z_m = _apparent_plane(geo, c_coef, d_coef, i_left, v_top, h, sx, sy,
                                     row_spacing_m)
     det.plane_z_m = plane_z_m
     vv_full = np.linspace(-0.5, h - 1, 24)
     xs, ys = (guide_u(vv_full) + 0.5) * sx, (vv_full + 0.5) * sy
-    try:
-        det.heading_deg, det.offset_cm, _ = heading_offset(geo, xs, ys, "exact", plane_z_m)
-    except ValueError as exc:
-        det.guidance = None
-        det.reason = str(exc)
+    localize_guidance(det, geo, xs, ys, "exact", plane_z_m)
     return det
 
 

@@ -30,14 +30,13 @@ import math
 import cv2
 import numpy as np
 
-from host.vision.localize import heading_offset
+from host.vision.localize import camera_for, localize_guidance
 from host.vision.result import Detection
 from sim.camera import CameraGeometry
 
 __all__ = ["detect_paper", "coupled_grey", "feature_points", "slope_outlier_filter",
-           "tangent_bisector", "PAPER_DEFAULTS"]
+           "tangent_bisector"]
 
-PAPER_DEFAULTS = {"thr": 35, "strips": 8, "outlier_t": 0.2, "roi_width": 0.4, "radius_px": 6}
 WORK_ROWS = 1080
 
 
@@ -188,14 +187,9 @@ def detect_paper(bgr: np.ndarray, geometry: CameraGeometry | None = None,
         yv, xv = 0.0, (lt + rt) / 2.0
     gt, gb = xv + k * (0.0 - yv), xv + k * (h - yv)
     det.guidance = [gt / s, 0.0, gb / s, float(h0)]
-    geo = (geometry or CameraGeometry()).scaled(w0, h0)
     ys = np.linspace(0.0, h0, 9)
     xs = gt / s + (gb - gt) / s * ys / h0
-    try:
-        det.heading_deg, det.offset_cm, _ = heading_offset(geo, xs, ys, "paper", plane_z_m)
-    except ValueError as exc:
-        det.guidance = None
-        det.reason = str(exc)
+    if not localize_guidance(det, camera_for(geometry, w0, h0), xs, ys, "paper", plane_z_m):
         return det
     n_l, n_r = len(left), len(right)
     det.confidence = min(1.0, min(n_l, n_r) / 3.0)
