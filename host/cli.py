@@ -63,7 +63,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             res = run_session(args.seconds, args.speed, args.model, args.seed, args.realtime,
                               on_scan=lambda now, prog: step(_live(now, prog)),
                               extra_drivers=extra,
-                              log_prefix=args.log, engine=args.engine)
+                              log_prefix=args.log, engine=args.engine,
+                              explain=args.explain, trace=bool(args.plots))
         except (ValueError, RuntimeError) as exc:
             raise UsageError(str(exc)) from None
     if modbus is not None:
@@ -71,6 +72,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.plots and res["log"]:
         from host.session_plot import plot_log
         res["plots"] = [plot_log(res["log"], os.path.join(args.plots, "session.png"))]
+    if args.explain:
+        from host.experiments import explain
+        explain.finish(res, args.plots)
     if args.json:
         _emit_json(res)
         return 0
@@ -91,6 +95,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"data log: {f}")
     for f in res.get("plots", []):
         print(f"plot: {f}")
+    if args.explain:
+        explain.print_records(res)
     return 0
 
 
@@ -385,11 +391,16 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         return 0
     if args.name == "soybean-recognition":
         passes = _recognition_passes(args)
-        total = S.total_passes(passes)
+        models = _recognition_models(args)
+        total = S.total_passes(passes, models)
         with progress(total, "Tables 4-5 passes", not args.quiet) as step:
             res = S.recognition_experiment(seed=args.seed, passes=passes, progress=step,
-                                           ai_model=args.ai, engine=args.engine)
+                                           ai_model=args.ai, engine=args.engine, models=models,
+                                           explain=args.explain, trace=bool(args.plots))
         res["bars_missed"] = S.recognition_bars(res)
+        if args.explain:
+            from host.experiments import explain
+            explain.finish(res, args.plots)
         if args.json:
             _emit_json(res)
             return 0
@@ -399,6 +410,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         _speeds_table("weeds taken for plants", res["weeds_as_plants"], None)
         print("bars missed: " + ("none" if not res["bars_missed"] else
                                  "; ".join(res["bars_missed"])))
+        if args.explain:
+            explain.print_records(res)
         return 0
     if args.name == "boom-tracking":
         return _boom_tracking(args)
@@ -406,6 +419,19 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.name in vision_command.NAMES:
         return vision_command.run(args)
     raise UsageError(f"unknown experiment {args.name!r}")
+
+
+def _recognition_models(args: argparse.Namespace) -> tuple[str, ...]:
+    """soybean-recognition --models: the classifier variants to run (default all)."""
+    from plc.soybean_params import MODELS
+    if args.models is None:
+        return MODELS
+    names = tuple(m.strip() for m in args.models.split(",") if m.strip())
+    bad = [m for m in names if m not in MODELS]
+    if not names or bad:
+        raise UsageError(f"--models {args.models!r}: {', '.join(bad) or 'empty'} is not one "
+                         f"of {', '.join(MODELS)}")
+    return names
 
 
 def _recognition_passes(args: argparse.Namespace) -> int:
@@ -447,10 +473,14 @@ def _seed_sweep(args: argparse.Namespace) -> int:
                                  ai_model=args.ai, engine=args.engine)
         elif args.name == "soybean-recognition":
             res = K.recognition_sweep(seeds, passes=_recognition_passes(args), jobs=jobs,
-                                      progress=step, ai_model=args.ai, engine=args.engine)
+                                      progress=step, ai_model=args.ai, engine=args.engine,
+                                      models=_recognition_models(args), explain=args.explain)
         else:
             res = K.boom_sweep(seeds, passes=_boom_passes(args), field_passes=args.field_passes,
                                jobs=jobs, progress=step, engine=args.engine)
+    if args.name == "soybean-recognition" and args.explain:
+        from host.experiments import explain
+        explain.finish(res, None)
     if args.json:
         _emit_json(res)
         return 0
@@ -493,6 +523,8 @@ def _seed_sweep(args: argparse.Namespace) -> int:
         print(f"seed {p['seed']}: " + ("all bars met" if not p["bars_missed"] else
                                        "; ".join(p["bars_missed"])))
     print(f"seeds meeting every bar: {res['seeds_meeting_all_bars']}/{n}")
+    if args.name == "soybean-recognition" and args.explain:
+        explain.print_records(res)
     return 0
 
 
@@ -575,7 +607,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--modbus-port", type=int, default=0,
                    help="serve the image over Modbus TCP on 127.0.0.1:PORT (needs --realtime)")
     s.add_argument("--log", metavar="PREFIX", help="write the 10 ms data log to PREFIX-NNNN.csv")
-    s.add_argument("--plots", metavar="DIR", help="with --log: plot the session into DIR")
+    s.add_argument("--plots", metavar="DIR", help="with --log: plot the session into DIR; "
+                                                  "with --explain: a plot of every record")
+    from host.experiments import explain as explain_cli
+    explain_cli.add_arguments(s)
     _engine_arg(s)
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--json", action="store_true", help="print one JSON object")
@@ -645,6 +680,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                   "24; boom-tracking, closed-loop: boom tracks "
                                                   "(Figure 19); vision-kalman: Figure 18")
     vision_command.add_arguments(s)
+    explain_cli.add_arguments(s)
+    s.add_argument("--models", metavar="M,...", default=None,
+                   help="soybean-recognition: only these classifier variants (default all)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_experiment)

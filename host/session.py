@@ -23,9 +23,12 @@ __all__ = ["run_session"]
 
 def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
                 realtime: bool, on_scan=None, extra_drivers=(), row_seconds: float | None = None,
-                on_start=None, log_prefix: str | None = None, engine: str = "python") -> dict:
+                on_start=None, log_prefix: str | None = None, engine: str = "python",
+                explain: bool = False, trace: bool = False) -> dict:
     """Run the bench for ``seconds`` (None: until a stop is requested, real time only) with a
-    row long enough for ``row_seconds`` of belt (default: ``seconds``)."""
+    row long enough for ``row_seconds`` of belt (default: ``seconds``). ``explain``: the
+    result's ``explain`` lists a record for every plant lost and every weed taken for a plant
+    (host.experiments.explain; ``trace``: with the sensors and comb around each)."""
     if not 0.1 <= speed_m_s <= 2.0:
         raise ValueError(f"--speed {speed_m_s} m/s is outside the conveyor's 0.1-2 m/s")
     if model not in MODEL_CODES:
@@ -45,6 +48,11 @@ def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
         log = DataLog(log_prefix, program)
         drivers.append(log)       # last: it sees every input and output of the scan
     drivers.insert(1, DetectionTap(program, bench, on_scan, keep_runs=False))
+    tap = None
+    if explain:
+        from host.experiments.explain import ExplainTap
+        tap = ExplainTap(program, bench)
+        drivers.insert(1, tap)
     rt = Runtime(program, drivers, clock=RealClock() if realtime else VirtualClock())
     if on_start is not None:
         on_start(rt, program)
@@ -52,6 +60,12 @@ def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
         rt.run(duration_ms=None if seconds is None else int(seconds * 1000))
     outs = [o for o in bench.outcomes()
             if bench.conveyor.time_at_travel(o.x_mm + 130.0) <= rt.now_ms]  # judged ones
+    extra = {}
+    if tap is not None:
+        from host.experiments.explain import explain_pass
+        extra["explain"] = explain_pass(outs, bench, tap, {
+            "seed": seed, "pass": 0, "row": "session", "speed": f"{speed_m_s:g}",
+            "model": model, "ai": "instant"}, trace=trace)
     plants_o = [o for o in outs if o.kind == "plant"]
     weeds_o = [o for o in outs if o.kind == "weed"]
     s = rt.stats.summary()
@@ -67,5 +81,5 @@ def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
         "faults": program.fault_events,
         "scans": s["scans"], "scan_us": s["scan_us"], "lateness_ms": s["lateness_ms"],
         "overruns": s["overruns"], "stopped_early": rt.stop_requested,
-        "log": log.files if log is not None else [],
+        "log": log.files if log is not None else [], **extra,
     }

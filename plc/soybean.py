@@ -21,10 +21,33 @@ from plc.decl import (ARRAY, BOOL, DINT, INT, REAL, TIME, f32, function, host, i
 
 __all__ = ["dint_diff", "RecordCounter", "SoybeanClassifier", "EncoderSpeed",
            "AvoidanceScheduler", "M_HEIGHT", "M_DIAMETER", "M_HEIGHT_DIAMETER",
-           "M_UNOPTIMIZED", "M_OPTIMIZED", "M_ADAPTIVE"]
+           "M_UNOPTIMIZED", "M_OPTIMIZED", "M_ADAPTIVE", "WHY_BITS", "WHY_HEIGHT",
+           "WHY_DIAMETER", "WHY_SPACING", "WHY_FIRST", "WHY_LEAF", "WHY_THIN", "WHY_UPPER_THIN",
+           "WHY_TOO_CLOSE", "WHY_FORCED", "WHY_PLANT", "WHY_RETRACT", "WHY_CHAIN2", "DEC_RING"]
 
 # model codes (plc.soybean_params.MODELS order)
 M_HEIGHT, M_DIAMETER, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, M_OPTIMIZED, M_ADAPTIVE = range(6)
+
+# the classifier's decision word (``dec_why``): what held when a candidate was judged
+WHY_HEIGHT = 1          # an upper detection within m matched (formula (8))
+WHY_DIAMETER = 2        # c >= c_min (formulas (5)-(7))
+WHY_SPACING = 4         # the spacing condition held (formula (9)); also set before the first
+WHY_FIRST = 8           # no previous plant: the spacing condition does not apply yet
+WHY_LEAF = 16           # leaf: c >= c_leaf (paper-optimized) or wider than a leaf (adaptive)
+WHY_THIN = 32           # adaptive: the lower run is thinner than a stem
+WHY_UPPER_THIN = 64     # adaptive: the matched upper run is thinner than a stem
+WHY_TOO_CLOSE = 128     # adaptive: closer than a to the previous plant
+WHY_FORCED = 256        # judged early: the candidate queue was full
+WHY_PLANT = 512         # the decision: a plant (the comb opens for it)
+WHY_RETRACT = 1024      # the plant before it was withdrawn (it sat off the grid)
+WHY_CHAIN2 = 2048       # adaptive: it fits the plant before the previous one better
+#: bit -> name, in bit order (the data log, --explain and the docs read them from here)
+WHY_BITS = ((WHY_HEIGHT, "height"), (WHY_DIAMETER, "diameter"), (WHY_SPACING, "spacing"),
+            (WHY_FIRST, "first"), (WHY_LEAF, "leaf"), (WHY_THIN, "thin"),
+            (WHY_UPPER_THIN, "upper_thin"), (WHY_TOO_CLOSE, "too_close"),
+            (WHY_FORCED, "forced"), (WHY_PLANT, "plant"), (WHY_RETRACT, "retract"),
+            (WHY_CHAIN2, "chain2"))
+DEC_RING = 16           # decisions kept (dec_*[objects MOD 16])
 
 
 @function
@@ -214,7 +237,13 @@ class SoybeanClassifier:
     }
     VAR_OUTPUT = {"n_new": INT, "new_pos": ARRAY(5, DINT), "objects": INT, "plants": INT,
                   "rejected": INT, "recent_pos": ARRAY(8, DINT), "n_retract": INT,
-                  "retracted": INT, "retract_pos": ARRAY(4, DINT)}
+                  "retracted": INT, "retract_pos": ARRAY(4, DINT),
+                  # decision k (k = objects) at [k MOD 16]: WHY_* bits, the position the
+                  # plant was placed at, c, the lower run's travel, the matched upper run's
+                  # travel (-1: none); last_why is the latest decision word
+                  "dec_why": ARRAY(16, INT), "dec_pos": ARRAY(16, DINT), "dec_c": ARRAY(16, INT),
+                  "dec_width": ARRAY(16, DINT), "dec_up_width": ARRAY(16, DINT),
+                  "last_why": INT}
     VAR = {"pend_n": INT, "pend_c": ARRAY(4, INT), "pend_centre": ARRAY(4, DINT),
            "pend_first": ARRAY(4, DINT), "pend_last": ARRAY(4, DINT), "pend_d": ARRAY(4, REAL),
            "pend_dok": ARRAY(4, BOOL), "up_centre": ARRAY(4, DINT), "up_d": ARRAY(4, REAL),
@@ -229,7 +258,8 @@ class SoybeanClassifier:
                  "pend_d", "pend_dok", "up_centre", "up_d", "up_dok", "up_width",
                  "upper_min_cnt", "dz_mm", "up_valid", "up_i", "has_ref", "ref_pos",
                  "ref_strong", "has_ref2", "ref2_pos",
-                 "recent_pos", "retracted", "retract_pos", "n_retract")
+                 "recent_pos", "retracted", "retract_pos", "n_retract", "dec_why", "dec_pos",
+                 "dec_c", "dec_width", "dec_up_width", "last_why")
 
     def __init__(self, model: int = M_OPTIMIZED, m_cnt: int = 90, a_cnt: int = 700,
                  b_cnt: int = 1300, skips: int = 2, c_min: int = 2, c_leaf: int = 4,
@@ -269,6 +299,12 @@ class SoybeanClassifier:
         self.retracted = 0          # plants withdrawn (adaptive), retract_pos[k MOD 4]
         self.retract_pos = [0] * 4
         self.n_retract = 0
+        self.dec_why = [0] * DEC_RING
+        self.dec_pos = [0] * DEC_RING
+        self.dec_c = [0] * DEC_RING
+        self.dec_width = [0] * DEC_RING
+        self.dec_up_width = [0] * DEC_RING
+        self.last_why = 0
 
     def reset(self) -> None:
         """Forget candidates and upper detections (a sensor fault): nothing half-seen may make
@@ -338,14 +374,18 @@ class SoybeanClassifier:
                 j += 1
         return best
 
-    def _decide(self, height: BOOL, up_idx: INT, q_cnt: DINT) -> None:
-        """Judge the oldest candidate and drop it from the queue."""
+    def _decide(self, height: BOOL, up_idx: INT, q_cnt: DINT, forced: BOOL) -> None:
+        """Judge the oldest candidate and drop it from the queue; what held is kept as the
+        decision word ``dec_why[objects MOD 16]`` (WHY_* bits) beside the candidate's position,
+        c and widths."""
         c: INT = self.pend_c[0]
         centre: DINT = self.pend_centre[0]
         model: INT = self.model
         retract: BOOL = False
         strong: BOOL = False
         plant: BOOL = False
+        why: INT = 0
+        up_w: DINT = -1
         spacing: BOOL = self._spacing_ok(centre)
         if model == M_HEIGHT:
             plant = height
@@ -366,11 +406,13 @@ class SoybeanClassifier:
             # D = v t (formula (4)): the run's travel; it is known to one sensor period of
             # travel q (a run of n samples spans n * q), so a run is surely thinner than a stem
             # only below stem_min - q
-            thin: BOOL = not leaf and width + q_cnt < self.stem_min_cnt
+            thin_lo: BOOL = not leaf and width + q_cnt < self.stem_min_cnt
+            thin_up: BOOL = False
             if height:
                 # the stem thins with height, but a weed's stalk at the upper beam is thinner
                 # still: the upper run's width is a second diameter condition
-                thin = thin or self.up_width[up_idx] + 2 * q_cnt < self.upper_min_cnt
+                thin_up = self.up_width[up_idx] + 2 * q_cnt < self.upper_min_cnt
+            thin: BOOL = thin_lo or thin_up
             too_close: BOOL = self.has_ref and dint_diff(centre, self.ref_pos) < self.a_cnt
             in_chain: BOOL = self.has_ref and spacing
             # this one fits the grid of the plant before the previous one better than the
@@ -391,7 +433,41 @@ class SoybeanClassifier:
                 # just ahead of the plant; withdraw it (its comb window, if not open yet)
                 retract = plant and chain2
             strong = (in_chain or chain2) and not leaf
+            if leaf:
+                why += WHY_LEAF
+            if thin_lo:
+                why += WHY_THIN
+            if thin_up:
+                why += WHY_UPPER_THIN
+            if too_close:
+                why += WHY_TOO_CLOSE
+            if chain2:
+                why += WHY_CHAIN2
+        if model != M_ADAPTIVE and c >= self.c_leaf:
+            why += WHY_LEAF
+        if height:
+            why += WHY_HEIGHT
+            up_w = self.up_width[up_idx]
+        if c >= self.c_min:
+            why += WHY_DIAMETER
+        if spacing:
+            why += WHY_SPACING
+        if not self.has_ref:
+            why += WHY_FIRST
+        if forced:
+            why += WHY_FORCED
+        if plant:
+            why += WHY_PLANT
+        if retract:
+            why += WHY_RETRACT
         self.objects += 1
+        k: INT = self.objects & 15
+        self.dec_why[k] = why
+        self.dec_pos[k] = centre
+        self.dec_c[k] = c
+        self.dec_width[k] = dint_diff(self.pend_last[0], self.pend_first[0])
+        self.dec_up_width[k] = up_w
+        self.last_why = why
         if plant:
             if model == M_ADAPTIVE:
                 self.ref_strong = strong
@@ -485,7 +561,7 @@ class SoybeanClassifier:
                             l_c > 0 and dint_diff(l_first, reach) <= 2 * m):
                         break
                 idx = self._height_match(m)
-            self._decide(idx >= 0, idx, q_cnt)
+            self._decide(idx >= 0, idx, q_cnt, force)
             if force:
                 force = False
                 self._push(l_run_c, l_run_first, l_run_last, l_run_d_mm, l_run_d_ok)

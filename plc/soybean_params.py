@@ -85,6 +85,10 @@ STATUS_WORDS = (
     ("upper_d_x10_mm", "mm x10", "upper distance of the last record"),
     ("queue", "plants", "plants in flight between sensors and comb"),
     ("comb_cmd", "bool", "comb open command (also Q0.0)"),
+    ("last_decision", "bits", "the classifier's latest decision word: 1 height, 2 diameter, "
+                              "4 spacing, 8 first plant, 16 leaf, 32 thin (lower), 64 thin "
+                              "(upper), 128 too close, 256 forced by a full queue, 512 plant, "
+                              "1024 previous plant withdrawn, 2048 fits the plant before"),
 )
 
 

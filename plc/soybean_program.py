@@ -26,7 +26,7 @@ past the end of the fault (not weeding beats cutting a seedling).
 
 from __future__ import annotations
 
-from plc.decl import ARRAY, BOOL, DINT, INT, REAL, TIME, f32, idiv
+from plc.decl import ARRAY, BOOL, DINT, INT, REAL, TIME, f32, function, idiv
 from plc.image import ProcessImage
 from plc.program_io import ScanProgram
 from plc.soybean import (M_ADAPTIVE, AvoidanceScheduler, EncoderSpeed, RecordCounter,
@@ -34,7 +34,7 @@ from plc.soybean import (M_ADAPTIVE, AvoidanceScheduler, EncoderSpeed, RecordCou
 from plc.soybean_params import (PARAMS, STATUS_BASE, STATUS_WORDS, SoybeanParamBlock,
                                 SoybeanParams)
 
-__all__ = ["SoybeanProgram", "FAULT_LOWER_BROKEN", "FAULT_UPPER_BROKEN", "FAULT_LOWER_STUCK",
+__all__ = ["SoybeanProgram", "record_mm", "record_ok", "FAULT_LOWER_BROKEN", "FAULT_UPPER_BROKEN", "FAULT_LOWER_STUCK",
            "FAULT_UPPER_STUCK", "FAULT_QUEUE", "RAW_OVERFLOW", "ISR_SIZE"]
 
 FAULT_LOWER_BROKEN = 1
@@ -44,6 +44,19 @@ FAULT_UPPER_STUCK = 8
 FAULT_QUEUE = 16
 RAW_OVERFLOW = 32767
 ISR_SIZE = 64
+
+
+@function
+def record_mm(raw: INT, slope: REAL, intercept: REAL) -> REAL:
+    """Formula (1) in REAL arithmetic: the distance in mm of a raw AIW value."""
+    return f32(f32(slope * raw) + intercept)
+
+
+@function
+def record_ok(raw: INT, wire_break_raw: INT) -> BOOL:
+    """A raw AIW value that can come from a working 4-20 mA sensor (no wire break, no
+    overflow)."""
+    return wire_break_raw <= raw < RAW_OVERFLOW
 
 
 class SoybeanProgram(ScanProgram):
@@ -185,10 +198,10 @@ class SoybeanProgram(ScanProgram):
 
     def _record(self, hc: DINT, raw_lo: INT, raw_up: INT, q_cnt: DINT, enable: BOOL) -> None:
         """One record of both sensors: the record counters, the classifier, the scheduler."""
-        lo_ok: BOOL = self.wire_break_raw <= raw_lo < RAW_OVERFLOW
-        up_ok: BOOL = self.wire_break_raw <= raw_up < RAW_OVERFLOW
-        self.lower(f32(f32(self.slope * raw_lo) + self.intercept), lo_ok, hc)
-        self.upper(f32(f32(self.slope * raw_up) + self.intercept), up_ok, hc)
+        lo_ok: BOOL = record_ok(raw_lo, self.wire_break_raw)
+        up_ok: BOOL = record_ok(raw_up, self.wire_break_raw)
+        self.lower(record_mm(raw_lo, self.slope, self.intercept), lo_ok, hc)
+        self.upper(record_mm(raw_up, self.slope, self.intercept), up_ok, hc)
         self.lower_stuck = self.lower.c > 0 and dint_diff(hc, self.lower.first) > self.stuck_cnt
         self.upper_stuck = self.upper.c > 0 and dint_diff(hc, self.upper.first) > self.stuck_cnt
         self.classifier.body(
@@ -263,7 +276,8 @@ class SoybeanProgram(ScanProgram):
         self.status[5] = int(v)
         self.status[6] = self.lower.c
         self.status[7] = self.upper.c
-        self.status[8] = int(f32(f32(f32(self.slope * self.raw_lo) + self.intercept) * 10.0))
-        self.status[9] = int(f32(f32(f32(self.slope * self.raw_up) + self.intercept) * 10.0))
+        self.status[8] = int(f32(record_mm(self.raw_lo, self.slope, self.intercept) * 10.0))
+        self.status[9] = int(f32(record_mm(self.raw_up, self.slope, self.intercept) * 10.0))
         self.status[10] = self.scheduler.count
         self.status[11] = 1 if self.comb_open else 0
+        self.status[12] = self.classifier.last_why

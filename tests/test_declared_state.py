@@ -33,7 +33,8 @@ DECLARED = {
         "up_valid": [False, False, False, False], "up_i": 0, "has_ref": False, "ref_pos": 0,
         "ref_strong": False, "has_ref2": False, "ref2_pos": 0,
         "recent_pos": [0, 0, 0, 0, 0, 0, 0, 0], "retracted": 0, "retract_pos": [0, 0, 0, 0],
-        "n_retract": 0,
+        "n_retract": 0, "dec_why": [0] * 16, "dec_pos": [0] * 16, "dec_c": [0] * 16,
+        "dec_width": [0] * 16, "dec_up_width": [0] * 16, "last_why": 0,
     },
     EncoderSpeed: {
         "counts_per_mm": 10.0, "window": 10, "hist_c": [0] * 10, "hist_t": [0] * 10, "i": 0,
@@ -67,7 +68,7 @@ DECLARED = {
     },
     SoybeanProgram: {
         "now": 0, "first_scan": False, "int0": False, "hc0": 0, "raw_lo": 0, "raw_up": 0,
-        "q_comb": False, "q_fault": False, "status": [0] * 12, "isr_hc": [0] * 64,
+        "q_comb": False, "q_fault": False, "status": [0] * 13, "isr_hc": [0] * 64,
         "isr_lo": [0] * 64, "isr_up": [0] * 64, "isr_n": 0, "isr_lost": 0, "faults": 0,
         "fault_events": 0, "hold_active": False, "hold_from": 0, "param_errors": 0,
         "comb_open": False, "lower_stuck": False, "upper_stuck": False, "overflows_seen": 0,

@@ -84,11 +84,13 @@ def _stats(values: list[float]) -> dict:
 
 # -- soybean recognition (Tables 4 and 5) ---------------------------------------------------------
 
-def _recognition_job(seed: int, passes: int, ai_model: str, engine: str = "python") -> dict:
+def _recognition_job(seed: int, passes: int, ai_model: str, engine: str = "python",
+                     models: tuple[str, ...] | None = None, explain: bool = False) -> dict:
     from host.experiments import soybean as S
-    r = S.recognition_experiment(seed=seed, passes=passes, ai_model=ai_model, engine=engine)
+    r = S.recognition_experiment(seed=seed, passes=passes, ai_model=ai_model, engine=engine,
+                                 explain=explain, **({"models": models} if models else {}))
     return {"seed": seed, "rates": r["rates"], "weeds_as_plants": r["weeds_as_plants"],
-            "bars_missed": S.recognition_bars(r)}
+            "bars_missed": S.recognition_bars(r), "explain": r.get("explain", [])}
 
 
 def diameter_window(plants: int = 160, tolerance: float | None = None) -> dict:
@@ -114,9 +116,13 @@ def diameter_window(plants: int = 160, tolerance: float | None = None) -> dict:
 
 def recognition_sweep(seeds: list[int], passes: int = 20, jobs: int = 1,
                       progress: Callable[..., None] | None = None,
-                      ai_model: str = "instant", engine: str = "python") -> dict:
+                      ai_model: str = "instant", engine: str = "python",
+                      models: tuple[str, ...] | None = None, explain: bool = False) -> dict:
+    """Tables 4-5 on every seed; ``explain``: every seed's explain records, in seed order,
+    as ``explain``."""
     from host.experiments import soybean as S
-    per = run_seeds(partial(_recognition_job, passes=passes, ai_model=ai_model, engine=engine),
+    per = run_seeds(partial(_recognition_job, passes=passes, ai_model=ai_model, engine=engine,
+                            models=models, explain=explain),
                     seeds, jobs, progress)
     paper = {**S.PAPER_TABLE4, **S.PAPER_TABLE5}
     cells: dict = {}
@@ -139,7 +145,8 @@ def recognition_sweep(seeds: list[int], passes: int = 20, jobs: int = 1,
             "weeds_as_plants": weeds,
             "seeds_meeting_all_bars": sum(not p["bars_missed"] for p in per),
             "diameter_window": diameter_window(plants=8 * passes),
-            "per_seed": [{"seed": p["seed"], "bars_missed": p["bars_missed"]} for p in per]}
+            "per_seed": [{"seed": p["seed"], "bars_missed": p["bars_missed"]} for p in per],
+            **({"explain": [r for p in per for r in p["explain"]]} if explain else {})}
 
 
 # -- soybean points (Table 3) ---------------------------------------------------------------------

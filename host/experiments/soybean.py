@@ -207,12 +207,15 @@ def recognition_experiment(seed: int = DEFAULT_SEED, passes: int = 20, n_plants:
                            plant_stats: PlantStats = PlantStats(),
                            weed_stats: WeedStats = WeedStats(),
                            progress: Callable[[], None] | None = None,
-                           ai_model: str = "instant", engine: str = "python") -> dict:
+                           ai_model: str = "instant", engine: str = "python",
+                           explain: bool = False, trace: bool = False) -> dict:
     """Recognition rate of every model at its speeds, and the share of weeds taken for plants.
 
     The 8 plants are drawn once from a population of 30; each pass lays them out anew (planting
     error) and has its own sensor and scan phases. Pass k uses the same layout and seed for every
-    model and speed."""
+    model and speed. ``explain``: the result's ``explain`` lists a record for every plant lost
+    and every weed taken for a plant (host.experiments.explain), with ``trace`` the sensors'
+    distances and the comb around each."""
     root = np.random.SeedSequence(seed)
     pop_seq, pass_seq, weed_seq = root.spawn(3)
     pop_rng = np.random.default_rng(pop_seq)
@@ -228,6 +231,18 @@ def recognition_experiment(seed: int = DEFAULT_SEED, passes: int = 20, n_plants:
     recognised: dict = {}
     weeds_as_plants: dict = {}
     weeds_weeded: dict = {}
+    records: list[dict] = []
+
+    def one(objects, v, model, pass_seed, k, row):
+        if not explain:
+            outs, *_ = run_pass(objects, v, model, pass_seed, ai_model=ai_model, engine=engine)
+            return outs
+        from host.experiments.explain import explained_pass
+        outs, recs = explained_pass(objects, v, model, pass_seed, {"seed": seed, "pass": k,
+                                                                   "row": row},
+                                    ai_model=ai_model, engine=engine, trace=trace)
+        records.extend(recs)
+        return outs
     for model in models:
         speeds = adaptive_speeds if model == "adaptive" else paper_speeds
         for v in speeds:
@@ -235,8 +250,7 @@ def recognition_experiment(seed: int = DEFAULT_SEED, passes: int = 20, n_plants:
             safe = seen = 0
             rec = 0
             for k in range(passes):
-                outs, *_ = run_pass(layouts[k], v, model, pass_seeds[k], ai_model=ai_model,
-                                    engine=engine)
+                outs = one(layouts[k], v, model, pass_seeds[k], k, "plants")
                 for o in outs:
                     seen += 1
                     safe += o.safe
@@ -245,8 +259,7 @@ def recognition_experiment(seed: int = DEFAULT_SEED, passes: int = 20, n_plants:
                     progress()
             w_total = w_taken = w_weeded = p_total = p_safe = 0
             for k in range(passes):
-                outs, *_ = run_pass(weedy[k], v, model, weed_seeds[k], ai_model=ai_model,
-                                    engine=engine)
+                outs = one(weedy[k], v, model, weed_seeds[k], k, "weeds")
                 for o in outs:
                     if o.kind == "weed":
                         w_total += 1
@@ -262,7 +275,8 @@ def recognition_experiment(seed: int = DEFAULT_SEED, passes: int = 20, n_plants:
             rates_weeds.setdefault(model, {})[key] = round(p_safe / max(p_total, 1), 4)
             weeds_as_plants.setdefault(model, {})[key] = round(w_taken / max(w_total, 1), 4)
             weeds_weeded.setdefault(model, {})[key] = round(w_weeded / max(w_total, 1), 4)
-    return {"rates": rates, "weeds_as_plants": weeds_as_plants,
+    extra = {"explain": records} if explain else {}
+    return {"rates": rates, "weeds_as_plants": weeds_as_plants, **extra,
             "recognised": recognised, "rates_with_weeds": rates_weeds,
             "weeds_weeded": weeds_weeded,
             "plants": [{"ident": p.ident, "d_lower_mm": round(p.d_lower_mm, 2),
@@ -287,8 +301,10 @@ def recognition_bars(result: dict, tolerance: float = RATE_TOLERANCE) -> list[st
     rates = result["rates"]
     for table in (PAPER_TABLE4, PAPER_TABLE5):
         for model, row in table.items():
+            if model not in rates:
+                continue        # not run (--models)
             for speed, paper in row.items():
-                ours = rates.get(model, {}).get(speed)
+                ours = rates[model].get(speed)
                 if ours is None:
                     fails.append(f"{model} at {speed} m/s: not measured")
                 elif not rate_within(ours, paper, tolerance):

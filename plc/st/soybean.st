@@ -215,6 +215,12 @@ VAR_OUTPUT
     n_retract : INT;
     retracted : INT;
     retract_pos : ARRAY[0..3] OF DINT;
+    dec_why : ARRAY[0..15] OF INT;
+    dec_pos : ARRAY[0..15] OF DINT;
+    dec_c : ARRAY[0..15] OF INT;
+    dec_width : ARRAY[0..15] OF DINT;
+    dec_up_width : ARRAY[0..15] OF DINT;
+    last_why : INT;
 END_VAR
 VAR
     pend_n : INT;
@@ -262,21 +268,26 @@ VAR_TEMP
     decide_height : BOOL;
     decide_up_idx : INT;
     decide_q_cnt : DINT;
+    decide_forced : BOOL;
     decide_c : INT;
     decide_centre : DINT;
     decide_model : INT;
     decide_retract : BOOL;
     decide_strong : BOOL;
     decide_plant : BOOL;
+    decide_why : INT;
+    decide_up_w : DINT;
     decide_spacing : BOOL;
     decide_width : DINT;
     decide_leaf : BOOL;
+    decide_thin_lo : BOOL;
+    decide_thin_up : BOOL;
     decide_thin : BOOL;
     decide_too_close : BOOL;
     decide_in_chain : BOOL;
     decide_chain2 : BOOL;
-    decide_n : INT;
     decide_k : INT;
+    decide_n : INT;
 END_VAR
 VAR CONSTANT
     M_ADAPTIVE : INT := 5;
@@ -286,6 +297,18 @@ VAR CONSTANT
     M_UNOPTIMIZED : INT := 3;
     M_HEIGHT : INT := 0;
     M_OPTIMIZED : INT := 4;
+    WHY_LEAF : INT := 16;
+    WHY_THIN : INT := 32;
+    WHY_UPPER_THIN : INT := 64;
+    WHY_TOO_CLOSE : INT := 128;
+    WHY_CHAIN2 : INT := 2048;
+    WHY_HEIGHT : INT := 1;
+    WHY_DIAMETER : INT := 2;
+    WHY_SPACING : INT := 4;
+    WHY_FIRST : INT := 8;
+    WHY_FORCED : INT := 256;
+    WHY_PLANT : INT := 512;
+    WHY_RETRACT : INT := 1024;
 END_VAR
     n_new := 0;
     n_retract := 0;
@@ -373,12 +396,15 @@ END_VAR
         decide_height := (idx >= 0);
         decide_up_idx := idx;
         decide_q_cnt := q_cnt;
+        decide_forced := force;
         decide_c := pend_c[0];
         decide_centre := pend_centre[0];
         decide_model := model;
         decide_retract := FALSE;
         decide_strong := FALSE;
         decide_plant := FALSE;
+        decide_why := 0;
+        decide_up_w := (-1);
         decide_spacing := (NOT has_ref OR spacing_fits(dint_diff(decide_centre, ref_pos), a_cnt, b_cnt, s_cnt, skips));
         IF (decide_model = M_HEIGHT) THEN
             decide_plant := decide_height;
@@ -397,10 +423,12 @@ END_VAR
                 decide_centre := up_centre[decide_up_idx];
                 decide_spacing := (NOT has_ref OR spacing_fits(dint_diff(decide_centre, ref_pos), a_cnt, b_cnt, s_cnt, skips));
             END_IF;
-            decide_thin := (NOT decide_leaf AND ((decide_width + decide_q_cnt) < stem_min_cnt));
+            decide_thin_lo := (NOT decide_leaf AND ((decide_width + decide_q_cnt) < stem_min_cnt));
+            decide_thin_up := FALSE;
             IF decide_height THEN
-                decide_thin := (decide_thin OR ((up_width[decide_up_idx] + (2 * decide_q_cnt)) < upper_min_cnt));
+                decide_thin_up := ((up_width[decide_up_idx] + (2 * decide_q_cnt)) < upper_min_cnt);
             END_IF;
+            decide_thin := (decide_thin_lo OR decide_thin_up);
             decide_too_close := (has_ref AND (dint_diff(decide_centre, ref_pos) < a_cnt));
             decide_in_chain := (has_ref AND decide_spacing);
             decide_chain2 := (has_ref2 AND (ABS((dint_diff(decide_centre, ref2_pos) - s_cnt)) < ABS((dint_diff(ref_pos, ref2_pos) - s_cnt))));
@@ -413,8 +441,55 @@ END_VAR
                 decide_retract := (decide_plant AND decide_chain2);
             END_IF;
             decide_strong := ((decide_in_chain OR decide_chain2) AND NOT decide_leaf);
+            IF decide_leaf THEN
+                decide_why := (decide_why + WHY_LEAF);
+            END_IF;
+            IF decide_thin_lo THEN
+                decide_why := (decide_why + WHY_THIN);
+            END_IF;
+            IF decide_thin_up THEN
+                decide_why := (decide_why + WHY_UPPER_THIN);
+            END_IF;
+            IF decide_too_close THEN
+                decide_why := (decide_why + WHY_TOO_CLOSE);
+            END_IF;
+            IF decide_chain2 THEN
+                decide_why := (decide_why + WHY_CHAIN2);
+            END_IF;
+        END_IF;
+        IF ((decide_model <> M_ADAPTIVE) AND (decide_c >= c_leaf)) THEN
+            decide_why := (decide_why + WHY_LEAF);
+        END_IF;
+        IF decide_height THEN
+            decide_why := (decide_why + WHY_HEIGHT);
+            decide_up_w := up_width[decide_up_idx];
+        END_IF;
+        IF (decide_c >= c_min) THEN
+            decide_why := (decide_why + WHY_DIAMETER);
+        END_IF;
+        IF decide_spacing THEN
+            decide_why := (decide_why + WHY_SPACING);
+        END_IF;
+        IF NOT has_ref THEN
+            decide_why := (decide_why + WHY_FIRST);
+        END_IF;
+        IF decide_forced THEN
+            decide_why := (decide_why + WHY_FORCED);
+        END_IF;
+        IF decide_plant THEN
+            decide_why := (decide_why + WHY_PLANT);
+        END_IF;
+        IF decide_retract THEN
+            decide_why := (decide_why + WHY_RETRACT);
         END_IF;
         objects := (objects + 1);
+        decide_k := WORD_TO_INT(INT_TO_WORD(objects) AND 15);
+        dec_why[decide_k] := decide_why;
+        dec_pos[decide_k] := decide_centre;
+        dec_c[decide_k] := decide_c;
+        dec_width[decide_k] := dint_diff(pend_last[0], pend_first[0]);
+        dec_up_width[decide_k] := decide_up_w;
+        last_why := decide_why;
         IF decide_plant THEN
             IF (decide_model = M_ADAPTIVE) THEN
                 ref_strong := decide_strong;

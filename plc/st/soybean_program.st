@@ -100,6 +100,28 @@ END_VAR
         (p.c_min < p.c_leaf);
 END_FUNCTION
 
+FUNCTION record_mm : REAL
+(* Formula (1) in REAL arithmetic: the distance in mm of a raw AIW value. *)
+VAR_INPUT
+    raw : INT;
+    slope : REAL;
+    intercept : REAL;
+END_VAR
+    record_mm := ((slope * INT_TO_REAL(raw)) + intercept);
+END_FUNCTION
+
+FUNCTION record_ok : BOOL
+(* A raw AIW value that can come from a working 4-20 mA sensor (no wire break, no overflow). *)
+VAR_INPUT
+    raw : INT;
+    wire_break_raw : INT;
+END_VAR
+VAR CONSTANT
+    RAW_OVERFLOW : INT := 32767;
+END_VAR
+    record_ok := ((wire_break_raw <= raw) AND (raw < RAW_OVERFLOW));
+END_FUNCTION
+
 PROGRAM Soybean
 (* OB1 and INT0 of the soybean program (PROGRAM Soybean in ST). *)
 VAR_INPUT
@@ -117,7 +139,7 @@ END_VAR
 VAR
     vw : SoybeanParamBlock;
     pb : SoybeanParamBlock;
-    status : ARRAY[0..11] OF INT;
+    status : ARRAY[0..12] OF INT;
     lower : RecordCounter;
     upper : RecordCounter;
     classifier : SoybeanClassifier;
@@ -281,12 +303,12 @@ END_VAR
             record_raw_up := isr_up[i];
             record_q_cnt := q_cnt;
             record_enable := healthy;
-            record_lo_ok := ((wire_break_raw <= record_raw_lo) AND (record_raw_lo < RAW_OVERFLOW));
-            record_up_ok := ((wire_break_raw <= record_raw_up) AND (record_raw_up < RAW_OVERFLOW));
-            lower(d_mm := ((slope * INT_TO_REAL(record_raw_lo)) + intercept),
+            record_lo_ok := record_ok(record_raw_lo, wire_break_raw);
+            record_up_ok := record_ok(record_raw_up, wire_break_raw);
+            lower(d_mm := record_mm(record_raw_lo, slope, intercept),
                   ok := record_lo_ok,
                   pos := record_hc);
-            upper(d_mm := ((slope * INT_TO_REAL(record_raw_up)) + intercept),
+            upper(d_mm := record_mm(record_raw_up, slope, intercept),
                   ok := record_up_ok,
                   pos := record_hc);
             lower_stuck := ((lower.c > 0) AND (dint_diff(record_hc, lower.first) > stuck_cnt));
@@ -325,12 +347,12 @@ END_VAR
         record_raw_up := raw_up;
         record_q_cnt := q_cnt;
         record_enable := healthy;
-        record_lo_ok := ((wire_break_raw <= record_raw_lo) AND (record_raw_lo < RAW_OVERFLOW));
-        record_up_ok := ((wire_break_raw <= record_raw_up) AND (record_raw_up < RAW_OVERFLOW));
-        lower(d_mm := ((slope * INT_TO_REAL(record_raw_lo)) + intercept),
+        record_lo_ok := record_ok(record_raw_lo, wire_break_raw);
+        record_up_ok := record_ok(record_raw_up, wire_break_raw);
+        lower(d_mm := record_mm(record_raw_lo, slope, intercept),
               ok := record_lo_ok,
               pos := record_hc);
-        upper(d_mm := ((slope * INT_TO_REAL(record_raw_up)) + intercept),
+        upper(d_mm := record_mm(record_raw_up, slope, intercept),
               ok := record_up_ok,
               pos := record_hc);
         lower_stuck := ((lower.c > 0) AND (dint_diff(record_hc, lower.first) > stuck_cnt));
@@ -404,8 +426,9 @@ END_VAR
     status[5] := DINT_TO_INT(TRUNC(v));
     status[6] := lower.c;
     status[7] := upper.c;
-    status[8] := DINT_TO_INT(TRUNC((((slope * INT_TO_REAL(raw_lo)) + intercept) * 10.0)));
-    status[9] := DINT_TO_INT(TRUNC((((slope * INT_TO_REAL(raw_up)) + intercept) * 10.0)));
+    status[8] := DINT_TO_INT(TRUNC((record_mm(raw_lo, slope, intercept) * 10.0)));
+    status[9] := DINT_TO_INT(TRUNC((record_mm(raw_up, slope, intercept) * 10.0)));
     status[10] := scheduler.count;
     status[11] := SEL(comb_open, 0, 1);
+    status[12] := classifier.last_why;
 END_PROGRAM
