@@ -84,8 +84,9 @@ class RecordCounter:
     reads a distance between the stem and the out-of-range output): it extends the run instead
     of making a run of its own, and its distance is not the run's. A record after a jump is held
     for one call to see which it is, so a run reports ``done`` one call later; a burst of records
-    that all jump from each other is one run. ``run_d_ok`` is FALSE when a run took in settling
-    points and has fewer than two consistent records (its distance is not known). ``first``
+    that all jump from each other is one run. ``run_d_ok`` is FALSE (``settle``) for a run of fewer
+    than three records: then no record need be a conversion that lay wholly on the object,
+    and its distance is not known. ``first``
     is where the run in progress began (the classifier and the stuck-sensor check read it).
     """
 
@@ -122,13 +123,16 @@ class RecordCounter:
         self.held_pos = 0
         self.held_d = 0.0
 
-    def _finish(self, d_ok: BOOL = True) -> None:
+    def _finish(self) -> None:
         self.done = True
         self.run_c = self.c
         self.run_first = self.first
         self.run_last = self.last
         self.run_d_mm = self.d_near
-        self.run_d_ok = d_ok
+        # fed at the interrupt rate (settle), a run of fewer than 3 records may hold no
+        # conversion whose integration window lay wholly on the stem (2.5 ms at 400 Hz, a
+        # record every 2 ms): its distance is not known
+        self.run_d_ok = not self.settle or self.c >= 3
         self.c = 0
 
     def _start(self, pos: DINT, d_mm: REAL) -> None:
@@ -149,13 +153,13 @@ class RecordCounter:
             if not in_range:
                 # the trailing settling point of the run before it
                 self.last = self.held_pos
-                self._finish(d_ok=self.c >= 2)
+                self._finish()
             elif abs(f32(self.held_d - d_mm)) <= self.n:
                 # a new object begins at the held record; a lone record just before it (a run
                 # of one that took in nothing) was its leading settling point
                 begin: DINT = self.first
                 if self.c > 1 or self.absorbed:
-                    self._finish(d_ok=self.c >= 2 or not self.absorbed)
+                    self._finish()
                     begin = self.held_pos
                 self._start(begin, min(self.held_d, d_mm))
                 self.c = 2
@@ -335,9 +339,17 @@ class SoybeanClassifier:
                  self.model == M_UNOPTIMIZED) and self.pend_c[i] < self.c_min)
 
     def _distance_to(self, i: INT, u: DINT, leaf: BOOL) -> DINT:
-        """How far upper detection u lies from candidate i (0 inside a leaf-wide run)."""
-        return (0 if leaf and dint_diff(u, self.pend_first[i]) >= 0 and
-                dint_diff(self.pend_last[i], u) >= 0 else abs(dint_diff(u, self.pend_centre[i])))
+        """How far upper detection u lies from candidate i: from its centre, or for a
+        leaf-wide run from its span (0 inside it: the stem may stand anywhere behind the leaf,
+        at its edge too)."""
+        d: DINT = 0
+        if not leaf:
+            d = abs(dint_diff(u, self.pend_centre[i]))
+        elif dint_diff(u, self.pend_first[i]) < 0:
+            d = dint_diff(self.pend_first[i], u)
+        elif dint_diff(u, self.pend_last[i]) > 0:
+            d = dint_diff(u, self.pend_last[i])
+        return d
 
     def _height_match(self, m: DINT) -> INT:
         """The upper detection that vouches for the oldest candidate, else -1: the nearest one

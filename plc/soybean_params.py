@@ -67,6 +67,9 @@ PARAMS: tuple[Param, ...] = (
           "adaptive (ours): upper-beam run width between a weed's stalk and a soybean stem"),
     Param("leaf_max_x10_mm", "mm x10", 150, 10, 2000,
           "adaptive (ours): wider than this on the lower beam is a leaf, not a stem"),
+    Param("dz_mm", "mm", 15, 0, 100,
+          "adaptive (ours): largest difference between the two beams' distances of one stem: "
+          "a stem leaning up to 8 deg across the row over the 100 mm between the beams"),
 )
 
 #: status words the program writes after the parameter block (read-only to clients)

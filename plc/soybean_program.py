@@ -177,7 +177,7 @@ class SoybeanProgram(ScanProgram):
         self.classifier.c_leaf = self.pb.c_leaf
         self.classifier.stem_min_cnt = int(f32(f32(float(self.pb.stem_min_x10_mm) * cpm) / 10.0))
         self.classifier.leaf_max_cnt = int(f32(f32(float(self.pb.leaf_max_x10_mm) * cpm) / 10.0))
-        self.classifier.dz_mm = float(self.pb.n_mm)
+        self.classifier.dz_mm = float(self.pb.dz_mm)
         self.classifier.upper_min_cnt = int(f32(f32(float(self.pb.upper_min_x10_mm) * cpm) /
                                                 10.0))
         self.speed.counts_per_mm = cpm
@@ -263,7 +263,8 @@ class SoybeanProgram(ScanProgram):
         self.faults = now_faults
         if self.hold_active and dint_diff(hc, self.hold_from) >= self.hold_cnt:
             self.hold_active = False
-        sched: BOOL = self.scheduler(0, self.classifier.new_pos, hc, v)
+        # every input named: an FB input keeps its last value in ST (cancel_now above all)
+        sched: BOOL = self.scheduler(0, self.classifier.new_pos, hc, v, False, 0)
         self.comb_open = sched or self.faults != 0 or self.hold_active
         self.q_comb = self.comb_open
         self.q_fault = self.faults != 0

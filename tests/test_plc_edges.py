@@ -418,20 +418,24 @@ def test_a_held_record_exactly_n_from_the_next_starts_a_new_object():
     from plc.soybean import RecordCounter
 
     runs = _records(RecordCounter(settle=True), [200.0, 200.0, 200.0, 230.0, 221.0, 300.0])
-    assert runs == [(3, 0, 20, True), (2, 30, 40, True)]
+    assert runs == [(3, 0, 20, True), (2, 30, 40, False)]
     runs = _records(RecordCounter(settle=True), [200.0, 200.0, 200.0, 230.0, 220.5, 300.0])
     assert runs[0][:3] == (3, 0, 40)      # 9.5 mm: both were settling points of the run
 
 
-def test_a_run_of_two_that_took_in_settling_points_still_knows_its_distance():
-    """Two consistent records make a run's distance known even when settling points joined it
-    (run_d_ok stays TRUE): 200, 200, then 230 and 250 jump (230 joins the run), 255 begins
-    the next object with 250."""
+def test_at_the_interrupt_rate_a_run_knows_its_distance_from_three_records():
+    """Two records may both be conversions that straddled an edge (run_d_ok FALSE), three
+    hold one that lay wholly on the object, settling points joined or not: 200, 200(, 200),
+    then 230 and 250 jump (230 joins the run), 255 begins the next object with 250."""
     from plc.soybean import RecordCounter
 
     runs = _records(RecordCounter(settle=True), [200.0, 200.0, 230.0, 250.0, 255.0, 300.0])
-    assert runs[0] == (2, 0, 20, True)
+    assert runs[0] == (2, 0, 20, False)
     assert runs[1][:3] == (2, 30, 40)
+    runs = _records(RecordCounter(settle=True),
+                    [200.0, 200.0, 200.0, 230.0, 250.0, 255.0, 300.0])
+    assert runs[0] == (3, 0, 30, True)
+    assert _records(RecordCounter(), [200.0, 300.0]) == [(1, 0, 0, True)]
 
 
 def test_the_record_value_saturates_at_the_top_of_an_int():

@@ -149,14 +149,18 @@ def test_settling_points_extend_the_stem_run():
     # the paper's counter makes the straddling record a run of its own
     assert _runs(RecordCounter(), [250.0, 200.0, 201.0, 200.5]) == [
         (1, 0, 0, True), (3, 1, 3, True)]
-    # a trailing one too
-    assert _runs(RecordCounter(settle=True), [200.0, 201.0, 240.0]) == [(2, 0, 2, True)]
+    # a trailing one too; two records may both be conversions that straddled an edge: the
+    # distance is known from three on
+    assert _runs(RecordCounter(settle=True), [200.0, 201.0, 240.0]) == [(2, 0, 2, False)]
+    assert _runs(RecordCounter(settle=True), [200.0, 201.0, 200.5, 240.0]) == [(3, 0, 3, True)]
+    # (the paper's counter, fed every 10 ms, knows it from one record)
+    assert _runs(RecordCounter(), [200.0, 240.0]) == [(1, 0, 0, True), (1, 1, 1, True)]
     # a narrow stem at speed: settling point, one clean record, settling point: one run whose
     # distance is not known
     assert _runs(RecordCounter(settle=True), [260.0, 200.0, 235.0]) == [(1, 0, 2, False)]
     # two objects at different distances stay two runs
-    assert _runs(RecordCounter(settle=True), [200.0, 201.0, 230.0, 231.0]) == [
-        (2, 0, 1, True), (2, 2, 3, True)]
+    assert _runs(RecordCounter(settle=True), [200.0, 201.0, 202.0, 230.0, 231.0, 232.0]) == [
+        (3, 0, 2, True), (3, 3, 5, True)]
 
 
 def test_not_ok_sample_is_out_of_range():

@@ -415,7 +415,7 @@ def test_every_parameter_reaches_its_function_block():
                       sensor_lag_ms=6, servo_open_ms=70, sensor_sample_ms=5, interrupt_ms=3,
                       counts_per_m=20000, stuck_mm=50, wire_break_raw=5000, fault_hold_mm=160,
                       cal_slope_x1e7=7000, cal_intercept_x1000=8100, stem_min_x10_mm=45,
-                      upper_min_x10_mm=35, leaf_max_x10_mm=140)
+                      upper_min_x10_mm=35, leaf_max_x10_mm=140, dz_mm=12)
     for prog in (SoybeanProgram(p), _applied_through_v_memory(p)):
         for rc in (prog.lower, prog.upper):
             assert (rc.d_min, rc.d_max, rc.n, rc.settle) == (130.0, 270.0, 7.0, True)
@@ -425,7 +425,7 @@ def test_every_parameter_reaches_its_function_block():
                                                                           2000, 3)
         assert (c.c_min, c.c_leaf, c.stem_min_cnt, c.leaf_max_cnt, c.upper_min_cnt) == (
             3, 6, 90, 280, 70)
-        assert c.dz_mm == 7.0
+        assert c.dz_mm == 12.0 and type(c.dz_mm) is float
         s = prog.scheduler
         assert (s.L_cnt, s.zone_cnt, s.margin_cnt, s.open_ms, s.lag_ms) == (2400, 240, 160,
                                                                            70, 6)

@@ -185,10 +185,16 @@ def _verdict(kind: str, model: str, outcome, decisions: list[dict], lower: list[
     if not plants:
         if not decisions:
             return "no decision on it (its runs were judged with another object)", ["merged"]
-        failed = sorted({f for d in decisions for f in _failed(model, d["conditions"])})
-        if not upper and "height" in failed:
-            failed = ["height (no upper run)"] + [f for f in failed if f != "height"]
-        return "rejected: " + ", ".join(failed or ["?"]), failed
+        parts, failed = [], []
+        for d in decisions:
+            f = _failed(model, d["conditions"])
+            if not upper:
+                f = ["height (no upper run)" if x == "height" else x for x in f]
+            failed += [x for x in f if x not in failed]
+            parts.append(f"{', '.join(f) or 'nothing failed'}"
+                         + (f" (c={d['c']} at {d['at_mm']:.1f} mm)" if len(decisions) > 1
+                            else ""))
+        return "rejected: " + "; ".join(parts), failed
     if withdrawn:
         return "recognised, then withdrawn by a later decision", ["withdrawn"]
     if not outcome.recognised:

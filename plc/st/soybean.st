@@ -67,7 +67,6 @@ END_VAR
 VAR_TEMP
     in_range : BOOL;
     jump : BOOL;
-    finish_d_ok : BOOL;
     begin : DINT;
     start_pos : DINT;
     start_d_mm : REAL;
@@ -80,24 +79,22 @@ END_VAR
         held := FALSE;
         IF NOT in_range THEN
             last := held_pos;
-            finish_d_ok := (c >= 2);
             done := TRUE;
             run_c := c;
             run_first := first;
             run_last := last;
             run_d_mm := d_near;
-            run_d_ok := finish_d_ok;
+            run_d_ok := (NOT settle OR (c >= 3));
             c := 0;
         ELSIF (ABS((held_d - d_mm)) <= n) THEN
             begin := first;
             IF ((c > 1) OR absorbed) THEN
-                finish_d_ok := ((c >= 2) OR NOT absorbed);
                 done := TRUE;
                 run_c := c;
                 run_first := first;
                 run_last := last;
                 run_d_mm := d_near;
-                run_d_ok := finish_d_ok;
+                run_d_ok := (NOT settle OR (c >= 3));
                 c := 0;
                 begin := held_pos;
             END_IF;
@@ -119,26 +116,24 @@ END_VAR
         END_IF;
     ELSIF ((c > 0) AND (NOT in_range OR jump)) THEN
         IF NOT in_range THEN
-            finish_d_ok := TRUE;
             done := TRUE;
             run_c := c;
             run_first := first;
             run_last := last;
             run_d_mm := d_near;
-            run_d_ok := finish_d_ok;
+            run_d_ok := (NOT settle OR (c >= 3));
             c := 0;
         ELSIF settle THEN
             held := TRUE;
             held_pos := pos;
             held_d := d_mm;
         ELSE
-            finish_d_ok := TRUE;
             done := TRUE;
             run_c := c;
             run_first := first;
             run_last := last;
             run_d_mm := d_near;
-            run_d_ok := finish_d_ok;
+            run_d_ok := (NOT settle OR (c >= 3));
             c := 0;
             start_pos := pos;
             start_d_mm := d_mm;
@@ -262,6 +257,11 @@ VAR_TEMP
     height_match_best_d : DINT;
     height_match_d : DINT;
     height_match_i : INT;
+    distance_to_i : INT;
+    distance_to_u : DINT;
+    distance_to_leaf : BOOL;
+    distance_to_d : DINT;
+    distance_to_result : DINT;
     height_match_u : DINT;
     height_match_j : INT;
     height_match_result : INT;
@@ -367,7 +367,19 @@ END_VAR
             height_match_i := 0;
             WHILE (height_match_i < 4) DO
                 IF (up_valid[height_match_i] AND (NOT height_match_adaptive OR height_match_leaf OR NOT (up_dok[height_match_i] AND pend_dok[0]) OR (ABS((up_d[height_match_i] - pend_d[0])) <= dz_mm))) THEN
-                    height_match_d := SEL((height_match_leaf AND (dint_diff((up_centre[height_match_i]), pend_first[(0)]) >= 0) AND (dint_diff(pend_last[(0)], (up_centre[height_match_i])) >= 0)), ABS(dint_diff((up_centre[height_match_i]), pend_centre[(0)])), 0);
+                    distance_to_i := 0;
+                    distance_to_u := up_centre[height_match_i];
+                    distance_to_leaf := height_match_leaf;
+                    distance_to_d := 0;
+                    IF NOT distance_to_leaf THEN
+                        distance_to_d := ABS(dint_diff(distance_to_u, pend_centre[distance_to_i]));
+                    ELSIF (dint_diff(distance_to_u, pend_first[distance_to_i]) < 0) THEN
+                        distance_to_d := dint_diff(pend_first[distance_to_i], distance_to_u);
+                    ELSIF (dint_diff(distance_to_u, pend_last[distance_to_i]) > 0) THEN
+                        distance_to_d := dint_diff(distance_to_u, pend_last[distance_to_i]);
+                    END_IF;
+                    distance_to_result := distance_to_d;
+                    height_match_d := distance_to_result;
                     IF height_match_adaptive THEN
                         IF ((height_match_d <= height_match_m) AND ((height_match_best < 0) OR (up_width[height_match_i] > up_width[height_match_best]))) THEN
                             height_match_best := height_match_i;

@@ -28,6 +28,7 @@ STRUCT
     stem_min_x10_mm : INT := 42;   (* mm x10 *)
     upper_min_x10_mm : INT := 37;   (* mm x10 *)
     leaf_max_x10_mm : INT := 150;   (* mm x10 *)
+    dz_mm : INT := 15;   (* mm *)
 END_STRUCT;
 END_TYPE
 
@@ -62,7 +63,8 @@ END_VAR
         (a.cal_intercept_x1000 = b.cal_intercept_x1000) AND
         (a.stem_min_x10_mm = b.stem_min_x10_mm) AND
         (a.upper_min_x10_mm = b.upper_min_x10_mm) AND
-        (a.leaf_max_x10_mm = b.leaf_max_x10_mm);
+        (a.leaf_max_x10_mm = b.leaf_max_x10_mm) AND
+        (a.dz_mm = b.dz_mm);
 END_FUNCTION
 
 FUNCTION SoybeanParamBlock_valid : BOOL
@@ -95,6 +97,7 @@ END_VAR
         (p.stem_min_x10_mm >= 0) AND (p.stem_min_x10_mm <= 500) AND
         (p.upper_min_x10_mm >= 0) AND (p.upper_min_x10_mm <= 500) AND
         (p.leaf_max_x10_mm >= 10) AND (p.leaf_max_x10_mm <= 2000) AND
+        (p.dz_mm >= 0) AND (p.dz_mm <= 100) AND
         (p.d_min_mm < p.d_max_mm) AND
         (p.spacing_a_mm <= p.spacing_b_mm) AND
         (p.c_min < p.c_leaf);
@@ -233,7 +236,7 @@ END_VAR
         classifier.c_leaf := pb.c_leaf;
         classifier.stem_min_cnt := TRUNC(((INT_TO_REAL(pb.stem_min_x10_mm) * apply_cpm) / 10.0));
         classifier.leaf_max_cnt := TRUNC(((INT_TO_REAL(pb.leaf_max_x10_mm) * apply_cpm) / 10.0));
-        classifier.dz_mm := INT_TO_REAL(pb.n_mm);
+        classifier.dz_mm := INT_TO_REAL(pb.dz_mm);
         classifier.upper_min_cnt := TRUNC(((INT_TO_REAL(pb.upper_min_x10_mm) * apply_cpm) / 10.0));
         speed.counts_per_mm := apply_cpm;
         scheduler.L_cnt := TRUNC((INT_TO_REAL(pb.sensor_to_comb_mm) * apply_cpm));
@@ -272,7 +275,7 @@ END_VAR
             classifier.c_leaf := pb.c_leaf;
             classifier.stem_min_cnt := TRUNC(((INT_TO_REAL(pb.stem_min_x10_mm) * apply_cpm) / 10.0));
             classifier.leaf_max_cnt := TRUNC(((INT_TO_REAL(pb.leaf_max_x10_mm) * apply_cpm) / 10.0));
-            classifier.dz_mm := INT_TO_REAL(pb.n_mm);
+            classifier.dz_mm := INT_TO_REAL(pb.dz_mm);
             classifier.upper_min_cnt := TRUNC(((INT_TO_REAL(pb.upper_min_x10_mm) * apply_cpm) / 10.0));
             speed.counts_per_mm := apply_cpm;
             scheduler.L_cnt := TRUNC((INT_TO_REAL(pb.sensor_to_comb_mm) * apply_cpm));
@@ -413,7 +416,12 @@ END_VAR
     IF (hold_active AND (dint_diff(hc, hold_from) >= hold_cnt)) THEN
         hold_active := FALSE;
     END_IF;
-    scheduler(n_new := 0, new_pos := classifier.new_pos, pos := hc, speed_mm_s := v);
+    scheduler(n_new := 0,
+              new_pos := classifier.new_pos,
+              pos := hc,
+              speed_mm_s := v,
+              cancel_now := FALSE,
+              cancel_pos := 0);
     sched := scheduler.comb_open;
     comb_open := (sched OR (faults <> 0) OR hold_active);
     q_comb := comb_open;
