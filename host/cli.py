@@ -511,7 +511,8 @@ def _seed_sweep(args: argparse.Namespace) -> int:
               caption="weeds: share of weeds taken for plants, mean and max over the seeds")
         w = res["diameter_window"]
         print(f"diameter: the bars at 0.3 and 0.4 m/s leave the expected 0.3 m/s rate "
-              f"{pct(w['p03_window'][0])}..{pct(w['p03_window'][1])}; "
+              f"{pct(w['p03_window'][0])}..{pct(w['p03_window'][1])} (all three models that "
+              f"use the condition: {pct(w['common'][0])}..{pct(w['common'][1])}); "
               f"{w['plants']} plants scatter a rate by {pct(w['binomial_sd'])} (binomial sd)")
     else:
         rows = [[layout, ctl, f"{c['mean_abs_cm']['min']:.2f}", f"{c['mean_abs_cm']['mean']:.2f}",

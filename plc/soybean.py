@@ -23,7 +23,8 @@ __all__ = ["dint_diff", "RecordCounter", "SoybeanClassifier", "EncoderSpeed",
            "AvoidanceScheduler", "M_HEIGHT", "M_DIAMETER", "M_HEIGHT_DIAMETER",
            "M_UNOPTIMIZED", "M_OPTIMIZED", "M_ADAPTIVE", "WHY_BITS", "WHY_HEIGHT",
            "WHY_DIAMETER", "WHY_SPACING", "WHY_FIRST", "WHY_LEAF", "WHY_THIN", "WHY_UPPER_THIN",
-           "WHY_TOO_CLOSE", "WHY_FORCED", "WHY_PLANT", "WHY_RETRACT", "WHY_CHAIN2", "DEC_RING"]
+           "WHY_TOO_CLOSE", "WHY_FORCED", "WHY_PLANT", "WHY_RETRACT", "WHY_CHAIN2", "WHY_THINNER",
+           "DEC_RING"]
 
 # model codes (plc.soybean_params.MODELS order)
 M_HEIGHT, M_DIAMETER, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, M_OPTIMIZED, M_ADAPTIVE = range(6)
@@ -41,12 +42,13 @@ WHY_FORCED = 256        # judged early: the candidate queue was full
 WHY_PLANT = 512         # the decision: a plant (the comb opens for it)
 WHY_RETRACT = 1024      # the plant before it was withdrawn (it sat off the grid)
 WHY_CHAIN2 = 2048       # adaptive: it fits the plant before the previous one better
+WHY_THINNER = 4096      # adaptive: a sample thinner at the upper beam than the previous plant
 #: bit -> name, in bit order (the data log, --explain and the docs read them from here)
 WHY_BITS = ((WHY_HEIGHT, "height"), (WHY_DIAMETER, "diameter"), (WHY_SPACING, "spacing"),
             (WHY_FIRST, "first"), (WHY_LEAF, "leaf"), (WHY_THIN, "thin"),
             (WHY_UPPER_THIN, "upper_thin"), (WHY_TOO_CLOSE, "too_close"),
             (WHY_FORCED, "forced"), (WHY_PLANT, "plant"), (WHY_RETRACT, "retract"),
-            (WHY_CHAIN2, "chain2"))
+            (WHY_CHAIN2, "chain2"), (WHY_THINNER, "thinner"))
 DEC_RING = 16           # decisions kept (dec_*[objects MOD 16])
 
 
@@ -253,7 +255,7 @@ class SoybeanClassifier:
            "pend_dok": ARRAY(4, BOOL), "up_centre": ARRAY(4, DINT), "up_d": ARRAY(4, REAL),
            "up_dok": ARRAY(4, BOOL), "up_width": ARRAY(4, DINT), "up_valid": ARRAY(4, BOOL),
            "up_i": INT, "has_ref": BOOL, "ref_pos": DINT, "ref_strong": BOOL, "has_ref2": BOOL,
-           "ref2_pos": DINT}
+           "ref2_pos": DINT, "ref_up_w": DINT}
 
     PEND = 4
     __slots__ = ("model", "m_cnt", "a_cnt", "b_cnt", "s_cnt", "skips", "c_min", "c_leaf",
@@ -261,7 +263,7 @@ class SoybeanClassifier:
                  "rejected", "pend_n", "pend_c", "pend_centre", "pend_first", "pend_last",
                  "pend_d", "pend_dok", "up_centre", "up_d", "up_dok", "up_width",
                  "upper_min_cnt", "dz_mm", "up_valid", "up_i", "has_ref", "ref_pos",
-                 "ref_strong", "has_ref2", "ref2_pos",
+                 "ref_strong", "has_ref2", "ref2_pos", "ref_up_w",
                  "recent_pos", "retracted", "retract_pos", "n_retract", "dec_why", "dec_pos",
                  "dec_c", "dec_width", "dec_up_width", "last_why")
 
@@ -299,6 +301,7 @@ class SoybeanClassifier:
         self.ref_strong = False
         self.has_ref2 = False
         self.ref2_pos = 0
+        self.ref_up_w = 0
         self.recent_pos = [0] * 8
         self.retracted = 0          # plants withdrawn (adaptive), retract_pos[k MOD 4]
         self.retract_pos = [0] * 4
@@ -432,6 +435,15 @@ class SoybeanClassifier:
             chain2: BOOL = self.has_ref2 and (
                 abs(dint_diff(centre, self.ref2_pos) - self.s_cnt) <
                 abs(dint_diff(self.ref_pos, self.ref2_pos) - self.s_cnt))
+            # against the previous plant at the upper beam, where a weed's stalk is thinnest
+            # and no leaf hangs: a whole sensor period of travel (one sample) less or more.
+            # A weed's stalk there (< 2.3 mm + beam) never gives more samples than a stem
+            # (> 3.6 mm + beam), so neither test can take a stem for the weed of the two
+            thinner: BOOL = False
+            wider: BOOL = False
+            if height and self.has_ref:
+                thinner = self.up_width[up_idx] + q_cnt <= self.ref_up_w
+                wider = self.up_width[up_idx] >= self.ref_up_w + q_cnt
             if not height or thin:
                 plant = False
             elif not self.has_ref or spacing:
@@ -439,11 +451,14 @@ class SoybeanClassifier:
             else:
                 # closer than a to the previous plant: if that one was only a guess (no spacing
                 # evidence) or this one fits the chain of the plant before it, keep both (the
-                # comb opens for both: a weed let through beats a seedling cut)
-                plant = too_close and not leaf and (not self.ref_strong or chain2)
-                # the previous one sits off the grid that this one continues: it was a weed
-                # just ahead of the plant; withdraw it (its comb window, if not open yet)
-                retract = plant and chain2
+                # comb opens for both: a weed let through beats a seedling cut), unless this
+                # one is thinner at the upper beam than the previous one (then it is the weed)
+                plant = too_close and not leaf and not thinner and (not self.ref_strong or
+                                                                    chain2)
+                # the previous one sits off the grid that this one continues, or was a guess
+                # and is thinner than this one: it was a weed just ahead of the plant; withdraw
+                # it (its comb window, if not open yet)
+                retract = plant and (chain2 or wider)
             strong = (in_chain or chain2) and not leaf
             if leaf:
                 why += WHY_LEAF
@@ -455,6 +470,8 @@ class SoybeanClassifier:
                 why += WHY_TOO_CLOSE
             if chain2:
                 why += WHY_CHAIN2
+            if thinner:
+                why += WHY_THINNER
         if model != M_ADAPTIVE and c >= self.c_leaf:
             why += WHY_LEAF
         if height:
@@ -492,6 +509,7 @@ class SoybeanClassifier:
                 self.ref2_pos = self.ref_pos
             self.has_ref = True
             self.ref_pos = centre
+            self.ref_up_w = up_w
             self.plants += 1
             self.recent_pos[self.plants & 7] = centre
             self.new_pos[self.n_new] = centre

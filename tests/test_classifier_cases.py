@@ -3,7 +3,7 @@ mutation run of docs/testing.md showed no fast test pinned them down)."""
 
 import pytest
 
-from plc.soybean import (spacing_fits, M_HEIGHT, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, AvoidanceScheduler,
+from plc.soybean import (WHY_THINNER, spacing_fits, M_HEIGHT, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, AvoidanceScheduler,
                          SoybeanClassifier)
 from tests.test_soybean_fbs import Feed
 
@@ -280,3 +280,32 @@ def test_the_call_returns_the_plants_it_decided_even_when_the_next_one_waits():
     assert f.plants == [1005]
     assert all(n == n_new for _, n, n_new in f.calls)
     assert (1410, 1, 1) in f.calls
+
+
+@pytest.mark.parametrize("b_upper, kept", [((1280, 1310), False), ((1280, 1320), True)])
+def test_adaptive_too_close_to_a_first_guess_and_a_sample_thinner_above_is_the_weed(b_upper,
+                                                                                    kept):
+    """1300 is too close to the first guess 1000; its upper run is 30 counts first to last
+    against 1000's 40: one sample (q = 10) thinner at the upper beam, where a weed's stalk
+    never gives as many samples as a stem, so it is the weed (an upper run as wide as 1000's
+    keeps both)."""
+    f = AFeed()
+    lower = [_stem(1000), _stem(1300)]
+    upper = [(980, 1020, 200.0), (*b_upper, 200.0)]
+    assert f.run(lower, upper, 3000) == ([1000, 1300] if kept else [1000])
+    assert f.retracted == [] and f.c.rejected == (0 if kept else 1)
+    assert bool(f.c.dec_why[2] & WHY_THINNER) is not kept
+
+
+@pytest.mark.parametrize("a_upper, withdrawn", [((990, 1020), True), ((980, 1020), False)])
+def test_adaptive_a_first_guess_a_sample_thinner_above_than_the_next_is_withdrawn(a_upper,
+                                                                                  withdrawn):
+    """The first guess 1000 (upper run 30 first to last) and, too close to it, 1300 (40): the
+    guess was the weed; it is withdrawn (40 against 40: no evidence, both stay)."""
+    f = AFeed()
+    lower = [_stem(1000), _stem(1300)]
+    upper = [(*a_upper, 200.0), (1280, 1320, 200.0)]
+    assert f.run(lower, upper, 3000) == [1000, 1300]
+    assert [r[1:] for r in f.retracted] == ([(1, 1000)] if withdrawn else [])
+    assert f.c.retracted == (1 if withdrawn else 0)
+    assert f.c.ref_up_w == 40

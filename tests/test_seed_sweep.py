@@ -61,6 +61,12 @@ def test_diameter_window_from_the_bars():
     assert w["p03_window"] == [0.725, 0.7833]
     assert w["window_width"] == pytest.approx(0.0583, abs=1e-4)
     assert w["binomial_sd"] == pytest.approx(0.034, abs=5e-4)
+    # the same line through height+diameter (87.5 / 20) and paper-unoptimized (88.75 / 22.5):
+    # all three hold only between 73.75 % (unoptimized at 0.3) and 78.33 % (diameter at 0.4)
+    assert w["models"] == {"diameter": [0.725, 0.7833], "height+diameter": [0.725, 0.8],
+                           "paper-unoptimized": [0.7375, 0.8333]}
+    assert w["common"] == [0.7375, 0.7833] and w["common_middle"] == pytest.approx(0.7604,
+                                                                                  abs=1e-4)
 
 
 def test_cli_seeds_json_and_refusals(capsys):

@@ -166,6 +166,8 @@ def _failed(model: str, cond: dict) -> list[str]:
         elif not cond[need]:
             if need == "spacing" and model == "adaptive" and cond["too_close"]:
                 out.append("too_close")
+                if cond["thinner"]:
+                    out.append("thinner")
             else:
                 out.append(need)
     return out

@@ -95,7 +95,8 @@ def _recognition_job(seed: int, passes: int, ai_model: str, engine: str = "pytho
 
 def diameter_window(plants: int = 160, tolerance: float | None = None) -> dict:
     """What the diameter condition's bars at 0.3 and 0.4 m/s leave for the expected 0.3 m/s
-    rate, when a stem seen over a travel w gives c >= 2 with probability w / (10 v) - 1 (a random
+    rate (``p03_window`` for the diameter model, ``models`` for each of the three that use the
+    condition, ``common`` for all three), when a stem seen over a travel w gives c >= 2 with probability w / (10 v) - 1 (a random
     phase between stem and 10 ms record; v in mm per ms): then P(0.4) = 0.75 P(0.3) - 0.25 for
     every stem in the linear range, so the bars P(0.3) >= p3 - tol and P(0.4) <= p4 + tol leave
     P(0.3) in [p3 - tol, (p4 + tol + 0.25) / 0.75], and ``plants`` plants scatter a rate near
@@ -103,13 +104,19 @@ def diameter_window(plants: int = 160, tolerance: float | None = None) -> dict:
     from host.experiments import soybean as S
     if tolerance is None:
         tolerance = S.RATE_TOLERANCE
-    p3 = S.PAPER_TABLE4["diameter"]["0.3"]
-    p4 = S.PAPER_TABLE4["diameter"]["0.4"]
-    lo = p3 - tolerance
-    hi = (p4 + tolerance + 0.25) / 0.75
+    paper = {**S.PAPER_TABLE4, **S.PAPER_TABLE5}
+    models = {}
+    for model in ("diameter", "height+diameter", "paper-unoptimized"):
+        lo = paper[model]["0.3"] - tolerance
+        hi = (paper[model]["0.4"] + tolerance + 0.25) / 0.75
+        models[model] = [round(lo, 4), round(hi, 4)]
+    lo = max(w[0] for w in models.values())
+    hi = min(w[1] for w in models.values())
     mid = (lo + hi) / 2
-    return {"p03_window": [round(lo, 4), round(hi, 4)],
-            "window_width": round(hi - lo, 4),
+    return {"p03_window": models["diameter"],
+            "window_width": round(models["diameter"][1] - models["diameter"][0], 4),
+            "models": models, "common": [round(lo, 4), round(hi, 4)],
+            "common_middle": round(mid, 4),
             "plants": plants,
             "binomial_sd": round(math.sqrt(mid * (1 - mid) / plants), 4)}
 

@@ -236,6 +236,7 @@ VAR
     ref_strong : BOOL;
     has_ref2 : BOOL;
     ref2_pos : DINT;
+    ref_up_w : DINT;
 END_VAR
 VAR_TEMP
     reset_k : INT;
@@ -286,6 +287,8 @@ VAR_TEMP
     decide_too_close : BOOL;
     decide_in_chain : BOOL;
     decide_chain2 : BOOL;
+    decide_thinner : BOOL;
+    decide_wider : BOOL;
     decide_k : INT;
     decide_n : INT;
 END_VAR
@@ -302,6 +305,7 @@ VAR CONSTANT
     WHY_UPPER_THIN : INT := 64;
     WHY_TOO_CLOSE : INT := 128;
     WHY_CHAIN2 : INT := 2048;
+    WHY_THINNER : INT := 4096;
     WHY_HEIGHT : INT := 1;
     WHY_DIAMETER : INT := 2;
     WHY_SPACING : INT := 4;
@@ -444,13 +448,19 @@ END_VAR
             decide_too_close := (has_ref AND (dint_diff(decide_centre, ref_pos) < a_cnt));
             decide_in_chain := (has_ref AND decide_spacing);
             decide_chain2 := (has_ref2 AND (ABS((dint_diff(decide_centre, ref2_pos) - s_cnt)) < ABS((dint_diff(ref_pos, ref2_pos) - s_cnt))));
+            decide_thinner := FALSE;
+            decide_wider := FALSE;
+            IF (decide_height AND has_ref) THEN
+                decide_thinner := ((up_width[decide_up_idx] + decide_q_cnt) <= ref_up_w);
+                decide_wider := (up_width[decide_up_idx] >= (ref_up_w + decide_q_cnt));
+            END_IF;
             IF (NOT decide_height OR decide_thin) THEN
                 decide_plant := FALSE;
             ELSIF (NOT has_ref OR decide_spacing) THEN
                 decide_plant := TRUE;
             ELSE
-                decide_plant := (decide_too_close AND NOT decide_leaf AND (NOT ref_strong OR decide_chain2));
-                decide_retract := (decide_plant AND decide_chain2);
+                decide_plant := (decide_too_close AND NOT decide_leaf AND NOT decide_thinner AND (NOT ref_strong OR decide_chain2));
+                decide_retract := (decide_plant AND (decide_chain2 OR decide_wider));
             END_IF;
             decide_strong := ((decide_in_chain OR decide_chain2) AND NOT decide_leaf);
             IF decide_leaf THEN
@@ -467,6 +477,9 @@ END_VAR
             END_IF;
             IF decide_chain2 THEN
                 decide_why := (decide_why + WHY_CHAIN2);
+            END_IF;
+            IF decide_thinner THEN
+                decide_why := (decide_why + WHY_THINNER);
             END_IF;
         END_IF;
         IF ((decide_model <> M_ADAPTIVE) AND (decide_c >= c_leaf)) THEN
@@ -516,6 +529,7 @@ END_VAR
             END_IF;
             has_ref := TRUE;
             ref_pos := decide_centre;
+            ref_up_w := decide_up_w;
             plants := (plants + 1);
             recent_pos[WORD_TO_INT(INT_TO_WORD(plants) AND 7)] := decide_centre;
             new_pos[n_new] := decide_centre;
