@@ -24,6 +24,23 @@ def progress(total: int, description: str, enabled: bool = True
     if not enabled or total <= 0:
         yield lambda info=None: None
         return
+    if not err_console.is_terminal:
+        # stderr to a file or a pipe (a long sweep in the background): a plain line at every
+        # twentieth of the way, not a bar that only shows when it is done
+        import time
+        t0 = time.monotonic()
+        state = {"done": 0}
+
+        def advance_plain(info: str | None = None) -> None:
+            before = state["done"] * 20 // total
+            state["done"] += 1
+            if state["done"] * 20 // total > before or state["done"] == total:
+                s = int(time.monotonic() - t0)
+                print(f"{description}: {state['done']}/{total} "
+                      f"({100 * state['done'] // total} %), {s // 60}:{s % 60:02d} elapsed"
+                      + (f", {info}" if info else ""), file=sys.stderr, flush=True)
+        yield advance_plain
+        return
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), TextColumn("{task.fields[info]}"), console=err_console,
                   transient=False) as p:

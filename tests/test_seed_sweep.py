@@ -98,3 +98,19 @@ def test_boom_sweep_summarises_the_seeds_runs():
         assert row["controller"] == runs[0]["field"][i]["controller"]
         assert row["within_15cm"]["min"] == min(vals)
     assert set(res["improved_speed_sweep"]) == set(runs[0]["improved_speed_sweep"])
+
+
+def test_a_sweep_to_a_file_shows_progress_as_plain_lines():
+    """stderr piped (a sweep left running in the background): lines, not a bar that only
+    shows at the end; stdout stays one JSON object."""
+    import json
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-m", "host.cli", "experiment", "soybean-points",
+                        "--seeds", "1-2", "--repeats", "1", "--jobs", "2", "--json"],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["seeds"] == [1, 2]
+    lines = p.stderr.strip().splitlines()
+    assert lines[-1].startswith("soybean-points seeds: 2/2 (100 %), ")
+    assert lines[0].startswith("soybean-points seeds: 1/2 (50 %), ")
