@@ -114,3 +114,14 @@ def test_a_sweep_to_a_file_shows_progress_as_plain_lines():
     lines = p.stderr.strip().splitlines()
     assert lines[-1].startswith("soybean-points seeds: 2/2 (100 %), ")
     assert lines[0].startswith("soybean-points seeds: 1/2 (50 %), ")
+
+
+def test_windows_of_consecutive_seeds():
+    paper = {"diameter": {"0.3": 0.875}}
+    per = [{"rates": {"diameter": {"0.3": v}}} for v in [0.7] * 16 + [0.8] * 4]
+    w = K.windows(per, paper, size=16)
+    c = w["diameter"]["0.3"]
+    assert w["size"] == 16 and c["windows"] == 5
+    assert c["min"] == 0.7 and c["max"] == pytest.approx(0.725)
+    assert c["within_bar"] == 1          # only the last window reaches 0.875 - 0.15
+    assert K.windows(per[:15], paper, size=16) == {}

@@ -16,7 +16,7 @@ from functools import partial
 from typing import Callable
 
 __all__ = ["parse_seeds", "run_seeds", "recognition_sweep", "points_sweep", "boom_sweep",
-           "diameter_window", "MAX_SEEDS"]
+           "diameter_window", "windows", "MAX_SEEDS", "WINDOW"]
 
 MAX_SEEDS = 1000
 
@@ -121,6 +121,30 @@ def diameter_window(plants: int = 160, tolerance: float | None = None) -> dict:
             "binomial_sd": round(math.sqrt(mid * (1 - mid) / plants), 4)}
 
 
+WINDOW = 16
+
+
+def windows(per: list[dict], paper: dict, size: int = WINDOW) -> dict:
+    """Every paper cell's mean over each run of ``size`` consecutive seeds (in the order run):
+    the lowest and highest of those means and how many windows lie within the cell's bar.
+    Empty with fewer seeds than ``size``."""
+    from host.experiments import soybean as S
+    if len(per) < size:
+        return {}
+    out: dict = {"size": size}
+    for model, row in paper.items():
+        if model not in per[0]["rates"]:
+            continue
+        for speed, want in row.items():
+            vals = [p["rates"][model][speed] for p in per]
+            means = [sum(vals[i:i + size]) / size for i in range(len(vals) - size + 1)]
+            out.setdefault(model, {})[speed] = {
+                "paper": want, "min": round(min(means), 4), "max": round(max(means), 4),
+                "windows": len(means),
+                "within_bar": sum(S.rate_within(m, want) for m in means)}
+    return out
+
+
 def recognition_sweep(seeds: list[int], passes: int = 20, jobs: int = 1,
                       progress: Callable[..., None] | None = None,
                       ai_model: str = "instant", engine: str = "python",
@@ -152,7 +176,10 @@ def recognition_sweep(seeds: list[int], passes: int = 20, jobs: int = 1,
             "weeds_as_plants": weeds,
             "seeds_meeting_all_bars": sum(not p["bars_missed"] for p in per),
             "diameter_window": diameter_window(plants=8 * passes),
-            "per_seed": [{"seed": p["seed"], "bars_missed": p["bars_missed"]} for p in per],
+            "windows": windows(per, paper),
+            "per_seed": [{"seed": p["seed"], "bars_missed": p["bars_missed"],
+                          "rates": p["rates"], "weeds_as_plants": p["weeds_as_plants"]}
+                         for p in per],
             **({"explain": [r for p in per for r in p["explain"]]} if explain else {})}
 
 
