@@ -113,3 +113,11 @@ def test_cli_calibrate_json(tmp_path):
     obj = json.loads(p.stdout)
     assert set(obj) >= {"sensor", "slope_cm_per_count", "intercept_cm", "r2"}
     assert (tmp_path / "u.png").stat().st_size > 1000
+
+
+def test_the_weed_bar_ends_at_0_8_m_s():
+    rates = {"adaptive": {"0.8": 1.0, "1": 1.0}}
+    res = {"rates": rates, "weeds_as_plants": {"adaptive": {"0.8": 0.03, "1": 0.2}}}
+    assert recognition_bars(res) == []
+    res["weeds_as_plants"]["adaptive"]["0.8"] = 0.031
+    assert recognition_bars(res) == ["adaptive takes 0.0310 of weeds for plants at 0.8 m/s"]

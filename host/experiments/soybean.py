@@ -295,8 +295,9 @@ def total_passes(passes: int = 20, models=MODELS) -> int:
 def recognition_bars(result: dict, tolerance: float = RATE_TOLERANCE) -> list[str]:
     """Every way ``result`` (of recognition_experiment) misses the bars: each paper cell within
     ``tolerance``, the paper's ordering (diameter collapses at 0.4 m/s, the optimized model stays
-    above 90 % there), adaptive >= 99 % at 0.2-0.5 m/s and >= 97 % at 0.8 m/s, and at most 3 % of
-    weeds taken for plants by adaptive at every speed. Empty when all hold."""
+    above 90 % there), adaptive >= 99 % at 0.2-0.5 m/s and >= 97 % at 0.6-0.8 m/s, and at most
+    3 % of weeds taken for plants by adaptive at every speed up to 0.8 m/s (none at 1 m/s,
+    beyond the servo). Empty when all hold."""
     fails = []
     rates = result["rates"]
     for table in (PAPER_TABLE4, PAPER_TABLE5):
@@ -324,6 +325,6 @@ def recognition_bars(result: dict, tolerance: float = RATE_TOLERANCE) -> list[st
             if need is not None and rate < need:
                 fails.append(f"adaptive at {speed} m/s: {rate:.4f} < {need}")
         for speed, share in result["weeds_as_plants"]["adaptive"].items():
-            if share > 0.03:
+            if float(speed) <= 0.8 and share > 0.03:
                 fails.append(f"adaptive takes {share:.4f} of weeds for plants at {speed} m/s")
     return fails
