@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections import Counter
 
-from plc.soybean import WHY_BITS, RecordCounter, dint_diff
+from plc.soybean import DEC_RING, WHY_BITS, RecordCounter
 from plc.soybean_program import record_mm, record_ok
 from sim.plants import LOWER_BEAM_MM, UPPER_BEAM_MM
 
@@ -61,7 +61,6 @@ class ExplainTap:
         self.bench = bench
         self.records: list[tuple[float, int, int, int]] = []   # (t_ms, hc, raw_lo, raw_up)
         self.decisions: list[dict] = []
-        self.comb: list[tuple[int, bool]] = []
         self._seen = 0
 
     def open(self, image) -> None:
@@ -80,7 +79,7 @@ class ExplainTap:
         hc = image.HC[0]
         while self._seen < c.objects:
             self._seen += 1
-            k = self._seen & 15
+            k = self._seen % DEC_RING
             why = c.dec_why[k]
             self.decisions.append({
                 "at_mm": round(self.bench.belt_mm_of_count(c.dec_pos[k], hc, now_ms), 2),
@@ -243,8 +242,7 @@ def explain_pass(outcomes, bench, tap: ExplainTap, meta: dict, trace: bool = Fal
         rec = {**meta, "outcome": "lost" if o.kind == "plant" else "weed_as_plant",
                "object": stem, "min_opening": round(oc.min_opening, 3),
                "lower_runs": near_lower, "upper_runs": near_upper,
-               "decisions": [{k: v for k, v in d.items() if k != "why"} | {"why": d["why"]}
-                             for d in decisions],
+               "decisions": [dict(d) for d in decisions],
                "failed": failed, "verdict": verdict}
         if trace:
             x0, x1 = lo_x - WINDOW_MM, hi_x + WINDOW_MM
