@@ -415,9 +415,11 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         return 0
     if args.name == "boom-tracking":
         return _boom_tracking(args)
-    from host.experiments import vision_command
+    from host.experiments import spray_command, vision_command
     if args.name in vision_command.NAMES:
         return vision_command.run(args)
+    if args.name in spray_command.NAMES:
+        return spray_command.run(args)
     raise UsageError(f"unknown experiment {args.name!r}")
 
 
@@ -656,10 +658,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_calibrate)
 
-    from host.experiments import vision_command
+    from host.experiments import spray_command, vision_command
     s = sub.add_parser("experiment", help="run an experiment on the simulated bench")
     s.add_argument("name", choices=("soybean-points", "soybean-recognition", "boom-tracking",
-                                    *vision_command.NAMES))
+                                    *vision_command.NAMES, *spray_command.NAMES))
     s.add_argument("--seed", type=int, default=None, help="seed (default fixed)")
     s.add_argument("--seeds", metavar="A-B,...", default=None,
                    help="run once per seed (e.g. 1-24 or 1,5,9) and report every cell across "
@@ -673,14 +675,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--repeats", type=int, default=3, help="soybean-points repeats (default 3)")
     s.add_argument("--passes", type=int, default=None,
                    help="soybean-recognition passes of the 8 plants (default 20); "
-                        "boom-tracking runs a sand-track cell (default 12)")
+                        "boom-tracking runs a sand-track cell (default 12); spray-deposition "
+                        "runs a cell (default 4)")
     _engine_arg(s)
     s.add_argument("--field-passes", type=int, default=6,
                    help="boom-tracking runs a field cell (default 6)")
     s.add_argument("--plots", metavar="DIR", help="soybean-points: write Figures 18, 19, 23, "
                                                   "24; boom-tracking, closed-loop: boom tracks "
-                                                  "(Figure 19); vision-kalman: Figure 18")
+                                                  "(Figure 19); vision-kalman: Figure 18; "
+                                                  "spray-deposition: Figure 20 and more")
     vision_command.add_arguments(s)
+    spray_command.add_arguments(s)
     explain_cli.add_arguments(s)
     s.add_argument("--models", metavar="M,...", default=None,
                    help="soybean-recognition: only these classifier variants (default all)")
