@@ -453,11 +453,16 @@ def _boom_passes(args: argparse.Namespace) -> int:
     return passes
 
 
+SWEEPS = ("soybean-points", "soybean-recognition", "boom-tracking", "spray-deposition")
+
+
 def _seed_sweep(args: argparse.Namespace) -> int:
     """``--seeds``: the experiment once per seed, every cell across the seeds."""
     from host.console import progress, table
     from host.experiments import seeds as K
 
+    if args.name not in SWEEPS:
+        raise UsageError(f"--seeds runs {', '.join(SWEEPS)}; {args.name} takes --seed N")
     if not args.seed_default:
         raise UsageError("give --seed N or --seeds A-B, not both")
     if args.plots:
@@ -477,9 +482,14 @@ def _seed_sweep(args: argparse.Namespace) -> int:
             res = K.recognition_sweep(seeds, passes=_recognition_passes(args), jobs=jobs,
                                       progress=step, ai_model=args.ai, engine=args.engine,
                                       models=_recognition_models(args), explain=args.explain)
-        else:
+        elif args.name == "boom-tracking":
             res = K.boom_sweep(seeds, passes=_boom_passes(args), field_passes=args.field_passes,
                                jobs=jobs, progress=step, engine=args.engine)
+        else:
+            passes = 6 if args.passes is None else args.passes
+            if not 1 <= passes <= 50:
+                raise UsageError(f"--passes must be in 1..50, got {passes}")
+            res = K.spray_sweep(seeds, passes=passes, jobs=jobs, progress=step)
     if args.name == "soybean-recognition" and args.explain:
         from host.experiments import explain
         explain.finish(res, None)
@@ -516,6 +526,13 @@ def _seed_sweep(args: argparse.Namespace) -> int:
               f"{pct(w['p03_window'][0])}..{pct(w['p03_window'][1])} (all three models that "
               f"use the condition: {pct(w['common'][0])}..{pct(w['common'][1])}); "
               f"{w['plants']} plants scatter a rate by {pct(w['binomial_sd'])} (binomial sd)")
+    elif args.name == "spray-deposition":
+        rows = [[k, pct(c["min"]), pct(c["mean"]), pct(c["max"])] for k, c in
+                [*((f"saving {k}", v) for k, v in res["saving"].items()),
+                 *((f"B/D above {k}", v) for k, v in res["rows_above"].items()),
+                 ("full coverage, widest column", res["full_spread"]),
+                 *((f"gap at {v} m/s (pt)", g) for v, g in res["gap_inter_row"].items())]]
+        table("Spray deposition across seeds", ["", "min", "mean", "max"], rows)
     else:
         rows = [[layout, ctl, f"{c['mean_abs_cm']['min']:.2f}", f"{c['mean_abs_cm']['mean']:.2f}",
                  f"{c['mean_abs_cm']['max']:.2f}", pct(c["within_15cm"]["min"])]
@@ -676,7 +693,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--passes", type=int, default=None,
                    help="soybean-recognition passes of the 8 plants (default 20); "
                         "boom-tracking runs a sand-track cell (default 12); spray-deposition "
-                        "runs a cell (default 4)")
+                        "runs a cell (default 6)")
     _engine_arg(s)
     s.add_argument("--field-passes", type=int, default=6,
                    help="boom-tracking runs a field cell (default 6)")

@@ -91,7 +91,7 @@ def test_mass_balance_emitted_is_landed_plus_drift(boom):
     side = np.gradient(off, x) * cond.speed_m_s
     d = deposit_strip(boom, cond, x, off, side)
     assert d.outside_ml > 0.001 * d.emitted_ml
-    assert d.landed_ml + d.airborne_ml + d.outside_ml == pytest.approx(d.emitted_ml, rel=2e-3)
+    assert d.landed_ml + d.airborne_ml + d.outside_ml == pytest.approx(d.emitted_ml, rel=1e-4)
     # the deposit itself integrates to what landed
     assert float(d.ml_m2.sum()) * 0.01 * 0.01 == pytest.approx(d.landed_ml, rel=1e-9)
 
@@ -295,3 +295,31 @@ def test_cli_refuses_bad_values_in_one_line(argv, words, capsys):
     assert code == 2
     assert words in err and "Traceback" not in err
     assert out == ""
+
+
+def test_the_seed_sweep_gathers_every_seed(monkeypatch):
+    from host.experiments import seeds as K
+
+    def fake(seed, passes):
+        res = _result({"A": 46, "B": 44, "C": 46, "D": 44, "E": 46},
+                      {"A": 36 + seed, "B": 46, "C": 37, "D": 46, "E": 37})
+        cell = {"saving_overall": 0.1 + seed / 100, "saving_inter_row": 0.2, "on_band": 0.5}
+        res["by_controller"] = {"paper": {"0.5": {"parallel": cell}},
+                                "improved": {"0.5": {"parallel": dict(cell, on_band=0.6)}}}
+        res["gap_inter_row"] = P.controller_gap(res["by_controller"])
+        return res
+    monkeypatch.setattr(P, "spray_experiment", lambda seed, passes: fake(seed, passes))
+    res = K.spray_sweep([1, 3], passes=2)
+    assert res["seeds"] == [1, 3] and res["passes"] == 2
+    assert res["rows_above"]["A"]["max"] == pytest.approx(46 / 37 - 1, abs=1e-4)
+    assert res["rows_above"]["A"]["min"] == pytest.approx(46 / 39 - 1, abs=1e-4)
+    assert res["by_controller"]["improved"]["0.5"]["parallel"]["on_band"]["mean"] == 0.6
+    assert res["by_controller"]["paper"]["0.5"]["parallel"]["saving_overall"]["max"] == 0.13
+    assert [p["seed"] for p in res["per_seed"]] == [1, 3]
+    assert res["seeds_meeting_all_bars"] == sum(not p["bars_missed"] for p in res["per_seed"])
+
+
+def test_seeds_is_refused_for_an_experiment_without_a_sweep(capsys):
+    code = main(["experiment", "vision-kalman", "--seeds", "1-2", "--json"])
+    out, err = capsys.readouterr()
+    assert code == 2 and "takes --seed N" in err and out == ""

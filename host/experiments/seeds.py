@@ -239,3 +239,41 @@ def boom_sweep(seeds: list[int], passes: int = 12, field_passes: int = 6, jobs: 
             "layouts": layouts, "field": field, "improved_speed_sweep": sweep,
             "seeds_meeting_all_bars": sum(not p["bars_missed"] for p in per),
             "per_seed": [{"seed": p["seed"], "bars_missed": p["bars_missed"]} for p in per]}
+
+
+# -- spray deposition -----------------------------------------------------------------------------
+
+def _spray_job(seed: int, passes: int) -> dict:
+    from host.experiments import spray as P
+    r = P.spray_experiment(seed=seed, passes=passes)
+    row = r["table4"]["row"]
+    on = (row["B"] + row["D"]) / 2
+    return {"seed": seed, "table4": r["table4"], "saving": r["saving"],
+            "rows_above": {c: round(on / row[c] - 1.0, 4) for c in ("A", "C", "E")},
+            "by_controller": r["by_controller"], "gap_inter_row": r["gap_inter_row"],
+            "bars_missed": P.spray_bars(r)}
+
+
+def spray_sweep(seeds: list[int], passes: int = 6, jobs: int = 1,
+                progress: Callable[..., None] | None = None) -> dict:
+    """The spray deposition test once per seed: the savings, the rows' excess over the
+    inter-row columns, every controller cell and the controllers' gap across the seeds."""
+    per = run_seeds(partial(_spray_job, passes=passes), seeds, jobs, progress)
+    keys = ("saving_overall", "saving_inter_row", "on_band")
+    by = {ctl: {v: {lay: {k: _stats([p["by_controller"][ctl][v][lay][k] for p in per])
+                          for k in keys} for lay in cells}
+                for v, cells in speeds.items()}
+          for ctl, speeds in per[0]["by_controller"].items()}
+    return {"seeds": seeds, "passes": passes,
+            "saving": {k: _stats([p["saving"][k] for p in per]) for k in ("overall",
+                                                                         "inter_row")},
+            "rows_above": {c: _stats([p["rows_above"][c] for p in per]) for c in "ACE"},
+            "full_spread": _stats([max(abs(v / (sum(p["table4"]["full"].values()) / 5) - 1)
+                                       for v in p["table4"]["full"].values()) for p in per]),
+            "gap_inter_row": {v: _stats([p["gap_inter_row"][v] for p in per])
+                              for v in per[0]["gap_inter_row"]},
+            "by_controller": by,
+            "seeds_meeting_all_bars": sum(not p["bars_missed"] for p in per),
+            "per_seed": [{"seed": p["seed"], "saving": p["saving"],
+                          "rows_above": p["rows_above"], "gap_inter_row": p["gap_inter_row"],
+                          "bars_missed": p["bars_missed"]} for p in per]}
