@@ -24,6 +24,7 @@ __all__ = ["dint_diff", "RecordCounter", "SoybeanClassifier", "EncoderSpeed",
            "M_UNOPTIMIZED", "M_OPTIMIZED", "M_ADAPTIVE", "WHY_BITS", "WHY_HEIGHT",
            "WHY_DIAMETER", "WHY_SPACING", "WHY_FIRST", "WHY_LEAF", "WHY_THIN", "WHY_UPPER_THIN",
            "WHY_TOO_CLOSE", "WHY_FORCED", "WHY_PLANT", "WHY_RETRACT", "WHY_CHAIN2", "WHY_THINNER",
+           "WHY_OFF_GRID",
            "DEC_RING"]
 
 # model codes (plc.soybean_params.MODELS order)
@@ -43,12 +44,13 @@ WHY_PLANT = 512         # the decision: a plant (the comb opens for it)
 WHY_RETRACT = 1024      # the plant before it was withdrawn (it sat off the grid)
 WHY_CHAIN2 = 2048       # adaptive: it fits the plant before the previous one better
 WHY_THINNER = 4096      # adaptive: a sample thinner at the upper beam than the previous plant
+WHY_OFF_GRID = 8192     # adaptive: between the spacing windows, farther than a from the previous
 #: bit -> name, in bit order (the data log, --explain and the docs read them from here)
 WHY_BITS = ((WHY_HEIGHT, "height"), (WHY_DIAMETER, "diameter"), (WHY_SPACING, "spacing"),
             (WHY_FIRST, "first"), (WHY_LEAF, "leaf"), (WHY_THIN, "thin"),
             (WHY_UPPER_THIN, "upper_thin"), (WHY_TOO_CLOSE, "too_close"),
             (WHY_FORCED, "forced"), (WHY_PLANT, "plant"), (WHY_RETRACT, "retract"),
-            (WHY_CHAIN2, "chain2"), (WHY_THINNER, "thinner"))
+            (WHY_CHAIN2, "chain2"), (WHY_THINNER, "thinner"), (WHY_OFF_GRID, "off_grid"))
 DEC_RING = 16           # decisions kept (dec_*[objects MOD 16])
 
 
@@ -429,6 +431,9 @@ class SoybeanClassifier:
                 thin_up = self.up_width[up_idx] + 2 * q_cnt < self.upper_min_cnt
             thin: BOOL = thin_lo or thin_up
             too_close: BOOL = self.has_ref and dint_diff(centre, self.ref_pos) < self.a_cnt
+            # farther than a but in none of the spacing windows: a planting error past b, or
+            # the plant after a missed one off its place
+            off_grid: BOOL = self.has_ref and not spacing and not too_close
             in_chain: BOOL = self.has_ref and spacing
             # this one fits the grid of the plant before the previous one better than the
             # previous one does: the previous one was probably a weed just ahead of it
@@ -448,6 +453,11 @@ class SoybeanClassifier:
                 plant = False
             elif not self.has_ref or spacing:
                 plant = True
+            elif off_grid:
+                # a stem both beams confirm that is not thinner at the upper beam than the
+                # previous plant is a plant off the grid (a seedling is not cut for standing
+                # a few mm beyond b); a weed's stalk there is a sample thinner than a stem's
+                plant = not leaf and not thinner
             else:
                 # closer than a to the previous plant: if that one was only a guess (no spacing
                 # evidence) or this one fits the chain of the plant before it, keep both (the
@@ -472,6 +482,8 @@ class SoybeanClassifier:
                 why += WHY_CHAIN2
             if thinner:
                 why += WHY_THINNER
+            if off_grid:
+                why += WHY_OFF_GRID
         if model != M_ADAPTIVE and c >= self.c_leaf:
             why += WHY_LEAF
         if height:

@@ -92,7 +92,8 @@ STATUS_WORDS = (
                               "4 spacing, 8 first plant, 16 leaf, 32 thin (lower), 64 thin "
                               "(upper), 128 too close, 256 forced by a full queue, 512 plant, "
                               "1024 previous plant withdrawn, 2048 fits the plant before, "
-                              "4096 thinner at the upper beam than the plant before"),
+                              "4096 thinner at the upper beam than the plant before, "
+                              "8192 off the spacing grid"),
 )
 
 

@@ -3,7 +3,7 @@ mutation run of docs/testing.md showed no fast test pinned them down)."""
 
 import pytest
 
-from plc.soybean import (WHY_THINNER, spacing_fits, M_HEIGHT, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, AvoidanceScheduler,
+from plc.soybean import (WHY_OFF_GRID, WHY_THINNER, spacing_fits, M_HEIGHT, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, AvoidanceScheduler,
                          SoybeanClassifier)
 from tests.test_soybean_fbs import Feed
 
@@ -309,3 +309,24 @@ def test_adaptive_a_first_guess_a_sample_thinner_above_than_the_next_is_withdraw
     assert [r[1:] for r in f.retracted] == ([(1, 1000)] if withdrawn else [])
     assert f.c.retracted == (1 if withdrawn else 0)
     assert f.c.ref_up_w == 40
+
+
+@pytest.mark.parametrize("gap, b_upper, kept", [
+    (1350, (2330, 2370), True),      # 135 mm: past b, as wide above as 1000: a plant
+    (1350, (2330, 2360), False),     # a sample thinner above: the weed
+    (1650, (2630, 2670), True),      # 165 mm: below a + s, still off the grid
+    (1750, (2730, 2770), True),      # 175 mm: in the window after a missed plant (on the grid)
+])
+def test_adaptive_off_the_grid_a_stem_as_wide_above_as_the_last_plant_is_a_plant(gap, b_upper,
+                                                                                 kept):
+    """A stem both beams confirm, farther than b from the plant 1000 and short of the next
+    window (a + s): a planting error past b. It is a plant unless a sample thinner at the upper
+    beam than 1000 (then it is the weed); on the grid the spacing condition decides as before."""
+    f = AFeed()
+    x = 1000 + gap
+    lower = [_stem(1000), _stem(x)]
+    upper = [(980, 1020, 200.0), (*b_upper, 200.0)]
+    assert f.run(lower, upper, 4000) == ([1000, x] if kept else [1000])
+    off = 1300 < gap < 1700
+    assert bool(f.c.dec_why[2] & WHY_OFF_GRID) is off
+    assert bool(f.c.dec_why[2] & WHY_THINNER) is (not kept)

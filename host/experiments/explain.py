@@ -163,8 +163,9 @@ def _failed(model: str, cond: dict) -> list[str]:
             if cond[need[1:]]:
                 out.append(need[1:])
         elif not cond[need]:
-            if need == "spacing" and model == "adaptive" and cond["too_close"]:
-                out.append("too_close")
+            if need == "spacing" and model == "adaptive" and (cond["too_close"] or
+                                                              cond["off_grid"]):
+                out.append("too_close" if cond["too_close"] else "off_grid")
                 if cond["thinner"]:
                     out.append("thinner")
             else:

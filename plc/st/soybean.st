@@ -285,6 +285,7 @@ VAR_TEMP
     decide_thin_up : BOOL;
     decide_thin : BOOL;
     decide_too_close : BOOL;
+    decide_off_grid : BOOL;
     decide_in_chain : BOOL;
     decide_chain2 : BOOL;
     decide_thinner : BOOL;
@@ -306,6 +307,7 @@ VAR CONSTANT
     WHY_TOO_CLOSE : INT := 128;
     WHY_CHAIN2 : INT := 2048;
     WHY_THINNER : INT := 4096;
+    WHY_OFF_GRID : INT := 8192;
     WHY_HEIGHT : INT := 1;
     WHY_DIAMETER : INT := 2;
     WHY_SPACING : INT := 4;
@@ -446,6 +448,7 @@ END_VAR
             END_IF;
             decide_thin := (decide_thin_lo OR decide_thin_up);
             decide_too_close := (has_ref AND (dint_diff(decide_centre, ref_pos) < a_cnt));
+            decide_off_grid := (has_ref AND NOT decide_spacing AND NOT decide_too_close);
             decide_in_chain := (has_ref AND decide_spacing);
             decide_chain2 := (has_ref2 AND (ABS((dint_diff(decide_centre, ref2_pos) - s_cnt)) < ABS((dint_diff(ref_pos, ref2_pos) - s_cnt))));
             decide_thinner := FALSE;
@@ -458,6 +461,8 @@ END_VAR
                 decide_plant := FALSE;
             ELSIF (NOT has_ref OR decide_spacing) THEN
                 decide_plant := TRUE;
+            ELSIF decide_off_grid THEN
+                decide_plant := (NOT decide_leaf AND NOT decide_thinner);
             ELSE
                 decide_plant := (decide_too_close AND NOT decide_leaf AND NOT decide_thinner AND (NOT ref_strong OR decide_chain2));
                 decide_retract := (decide_plant AND (decide_chain2 OR decide_wider));
@@ -480,6 +485,9 @@ END_VAR
             END_IF;
             IF decide_thinner THEN
                 decide_why := (decide_why + WHY_THINNER);
+            END_IF;
+            IF decide_off_grid THEN
+                decide_why := (decide_why + WHY_OFF_GRID);
             END_IF;
         END_IF;
         IF ((decide_model <> M_ADAPTIVE) AND (decide_c >= c_leaf)) THEN
