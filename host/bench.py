@@ -199,6 +199,62 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                          "saturated_lateness_p99_ms": round(percentile(lat_sat, 99) / 1e6, 4)}}
 
 
+def bench_web(seconds: float = 30.0, clients: int = 5, idle_s: float = 10.0) -> dict:
+    """The soybean program in real time with the live web monitor: the 10 ms loop's lateness
+    for ``idle_s`` with no browser, then for ``seconds`` with ``clients`` WebSocket clients
+    reading the stream from a second process (python -m host.web.load)."""
+    import json
+    import subprocess
+    import threading
+
+    import numpy as np
+
+    from host.net import free_loopback_port
+    from host.runtime import RealClock, percentile
+    from host.web.monitor import WebMonitorDriver
+    from plc.soybean_program import SoybeanProgram
+    from sim.plants import WeedStats, draw_plant_population, lay_out_row
+    from sim.soybean_bench import SoybeanBench
+
+    port = free_loopback_port()
+    total = seconds + idle_s
+    rng = np.random.default_rng(1)
+    objs = lay_out_row(rng, draw_plant_population(rng, int(total * 3) + 20),
+                       weed_stats=WeedStats())
+    web = WebMonitorDriver("127.0.0.1", port)
+    rt = Runtime(SoybeanProgram(), [SoybeanBench(objs, 0.3, rng), web], clock=RealClock())
+    web.attach(rt)
+    th = threading.Thread(target=rt.run, kwargs={"duration_ms": int((total + 8) * 1000)})
+    th.start()
+    time.sleep(1.0)
+
+    def window(secs, fn):
+        rt.stats.lateness_ns = type(rt.stats.lateness_ns)("q")
+        o0 = rt.stats.overruns
+        out = fn(secs)
+        return sorted(rt.stats.lateness_ns), rt.stats.overruns - o0, out
+
+    lat_idle, over_idle, _ = window(idle_s, time.sleep)
+
+    def load(secs):
+        p = subprocess.run([sys.executable, "-m", "host.web.load", "--port", str(port),
+                            "--clients", str(clients), "--seconds", str(secs)],
+                           capture_output=True, text=True, timeout=secs + 60)
+        return json.loads(p.stdout) if p.returncode == 0 else {}
+    lat, over, got = window(seconds, load)
+    rt.request_stop()
+    th.join(30)
+    return {"web": {"clients": clients, "seconds": seconds,
+                    "messages_per_s": got.get("messages_per_s"),
+                    "samples_per_s": got.get("samples_per_s"),
+                    "lateness_p50_ms": round(percentile(lat, 50) / 1e6, 4),
+                    "lateness_p99_ms": round(percentile(lat, 99) / 1e6, 4),
+                    "overruns": over,
+                    "idle": {"seconds": idle_s,
+                             "lateness_p99_ms": round(percentile(lat_idle, 99) / 1e6, 4),
+                             "overruns": over_idle}}}
+
+
 def bench_st() -> dict:
     """Both programs run as their generated ST (``--engine st``): scan cost and virtual-time
     factor on the same benches as the soybean and boom parts, beside the Python engine's
@@ -268,6 +324,7 @@ PARTS: dict[str, Callable[[], dict]] = {
     "modbus": bench_modbus,
     "st": bench_st,
     "vision": bench_vision,
+    "web": bench_web,
 }
 
 

@@ -51,7 +51,7 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
                  length_m: float | None = None, seed: int = 1, realtime: bool = False,
                  l1_mm: int | None = None, extra_drivers=(), camera_off_ms: int | None = None,
                  params: dict | None = None, wrap=None, duration_ms: int | None = None,
-                 engine: str = "python", camera_factory=None
+                 engine: str = "python", camera_factory=None, on_start=None
                  ) -> tuple[dict, BoomBench, BoomProgram]:
     """One run of ``scenario`` (or a layout name with ``speed_m_s`` and ``length_m`` recorded)
     with ``controller``; ``camera_off_ms`` silences the camera from that time on (a broken
@@ -59,7 +59,8 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
     (timing); ``duration_ms`` runs that long instead of to the end of the recorded section;
     ``camera_factory(rows, vehicle, rng, l1_mm, spec)`` builds the camera instead of the
     statistical GuidanceCamera (the closed loop's rendering camera; its ``poll`` may give None
-    for heading and offset: a frame without guidance, sent with valid = 0).
+    for heading and offset: a frame without guidance, sent with valid = 0); ``on_start(runtime,
+    program)`` is called once the runtime is built (the web monitor shows its statistics).
     Returns the metrics, the bench and the program."""
     if isinstance(scenario, str):
         scenario = Scenario(layout=scenario)
@@ -102,6 +103,8 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
     # receiver first: the guidance that arrived before a scan is in V memory for it
     rt = Runtime(wrap(program) if wrap else program, [GuidanceReceiver(rx), bench, *extra_drivers],
                  clock=RealClock() if realtime else VirtualClock(), keep_samples=realtime)
+    if on_start is not None:
+        on_start(rt, program)
     try:
         with stop_on_signals(rt) as stop:
             rt.run(duration_ms=duration_ms if duration_ms is not None

@@ -18,6 +18,12 @@ class UsageError(Exception):
     """A bad argument or parameter: reported as one line, exit code 2."""
 
 
+def _record_plots(name: str, paths) -> None:
+    """The figures a command wrote, for the web monitor's page (host.plots_index)."""
+    from host.plots_index import record
+    record(name, list(paths or []))
+
+
 def _emit_json(obj: dict) -> None:
     sys.stdout.write(json.dumps(obj, sort_keys=False) + "\n")
     sys.stdout.flush()
@@ -72,6 +78,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.plots and res["log"]:
         from host.session_plot import plot_log
         res["plots"] = [plot_log(res["log"], os.path.join(args.plots, "session.png"))]
+        _record_plots("run", res["plots"])
     if args.explain:
         from host.experiments import explain
         explain.finish(res, args.plots)
@@ -130,10 +137,11 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(f"--port must be in 1..65535, got {args.port}")
     if args.seconds is not None and not 0 < args.seconds <= 86400:
         raise UsageError(f"--seconds must be in (0, 86400], got {args.seconds}")
+    web = _web_monitor(args)
     if args.program == "boom":
-        return _serve_boom(args)
+        return _serve_boom(args, web)
     modbus = ModbusTcpDriver(args.host, args.port, read_only=args.read_only)
-    extra = [modbus]
+    extra = [modbus] + ([web] if web else [])
     drive = link = None
     if args.sim_servo:
         from sim.servo_drive import SimServoDrive
@@ -173,10 +181,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
     def started(rt, prog):
         state["rt"], state["prog"] = rt, prog
         rt.keep_samples = True
+        if web is not None:
+            web.attach(rt)
 
     print(f"fieldplc serve: soybean program ({args.model}) on the simulated bench at "
           f"{args.speed:g} m/s, Modbus TCP on {args.host}:{args.port}"
-          f"{' (read-only)' if args.read_only else ''}; Ctrl-C to stop", file=sys.stderr)
+          f"{' (read-only)' if args.read_only else ''}"
+          f"{f', live page on {web.url}' if web else ''}; Ctrl-C to stop", file=sys.stderr)
     try:
         res = run_session(args.seconds, args.speed, args.model, args.seed, True,
                           extra_drivers=[*extra, Status()], row_seconds=args.seconds or 3600.0,
@@ -217,7 +228,21 @@ def _modbus_counts(modbus) -> dict:
             "modbus_refused": {str(k): v for k, v in modbus.refused.items()}}
 
 
-def _serve_boom(args: argparse.Namespace) -> int:
+def _web_monitor(args: argparse.Namespace):
+    """``serve --http PORT``: the live web monitor's driver (None without it)."""
+    if args.http is None:
+        return None
+    from host.plots_index import index_path
+    from host.web.monitor import WebMonitorDriver
+    if not 0 < args.http < 65536:
+        raise UsageError(f"--http must be a port in 1..65535, got {args.http}")
+    if args.http == args.port:
+        raise UsageError(f"--http {args.http} is the Modbus port too: give another")
+    return WebMonitorDriver(args.http_host, args.http, program=args.program,
+                            read_only=args.read_only, plots_index=index_path())
+
+
+def _serve_boom(args: argparse.Namespace, web=None) -> int:
     """The boom program in real time on the simulated field, guidance over a virtual CAN bus,
     the image on Modbus TCP with the boom's holding-register map."""
     import time as _time
@@ -251,7 +276,8 @@ def _serve_boom(args: argparse.Namespace) -> int:
 
     print(f"fieldplc serve: boom program ({args.controller}) on the simulated field "
           f"({args.layout}, {args.speed:g} m/s), guidance over a virtual CAN bus, Modbus TCP on "
-          f"{args.host}:{args.port}; Ctrl-C to stop", file=sys.stderr)
+          f"{args.host}:{args.port}{f', live page on {web.url}' if web else ''}; Ctrl-C to "
+          f"stop", file=sys.stderr)
     seconds = args.seconds or 86400.0
     try:
         from host.experiments.boom import field_scenario, sand_track
@@ -261,7 +287,11 @@ def _serve_boom(args: argparse.Namespace) -> int:
         m, bench, prog = run_tracking(scenario, args.controller, args.speed,
                                       seconds * args.speed, args.seed, realtime=True,
                                       duration_ms=int(seconds * 1000),
-                                      extra_drivers=[modbus, Status()], engine=args.engine)
+                                      extra_drivers=[modbus, Status(),
+                                                     *([web] if web else [])],
+                                      engine=args.engine,
+                                      on_start=(lambda rt, prog: web.attach(rt)) if web
+                                      else None)
     except (ValueError, RuntimeError) as exc:
         raise UsageError(str(exc)) from None
     sys.stderr.write("\n")
@@ -375,6 +405,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         if args.plots:
             from host.experiments.soybean_plots import write_figures
             res["plots"] = write_figures(args.plots, seed=args.seed)
+            _record_plots(args.name, res["plots"])
         if args.json:
             _emit_json(res)
             return 0
@@ -400,7 +431,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         res["bars_missed"] = S.recognition_bars(res)
         if args.explain:
             from host.experiments import explain
-            explain.finish(res, args.plots)
+            _record_plots(args.name, explain.finish(res, args.plots))
         if args.json:
             _emit_json(res)
             return 0
@@ -563,6 +594,7 @@ def _boom_tracking(args: argparse.Namespace) -> int:
     if args.plots:
         from host.experiments.boom_plots import write_tracks
         res["plots"] = write_tracks(tracks, args.plots)
+        _record_plots(args.name, res["plots"])
     if args.json:
         _emit_json(res)
         return 0
@@ -663,6 +695,10 @@ def build_parser() -> argparse.ArgumentParser:
     _engine_arg(s)
     s.add_argument("--sim-servo", type=int, metavar="PORT", default=0,
                    help="also run the simulated servo drive on 127.0.0.1:PORT and link to it")
+    s.add_argument("--http", type=int, metavar="PORT", default=None,
+                   help="serve the live web monitor on PORT (docs/bench.md)")
+    s.add_argument("--http-host", default="127.0.0.1",
+                   help="the web monitor's bind address (default 127.0.0.1)")
     s.add_argument("--json", action="store_true", help="print one JSON object when stopped")
     s.set_defaults(func=cmd_serve)
 
@@ -718,8 +754,9 @@ def build_parser() -> argparse.ArgumentParser:
     vision_cli.add_parser(sub)
 
     s = sub.add_parser("bench", help="measure scan cost, virtual-time speed and more")
-    s.add_argument("--only", metavar="PART,...", help="comma-separated parts to run "
-                                                      "(runtime, soybean, boom, modbus, st, vision)")
+    s.add_argument("--only", metavar="PART,...",
+                   help="comma-separated parts to run (runtime, soybean, boom, modbus, st, "
+                        "vision, web)")
     s.add_argument("--seconds", type=float, default=None,
                    help="length of the real-time Modbus load run (default 60)")
     s.add_argument("--json", action="store_true", help="print one JSON object")

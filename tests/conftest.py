@@ -32,3 +32,11 @@ def pytest_collection_modifyitems(session, config, items):
     except ValueError:
         return
     items.sort(key=lambda item: (duration.get(item.nodeid, float("inf")), item.nodeid))
+
+
+# the experiments' figures index (host.plots_index): a test's figures never land in the
+# working folder's out/plots-index.json
+import tempfile as _tempfile  # noqa: E402
+
+os.environ.setdefault("FIELDPLC_PLOTS_INDEX",
+                      os.path.join(_tempfile.mkdtemp(prefix="fieldplc-plots-"), "index.json"))

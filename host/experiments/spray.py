@@ -87,8 +87,8 @@ def _disc_mask(cell: float) -> tuple[np.ndarray, np.ndarray]:
 def sample_papers(dep: StripDeposit, x0_m: float, noise: np.ndarray | None = None
                   ) -> dict[str, list[float]]:
     """Every paper's reading (mL/m^2, the mean over its 9 cm disc, less the leaves' shade on B
-    and D) by column; the papers' first plant stands at travel ``x0_m`` of ``dep``; ``noise`` multiplies the readings (98,
-    in ``papers()`` order)."""
+    and D) by column; the papers' first plant stands at travel ``x0_m`` of ``dep``; ``noise``
+    multiplies the readings (98, in ``papers()`` order)."""
     di, dj = _disc_mask(CELL_M)
     out: dict[str, list[float]] = {c: [] for c in COLUMNS}
     for n, (col, x, u) in enumerate(papers()):

@@ -58,6 +58,8 @@ def _run(args) -> int:
     if args.plots:
         from host.experiments.spray_plots import write_figures
         res["plots"] = write_figures(res, keep, args.plots)
+        from host.plots_index import record
+        record(args.name, res["plots"])
     if args.json:
         _emit(res)
         return 0

@@ -53,6 +53,7 @@ def run(args) -> int:
 def _run(args) -> int:
     from host.console import progress, table
     from host.experiments import vision as V
+    from host.plots_index import record
 
     seed = V.DEFAULT_SEED if args.seed_default else args.seed
     if args.name == "vision-accuracy":
@@ -101,6 +102,7 @@ def _run(args) -> int:
         if args.plots:
             from host.experiments.vision_plots import kalman_figure
             res["plots"] = [kalman_figure(res, os.path.join(args.plots, "vision-kalman.png"))]
+            record(args.name, res["plots"])
         if args.json:
             _emit(res)
             return 0
@@ -129,6 +131,7 @@ def _run(args) -> int:
         if args.plots:
             from host.experiments.vision_plots import closed_loop_figures
             res["plots"] = closed_loop_figures(tracks, args.plots)
+            record(args.name, res["plots"])
         if args.json:
             _emit(res)
             return 0
