@@ -17,13 +17,13 @@ scan only between scans:
 from __future__ import annotations
 
 import asyncio
-import multiprocessing as mp
 import os
 import queue
 import struct
 from multiprocessing import shared_memory
 
 from host.modbus_map import COILS, DISCRETE_INPUTS, INPUT_REGISTERS, MAPS, HoldingMap
+from host.server_process import ServerProcess
 from plc.image import ProcessImage
 from plc.params import ParameterError
 
@@ -175,8 +175,8 @@ class _Server:
         return None
 
 
-def _server_main(shm_name, writes, host, port, read_only, device_id, ready, stop, errors,
-                 status, program):
+def _server_main(shm_name, writes, host, port, read_only, device_id, program, ready, stop,
+                 errors, status):
     import logging
 
     from pymodbus.server import ModbusTcpServer
@@ -226,12 +226,10 @@ class ModbusTcpDriver:
         self.program = program
         self.hmap = MAPS[program]
         self._size = _HDR.size + _snap_struct(self.hmap.n_hr).size
-        self._ctx = mp.get_context("spawn")
         self._shm: shared_memory.SharedMemory | None = None
         self._shared: _Shared | None = None
-        self._proc = None
+        self._server: ServerProcess | None = None
         self._writes = None
-        self._stop = None
         self._applied = 0
 
     @property
@@ -250,27 +248,15 @@ class ModbusTcpDriver:
         self._shm.buf[:self._size] = bytes(self._size)
         self._shared = _Shared(self._shm, self.hmap.n_hr)
         self.write_outputs(image, 0)
-        self._writes = self._ctx.Queue()
-        self._stop = self._ctx.Event()
-        ready = self._ctx.Event()
-        errors = self._ctx.Queue()
-        status = self._ctx.Value("i", 0)
-        self._proc = self._ctx.Process(
-            target=_server_main, name="modbus-tcp", daemon=True,
-            args=(self._shm.name, self._writes, self.host, self.port, self.read_only,
-                  self.device_id, ready, self._stop, errors, status, self.program))
-        self._proc.start()
-        if not ready.wait(30.0):
+        self._server = ServerProcess(f"Modbus TCP server on {self.host}:{self.port}")
+        self._writes = self._server.writes
+        try:
+            self._server.start(_server_main, "modbus-tcp",
+                               (self._shm.name, self._writes, self.host, self.port,
+                                self.read_only, self.device_id, self.program))
+        except RuntimeError:
             self.close()
-            raise RuntimeError(f"Modbus TCP server on {self.host}:{self.port} did not start")
-        if status.value != 1:
-            try:
-                err = errors.get(timeout=5.0)
-            except queue.Empty:
-                err = "unknown error"
-            self.close()
-            raise RuntimeError(f"Modbus TCP server could not listen on {self.host}:{self.port}: "
-                               f"{err}")
+            raise
 
     def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
         V = image.V
@@ -292,14 +278,9 @@ class ModbusTcpDriver:
         self._shared.publish(self._applied, bytes(image.Q), bytes(image.I), image.AIW, hr)
 
     def close(self) -> None:
-        if self._stop is not None:
-            self._stop.set()
-        if self._proc is not None:
-            self._proc.join(10.0)
-            if self._proc.is_alive():
-                self._proc.terminate()
-                self._proc.join(5.0)
-            self._proc = None
+        if self._server is not None:
+            self._server.stop()
+            self._server = None
         if self._shared is not None:
             h = self._shared.header()
             self._final = (h[2], h[3], h[4], h[5])

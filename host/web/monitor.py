@@ -17,13 +17,13 @@ scan's interpreter lock:
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import queue
 import struct
 from dataclasses import dataclass
 from multiprocessing import shared_memory
 
 from host.modbus_map import INPUT_REGISTERS, MAPS
+from host.server_process import ServerProcess
 from plc.image import ProcessImage
 
 __all__ = ["Channel", "CHANNELS", "WebMonitorDriver", "SharedView", "RING", "SNAPSHOT_MS",
@@ -170,8 +170,7 @@ class WebMonitorDriver:
         self.plots_index = plots_index
         self.hmap = MAPS[program]
         self.channels = CHANNELS[program]
-        self._ctx = mp.get_context("spawn")
-        self._shm = self._view = self._proc = self._writes = self._stop = None
+        self._shm = self._view = self._server = self._writes = None
         self._applied = 0
         self._n = 0
         self._last_snap = -SNAPSHOT_MS
@@ -191,26 +190,15 @@ class WebMonitorDriver:
         self._shm.buf[:size] = bytes(size)
         self._view = SharedView(self._shm, self.hmap.n_hr)
         self._publish(image, 0)
-        self._writes = self._ctx.Queue()
-        self._stop = self._ctx.Event()
-        ready = self._ctx.Event()
-        errors = self._ctx.Queue()
-        status = self._ctx.Value("i", 0)
-        self._proc = self._ctx.Process(
-            target=serve_main, name="web-monitor", daemon=True,
-            args=(self._shm.name, self._writes, self.host, self.port, self.program,
-                  self.read_only, self.plots_index, ready, self._stop, errors, status))
-        self._proc.start()
-        if not ready.wait(30.0):
+        self._server = ServerProcess(f"web monitor on {self.host}:{self.port}")
+        self._writes = self._server.writes
+        try:
+            self._server.start(serve_main, "web-monitor",
+                               (self._shm.name, self._writes, self.host, self.port,
+                                self.program, self.read_only, self.plots_index))
+        except RuntimeError:
             self.close()
-            raise RuntimeError(f"web monitor on {self.host}:{self.port} did not start")
-        if status.value != 1:
-            try:
-                err = errors.get(timeout=5.0)
-            except queue.Empty:
-                err = "unknown error"
-            self.close()
-            raise RuntimeError(f"web monitor could not listen on {self.host}:{self.port}: {err}")
+            raise
 
     def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
         V = image.V
@@ -260,14 +248,9 @@ class WebMonitorDriver:
                            image.AIW, hr)
 
     def close(self) -> None:
-        if self._stop is not None:
-            self._stop.set()
-        if self._proc is not None:
-            self._proc.join(10.0)
-            if self._proc.is_alive():
-                self._proc.terminate()
-                self._proc.join(5.0)
-            self._proc = None
+        if self._server is not None:
+            self._server.stop()
+            self._server = None
         self._view = None
         if self._shm is not None:
             self._shm.close()
