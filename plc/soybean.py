@@ -24,7 +24,7 @@ __all__ = ["dint_diff", "RecordCounter", "SoybeanClassifier", "EncoderSpeed",
            "M_UNOPTIMIZED", "M_OPTIMIZED", "M_ADAPTIVE", "WHY_BITS", "WHY_HEIGHT",
            "WHY_DIAMETER", "WHY_SPACING", "WHY_FIRST", "WHY_LEAF", "WHY_THIN", "WHY_UPPER_THIN",
            "WHY_TOO_CLOSE", "WHY_FORCED", "WHY_PLANT", "WHY_RETRACT", "WHY_CHAIN2", "WHY_THINNER",
-           "WHY_OFF_GRID",
+           "WHY_OFF_GRID", "WHY_BORROWED",
            "DEC_RING"]
 
 # model codes (plc.soybean_params.MODELS order)
@@ -45,12 +45,14 @@ WHY_RETRACT = 1024      # the plant before it was withdrawn (it sat off the grid
 WHY_CHAIN2 = 2048       # adaptive: it fits the plant before the previous one better
 WHY_THINNER = 4096      # adaptive: a sample thinner at the upper beam than the previous plant
 WHY_OFF_GRID = 8192     # adaptive: between the spacing windows, farther than a from the previous
+WHY_BORROWED = 16384    # adaptive: its upper run is the one that vouched for the previous plant
 #: bit -> name, in bit order (the data log, --explain and the docs read them from here)
 WHY_BITS = ((WHY_HEIGHT, "height"), (WHY_DIAMETER, "diameter"), (WHY_SPACING, "spacing"),
             (WHY_FIRST, "first"), (WHY_LEAF, "leaf"), (WHY_THIN, "thin"),
             (WHY_UPPER_THIN, "upper_thin"), (WHY_TOO_CLOSE, "too_close"),
             (WHY_FORCED, "forced"), (WHY_PLANT, "plant"), (WHY_RETRACT, "retract"),
-            (WHY_CHAIN2, "chain2"), (WHY_THINNER, "thinner"), (WHY_OFF_GRID, "off_grid"))
+            (WHY_CHAIN2, "chain2"), (WHY_THINNER, "thinner"), (WHY_OFF_GRID, "off_grid"),
+            (WHY_BORROWED, "borrowed"))
 DEC_RING = 16           # decisions kept (dec_*[objects MOD 16])
 
 
@@ -257,7 +259,7 @@ class SoybeanClassifier:
            "pend_dok": ARRAY(4, BOOL), "up_centre": ARRAY(4, DINT), "up_d": ARRAY(4, REAL),
            "up_dok": ARRAY(4, BOOL), "up_width": ARRAY(4, DINT), "up_valid": ARRAY(4, BOOL),
            "up_i": INT, "has_ref": BOOL, "ref_pos": DINT, "ref_strong": BOOL, "has_ref2": BOOL,
-           "ref2_pos": DINT, "ref_up_w": DINT}
+           "ref2_pos": DINT, "ref_up_w": DINT, "ref_up_c": DINT}
 
     PEND = 4
     __slots__ = ("model", "m_cnt", "a_cnt", "b_cnt", "s_cnt", "skips", "c_min", "c_leaf",
@@ -265,7 +267,7 @@ class SoybeanClassifier:
                  "rejected", "pend_n", "pend_c", "pend_centre", "pend_first", "pend_last",
                  "pend_d", "pend_dok", "up_centre", "up_d", "up_dok", "up_width",
                  "upper_min_cnt", "dz_mm", "up_valid", "up_i", "has_ref", "ref_pos",
-                 "ref_strong", "has_ref2", "ref2_pos", "ref_up_w",
+                 "ref_strong", "has_ref2", "ref2_pos", "ref_up_w", "ref_up_c",
                  "recent_pos", "retracted", "retract_pos", "n_retract", "dec_why", "dec_pos",
                  "dec_c", "dec_width", "dec_up_width", "last_why")
 
@@ -304,6 +306,7 @@ class SoybeanClassifier:
         self.has_ref2 = False
         self.ref2_pos = 0
         self.ref_up_w = 0
+        self.ref_up_c = 0
         self.recent_pos = [0] * 8
         self.retracted = 0          # plants withdrawn (adaptive), retract_pos[k MOD 4]
         self.retract_pos = [0] * 4
@@ -446,9 +449,17 @@ class SoybeanClassifier:
             # (> 3.6 mm + beam), so neither test can take a stem for the weed of the two
             thinner: BOOL = False
             wider: BOOL = False
+            borrowed: BOOL = False
+            near_up: BOOL = False
             if height and self.has_ref:
                 thinner = self.up_width[up_idx] + q_cnt <= self.ref_up_w
                 wider = self.up_width[up_idx] >= self.ref_up_w + q_cnt
+                # the upper run that vouched for the previous plant vouches for this one too:
+                # one upper run is one stem, the lower run nearer to it (the other is a short
+                # weed beside the stem, or a piece of its leaf)
+                borrowed = self.up_centre[up_idx] == self.ref_up_c
+                near_up = (abs(dint_diff(self.up_centre[up_idx], centre)) <
+                           abs(dint_diff(self.up_centre[up_idx], self.ref_pos)))
             if not height or thin:
                 plant = False
             elif not self.has_ref or spacing:
@@ -458,6 +469,11 @@ class SoybeanClassifier:
                 # previous plant is a plant off the grid (a seedling is not cut for standing
                 # a few mm beyond b); a weed's stalk there is a sample thinner than a stem's
                 plant = not leaf and not thinner
+            elif borrowed:
+                # this lower run is the stem if it is nearer than the previous plant to their
+                # one upper run: then the previous one is withdrawn
+                plant = too_close and not leaf and near_up
+                retract = plant
             else:
                 # closer than a to the previous plant: if that one was only a guess (no spacing
                 # evidence) or this one fits the chain of the plant before it, keep both (the
@@ -484,6 +500,8 @@ class SoybeanClassifier:
                 why += WHY_THINNER
             if off_grid:
                 why += WHY_OFF_GRID
+            if borrowed:
+                why += WHY_BORROWED
         if model != M_ADAPTIVE and c >= self.c_leaf:
             why += WHY_LEAF
         if height:
@@ -522,6 +540,8 @@ class SoybeanClassifier:
             self.has_ref = True
             self.ref_pos = centre
             self.ref_up_w = up_w
+            if up_idx >= 0:
+                self.ref_up_c = self.up_centre[up_idx]
             self.plants += 1
             self.recent_pos[self.plants & 7] = centre
             self.new_pos[self.n_new] = centre

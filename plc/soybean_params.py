@@ -93,7 +93,8 @@ STATUS_WORDS = (
                               "(upper), 128 too close, 256 forced by a full queue, 512 plant, "
                               "1024 previous plant withdrawn, 2048 fits the plant before, "
                               "4096 thinner at the upper beam than the plant before, "
-                              "8192 off the spacing grid"),
+                              "8192 off the spacing grid, 16384 its upper run vouched for "
+                              "the plant before"),
 )
 
 

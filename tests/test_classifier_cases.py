@@ -3,7 +3,7 @@ mutation run of docs/testing.md showed no fast test pinned them down)."""
 
 import pytest
 
-from plc.soybean import (WHY_OFF_GRID, WHY_THINNER, spacing_fits, M_HEIGHT, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, AvoidanceScheduler,
+from plc.soybean import (WHY_BORROWED, WHY_OFF_GRID, WHY_THINNER, spacing_fits, M_HEIGHT, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, AvoidanceScheduler,
                          SoybeanClassifier)
 from tests.test_soybean_fbs import Feed
 
@@ -330,3 +330,19 @@ def test_adaptive_off_the_grid_a_stem_as_wide_above_as_the_last_plant_is_a_plant
     off = 1300 < gap < 1700
     assert bool(f.c.dec_why[2] & WHY_OFF_GRID) is off
     assert bool(f.c.dec_why[2] & WHY_THINNER) is (not kept)
+
+
+@pytest.mark.parametrize("upper_at, plants, withdrawn", [
+    (1010, [1000], []),             # the stem first, a short weed 8 mm after it
+    (1075, [1000, 1080], [1000]),   # a short weed 8 mm before the stem: the stem takes over
+])
+def test_adaptive_one_upper_run_vouches_for_one_stem(upper_at, plants, withdrawn):
+    """Two lower runs 8 mm apart and one upper run (a short weed beside a stem has none of
+    its own): the upper run that vouched for the first plant cannot make a second one; the
+    lower run nearer to it is the stem, and if that is the newcomer the first is withdrawn."""
+    f = AFeed()
+    lower = [_stem(1000), (1060, 1100, 200.0)]
+    upper = [(upper_at - 20, upper_at + 20, 200.0)]
+    assert f.run(lower, upper, 3000) == plants
+    assert [r[1:] for r in f.retracted] == [(1, w) for w in withdrawn]
+    assert bool(f.c.dec_why[2] & WHY_BORROWED)

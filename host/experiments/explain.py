@@ -168,6 +168,8 @@ def _failed(model: str, cond: dict) -> list[str]:
                 out.append("too_close" if cond["too_close"] else "off_grid")
                 if cond["thinner"]:
                     out.append("thinner")
+                if cond["borrowed"]:
+                    out.append("borrowed")
             else:
                 out.append(need)
     return out

@@ -237,6 +237,7 @@ VAR
     has_ref2 : BOOL;
     ref2_pos : DINT;
     ref_up_w : DINT;
+    ref_up_c : DINT;
 END_VAR
 VAR_TEMP
     reset_k : INT;
@@ -290,6 +291,8 @@ VAR_TEMP
     decide_chain2 : BOOL;
     decide_thinner : BOOL;
     decide_wider : BOOL;
+    decide_borrowed : BOOL;
+    decide_near_up : BOOL;
     decide_k : INT;
     decide_n : INT;
 END_VAR
@@ -308,6 +311,7 @@ VAR CONSTANT
     WHY_CHAIN2 : INT := 2048;
     WHY_THINNER : INT := 4096;
     WHY_OFF_GRID : INT := 8192;
+    WHY_BORROWED : INT := 16384;
     WHY_HEIGHT : INT := 1;
     WHY_DIAMETER : INT := 2;
     WHY_SPACING : INT := 4;
@@ -453,9 +457,13 @@ END_VAR
             decide_chain2 := (has_ref2 AND (ABS((dint_diff(decide_centre, ref2_pos) - s_cnt)) < ABS((dint_diff(ref_pos, ref2_pos) - s_cnt))));
             decide_thinner := FALSE;
             decide_wider := FALSE;
+            decide_borrowed := FALSE;
+            decide_near_up := FALSE;
             IF (decide_height AND has_ref) THEN
                 decide_thinner := ((up_width[decide_up_idx] + decide_q_cnt) <= ref_up_w);
                 decide_wider := (up_width[decide_up_idx] >= (ref_up_w + decide_q_cnt));
+                decide_borrowed := (up_centre[decide_up_idx] = ref_up_c);
+                decide_near_up := (ABS(dint_diff(up_centre[decide_up_idx], decide_centre)) < ABS(dint_diff(up_centre[decide_up_idx], ref_pos)));
             END_IF;
             IF (NOT decide_height OR decide_thin) THEN
                 decide_plant := FALSE;
@@ -463,6 +471,9 @@ END_VAR
                 decide_plant := TRUE;
             ELSIF decide_off_grid THEN
                 decide_plant := (NOT decide_leaf AND NOT decide_thinner);
+            ELSIF decide_borrowed THEN
+                decide_plant := (decide_too_close AND NOT decide_leaf AND decide_near_up);
+                decide_retract := decide_plant;
             ELSE
                 decide_plant := (decide_too_close AND NOT decide_leaf AND NOT decide_thinner AND (NOT ref_strong OR decide_chain2));
                 decide_retract := (decide_plant AND (decide_chain2 OR decide_wider));
@@ -488,6 +499,9 @@ END_VAR
             END_IF;
             IF decide_off_grid THEN
                 decide_why := (decide_why + WHY_OFF_GRID);
+            END_IF;
+            IF decide_borrowed THEN
+                decide_why := (decide_why + WHY_BORROWED);
             END_IF;
         END_IF;
         IF ((decide_model <> M_ADAPTIVE) AND (decide_c >= c_leaf)) THEN
@@ -538,6 +552,9 @@ END_VAR
             has_ref := TRUE;
             ref_pos := decide_centre;
             ref_up_w := decide_up_w;
+            IF (decide_up_idx >= 0) THEN
+                ref_up_c := up_centre[decide_up_idx];
+            END_IF;
             plants := (plants + 1);
             recent_pos[WORD_TO_INT(INT_TO_WORD(plants) AND 7)] := decide_centre;
             new_pos[n_new] := decide_centre;
