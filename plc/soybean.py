@@ -480,7 +480,7 @@ class SoybeanClassifier:
                 # comb opens for both: a weed let through beats a seedling cut), unless this
                 # one is thinner at the upper beam than the previous one (then it is the weed)
                 plant = too_close and not leaf and not thinner and (not self.ref_strong or
-                                                                    chain2)
+                                                                    chain2 or wider)
                 # the previous one sits off the grid that this one continues, or was a guess
                 # and is thinner than this one: it was a weed just ahead of the plant; withdraw
                 # it (its comb window, if not open yet)

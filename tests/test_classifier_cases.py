@@ -346,3 +346,19 @@ def test_adaptive_one_upper_run_vouches_for_one_stem(upper_at, plants, withdrawn
     assert f.run(lower, upper, 3000) == plants
     assert [r[1:] for r in f.retracted] == [(1, w) for w in withdrawn]
     assert bool(f.c.dec_why[2] & WHY_BORROWED)
+
+
+@pytest.mark.parametrize("real_upper, plants, withdrawn", [
+    ((3060, 3100), [1000, 2000, 2950, 3080], [2950]),   # 40 wide against 20: the stem
+    ((3070, 3090), [1000, 2000, 2950], []),             # as thin as the guess: no evidence
+])
+def test_adaptive_a_newcomer_a_sample_wider_above_replaces_a_plant_that_fitted_the_grid(
+        real_upper, plants, withdrawn):
+    """Plants at 1000 and 2000; a stem-like weed at 2950 fits the grid best (a strong plant);
+    the real plant at 3080 is too close to it and fits the grid worse, but its upper run is a
+    sample wider than the weed's: it is the stem, and the weed is withdrawn."""
+    f = AFeed()
+    lower = [_stem(1000), _stem(2000), _stem(2950), _stem(3080)]
+    upper = [(980, 1020, 200.0), (1980, 2020, 200.0), (2940, 2960, 200.0), (*real_upper, 200.0)]
+    assert f.run(lower, upper, 5000) == plants
+    assert [r[1:] for r in f.retracted] == [(1, w) for w in withdrawn]

@@ -475,7 +475,7 @@ END_VAR
                 decide_plant := (decide_too_close AND NOT decide_leaf AND decide_near_up);
                 decide_retract := decide_plant;
             ELSE
-                decide_plant := (decide_too_close AND NOT decide_leaf AND NOT decide_thinner AND (NOT ref_strong OR decide_chain2));
+                decide_plant := (decide_too_close AND NOT decide_leaf AND NOT decide_thinner AND (NOT ref_strong OR decide_chain2 OR decide_wider));
                 decide_retract := (decide_plant AND (decide_chain2 OR decide_wider));
             END_IF;
             decide_strong := ((decide_in_chain OR decide_chain2) AND NOT decide_leaf);
