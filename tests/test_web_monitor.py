@@ -125,6 +125,10 @@ def test_a_valid_write_reaches_v_memory_and_a_bad_one_changes_nothing(bench):
     assert until(lambda: bench.get_json("/api/state")[1]["params"]["c_leaf"] == 6, 5)
     _, st = bench.get_json("/api/state")
     assert st["writes_refused"] >= 6
+    # a parameter that takes a name takes it here too, as the block's own code
+    code, reply = bench.post("/api/params", b'{"model": "adaptive"}')
+    assert code == 200 and reply["written"] == {"model": SoybeanParams.CHOICES["model"].index(
+        "adaptive")}
 
 
 def test_read_only_refuses_every_write():
