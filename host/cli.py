@@ -517,7 +517,7 @@ def _seed_sweep(args: argparse.Namespace) -> int:
             res = K.boom_sweep(seeds, passes=_boom_passes(args), field_passes=args.field_passes,
                                jobs=jobs, progress=step, engine=args.engine)
         else:
-            passes = 6 if args.passes is None else args.passes
+            passes = 12 if args.passes is None else args.passes
             if not 1 <= passes <= 50:
                 raise UsageError(f"--passes must be in 1..50, got {passes}")
             res = K.spray_sweep(seeds, passes=passes, jobs=jobs, progress=step)
@@ -729,7 +729,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--passes", type=int, default=None,
                    help="soybean-recognition passes of the 8 plants (default 20); "
                         "boom-tracking runs a sand-track cell (default 12); spray-deposition "
-                        "runs a cell (default 6)")
+                        "runs a cell (default 12)")
     _engine_arg(s)
     s.add_argument("--field-passes", type=int, default=6,
                    help="boom-tracking runs a field cell (default 6)")

@@ -254,7 +254,7 @@ def _spray_job(seed: int, passes: int) -> dict:
             "bars_missed": P.spray_bars(r)}
 
 
-def spray_sweep(seeds: list[int], passes: int = 6, jobs: int = 1,
+def spray_sweep(seeds: list[int], passes: int = 12, jobs: int = 1,
                 progress: Callable[..., None] | None = None) -> dict:
     """The spray deposition test once per seed: the savings, the rows' excess over the
     inter-row columns, every controller cell and the controllers' gap across the seeds."""

@@ -243,7 +243,7 @@ def total_runs(passes: int) -> int:
     return passes + len(CONTROLLERS) * len(SPEEDS) * len(LAYOUTS) * passes
 
 
-def spray_experiment(seed: int = DEFAULT_SEED, passes: int = 6,
+def spray_experiment(seed: int = DEFAULT_SEED, passes: int = 12,
                      cond: SprayConditions | None = None,
                      progress: Callable[[], None] | None = None, keep: dict | None = None
                      ) -> dict:

@@ -43,7 +43,7 @@ def _run(args) -> int:
     from sim.spray import SprayConditions
 
     seed = P.DEFAULT_SEED if args.seed_default else args.seed
-    passes = 6 if args.passes is None else args.passes
+    passes = 12 if args.passes is None else args.passes
     if not 1 <= passes <= 50:
         raise ValueError(f"--passes must be in 1..50, got {passes}")
     cond = SprayConditions()
