@@ -259,7 +259,7 @@ class SoybeanClassifier:
            "pend_dok": ARRAY(4, BOOL), "up_centre": ARRAY(4, DINT), "up_d": ARRAY(4, REAL),
            "up_dok": ARRAY(4, BOOL), "up_width": ARRAY(4, DINT), "up_valid": ARRAY(4, BOOL),
            "up_i": INT, "has_ref": BOOL, "ref_pos": DINT, "ref_strong": BOOL, "has_ref2": BOOL,
-           "ref2_pos": DINT, "ref_up_w": DINT, "ref_up_c": DINT}
+           "ref2_pos": DINT, "ref_up_w": DINT, "ref_up_c": DINT, "ref_lo_c": DINT}
 
     PEND = 4
     __slots__ = ("model", "m_cnt", "a_cnt", "b_cnt", "s_cnt", "skips", "c_min", "c_leaf",
@@ -267,7 +267,7 @@ class SoybeanClassifier:
                  "rejected", "pend_n", "pend_c", "pend_centre", "pend_first", "pend_last",
                  "pend_d", "pend_dok", "up_centre", "up_d", "up_dok", "up_width",
                  "upper_min_cnt", "dz_mm", "up_valid", "up_i", "has_ref", "ref_pos",
-                 "ref_strong", "has_ref2", "ref2_pos", "ref_up_w", "ref_up_c",
+                 "ref_strong", "has_ref2", "ref2_pos", "ref_up_w", "ref_up_c", "ref_lo_c",
                  "recent_pos", "retracted", "retract_pos", "n_retract", "dec_why", "dec_pos",
                  "dec_c", "dec_width", "dec_up_width", "last_why")
 
@@ -307,6 +307,7 @@ class SoybeanClassifier:
         self.ref2_pos = 0
         self.ref_up_w = 0
         self.ref_up_c = 0
+        self.ref_lo_c = 0
         self.recent_pos = [0] * 8
         self.retracted = 0          # plants withdrawn (adaptive), retract_pos[k MOD 4]
         self.retract_pos = [0] * 4
@@ -456,10 +457,11 @@ class SoybeanClassifier:
                 wider = self.up_width[up_idx] >= self.ref_up_w + q_cnt
                 # the upper run that vouched for the previous plant vouches for this one too:
                 # one upper run is one stem, the lower run nearer to it (the other is a short
-                # weed beside the stem, or a piece of its leaf)
+                # weed beside the stem, or its leaf: measured from the leaf run's own centre,
+                # not from where its decision was placed)
                 borrowed = self.up_centre[up_idx] == self.ref_up_c
                 near_up = (abs(dint_diff(self.up_centre[up_idx], centre)) <
-                           abs(dint_diff(self.up_centre[up_idx], self.ref_pos)))
+                           abs(dint_diff(self.up_centre[up_idx], self.ref_lo_c)))
             if not height or thin:
                 plant = False
             elif not self.has_ref or spacing:
@@ -540,6 +542,7 @@ class SoybeanClassifier:
             self.has_ref = True
             self.ref_pos = centre
             self.ref_up_w = up_w
+            self.ref_lo_c = self.pend_centre[0]
             if up_idx >= 0:
                 self.ref_up_c = self.up_centre[up_idx]
             self.plants += 1

@@ -362,3 +362,16 @@ def test_adaptive_a_newcomer_a_sample_wider_above_replaces_a_plant_that_fitted_t
     upper = [(980, 1020, 200.0), (1980, 2020, 200.0), (2940, 2960, 200.0), (*real_upper, 200.0)]
     assert f.run(lower, upper, 5000) == plants
     assert [r[1:] for r in f.retracted] == [(1, w) for w in withdrawn]
+
+
+def test_adaptive_the_stem_behind_its_leaf_takes_over_from_the_leaf_decision():
+    """A leaf 30 mm wide (lower run 700..1000) just ahead of its stem (1030..1070), one upper
+    run at 1070 (the stem leans): the leaf decision is placed at the upper run; the stem's own
+    lower run borrows that upper run and, measured from the leaf run's centre (850), is nearer
+    to it: it is the plant, placed at the stem, and the leaf decision is withdrawn (seed 82)."""
+    f = AFeed()
+    lower = [(700, 1000, 200.0), (1030, 1070, 200.0)]
+    upper = [(1050, 1090, 200.0)]
+    assert f.run(lower, upper, 3000) == [1070, 1050]
+    assert [r[1:] for r in f.retracted] == [(1, 1070)]
+    assert bool(f.c.dec_why[2] & WHY_BORROWED)

@@ -238,6 +238,7 @@ VAR
     ref2_pos : DINT;
     ref_up_w : DINT;
     ref_up_c : DINT;
+    ref_lo_c : DINT;
 END_VAR
 VAR_TEMP
     reset_k : INT;
@@ -463,7 +464,7 @@ END_VAR
                 decide_thinner := ((up_width[decide_up_idx] + decide_q_cnt) <= ref_up_w);
                 decide_wider := (up_width[decide_up_idx] >= (ref_up_w + decide_q_cnt));
                 decide_borrowed := (up_centre[decide_up_idx] = ref_up_c);
-                decide_near_up := (ABS(dint_diff(up_centre[decide_up_idx], decide_centre)) < ABS(dint_diff(up_centre[decide_up_idx], ref_pos)));
+                decide_near_up := (ABS(dint_diff(up_centre[decide_up_idx], decide_centre)) < ABS(dint_diff(up_centre[decide_up_idx], ref_lo_c)));
             END_IF;
             IF (NOT decide_height OR decide_thin) THEN
                 decide_plant := FALSE;
@@ -552,6 +553,7 @@ END_VAR
             has_ref := TRUE;
             ref_pos := decide_centre;
             ref_up_w := decide_up_w;
+            ref_lo_c := pend_centre[0];
             IF (decide_up_idx >= 0) THEN
                 ref_up_c := up_centre[decide_up_idx];
             END_IF;
