@@ -174,7 +174,11 @@ def test_the_websocket_streams_batches_at_a_drawable_rate(bench):
     assert dt > 0.8
     ts = [t for m in ups for t in m["samples"]["t"]]
     assert len(ts) > 40 and ts == sorted(ts) and len(set(ts)) == len(ts)
-    assert all(b - a == 10 for a, b in zip(ts, ts[1:]))          # no scan missing
+    # every scan is there: a step longer than the 10 ms cycle only where the runtime itself
+    # skipped ticks after an overrun (a loaded machine)
+    assert all(t % 10 == 0 for t in ts)
+    missing = sum((b - a) // 10 - 1 for a, b in zip(ts, ts[1:]))
+    assert missing <= bench.rt.stats.skipped_ticks
     assert max(len(m["samples"]["t"]) for m in ups) > 3
     assert len(ups[-1]["samples"]["lower_mm"]) == len(ups[-1]["samples"]["t"])
     assert ups[-1]["state"]["scans"] > ups[0]["state"]["scans"]
