@@ -41,6 +41,22 @@ class ServerProcess:
             self.stop()
             raise RuntimeError(f"{self.what} could not listen: {err}")
 
+    def apply_writes(self, V: bytearray, hold_start: int) -> int:
+        """Apply the writes the server validated and queued, ``(register, [words])``, to the
+        holding registers in V memory (register k = VW(hold_start + 2k), big-endian as the S7):
+        called before a scan. Returns how many writes were applied."""
+        n = 0
+        while True:
+            try:
+                address, values = self.writes.get_nowait()
+            except (queue.Empty, OSError, ValueError):
+                return n
+            for k, v in enumerate(values):
+                a = hold_start + 2 * (address + k)
+                V[a] = (v >> 8) & 0xFF
+                V[a + 1] = v & 0xFF
+            n += 1
+
     def stop(self) -> None:
         self._stop.set()
         if self._proc is not None:

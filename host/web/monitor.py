@@ -17,7 +17,6 @@ scan's interpreter lock:
 
 from __future__ import annotations
 
-import queue
 import struct
 from dataclasses import dataclass
 from multiprocessing import shared_memory
@@ -201,17 +200,7 @@ class WebMonitorDriver:
             raise
 
     def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
-        V = image.V
-        while True:
-            try:
-                address, values = self._writes.get_nowait()
-            except (queue.Empty, OSError, ValueError):
-                break
-            for k, v in enumerate(values):
-                a = self.hmap.hold_start + 2 * (address + k)
-                V[a] = (v >> 8) & 0xFF
-                V[a + 1] = v & 0xFF
-            self._applied += 1
+        self._applied += self._server.apply_writes(image.V, self.hmap.hold_start)
 
     def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
         values = [ch.read(image) for ch in self.channels]
