@@ -134,6 +134,17 @@ def bench_boom(engine: str = "python", suffix: str = "") -> dict:
     return out
 
 
+def _wait_serving(rt, seconds: float = 60.0) -> None:
+    """Until the runtime has opened its drivers (its server listens) and scanned for a second:
+    a loaded machine spawns the server process slowly, and a load sent before it listens
+    would measure nothing."""
+    end = time.monotonic() + seconds
+    while rt.stats.scans < 100 and time.monotonic() < end:
+        time.sleep(0.05)
+    if rt.stats.scans < 100:
+        raise RuntimeError("the soft-PLC did not start scanning within a minute")
+
+
 def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                  saturate_s: float = 10.0) -> dict:
     """The soybean program in real time on the simulated bench with the Modbus server, loaded
@@ -165,7 +176,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     rt = Runtime(SoybeanProgram(), [SoybeanBench(objs, 0.3, rng), modbus], clock=RealClock())
     th = threading.Thread(target=rt.run, kwargs={"duration_ms": int((total + 5) * 1000)})
     th.start()
-    time.sleep(1.0)
+    _wait_serving(rt)
 
     def load(secs, r):
         p = subprocess.run([sys.executable, "-m", "host.modbus_load", "--port", str(port),
@@ -226,7 +237,7 @@ def bench_web(seconds: float = 30.0, clients: int = 5, idle_s: float = 10.0) -> 
     web.attach(rt)
     th = threading.Thread(target=rt.run, kwargs={"duration_ms": int((total + 8) * 1000)})
     th.start()
-    time.sleep(1.0)
+    _wait_serving(rt)
 
     def window(secs, fn):
         rt.stats.lateness_ns = type(rt.stats.lateness_ns)("q")
