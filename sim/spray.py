@@ -36,7 +36,7 @@ stated beside each value. Physical constants are for water and air at 20 deg C.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from statistics import NormalDist
 
@@ -350,7 +350,6 @@ class StripDeposit:
     landed_ml: float
     airborne_ml: float
     outside_ml: float
-    extras: dict = field(default_factory=dict)
 
     def at(self, x_m: float, u_m: float) -> float:
         i = int(np.clip(np.searchsorted(self.x_m, x_m), 0, self.x_m.size - 1))
