@@ -691,12 +691,14 @@ class AvoidanceScheduler:
                  "L_cnt": DINT, "zone_cnt": DINT, "margin_cnt": DINT, "open_ms": INT,
                  "lag_ms": INT, "scan_ms": INT, "counts_per_mm": REAL}
     VAR_OUTPUT = {"comb_open": BOOL, "count": INT, "overflow": BOOL, "overflows": INT,
-                  "served": INT, "cancelled": INT}
+                  "served": INT, "cancelled": INT,
+                  # the plant (its new_pos) whose window cancel k withdrew, at [k MOD 4]
+                  "cancel_id": ARRAY(4, DINT)}
     VAR = {"q_open": ARRAY(16, DINT), "q_close": ARRAY(16, DINT), "q_plant": ARRAY(16, DINT),
            "q_id": ARRAY(16, DINT), "head": INT}
     __slots__ = ("L_cnt", "zone_cnt", "margin_cnt", "open_ms", "lag_ms", "scan_ms",
                  "counts_per_mm", "q_open", "q_close", "q_plant", "q_id", "head", "count",
-                 "comb_open", "overflow", "overflows", "served", "cancelled")
+                 "comb_open", "overflow", "overflows", "served", "cancelled", "cancel_id")
 
     def __init__(self, L_cnt: int = 1000, zone_cnt: int = 200, margin_cnt: int = 80,
                  open_ms: int = 60, lag_ms: int = 5, counts_per_mm: float = 10.0,
@@ -711,6 +713,7 @@ class AvoidanceScheduler:
         self.q_plant = [0] * self.SIZE
         self.q_id = [0] * self.SIZE
         self.cancelled = 0
+        self.cancel_id = [0] * 4
         self.head = 0
         self.count = 0
         self.comb_open = False
@@ -731,9 +734,12 @@ class AvoidanceScheduler:
         i: INT
         while j < self.count and not found:
             i = imod(self.head + j, self.SIZE)
-            if self.q_id[i] == plant_pos and dint_diff(at, self.q_open[i]) < 0:
+            # (a cancelled window is empty, q_open = q_close: it is not cancelled twice)
+            if (self.q_id[i] == plant_pos and dint_diff(at, self.q_open[i]) < 0
+                    and self.q_open[i] != self.q_close[i]):
                 self.q_open[i] = self.q_close[i]   # an empty window: it never opens
                 self.cancelled += 1
+                self.cancel_id[self.cancelled & 3] = plant_pos
                 found = True
             j += 1
         return found

@@ -334,6 +334,28 @@ def test_a_withdrawn_weed_has_its_comb_window_cancelled():
     assert c.plants == 4 and c.retracted == 1
     assert s.cancelled == 1
     assert c.retract_pos[c.retracted & 3] == c.recent_pos[3]   # the weed's decision
+    assert s.cancel_id[s.cancelled & 3] == c.recent_pos[3]
+
+
+def test_a_weed_withdrawn_after_its_window_opened_counts_as_taken():
+    """A withdrawal that comes after the weed's comb window opened cannot close the comb on
+    it: the comb opens for the weed, and the bench counts the weed as taken for a plant (found
+    by hypothesis: the weed 70 mm after a plant, the next plant 62 mm after the weed)."""
+    from host.experiments.soybean import run_pass
+    from sim.plants import Stem
+
+    def stem(kind, x, ident, lat=185.0, h=190.0, d=(4.0, 3.0)):
+        return Stem(kind=kind, x_mm=x, lateral_mm=lat, height_mm=h, d_lower_mm=d[0],
+                    d_upper_mm=d[1], lean=0.0, leaves=(), ident=ident, lean_lateral=0.0)
+
+    objs = [stem("plant", 130.5, 0), stem("weed", 200.5, 1001, 170.0, 170.0, (2.5, 1.25)),
+            stem("plant", 262.0, 2), stem("plant", 350.0, 3)]
+    outs, bench, prog, _ = run_pass(objs, 0.3, "adaptive", 22, origin=0, ai_model="instant")
+    c, s = prog.classifier, prog.scheduler
+    assert c.retracted == 1 and s.cancelled == 0       # withdrawn, but too late to cancel
+    weed = next(o for o in outs if o.kind == "weed")
+    assert weed.recognised and not weed.weeded
+    assert bench.comb.commands == len(bench.detections_mm) == 4
 
 
 def test_a_standing_or_reversing_belt_adds_no_travel_to_the_window():

@@ -449,4 +449,17 @@ def test_a_window_that_opens_this_scan_is_not_cancelled():
     sch(1, [500, 0], 510, 300.0)
     open_at = sch.q_open[sch.head]
     assert not sch.cancel(500, open_at)    # at its opening position: open, it stays
+    assert sch.cancelled == 0 and sch.cancel_id == [0] * 4
     assert sch.cancel(500, open_at - 1)    # one count before: withdrawn
+    assert sch.cancelled == 1 and sch.cancel_id[1] == 500
+
+
+def test_cancel_ids_name_each_cancelled_window_in_a_ring_of_four():
+    sch = AvoidanceScheduler(L_cnt=5000, zone_cnt=100, margin_cnt=100, open_ms=60, lag_ms=0)
+    for k in range(6):
+        sch(1, [100 + k, 0], 100 + k, 300.0)
+    for k in (0, 2, 3, 4, 5):
+        assert sch.cancel(100 + k, 110)
+    assert not sch.cancel(102, 110)        # already an empty window: nothing left to cancel
+    assert sch.cancelled == 5
+    assert [sch.cancel_id[k & 3] for k in range(2, 6)] == [102, 103, 104, 105]

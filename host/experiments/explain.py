@@ -183,6 +183,9 @@ def _verdict(kind: str, model: str, outcome, decisions: list[dict], lower: list[
         if d is None:
             return "taken for a plant by a decision placed off it", []
         held = [n for n, v in d["conditions"].items() if v and n != "plant"]
+        if withdrawn:
+            return ("taken for a plant (" + ", ".join(held) + "), withdrawn by a later "
+                    "decision after its comb window had opened", ["withdrawn_late"])
         return "taken for a plant: " + ", ".join(held), []
     if not lower:
         return "not seen by the lower beam", ["lower_beam"]

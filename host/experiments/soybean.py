@@ -73,9 +73,12 @@ class DetectionTap:
         while self.seen < c.plants:
             self.seen += 1
             self.bench.record_detection(c.recent_pos[self.seen & 7], hc, now_ms)
-        while self.withdrawn < c.retracted:
+        # a withdrawn plant is forgotten only when its window was cancelled: a withdrawal that
+        # came after the window opened leaves the comb opening for it (it was taken for a plant)
+        s = self.program.scheduler
+        while self.withdrawn < s.cancelled:
             self.withdrawn += 1
-            self.bench.withdraw_detection(c.retract_pos[self.withdrawn & 3], hc, now_ms)
+            self.bench.withdraw_detection(s.cancel_id[self.withdrawn & 3], hc, now_ms)
         lo = self.program.lower
         if self.keep_runs and lo.done:
             self.lower_runs.append((lo.run_c, lo.run_first))

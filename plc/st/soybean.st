@@ -660,6 +660,7 @@ VAR_OUTPUT
     overflows : INT;
     served : INT;
     cancelled : INT;
+    cancel_id : ARRAY[0..3] OF DINT;
 END_VAR
 VAR
     q_open : ARRAY[0..15] OF DINT;
@@ -695,9 +696,10 @@ END_VAR
         withdraw_j := 0;
         WHILE ((withdraw_j < count) AND NOT withdraw_found) DO
             withdraw_i := ((head + withdraw_j) MOD SIZE);
-            IF ((q_id[withdraw_i] = withdraw_plant_pos) AND (dint_diff(withdraw_at, q_open[withdraw_i]) < 0)) THEN
+            IF ((q_id[withdraw_i] = withdraw_plant_pos) AND (dint_diff(withdraw_at, q_open[withdraw_i]) < 0) AND (q_open[withdraw_i] <> q_close[withdraw_i])) THEN
                 q_open[withdraw_i] := q_close[withdraw_i];
                 cancelled := (cancelled + 1);
+                cancel_id[WORD_TO_INT(INT_TO_WORD(cancelled) AND 3)] := withdraw_plant_pos;
                 withdraw_found := TRUE;
             END_IF;
             withdraw_j := (withdraw_j + 1);
