@@ -20,6 +20,7 @@ def pytest_collection_modifyitems(session, config, items):
     from tests.budget import MUTATION
 
     if not MUTATION:
+        _longest_files_first(items)
         return
     import json
     from pathlib import Path
@@ -32,6 +33,21 @@ def pytest_collection_modifyitems(session, config, items):
     except ValueError:
         return
     items.sort(key=lambda item: (duration.get(item.nodeid, float("inf")), item.nodeid))
+
+
+# The test files that take longest (seconds on one worker of `make test`, measured), in that
+# order: `make test` hands whole files to its two workers in collection order (--dist
+# loadfile), and a long file dealt out last leaves the other worker idle while it runs. Longest
+# first, the rest after them in their own order, balances the two (a file missing from the list
+# only runs later, never not at all).
+LONGEST_FILES = ("test_boom_experiments.py", "test_seed_sweep.py", "test_st_export.py",
+                 "test_boom_seeds.py", "test_soybean_experiments.py", "test_cli_paths.py",
+                 "test_explain.py", "test_vision_cli.py", "test_spray.py", "test_modbus.py")
+
+
+def _longest_files_first(items) -> None:
+    rank = {name: k for k, name in enumerate(LONGEST_FILES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))   # stable: a file's order
 
 
 # the experiments' figures index (host.plots_index): a test's figures never land in the
