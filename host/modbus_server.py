@@ -22,7 +22,7 @@ import struct
 from multiprocessing import shared_memory
 
 from host.modbus_map import COILS, DISCRETE_INPUTS, INPUT_REGISTERS, MAPS, HoldingMap
-from host.server_process import ServerProcess
+from host.server_process import SharedImageDriver
 from plc.image import ProcessImage
 from plc.params import ParameterError
 
@@ -212,7 +212,7 @@ def _server_main(shm_name, writes, host, port, read_only, device_id, program, re
 
 # -- the runtime side -------------------------------------------------------------------------------
 
-class ModbusTcpDriver:
+class ModbusTcpDriver(SharedImageDriver):
     """A runtime driver that serves the image over Modbus TCP on ``host:port``."""
 
     name = "modbus-tcp"
@@ -225,56 +225,31 @@ class ModbusTcpDriver:
         self.program = program
         self.hmap = MAPS[program]
         self._size = _HDR.size + _snap_struct(self.hmap.n_hr).size
-        self._shm: shared_memory.SharedMemory | None = None
-        self._shared: _Shared | None = None
-        self._server: ServerProcess | None = None
-        self._writes = None
         self._applied = 0
 
     @property
     def requests(self) -> int:
-        return self._shared.header()[2] if self._shared is not None else self._final[0]
+        return self._view.header()[2] if self._view is not None else self._final[0]
 
     @property
     def refused(self) -> dict[int, int]:
-        h = self._shared.header() if self._shared is not None else (0, 0, 0) + self._final[1:]
+        h = self._view.header() if self._view is not None else (0, 0, 0) + self._final[1:]
         return {1: h[3], 2: h[4], 3: h[5]}
 
     _final = (0, 0, 0, 0)
 
     def open(self, image: ProcessImage) -> None:
-        self._shm = shared_memory.SharedMemory(create=True, size=self._size)
-        self._shm.buf[:self._size] = bytes(self._size)
-        self._shared = _Shared(self._shm, self.hmap.n_hr)
-        self.write_outputs(image, 0)
-        self._server = ServerProcess(f"Modbus TCP server on {self.host}:{self.port}")
-        self._writes = self._server.writes
-        try:
-            self._server.start(_server_main, "modbus-tcp",
-                               (self._shm.name, self._writes, self.host, self.port,
-                                self.read_only, self.device_id, self.program))
-        except RuntimeError:
-            self.close()
-            raise
-
-    def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
-        self._applied += self._server.apply_writes(image.V, self.hmap.hold_start)
+        self._start_server(self._size, lambda shm: _Shared(shm, self.hmap.n_hr),
+                           lambda: self.write_outputs(image, 0), _server_main, "modbus-tcp",
+                           f"Modbus TCP server on {self.host}:{self.port}",
+                           (self.host, self.port, self.read_only, self.device_id, self.program))
 
     def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
-        V = image.V
-        h0 = self.hmap.hold_start
-        hr = [(V[h0 + 2 * k] << 8) | V[h0 + 2 * k + 1] for k in range(self.hmap.n_hr)]
-        self._shared.publish(self._applied, bytes(image.Q), bytes(image.I), image.AIW, hr)
+        self._view.publish(self._applied, bytes(image.Q), bytes(image.I), image.AIW,
+                           self._holding_registers(image))
 
     def close(self) -> None:
-        if self._server is not None:
-            self._server.stop()
-            self._server = None
-        if self._shared is not None:
-            h = self._shared.header()
+        def last_look(view):
+            h = view.header()
             self._final = (h[2], h[3], h[4], h[5])
-            self._shared = None
-        if self._shm is not None:
-            self._shm.close()
-            self._shm.unlink()
-            self._shm = None
+        self._stop_server(last_look)

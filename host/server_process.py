@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import queue
+from multiprocessing import shared_memory
 
-__all__ = ["ServerProcess"]
+__all__ = ["ServerProcess", "SharedImageDriver"]
 
 
 class ServerProcess:
@@ -65,3 +66,57 @@ class ServerProcess:
                 self._proc.terminate()
                 self._proc.join(5.0)
             self._proc = None
+
+
+class SharedImageDriver:
+    """The runtime side of such a server (a runtime driver): the scan publishes the image into a
+    shared-memory view that the server process reads, and applies the writes the server queued
+    before each scan. A subclass sets ``hmap`` (the program's Modbus map: ``hold_start``,
+    ``n_hr``), calls :meth:`_start_server` from ``open`` and :meth:`_stop_server` from
+    ``close``."""
+
+    hmap = None
+    _shm = _view = _server = None
+    _applied = 0          # writes applied to V memory so far
+
+    def _start_server(self, size: int, make_view, publish, target, name: str, what: str,
+                      args: tuple) -> None:
+        """A zeroed shared block of ``size`` bytes and ``make_view(block)`` over it, ``publish()``
+        once, then the server ``target`` started as ``target(block name, writes, *args, ...)``;
+        a server that cannot start closes the driver and raises."""
+        self._shm = shared_memory.SharedMemory(create=True, size=size)
+        self._shm.buf[:size] = bytes(size)
+        self._view = make_view(self._shm)
+        publish()
+        self._server = ServerProcess(what)
+        try:
+            self._server.start(target, name, (self._shm.name, self._server.writes, *args))
+        except RuntimeError:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        self._stop_server()
+
+    def _stop_server(self, last_look=None) -> None:
+        """Stop the server, give the view to ``last_look(view)`` (what is read from it after the
+        server stopped), and release the shared block."""
+        if self._server is not None:
+            self._server.stop()
+            self._server = None
+        if self._view is not None and last_look is not None:
+            last_look(self._view)
+        self._view = None
+        if self._shm is not None:
+            self._shm.close()
+            self._shm.unlink()
+            self._shm = None
+
+    def read_inputs(self, image, now_ms: int) -> None:
+        self._applied += self._server.apply_writes(image.V, self.hmap.hold_start)
+
+    def _holding_registers(self, image) -> list[int]:
+        """The parameter block in V memory as the holding registers (big-endian words)."""
+        V = image.V
+        h0 = self.hmap.hold_start
+        return [(V[h0 + 2 * k] << 8) | V[h0 + 2 * k + 1] for k in range(self.hmap.n_hr)]

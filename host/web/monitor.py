@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from multiprocessing import shared_memory
 
 from host.modbus_map import INPUT_REGISTERS, MAPS
-from host.server_process import ServerProcess
+from host.server_process import SharedImageDriver
 from plc.image import ProcessImage
 
 __all__ = ["Channel", "CHANNELS", "WebMonitorDriver", "SharedView", "RING", "SNAPSHOT_MS",
@@ -152,7 +152,7 @@ class SharedView:
         return n, out
 
 
-class WebMonitorDriver:
+class WebMonitorDriver(SharedImageDriver):
     """A runtime driver that serves the live page on ``host:port`` (127.0.0.1 by default).
     ``attach(runtime)`` gives it the runtime whose scan statistics it shows; ``plots_index``
     names the JSON file that lists the experiments' figures (host.plots_index)."""
@@ -169,7 +169,6 @@ class WebMonitorDriver:
         self.plots_index = plots_index
         self.hmap = MAPS[program]
         self.channels = CHANNELS[program]
-        self._shm = self._view = self._server = self._writes = None
         self._applied = 0
         self._n = 0
         self._last_snap = -SNAPSHOT_MS
@@ -184,23 +183,11 @@ class WebMonitorDriver:
     def open(self, image: ProcessImage) -> None:
         from host.web.app import serve_main
 
-        size = SharedView.size(self.hmap.n_hr)
-        self._shm = shared_memory.SharedMemory(create=True, size=size)
-        self._shm.buf[:size] = bytes(size)
-        self._view = SharedView(self._shm, self.hmap.n_hr)
-        self._publish(image, 0)
-        self._server = ServerProcess(f"web monitor on {self.host}:{self.port}")
-        self._writes = self._server.writes
-        try:
-            self._server.start(serve_main, "web-monitor",
-                               (self._shm.name, self._writes, self.host, self.port,
-                                self.program, self.read_only, self.plots_index))
-        except RuntimeError:
-            self.close()
-            raise
-
-    def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
-        self._applied += self._server.apply_writes(image.V, self.hmap.hold_start)
+        self._start_server(SharedView.size(self.hmap.n_hr),
+                           lambda shm: SharedView(shm, self.hmap.n_hr),
+                           lambda: self._publish(image, 0), serve_main, "web-monitor",
+                           f"web monitor on {self.host}:{self.port}",
+                           (self.host, self.port, self.program, self.read_only, self.plots_index))
 
     def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
         values = [ch.read(image) for ch in self.channels]
@@ -226,9 +213,7 @@ class WebMonitorDriver:
                 pct(dur, 0.5), pct(dur, 0.99))
 
     def _publish(self, image: ProcessImage, now_ms: int) -> None:
-        V = image.V
-        h0 = self.hmap.hold_start
-        hr = [(V[h0 + 2 * k] << 8) | V[h0 + 2 * k + 1] for k in range(self.hmap.n_hr)]
+        hr = self._holding_registers(image)
         rt = self.runtime
         scans = rt.stats.scans if rt is not None else 0
         overruns = rt.stats.overruns if rt is not None else 0
@@ -236,12 +221,3 @@ class WebMonitorDriver:
         self._view.publish(self._applied, scans, overruns, stats, bytes(image.Q), bytes(image.I),
                            image.AIW, hr)
 
-    def close(self) -> None:
-        if self._server is not None:
-            self._server.stop()
-            self._server = None
-        self._view = None
-        if self._shm is not None:
-            self._shm.close()
-            self._shm.unlink()
-            self._shm = None
