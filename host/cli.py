@@ -25,8 +25,8 @@ def _record_plots(name: str, paths) -> None:
 
 
 def _emit_json(obj: dict) -> None:
-    sys.stdout.write(json.dumps(obj, sort_keys=False) + "\n")
-    sys.stdout.flush()
+    from host.console import emit_json
+    emit_json(obj)
 
 
 # -- commands ---------------------------------------------------------------------------------

@@ -1,7 +1,9 @@
-"""Progress bars (stderr) and result tables (stdout) with rich, kept out of the way of --json."""
+"""Progress bars (stderr) and result tables (stdout) with rich, kept out of the way of --json;
+the one JSON object a command prints, and the clear refusal of a bad option."""
 
 from __future__ import annotations
 
+import json
 import sys
 from contextlib import contextmanager
 from typing import Callable, Iterator
@@ -14,6 +16,22 @@ err_console = Console(file=sys.stderr, highlight=False)
 # a table piped to a file or another program keeps its columns (rich would fold it to 80)
 out_console = Console(file=sys.stdout, highlight=False,
                       width=None if sys.stdout.isatty() else 132)
+
+
+def emit_json(obj) -> None:
+    """``--json``: the command's one JSON object, a line on stdout, flushed."""
+    sys.stdout.write(json.dumps(obj) + "\n")
+    sys.stdout.flush()
+
+
+def refusing(run: Callable, args, errors: tuple = (ValueError,)) -> int:
+    """``run(args)``, with a bad option or parameter (``errors``) said on stderr as
+    ``fieldplc experiment NAME: error: ...`` and exit code 2 instead of a traceback."""
+    try:
+        return run(args)
+    except errors as exc:
+        print(f"fieldplc experiment {args.name}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 @contextmanager

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import sys
 
 NAMES = ("spray-deposition",)
 
@@ -18,17 +16,9 @@ def add_arguments(s) -> None:
                    help="spray-deposition: nozzle height above the ground in m (default 1.2)")
 
 
-def _emit(obj) -> None:
-    sys.stdout.write(json.dumps(obj) + "\n")
-    sys.stdout.flush()
-
-
 def run(args) -> int:
-    try:
-        return _run(args)
-    except ValueError as exc:
-        print(f"fieldplc experiment {args.name}: error: {exc}", file=sys.stderr)
-        return 2
+    from host.console import refusing
+    return refusing(_run, args)
 
 
 def _pct(x: float) -> str:
@@ -38,7 +28,7 @@ def _pct(x: float) -> str:
 def _run(args) -> int:
     from dataclasses import replace
 
-    from host.console import progress, table
+    from host.console import emit_json, progress, table
     from host.experiments import spray as P
     from sim.spray import SprayConditions
 
@@ -61,7 +51,7 @@ def _run(args) -> int:
         from host.plots_index import record
         record(args.name, res["plots"])
     if args.json:
-        _emit(res)
+        emit_json(res)
         return 0
     t, p = res["table4"], P.PAPER_TABLE4
     table(f"Table 4: deposition mL/m^2, ours (paper), {passes} passes",

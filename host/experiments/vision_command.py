@@ -3,9 +3,7 @@ vision-robustness | vision-kalman | closed-loop`` (host.experiments.vision, .clo
 
 from __future__ import annotations
 
-import json
 import os
-import sys
 
 NAMES = ("vision-accuracy", "vision-robustness", "vision-kalman", "closed-loop")
 
@@ -37,21 +35,13 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _emit(obj) -> None:
-    sys.stdout.write(json.dumps(obj) + "\n")
-    sys.stdout.flush()
-
-
 def run(args) -> int:
-    try:
-        return _run(args)
-    except (_Usage, ValueError) as exc:
-        print(f"fieldplc experiment {args.name}: error: {exc}", file=sys.stderr)
-        return 2
+    from host.console import refusing
+    return refusing(_run, args, (_Usage, ValueError))
 
 
 def _run(args) -> int:
-    from host.console import progress, table
+    from host.console import emit_json, progress, table
     from host.experiments import vision as V
     from host.plots_index import record
 
@@ -62,7 +52,7 @@ def _run(args) -> int:
             res = V.vision_accuracy(seed=seed, frames=n, progress=step)
         res["bars_missed"] = V.accuracy_bars(res)
         if args.json:
-            _emit(res)
+            emit_json(res)
             return 0
         rows = []
         for t, e in res["paper"]["thresholds"].items():
@@ -80,7 +70,7 @@ def _run(args) -> int:
             res = V.vision_robustness(seed=seed, frames=n, progress=step)
         res["bars_missed"] = V.robustness_bars(res)
         if args.json:
-            _emit(res)
+            emit_json(res)
             return 0
         rows = []
         for h, bands in res["paper"].items():
@@ -104,7 +94,7 @@ def _run(args) -> int:
             res["plots"] = [kalman_figure(res, os.path.join(args.plots, "vision-kalman.png"))]
             record(args.name, res["plots"])
         if args.json:
-            _emit(res)
+            emit_json(res)
             return 0
         table(f"Kalman filter over {n} frames at {res['speed_m_s']} m/s ({args.pipeline})",
               ["", "value"],
@@ -133,7 +123,7 @@ def _run(args) -> int:
             res["plots"] = closed_loop_figures(tracks, args.plots)
             record(args.name, res["plots"])
         if args.json:
-            _emit(res)
+            emit_json(res)
             return 0
         rows = []
         for ctl, speeds in res["vision"].items():
