@@ -145,11 +145,21 @@ def cmd_serve(args: argparse.Namespace) -> int:
     drive = link = None
     if args.sim_servo:
         from sim.servo_drive import SimServoDrive
+        where = args.sim_servo
         try:
-            drive = SimServoDrive(args.sim_servo).start()
-        except RuntimeError as exc:
+            if where.isdigit():
+                drive = SimServoDrive(int(where)).start()
+                args.servo = args.servo or f"socket://127.0.0.1:{where}"
+            elif where.startswith("serial:"):
+                if not args.servo:
+                    raise UsageError("--sim-servo serial:DEVICE needs --servo serial:OTHER, the "
+                                     "other end of the line the drive is on")
+                drive = SimServoDrive(serial=where).start()
+            else:
+                raise UsageError(f"--sim-servo {where!r}: expected a TCP port or "
+                                 f"serial:DEVICE[?baud=...]")
+        except (RuntimeError, ValueError) as exc:
             raise UsageError(str(exc)) from None
-        args.servo = args.servo or f"socket://127.0.0.1:{args.sim_servo}"
     if args.servo:
         from host.servo_link import ServoLink
         try:
@@ -198,8 +208,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
         if drive is not None:
             drive.stop()
     if link is not None:
-        res["servo"] = {"sent": link.sent, "timeouts": link.timeouts,
-                        "exceptions": link.exceptions, "fault": link.fault}
+        res["servo"] = {"link": str(link.url), "sent": link.sent, "timeouts": link.timeouts,
+                        "exceptions": link.exceptions, "fault": link.fault,
+                        "error": link.error}
     sys.stderr.write("\n")
     res["read_only"] = args.read_only
     res.update(_modbus_counts(modbus))
@@ -691,10 +702,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seconds", type=float, default=None, help="stop after S seconds")
     s.add_argument("--log", metavar="PREFIX", help="write the 10 ms data log to PREFIX-NNNN.csv")
     s.add_argument("--servo", metavar="URL",
-                   help="send the comb command to a servo drive (Modbus RTU at socket://HOST:PORT)")
+                   help="send the comb command to a servo drive over Modbus RTU: "
+                        "socket://HOST:PORT or serial:/dev/ttyUSB0[?baud=19200&parity=E"
+                        "&stopbits=1&bytesize=8] (docs/bench.md)")
     _engine_arg(s)
-    s.add_argument("--sim-servo", type=int, metavar="PORT", default=0,
-                   help="also run the simulated servo drive on 127.0.0.1:PORT and link to it")
+    s.add_argument("--sim-servo", metavar="PORT|serial:DEVICE", default="",
+                   help="also run the simulated servo drive: on 127.0.0.1:PORT (and link to it), "
+                        "or as an RTU slave on a serial port, the other end of --servo's line")
     s.add_argument("--http", type=int, metavar="PORT", default=None,
                    help="serve the live web monitor on PORT (docs/bench.md)")
     s.add_argument("--http-host", default="127.0.0.1",

@@ -18,7 +18,10 @@ VW1138     commands sent (wraps)
 =========  ==========================================================
 
 The transport is RTU framing over TCP (``socket://HOST:PORT``, as a serial device server or the
-simulated drive gives it).
+simulated drive gives it) or over a serial port (``serial:/dev/ttyUSB0?baud=19200&parity=E``, a
+USB-RS485 adapter; host.link_url gives every form). Whatever the transport, a link that cannot
+be opened (no such port, nothing listening), a drive that does not answer or answers garbled
+(a wrong baud rate or parity) sets M0.0 and counts timeouts; ``error`` says the last reason.
 """
 
 from __future__ import annotations
@@ -29,9 +32,10 @@ import logging
 import threading
 
 from pymodbus import FramerType
-from pymodbus.client import AsyncModbusTcpClient
+from pymodbus.client import AsyncModbusSerialClient, AsyncModbusTcpClient
 from pymodbus.exceptions import ModbusException
 
+from host.link_url import FORMS, parse_link_url
 from plc.image import ProcessImage
 from sim.servo_drive import REG_COMMAND, REG_STATE
 
@@ -44,11 +48,8 @@ def parse_socket_url(url: str) -> tuple[str, int]:
     """``socket://127.0.0.1:5021`` -> ("127.0.0.1", 5021); a clear error otherwise."""
     if not url.startswith("socket://"):
         raise ValueError(f"servo link {url!r}: expected socket://HOST:PORT")
-    rest = url[len("socket://"):]
-    host, sep, port = rest.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"servo link {url!r}: expected socket://HOST:PORT with a port 1..65535")
-    return host, int(port)
+    u = parse_link_url(url)
+    return u.host, u.port
 
 
 class ServoLink:
@@ -56,7 +57,11 @@ class ServoLink:
 
     def __init__(self, url: str, device_id: int = 1, timeout_s: float = 0.05,
                  poll_ms: int = 50) -> None:
-        self.host, self.port = parse_socket_url(url)
+        try:
+            self.url = parse_link_url(url)
+        except ValueError as exc:
+            raise ValueError(f"servo {exc} (expected {FORMS})") from None
+        self.host, self.port = self.url.host, self.url.port
         self.device_id = device_id
         self.timeout_s = timeout_s
         self.poll_ms = poll_ms
@@ -69,6 +74,7 @@ class ServoLink:
         self.sent = 0
         self.reconnects = 0
         self.fault = False
+        self.error = ""             # why the link last failed ("" while it works)
         self._stop: asyncio.Event | None = None
         self._loop = None
         self._thread: threading.Thread | None = None
@@ -81,20 +87,45 @@ class ServoLink:
         except (asyncio.TimeoutError, ModbusException, OSError):
             self.timeouts += 1
             self.fault = True
+            self.error = f"no valid answer from drive {self.device_id} on " \
+                         f"{self.url.device or self.url} within {self.timeout_s * 2:g} s" + \
+                         (f" (line {self.url.line}: a drive set to other line settings " \
+                          f"answers garbled)" if self.url.kind == "serial" else "")
             return None
         if r.isError():
             self.exceptions += 1
             self.fault = True
+            self.error = f"the drive refused a request (exception {r.exception_code})"
             return False  # the drive answered, and refused: resending will not help
         self.fault = False
+        self.error = ""
         return r
+
+    def _client(self):
+        u = self.url
+        if u.kind == "serial":
+            return AsyncModbusSerialClient(u.device, framer=FramerType.RTU, baudrate=u.baudrate,
+                                           parity=u.parity, stopbits=u.stopbits,
+                                           bytesize=u.bytesize, timeout=self.timeout_s,
+                                           retries=0, reconnect_delay=0.1,
+                                           reconnect_delay_max=1.0)
+        return AsyncModbusTcpClient(u.host, port=u.port, framer=FramerType.RTU,
+                                    timeout=self.timeout_s, retries=0,
+                                    reconnect_delay=0.1, reconnect_delay_max=1.0)
+
+    def _cannot_open(self) -> str:
+        u = self.url
+        if u.kind == "serial":
+            import os
+            if not os.path.exists(u.device):
+                return f"cannot open serial port {u.device}: no such device"
+            return f"cannot open serial port {u.device} ({u.line})"
+        return f"cannot connect to {u}"
 
     async def _run(self) -> None:
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
-        client = AsyncModbusTcpClient(self.host, port=self.port, framer=FramerType.RTU,
-                                      timeout=self.timeout_s, retries=0,
-                                      reconnect_delay=0.1, reconnect_delay_max=1.0)
+        client = self._client()
         while not self._stop.is_set():
             if not client.connected:
                 try:
@@ -104,6 +135,8 @@ class ServoLink:
                 if not ok:
                     self.timeouts += 1
                     self.fault = True
+                    self.error = self._cannot_open()
+                    client.close()
                     await asyncio.sleep(0.1)
                     continue
                 self.reconnects += 1
@@ -152,8 +185,12 @@ class ServoLink:
             self._commands.append(cmd)
 
     def close(self) -> None:
+        if self._thread is None:
+            return                           # never opened, or closed already
         if self._loop is not None and self._stop is not None:
-            self._loop.call_soon_threadsafe(self._stop.set)
-        if self._thread is not None:
-            self._thread.join(5.0)
-            self._thread = None
+            try:
+                self._loop.call_soon_threadsafe(self._stop.set)
+            except RuntimeError:
+                pass                         # the link's loop has ended by itself
+        self._thread.join(5.0)
+        self._thread = None

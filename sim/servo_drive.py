@@ -1,5 +1,7 @@
-"""A simulated servo drive for the weeding mechanism: a Modbus RTU slave on RS485, here RTU
-framing over a loopback TCP socket (what ``socket://127.0.0.1:PORT`` gives a serial client).
+"""A simulated servo drive for the weeding mechanism: a Modbus RTU slave on RS485, with RTU
+framing over a loopback TCP socket (what ``socket://127.0.0.1:PORT`` gives a serial client) or,
+with ``serial="serial:DEVICE?baud=..."`` (host.link_url's form), on a serial port: the other end
+of a null-modem pair (sim.null_modem) or a second USB-RS485 adapter wired to the first.
 
 Holding registers (unit id ``device_id``):
 
@@ -25,7 +27,7 @@ import time
 
 from pymodbus import FramerType
 from pymodbus.constants import ExcCodes
-from pymodbus.server import ModbusTcpServer
+from pymodbus.server import ModbusSerialServer, ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
 from sim.comb import CombSpec, ServoComb
@@ -37,9 +39,18 @@ REG_COMMAND, REG_STATE, REG_OPENING, REG_FAULTS, REG_COMMANDS = range(5)
 
 
 class SimServoDrive:
-    def __init__(self, port: int, host: str = "127.0.0.1", device_id: int = 1,
-                 spec: CombSpec = CombSpec(), watchdog_ms: float = 500.0) -> None:
+    def __init__(self, port: int = 0, host: str = "127.0.0.1", device_id: int = 1,
+                 spec: CombSpec = CombSpec(), watchdog_ms: float = 500.0,
+                 serial: str | None = None) -> None:
         self.host, self.port, self.device_id = host, port, device_id
+        self.serial = None
+        if serial is not None:
+            from host.link_url import parse_link_url
+            self.serial = parse_link_url(serial)
+            if self.serial.kind != "serial":
+                raise ValueError(f"simulated drive: {serial!r} is not a serial:DEVICE link")
+        elif not 0 < port < 65536:
+            raise ValueError(f"simulated drive: port {port} is not in 1..65535")
         self.comb = ServoComb(spec)
         self.watchdog_ms = watchdog_ms
         self.answering = True
@@ -99,8 +110,14 @@ class SimServoDrive:
         dev = SimDevice(id=self.device_id,
                         simdata=[SimData(0, count=5, values=0, datatype=DataType.REGISTERS)],
                         action=self._action)
-        self._server = ModbusTcpServer(dev, framer=FramerType.RTU,
-                                       address=(self.host, self.port))
+        u = self.serial
+        if u is not None:
+            self._server = ModbusSerialServer(dev, framer=FramerType.RTU, port=u.device,
+                                              baudrate=u.baudrate, parity=u.parity,
+                                              stopbits=u.stopbits, bytesize=u.bytesize)
+        else:
+            self._server = ModbusTcpServer(dev, framer=FramerType.RTU,
+                                           address=(self.host, self.port))
         try:
             await self._server.serve_forever(background=True)
         except BaseException as exc:  # noqa: BLE001
@@ -119,8 +136,9 @@ class SimServoDrive:
                                         name="sim-servo-drive", daemon=True)
         self._thread.start()
         if not self._ready.wait(10.0) or self._error is not None:
-            raise RuntimeError(f"simulated servo drive could not listen on {self.host}:"
-                               f"{self.port}: {self._error}")
+            where = self.serial.device if self.serial else f"{self.host}:{self.port}"
+            raise RuntimeError(f"simulated servo drive could not listen on {where}: "
+                               f"{self._error}")
         return self
 
     def stop(self) -> None:
