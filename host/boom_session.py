@@ -51,8 +51,8 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
                  length_m: float | None = None, seed: int = 1, realtime: bool = False,
                  l1_mm: int | None = None, extra_drivers=(), camera_off_ms: int | None = None,
                  params: dict | None = None, wrap=None, duration_ms: int | None = None,
-                 engine: str = "python", camera_factory=None, on_start=None
-                 ) -> tuple[dict, BoomBench, BoomProgram]:
+                 engine: str = "python", camera_factory=None, on_start=None,
+                 guidance_bus=None) -> tuple[dict, BoomBench, BoomProgram]:
     """One run of ``scenario`` (or a layout name with ``speed_m_s`` and ``length_m`` recorded)
     with ``controller``; ``camera_off_ms`` silences the camera from that time on (a broken
     camera: the guidance times out); ``wrap(program)`` may wrap the program for the runtime
@@ -86,8 +86,12 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
     channel = f"boom-{next(_channels)}"
     tx, rx = open_bus("virtual", channel), open_bus("virtual", channel)
     sender = GuidanceSender(tx)
+    receiver = (GuidanceReceiver(guidance_bus, threaded=True) if guidance_bus is not None
+                else GuidanceReceiver(rx))
 
     def on_frame(heading, offset, counter):
+        if guidance_bus is not None:
+            return              # the guidance comes from the real bus
         if camera_off_ms is not None and vehicle.x_mm / sc.speed_m_s >= camera_off_ms:
             return
         if heading is None or offset is None:
@@ -101,7 +105,7 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
                       record_to_mm=rec1)
     program = make_program(BoomProgram(p), engine)
     # receiver first: the guidance that arrived before a scan is in V memory for it
-    rt = Runtime(wrap(program) if wrap else program, [GuidanceReceiver(rx), bench, *extra_drivers],
+    rt = Runtime(wrap(program) if wrap else program, [receiver, bench, *extra_drivers],
                  clock=RealClock() if realtime else VirtualClock(), keep_samples=realtime)
     if on_start is not None:
         on_start(rt, program)
@@ -115,7 +119,10 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
     if stop.signalled and not realtime:
         # an experiment's run stopped by Ctrl-C / SIGTERM: the experiment stops with it
         raise KeyboardInterrupt
-    m = tracking_metrics(bench.deviation_mm)
+    m = tracking_metrics(bench.deviation_mm) if guidance_bus is None else {}
+    if guidance_bus is not None:
+        m["can"] = {"received": receiver.received, "bad_frames": receiver.bad_frames,
+                    "last_error": receiver.last_error}
     m["both_commanded"] = actuator.both_commanded
     m["simulated_s"] = rt.now_ms / 1000.0
     return m, bench, program

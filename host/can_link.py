@@ -23,7 +23,7 @@ from plc.image import ProcessImage
 
 __all__ = ["DBC_PATH", "load_dbc", "open_bus", "Guidance", "encode_guidance", "decode_guidance",
            "GuidanceSender", "GuidanceReceiver", "FrameError", "GUIDANCE_BASE", "record",
-           "replay_log"]
+           "replay_log", "add_can_arguments", "bus_from_args", "check_can_args", "CONFIG_INTERFACE"]
 
 DBC_PATH = Path(__file__).resolve().parent / "can" / "fieldplc.dbc"
 # The V-memory block the receiver fills (GUIDANCE_BASE, plc.boom_program.put_guidance):
@@ -40,13 +40,73 @@ def load_dbc() -> cantools.database.Database:
     return _DB
 
 
-def open_bus(interface: str = "virtual", channel: str = "fieldplc", **kwargs) -> can.BusABC:
-    """A python-can bus from configuration. ``udp_multicast`` is refused: it sends through the
-    default route, off this machine."""
+CONFIG_INTERFACE = "config"   # --can-interface config: python-can's own configuration
+
+
+def open_bus(interface: str = "virtual", channel: str = "fieldplc", bitrate: int | None = None,
+             **kwargs) -> can.BusABC:
+    """A python-can bus. ``interface="config"`` takes interface, channel and bitrate from
+    python-can's own configuration (its config file, ~/.canrc or can.ini, and the environment
+    variables CAN_INTERFACE, CAN_CHANNEL, CAN_BITRATE), the ones given here overriding it.
+    ``udp_multicast`` is refused, however it is named: it sends through the default route, off
+    this machine. A bus that cannot be opened raises ValueError with python-can's reason."""
+    if interface == CONFIG_INTERFACE:
+        from can.util import load_config
+        given = {k: v for k, v in (("channel", channel), ("bitrate", bitrate)) if v}
+        try:
+            cfg = load_config(config=given)
+        except can.CanError as exc:
+            raise ValueError(f"python-can's configuration names no usable interface ({exc}); "
+                             f"set CAN_INTERFACE or a config file, or give --can-interface")
+        interface, channel = cfg["interface"], cfg.get("channel", channel)
+        bitrate = cfg.get("bitrate", bitrate)
     if interface == "udp_multicast":
         raise ValueError("interface udp_multicast is refused: it sends off the machine; use "
                          "virtual (tests, simulation) or a real interface such as socketcan")
-    return can.Bus(interface=interface, channel=channel, **kwargs)
+    if bitrate is not None:
+        kwargs["bitrate"] = int(bitrate)
+    try:
+        return can.Bus(interface=interface, channel=channel, **kwargs)
+    except (can.CanError, OSError, ImportError) as exc:
+        raise ValueError(f"CAN bus {interface}:{channel}: {exc}") from None
+
+
+BITRATES = (10000, 20000, 50000, 83300, 100000, 125000, 250000, 500000, 750000, 1000000)
+
+
+def add_can_arguments(parser, default_channel: str = "fieldplc") -> None:
+    """The CAN options of every command that sends or receives CAN."""
+    parser.add_argument("--can-interface", default="virtual",
+                        help="python-can interface: virtual (default: the simulation's own "
+                             "bus), socketcan, slcan, pcan, kvaser ..., or config (python-can's "
+                             "config file and CAN_INTERFACE / CAN_CHANNEL / CAN_BITRATE)")
+    parser.add_argument("--can-channel", default=None,
+                        help=f"python-can channel (can0, /dev/ttyACM0 for slcan, PCAN_USBBUS1 "
+                             f"...; default {default_channel} on virtual)")
+    parser.add_argument("--can-bitrate", type=int, default=None, metavar="BIT_S",
+                        help="CAN bit rate, e.g. 250000 (the DBC's bus; where the interface sets "
+                             "it)")
+    parser.set_defaults(can_default_channel=default_channel)
+
+
+def check_can_args(args) -> None:
+    """``add_can_arguments``' options, checked before anything opens; ValueError with why."""
+    if args.can_bitrate is not None and args.can_bitrate not in BITRATES:
+        raise ValueError(f"--can-bitrate {args.can_bitrate} is not a CAN bit rate "
+                         f"({', '.join(str(b) for b in BITRATES)})")
+
+
+def bus_from_args(args) -> can.BusABC:
+    """The bus that ``add_can_arguments``' options name; ValueError with the reason."""
+    check_can_args(args)
+    channel = args.can_channel
+    if channel is None and args.can_interface in ("virtual", CONFIG_INTERFACE):
+        channel = args.can_default_channel if args.can_interface == "virtual" else None
+    if channel is None and args.can_interface != CONFIG_INTERFACE:
+        raise ValueError(f"--can-interface {args.can_interface} needs --can-channel")
+    bus = open_bus(args.can_interface, channel, args.can_bitrate)
+    args.can_channel = channel if channel is not None else "(python-can's configuration)"
+    return bus
 
 
 class FrameError(ValueError):
@@ -117,21 +177,34 @@ class GuidanceReceiver:
 
     name = "can-guidance"
 
-    def __init__(self, bus: can.BusABC, max_frames_per_scan: int = 64) -> None:
+    def __init__(self, bus: can.BusABC, max_frames_per_scan: int = 64,
+                 threaded: bool = False) -> None:
         self.bus = bus
         self.max_frames = max_frames_per_scan
+        self.threaded = threaded
         self.received = 0
         self.bad_frames = 0
         self.last_error = ""
         self.latest: Guidance | None = None
+        self._reader: can.BufferedReader | None = None
+        self._notifier: can.Notifier | None = None
 
     def open(self, image: ProcessImage) -> None:
-        pass
+        if self.threaded:
+            # a real adapter: a thread of python-can's reads the bus (an SLCAN adapter's serial
+            # read waits for its timeout), the scan only takes what it has queued
+            self._reader = can.BufferedReader()
+            self._notifier = can.Notifier(self.bus, [self._reader], timeout=0.05)
+
+    def _next(self):
+        if self._reader is not None:
+            return self._reader.get_message(timeout=0.0)
+        return self.bus.recv(timeout=0.0)
 
     def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
         new = False
         for _ in range(self.max_frames):
-            frame = self.bus.recv(timeout=0.0)
+            frame = self._next()
             if frame is None:
                 break
             if frame.is_error_frame or frame.is_remote_frame:
@@ -160,7 +233,9 @@ class GuidanceReceiver:
         pass
 
     def close(self) -> None:
-        pass
+        if self._notifier is not None:
+            self._notifier.stop()
+            self._notifier = None
 
 
 def record(bus: can.BusABC, path: str, seconds: float, max_frames: int | None = None) -> int:

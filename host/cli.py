@@ -140,6 +140,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
     web = _web_monitor(args)
     if args.program == "boom":
         return _serve_boom(args, web)
+    if args.can_interface != "virtual" or args.can_channel or args.can_bitrate:
+        raise UsageError("--can-interface, --can-channel and --can-bitrate are for --program boom"
+                         " (the soybean program has no CAN link)")
     modbus = ModbusTcpDriver(args.host, args.port, read_only=args.read_only)
     extra = [modbus] + ([web] if web else [])
     drive = link = None
@@ -266,6 +269,19 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
         raise UsageError(f"--layout {args.layout!r} is not parallel, oblique, s-shape or field")
     if args.controller not in ("paper", "improved"):
         raise UsageError(f"--controller {args.controller!r} is not paper or improved")
+    from host.can_link import check_can_args
+    try:
+        check_can_args(args)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    bus = None
+    if args.can_interface != "virtual":
+        # a real adapter: the guidance comes from the machine's bus, not the simulated camera
+        from host.can_link import bus_from_args
+        try:
+            bus = bus_from_args(args)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     modbus = ModbusTcpDriver(args.host, args.port, read_only=args.read_only, program="boom")
     last = [0.0]
 
@@ -285,8 +301,10 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
                              f"{image.get_word('V', st + 12):4d}  modbus {modbus.requests:6d} ")
             sys.stderr.flush()
 
+    source = (f"guidance from CAN {args.can_interface}:{args.can_channel}" if bus is not None
+              else "guidance over a virtual CAN bus")
     print(f"fieldplc serve: boom program ({args.controller}) on the simulated field "
-          f"({args.layout}, {args.speed:g} m/s), guidance over a virtual CAN bus, Modbus TCP on "
+          f"({args.layout}, {args.speed:g} m/s), {source}, Modbus TCP on "
           f"{args.host}:{args.port}{f', live page on {web.url}' if web else ''}; Ctrl-C to "
           f"stop", file=sys.stderr)
     seconds = args.seconds or 86400.0
@@ -302,16 +320,25 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
                                                      *([web] if web else [])],
                                       engine=args.engine,
                                       on_start=(lambda rt, prog: web.attach(rt)) if web
-                                      else None)
+                                      else None, guidance_bus=bus)
     except (ValueError, RuntimeError) as exc:
         raise UsageError(str(exc)) from None
+    finally:
+        if bus is not None:
+            bus.shutdown()
     sys.stderr.write("\n")
     m = {"program": "boom", "controller": args.controller, "layout": args.layout,
          "speed_m_s": args.speed, "read_only": args.read_only, **m,
          "frames_accepted": prog.filter.accepted, "frames_replaced": prog.filter.replaced,
          **_modbus_counts(modbus)}
+    if bus is not None:
+        m["can"] = {"interface": args.can_interface, "channel": args.can_channel, **m["can"]}
     if args.json:
         _emit_json(m)
+    elif bus is not None:
+        print(f"stopped: {m['can']['received']} guidance frames from {args.can_interface}:"
+              f"{args.can_channel} ({m['can']['bad_frames']} refused), "
+              f"{modbus.requests} Modbus requests")
     else:
         print(f"stopped: mean deviation {m['mean_abs_cm']} cm, within 15 cm "
               f"{m['within_15cm']}, {modbus.requests} Modbus requests")
@@ -713,6 +740,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="serve the live web monitor on PORT (docs/bench.md)")
     s.add_argument("--http-host", default="127.0.0.1",
                    help="the web monitor's bind address (default 127.0.0.1)")
+    from host.can_link import add_can_arguments
+    add_can_arguments(s)        # --program boom: the guidance from a real adapter
     s.add_argument("--json", action="store_true", help="print one JSON object when stopped")
     s.set_defaults(func=cmd_serve)
 

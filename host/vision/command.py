@@ -179,7 +179,7 @@ def _frames_of(args):
 
 
 def cmd_video(args) -> int:
-    from host.can_link import FrameError, GuidanceSender, open_bus
+    from host.can_link import FrameError, GuidanceSender, bus_from_args
     from host.vision.kalman import GuidanceTracker
 
     params = _params(args)
@@ -192,9 +192,9 @@ def cmd_video(args) -> int:
     if not args.synthetic and not args.source:
         raise _Usage("give a video file or a folder of frames (or --synthetic N)")
     try:
-        bus = open_bus(args.can_interface, args.can_channel)
-    except (ValueError, OSError, ImportError) as exc:
-        raise _Usage(f"CAN bus {args.can_interface}:{args.can_channel}: {exc}") from None
+        bus = bus_from_args(args)
+    except ValueError as exc:
+        raise _Usage(str(exc)) from None
     tracker = GuidanceTracker()
     sender = GuidanceSender(bus)
     frames, valid, sent, errors = [], 0, 0, 0
@@ -293,6 +293,8 @@ def cmd_crbd(args) -> int:
 
 
 def add_parser(sub) -> None:
+    from host.can_link import add_can_arguments
+
     s = sub.add_parser("vision", help="the crop-row guidance line from camera frames")
     vs = s.add_subparsers(dest="vision_command", metavar="detect|video|crbd")
     vs.required = True
@@ -326,9 +328,7 @@ def add_parser(sub) -> None:
                    help="--synthetic: the vehicle's speed in m/s (default 0.5)")
     v.add_argument("--aim-distance-cm", type=float, default=200.0,
                    help="the aiming point's distance to the nozzle, l1 (default 200 cm)")
-    v.add_argument("--can-interface", default="virtual",
-                   help="python-can interface (default virtual; socketcan, slcan, pcan ...)")
-    v.add_argument("--can-channel", default="fieldplc", help="python-can channel")
+    add_can_arguments(v)
     common(v)
     v.set_defaults(func=run, vision_func=cmd_video)
 
