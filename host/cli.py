@@ -197,14 +197,17 @@ def cmd_serve(args: argparse.Namespace) -> int:
         if web is not None:
             web.attach(rt)
 
-    print(f"fieldplc serve: soybean program ({args.model}) on the simulated bench at "
-          f"{args.speed:g} m/s, Modbus TCP on {args.host}:{args.port}"
+    io = _remote_io(args)
+    bench = (f"remote I/O of {args.io}" if io is not None
+             else f"the simulated bench at {args.speed:g} m/s")
+    print(f"fieldplc serve: soybean program ({args.model}) on {bench}, "
+          f"Modbus TCP on {args.host}:{args.port}"
           f"{' (read-only)' if args.read_only else ''}"
           f"{f', live page on {web.url}' if web else ''}; Ctrl-C to stop", file=sys.stderr)
     try:
         res = run_session(args.seconds, args.speed, args.model, args.seed, True,
                           extra_drivers=[*extra, Status()], row_seconds=args.seconds or 3600.0,
-                          on_start=started, log_prefix=args.log, engine=args.engine)
+                          on_start=started, log_prefix=args.log, engine=args.engine, io=io)
     except (ValueError, RuntimeError) as exc:
         raise UsageError(str(exc)) from None
     finally:
@@ -219,6 +222,11 @@ def cmd_serve(args: argparse.Namespace) -> int:
     res.update(_modbus_counts(modbus))
     if args.json:
         _emit_json(res)
+    elif io is not None:
+        print(f"stopped after {res['seconds']:.1f} s: {res['decided_plants']} plants decided, "
+              f"remote I/O {res['io']['polls']} polls, {res['io']['errors']} errors, "
+              f"{modbus.requests} Modbus requests, lateness p99 {res['lateness_ms']['p99']} ms, "
+              f"{res['overruns']} overruns")
     else:
         print(f"stopped after {res['seconds']:.1f} s: {res['plants']} plants "
               f"({res['plants_safe'] * 100:.1f} % passed safely), {modbus.requests} Modbus "
@@ -240,6 +248,101 @@ def _modbus_counts(modbus) -> dict:
     """The server's request and refusal counts for a session's JSON."""
     return {"modbus_requests": modbus.requests,
             "modbus_refused": {str(k): v for k, v in modbus.refused.items()}}
+
+
+def cmd_sim_io(args: argparse.Namespace) -> int:
+    """The simulated soybean bench served as the Modbus I/O modules of a remote-I/O file."""
+    import signal
+    import threading
+
+    from host.remote_io import IoConfigError, load_io_config
+    from host.session import judged, soybean_world
+    from sim.io_modules import SimIoModules
+
+    if args.seconds is not None and not 0 < args.seconds <= 86400:
+        raise UsageError(f"--seconds must be in (0, 86400], got {args.seconds}")
+    try:
+        cfg = load_io_config(args.config)
+        bench = soybean_world(args.seconds, args.speed, args.seed,
+                              row_seconds=args.seconds or 3600.0)
+    except (IoConfigError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+    sim = SimIoModules(cfg, bench)
+    stop = threading.Event()
+    old = {sig: signal.signal(sig, lambda *a: stop.set())
+           for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        try:
+            sim.start()
+        except RuntimeError as exc:
+            raise UsageError(str(exc)) from None
+        where = ", ".join(f"{m.name} on {m.url}" for m in cfg.modules.values())
+        print(f"fieldplc sim-io: the soybean bench at {args.speed:g} m/s as modules {where}; "
+              f"Ctrl-C to stop", file=sys.stderr, flush=True)
+        stop.wait(args.seconds)
+        t = sim.now_ms()
+        sim.stop()
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+    counts, _ = judged(bench, t)
+    res = {"seconds": round(t / 1000.0, 3), "speed_m_s": args.speed, "seed": args.seed,
+           "config": args.config, "requests": sim.requests, "refused": sim.refused,
+           "comb_commands": bench.comb.commands, **counts}
+    if args.json:
+        _emit_json(res)
+    else:
+        print(f"stopped after {res['seconds']:.1f} s: {sim.requests} requests, "
+              f"{counts['plants']} plants ({counts['plants_safe'] * 100:.1f} % passed safely), "
+              f"{counts['weeds']} weeds ({counts['weeds_weeded'] * 100:.1f} % weeded)")
+    return 0
+
+
+def _serve_boom_remote(args, io, bus, modbus, status, web, seconds) -> int:
+    """The boom program with its I/O on remote modules and its guidance from ``bus`` (none:
+    the program holds, as without a camera)."""
+    from host.can_link import GuidanceReceiver
+    from host.session import remote_session
+    from host.st.engine import make_program
+    from plc.boom_params import BoomParams
+    from plc.boom_program import BoomProgram
+
+    program = make_program(BoomProgram(BoomParams(controller=args.controller)), args.engine)
+    rx = GuidanceReceiver(bus, threaded=True) if bus is not None else None
+    drivers = [*([rx] if rx else []), modbus, status, *([web] if web else [])]
+    try:
+        res = remote_session(program, io, seconds, True, drivers,
+                             (lambda rt, prog: web.attach(rt)) if web else None, args.log,
+                             {"program": "boom", "controller": args.controller,
+                              "engine": args.engine})
+    except (ValueError, RuntimeError) as exc:
+        raise UsageError(str(exc)) from None
+    finally:
+        if bus is not None:
+            bus.shutdown()
+    sys.stderr.write("\n")
+    if rx is not None:
+        res["can"] = {"interface": args.can_interface, "channel": args.can_channel,
+                      "received": rx.received, "bad_frames": rx.bad_frames,
+                      "last_error": rx.last_error}
+    res.update(read_only=args.read_only, **_modbus_counts(modbus))
+    if args.json:
+        _emit_json(res)
+    else:
+        print(f"stopped after {res['seconds']:.1f} s: remote I/O {res['io']['polls']} polls, "
+              f"{res['io']['errors']} errors, {modbus.requests} Modbus requests")
+    return 0
+
+
+def _remote_io(args: argparse.Namespace):
+    """``--io FILE``: the program's I/O on Modbus modules (host.remote_io), or None."""
+    if not args.io:
+        return None
+    from host.remote_io import IoConfigError, RemoteIO, load_io_config
+    try:
+        return RemoteIO(load_io_config(args.io))
+    except IoConfigError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def _web_monitor(args: argparse.Namespace):
@@ -308,6 +411,9 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
           f"{args.host}:{args.port}{f', live page on {web.url}' if web else ''}; Ctrl-C to "
           f"stop", file=sys.stderr)
     seconds = args.seconds or 86400.0
+    io = _remote_io(args)
+    if io is not None:
+        return _serve_boom_remote(args, io, bus, modbus, Status(), web, seconds)
     try:
         from host.experiments.boom import field_scenario, sand_track
         # the experiment's worlds: the sand track's layouts, or the field with navigation on
@@ -713,6 +819,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_replay)
 
+    s = sub.add_parser("sim-io", help="the simulated soybean bench as the Modbus I/O modules of "
+                                      "a remote-I/O file (for serve --io)")
+    s.add_argument("--config", required=True, metavar="FILE.toml",
+                   help="the remote-I/O file (examples/io/soybean.toml)")
+    s.add_argument("--speed", type=float, default=0.3, help="belt speed m/s (default 0.3)")
+    s.add_argument("--seed", type=int, default=None, help="the row's seed (default: serve's)")
+    s.add_argument("--seconds", type=float, default=None, help="stop after S seconds")
+    s.add_argument("--json", action="store_true", help="print one JSON object when stopped")
+    s.set_defaults(func=cmd_sim_io)
+
     s = sub.add_parser("serve", help="the real-time soft-PLC with simulated I/O and the Modbus "
                                      "TCP server, until Ctrl-C / SIGTERM")
     s.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
@@ -742,6 +858,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the web monitor's bind address (default 127.0.0.1)")
     from host.can_link import add_can_arguments
     add_can_arguments(s)        # --program boom: the guidance from a real adapter
+    s.add_argument("--io", metavar="FILE.toml",
+                   help="the program's inputs and outputs on Modbus I/O modules instead of the "
+                        "simulated bench (docs/bench.md, examples/io/)")
     s.add_argument("--json", action="store_true", help="print one JSON object when stopped")
     s.set_defaults(func=cmd_serve)
 

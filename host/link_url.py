@@ -1,6 +1,7 @@
 """Where a device link goes: Modbus RTU framing over a TCP socket or over a serial port.
 
 =============================================  ==============================================
+``tcp://HOST:PORT``                            Modbus TCP (MBAP framing): an Ethernet device
 ``socket://HOST:PORT``                         RTU frames over TCP (a serial device server, or
                                                the simulated drive on loopback)
 ``serial:/dev/ttyUSB0``                        RTU on a serial port (a USB-RS485 adapter),
@@ -23,12 +24,13 @@ from urllib.parse import parse_qsl
 __all__ = ["LinkUrl", "parse_link_url", "BAUD_RATES", "FORMS"]
 
 BAUD_RATES = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
-FORMS = "socket://HOST:PORT or serial:DEVICE[?baud=19200&parity=E&stopbits=1&bytesize=8]"
+FORMS = ("socket://HOST:PORT, tcp://HOST:PORT or "
+         "serial:DEVICE[?baud=19200&parity=E&stopbits=1&bytesize=8]")
 
 
 @dataclass(frozen=True)
 class LinkUrl:
-    kind: str                  # "tcp" or "serial"
+    kind: str                  # "tcp" (RTU over TCP), "mbap" (Modbus TCP) or "serial"
     host: str = ""             # tcp
     port: int = 0
     device: str = ""           # serial
@@ -40,6 +42,8 @@ class LinkUrl:
     def __str__(self) -> str:
         if self.kind == "tcp":
             return f"socket://{self.host}:{self.port}"
+        if self.kind == "mbap":
+            return f"tcp://{self.host}:{self.port}"
         return (f"serial:{self.device}?baud={self.baudrate}&parity={self.parity}"
                 f"&stopbits={self.stopbits}&bytesize={self.bytesize}")
 
@@ -49,11 +53,12 @@ class LinkUrl:
         return f"{self.baudrate} {self.bytesize}{self.parity}{self.stopbits}"
 
 
-def _socket(url: str, rest: str) -> LinkUrl:
+def _socket(url: str, rest: str, kind: str = "tcp") -> LinkUrl:
     host, sep, port = rest.rpartition(":")
+    scheme = "socket" if kind == "tcp" else "tcp"
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"link {url!r}: expected socket://HOST:PORT with a port 1..65535")
-    return LinkUrl("tcp", host=host, port=int(port))
+        raise ValueError(f"link {url!r}: expected {scheme}://HOST:PORT with a port 1..65535")
+    return LinkUrl(kind, host=host, port=int(port))
 
 
 def _choice(url: str, key: str, value: str, allowed: tuple, cast=int):
@@ -99,6 +104,8 @@ def parse_link_url(url: str) -> LinkUrl:
     names what is wrong otherwise."""
     if url.startswith("socket://"):
         return _socket(url, url[len("socket://"):])
+    if url.startswith("tcp://"):
+        return _socket(url, url[len("tcp://"):], "mbap")
     if url.startswith("serial:"):
         return _serial(url, url[len("serial:"):])
     raise ValueError(f"link {url!r}: expected {FORMS}")

@@ -109,7 +109,8 @@ class ServoLink:
                                            bytesize=u.bytesize, timeout=self.timeout_s,
                                            retries=0, reconnect_delay=0.1,
                                            reconnect_delay_max=1.0)
-        return AsyncModbusTcpClient(u.host, port=u.port, framer=FramerType.RTU,
+        framer = FramerType.SOCKET if u.kind == "mbap" else FramerType.RTU
+        return AsyncModbusTcpClient(u.host, port=u.port, framer=framer,
                                     timeout=self.timeout_s, retries=0,
                                     reconnect_delay=0.1, reconnect_delay_max=1.0)
 

@@ -18,29 +18,84 @@ from sim.conveyor import TachoEncoder
 from sim.plants import WeedStats, draw_plant_population, lay_out_row
 from sim.soybean_bench import SoybeanBench
 
-__all__ = ["run_session"]
+__all__ = ["run_session", "soybean_world", "judged", "remote_session"]
 
 
-def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
-                realtime: bool, on_scan=None, extra_drivers=(), row_seconds: float | None = None,
-                on_start=None, log_prefix: str | None = None, engine: str = "python",
-                explain: bool = False, trace: bool = False) -> dict:
-    """Run the bench for ``seconds`` (None: until a stop is requested, real time only) with a
-    row long enough for ``row_seconds`` of belt (default: ``seconds``). ``explain``: the
-    result's ``explain`` lists a record for every plant lost and every weed taken for a plant
-    (host.experiments.explain; ``trace``: with the sensors and comb around each)."""
-    if not 0.1 <= speed_m_s <= 2.0:
-        raise ValueError(f"--speed {speed_m_s} m/s is outside the conveyor's 0.1-2 m/s")
-    if model not in MODEL_CODES:
-        raise ValueError(f"--model {model!r} is not one of {', '.join(MODEL_CODES)}")
+def soybean_world(seconds: float | None, speed_m_s: float, seed: int,
+                  row_seconds: float | None = None) -> SoybeanBench:
+    """The session's simulated bench: plants every 100 mm with weeds between them, a row long
+    enough for ``row_seconds`` (default ``seconds``) of belt; the same seed, the same row."""
     rng = np.random.default_rng(seed)
     length_mm = (row_seconds or seconds or 600.0) * speed_m_s * 1000.0
     n = max(1, int((length_mm - 300.0) / 100.0))
     plants = draw_plant_population(rng, n)
     objects = lay_out_row(rng, plants, weed_stats=WeedStats())
-    bench = SoybeanBench(objects, speed_m_s, rng,
-                         encoder=TachoEncoder(origin=int(rng.integers(-2**31, 2**31))))
+    return SoybeanBench(objects, speed_m_s, rng,
+                        encoder=TachoEncoder(origin=int(rng.integers(-2**31, 2**31))))
+
+
+def judged(bench: SoybeanBench, now_ms: float) -> dict:
+    """The plants and weeds that have passed the comb by ``now_ms``: how many, and the shares
+    passed safely, recognised, taken for plants, weeded."""
+    outs = [o for o in bench.outcomes()
+            if bench.conveyor.time_at_travel(o.x_mm + 130.0) <= now_ms]
+    plants_o = [o for o in outs if o.kind == "plant"]
+    weeds_o = [o for o in outs if o.kind == "weed"]
+    return {
+        "plants": len(plants_o),
+        "plants_safe": round(sum(o.safe for o in plants_o) / max(len(plants_o), 1), 4),
+        "plants_recognised": round(sum(o.recognised for o in plants_o) / max(len(plants_o), 1), 4),
+        "weeds": len(weeds_o),
+        "weeds_as_plants": round(sum(o.recognised for o in weeds_o) / max(len(weeds_o), 1), 4),
+        "weeds_weeded": round(sum(o.weeded for o in weeds_o) / max(len(weeds_o), 1), 4),
+    }, outs
+
+
+def remote_session(program, io, seconds, realtime, extra_drivers, on_start, log_prefix,
+                   meta) -> dict:
+    """``program`` with its I/O on the remote modules of ``io`` (and ``extra_drivers``)."""
+    drivers = [io, *extra_drivers]
+    log = None
+    if log_prefix:
+        from host.datalog import DataLog
+        log = DataLog(log_prefix, program)
+        drivers.append(log)
+    rt = Runtime(program, drivers, clock=RealClock() if realtime else VirtualClock())
+    if on_start is not None:
+        on_start(rt, program)
+    with stop_on_signals(rt):
+        rt.run(duration_ms=None if seconds is None else int(seconds * 1000))
+    s = rt.stats.summary()
+    c = getattr(program, "classifier", None)
+    counts = ({"decided_plants": c.plants, "decided_rejected": c.rejected,
+               "objects": c.objects} if c is not None else {})
+    return {**meta, "seconds": rt.now_ms / 1000.0, "realtime": realtime, **counts,
+            "faults": getattr(program, "fault_events", 0), "io": io.summary(),
+            "scans": s["scans"], "scan_us": s["scan_us"], "lateness_ms": s["lateness_ms"],
+            "overruns": s["overruns"], "stopped_early": rt.stop_requested,
+            "log": log.files if log is not None else []}
+
+
+def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
+                realtime: bool, on_scan=None, extra_drivers=(), row_seconds: float | None = None,
+                on_start=None, log_prefix: str | None = None, engine: str = "python",
+                explain: bool = False, trace: bool = False, io=None) -> dict:
+    """Run the bench for ``seconds`` (None: until a stop is requested, real time only) with a
+    row long enough for ``row_seconds`` of belt (default: ``seconds``). ``explain``: the
+    result's ``explain`` lists a record for every plant lost and every weed taken for a plant
+    (host.experiments.explain; ``trace``: with the sensors and comb around each). ``io``: a
+    host.remote_io.RemoteIO driver in place of the simulated bench (the program's I/O on
+    Modbus modules); the result then has the program's own counts and the I/O's, and no
+    judged plants (the world that knows them is elsewhere: ``fieldplc sim-io``)."""
+    if not 0.1 <= speed_m_s <= 2.0:
+        raise ValueError(f"--speed {speed_m_s} m/s is outside the conveyor's 0.1-2 m/s")
+    if model not in MODEL_CODES:
+        raise ValueError(f"--model {model!r} is not one of {', '.join(MODEL_CODES)}")
     program = make_program(SoybeanProgram(SoybeanParams(model=MODEL_CODES[model])), engine)
+    if io is not None:
+        return remote_session(program, io, seconds, realtime, extra_drivers, on_start,
+                               log_prefix, {"model": model, "seed": seed, "engine": engine})
+    bench = soybean_world(seconds, speed_m_s, seed, row_seconds)
     drivers = [bench, *extra_drivers]
     log = None
     if log_prefix:
@@ -58,26 +113,17 @@ def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
         on_start(rt, program)
     with stop_on_signals(rt):
         rt.run(duration_ms=None if seconds is None else int(seconds * 1000))
-    outs = [o for o in bench.outcomes()
-            if bench.conveyor.time_at_travel(o.x_mm + 130.0) <= rt.now_ms]  # judged ones
+    counts, outs = judged(bench, rt.now_ms)
     extra = {}
     if tap is not None:
         from host.experiments.explain import explain_pass
         extra["explain"] = explain_pass(outs, bench, tap, {
             "seed": seed, "pass": 0, "row": "session", "speed": f"{speed_m_s:g}",
             "model": model, "ai": "instant"}, trace=trace)
-    plants_o = [o for o in outs if o.kind == "plant"]
-    weeds_o = [o for o in outs if o.kind == "weed"]
     s = rt.stats.summary()
     return {
         "model": model, "speed_m_s": speed_m_s, "seconds": rt.now_ms / 1000.0,
-        "realtime": realtime, "seed": seed, "engine": engine,
-        "plants": len(plants_o),
-        "plants_safe": round(sum(o.safe for o in plants_o) / max(len(plants_o), 1), 4),
-        "plants_recognised": round(sum(o.recognised for o in plants_o) / max(len(plants_o), 1), 4),
-        "weeds": len(weeds_o),
-        "weeds_as_plants": round(sum(o.recognised for o in weeds_o) / max(len(weeds_o), 1), 4),
-        "weeds_weeded": round(sum(o.weeded for o in weeds_o) / max(len(weeds_o), 1), 4),
+        "realtime": realtime, "seed": seed, "engine": engine, **counts,
         "faults": program.fault_events,
         "scans": s["scans"], "scan_us": s["scan_us"], "lateness_ms": s["lateness_ms"],
         "overruns": s["overruns"], "stopped_early": rt.stop_requested,

@@ -74,7 +74,7 @@ def test_link_urls_and_their_defaults():
     ("serial:/dev/ttyUSB0?bytesize=9", "bytesize='9'"),
     ("serial:/dev/ttyUSB0?speed=9600", "unknown setting 'speed'"),
     ("serial:/dev/ttyUSB0?baud", "key=value"),
-    ("rtu:/dev/ttyUSB0", "expected socket://HOST:PORT or serial:DEVICE"),
+    ("rtu:/dev/ttyUSB0", "expected socket://HOST:PORT, tcp://HOST:PORT or serial:DEVICE"),
 ])
 def test_a_bad_link_url_is_refused_with_the_reason(bad, says):
     with pytest.raises(ValueError, match=None) as e:
