@@ -144,7 +144,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError("--can-interface, --can-channel and --can-bitrate are for --program boom"
                          " (the soybean program has no CAN link)")
     modbus = ModbusTcpDriver(args.host, args.port, read_only=args.read_only)
-    extra = [modbus] + ([web] if web else [])
+    s7 = _s7_server(args, "soybean")
+    extra = [modbus] + ([s7] if s7 else []) + ([web] if web else [])
     drive = link = None
     if args.sim_servo:
         from sim.servo_drive import SimServoDrive
@@ -220,6 +221,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     sys.stderr.write("\n")
     res["read_only"] = args.read_only
     res.update(_modbus_counts(modbus))
+    res.update(_s7_counts(s7))
     if args.json:
         _emit_json(res)
     elif io is not None:
@@ -298,7 +300,7 @@ def cmd_sim_io(args: argparse.Namespace) -> int:
     return 0
 
 
-def _serve_boom_remote(args, io, bus, modbus, status, web, seconds) -> int:
+def _serve_boom_remote(args, io, bus, modbus, status, web, seconds, s7=None) -> int:
     """The boom program with its I/O on remote modules and its guidance from ``bus`` (none:
     the program holds, as without a camera)."""
     from host.can_link import GuidanceReceiver
@@ -309,7 +311,8 @@ def _serve_boom_remote(args, io, bus, modbus, status, web, seconds) -> int:
 
     program = make_program(BoomProgram(BoomParams(controller=args.controller)), args.engine)
     rx = GuidanceReceiver(bus, threaded=True) if bus is not None else None
-    drivers = [*([rx] if rx else []), modbus, status, *([web] if web else [])]
+    drivers = [*([rx] if rx else []), modbus, status, *([s7] if s7 else []),
+               *([web] if web else [])]
     try:
         res = remote_session(program, io, seconds, True, drivers,
                              (lambda rt, prog: web.attach(rt)) if web else None, args.log,
@@ -325,13 +328,28 @@ def _serve_boom_remote(args, io, bus, modbus, status, web, seconds) -> int:
         res["can"] = {"interface": args.can_interface, "channel": args.can_channel,
                       "received": rx.received, "bad_frames": rx.bad_frames,
                       "last_error": rx.last_error}
-    res.update(read_only=args.read_only, **_modbus_counts(modbus))
+    res.update(read_only=args.read_only, **_modbus_counts(modbus), **_s7_counts(s7))
     if args.json:
         _emit_json(res)
     else:
         print(f"stopped after {res['seconds']:.1f} s: remote I/O {res['io']['polls']} polls, "
               f"{res['io']['errors']} errors, {modbus.requests} Modbus requests")
     return 0
+
+
+def _s7_server(args: argparse.Namespace, program: str):
+    """``--s7-port N``: the S7comm server (host.s7_server), or None."""
+    if not args.s7_port:
+        return None
+    from host.s7_server import S7Driver
+    try:
+        return S7Driver(args.host, args.s7_port, read_only=args.read_only, program=program)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _s7_counts(s7) -> dict:
+    return {} if s7 is None else {"s7_requests": s7.requests, "s7_refused": s7.refused}
 
 
 def _remote_io(args: argparse.Namespace):
@@ -386,6 +404,7 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
         except ValueError as exc:
             raise UsageError(str(exc)) from None
     modbus = ModbusTcpDriver(args.host, args.port, read_only=args.read_only, program="boom")
+    s7 = _s7_server(args, "boom")
     last = [0.0]
 
     class Status(Driver):
@@ -413,7 +432,7 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
     seconds = args.seconds or 86400.0
     io = _remote_io(args)
     if io is not None:
-        return _serve_boom_remote(args, io, bus, modbus, Status(), web, seconds)
+        return _serve_boom_remote(args, io, bus, modbus, Status(), web, seconds, s7)
     try:
         from host.experiments.boom import field_scenario, sand_track
         # the experiment's worlds: the sand track's layouts, or the field with navigation on
@@ -423,6 +442,7 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
                                       seconds * args.speed, args.seed, realtime=True,
                                       duration_ms=int(seconds * 1000),
                                       extra_drivers=[modbus, Status(),
+                                                     *([s7] if s7 else []),
                                                      *([web] if web else [])],
                                       engine=args.engine,
                                       on_start=(lambda rt, prog: web.attach(rt)) if web
@@ -436,7 +456,7 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
     m = {"program": "boom", "controller": args.controller, "layout": args.layout,
          "speed_m_s": args.speed, "read_only": args.read_only, **m,
          "frames_accepted": prog.filter.accepted, "frames_replaced": prog.filter.replaced,
-         **_modbus_counts(modbus)}
+         **_modbus_counts(modbus), **_s7_counts(s7)}
     if bus is not None:
         m["can"] = {"interface": args.can_interface, "channel": args.can_channel, **m["can"]}
     if args.json:
@@ -858,6 +878,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the web monitor's bind address (default 127.0.0.1)")
     from host.can_link import add_can_arguments
     add_can_arguments(s)        # --program boom: the guidance from a real adapter
+    s.add_argument("--s7-port", type=int, default=0, metavar="PORT",
+                   help="also serve the image over S7comm on PORT, as the S7-200 SMART to HMIs "
+                        "and PUT/GET: I, Q, M, V as DB1 (docs/s7-map.md; 102 needs root)")
     s.add_argument("--io", metavar="FILE.toml",
                    help="the program's inputs and outputs on Modbus I/O modules instead of the "
                         "simulated bench (docs/bench.md, examples/io/)")
