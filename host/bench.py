@@ -185,13 +185,14 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         return json.loads(p.stdout) if p.returncode == 0 else {"requests_per_s": 0.0,
                                                                 "p99_ms": None}
 
-    rt.stats.lateness_ns = type(rt.stats.lateness_ns)("q")  # the loaded part only
+    # the loaded part only (the latest samples keep at least RecentSamples.KEEP: 160 s)
+    rt.stats.lateness_ns = type(rt.stats.lateness_ns)("q")
+    rt.stats.duration_ns = type(rt.stats.duration_ns)("q")
     overruns0 = rt.stats.overruns
-    d0 = len(rt.stats.duration_ns)
     paced = load(seconds, rate)
     lat = sorted(rt.stats.lateness_ns)
     overruns = rt.stats.overruns - overruns0
-    worst_scan = max(rt.stats.duration_ns[d0:], default=0)
+    worst_scan = max(rt.stats.duration_ns, default=0)
     overrun_at = list(rt.stats.overrun_at_ms[overruns0:])
     rt.stats.lateness_ns = type(rt.stats.lateness_ns)("q")
     sat = load(saturate_s, 0.0) if saturate_s > 0 else {"requests_per_s": None, "p99_ms": None}

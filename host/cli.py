@@ -129,7 +129,6 @@ def cmd_serve(args: argparse.Namespace) -> int:
     """The real-time soft-PLC: soybean program, simulated bench, Modbus TCP server."""
     import time as _time
 
-    from host.modbus_server import ModbusTcpDriver
     from host.runtime import Driver
     from host.session import run_session
 
@@ -143,7 +142,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if args.can_interface != "virtual" or args.can_channel or args.can_bitrate:
         raise UsageError("--can-interface, --can-channel and --can-bitrate are for --program boom"
                          " (the soybean program has no CAN link)")
-    modbus = ModbusTcpDriver(args.host, args.port, read_only=args.read_only)
+    modbus = _modbus_server(args, "soybean")
     s7 = _s7_server(args, "soybean")
     extra = [modbus] + ([s7] if s7 else []) + ([web] if web else [])
     drive = link = None
@@ -249,7 +248,8 @@ def _live(now_ms: int, prog) -> str | None:
 def _modbus_counts(modbus) -> dict:
     """The server's request and refusal counts for a session's JSON."""
     return {"modbus_requests": modbus.requests,
-            "modbus_refused": {str(k): v for k, v in modbus.refused.items()}}
+            "modbus_refused": {str(k): v for k, v in modbus.refused.items()},
+            "modbus_connections": modbus.connections}
 
 
 def cmd_sim_io(args: argparse.Namespace) -> int:
@@ -337,13 +337,23 @@ def _serve_boom_remote(args, io, bus, modbus, status, web, seconds, s7=None) -> 
     return 0
 
 
+def _modbus_server(args: argparse.Namespace, program: str):
+    from host.modbus_server import ModbusTcpDriver
+    try:
+        return ModbusTcpDriver(args.host, args.port, read_only=args.read_only, program=program,
+                               max_clients=args.max_clients, idle_timeout_s=args.idle_timeout)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def _s7_server(args: argparse.Namespace, program: str):
     """``--s7-port N``: the S7comm server (host.s7_server), or None."""
     if not args.s7_port:
         return None
     from host.s7_server import S7Driver
     try:
-        return S7Driver(args.host, args.s7_port, read_only=args.read_only, program=program)
+        return S7Driver(args.host, args.s7_port, read_only=args.read_only, program=program,
+                        max_clients=args.max_clients)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 
@@ -383,7 +393,6 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
     import time as _time
 
     from host.boom_session import run_tracking
-    from host.modbus_server import ModbusTcpDriver
     from host.runtime import Driver
 
     if args.layout not in ("parallel", "oblique", "s-shape", "field"):
@@ -403,7 +412,7 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
             bus = bus_from_args(args)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
-    modbus = ModbusTcpDriver(args.host, args.port, read_only=args.read_only, program="boom")
+    modbus = _modbus_server(args, "boom")
     s7 = _s7_server(args, "boom")
     last = [0.0]
 
@@ -878,6 +887,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the web monitor's bind address (default 127.0.0.1)")
     from host.can_link import add_can_arguments
     add_can_arguments(s)        # --program boom: the guidance from a real adapter
+    s.add_argument("--max-clients", type=int, default=8, metavar="N",
+                   help="Modbus (and S7) clients served at once; one more is refused at once "
+                        "(default 8, as the S7-200 SMART)")
+    s.add_argument("--idle-timeout", type=float, default=60.0, metavar="S",
+                   help="disconnect a Modbus client silent for S seconds (default 60)")
     s.add_argument("--s7-port", type=int, default=0, metavar="PORT",
                    help="also serve the image over S7comm on PORT, as the S7-200 SMART to HMIs "
                         "and PUT/GET: I, Q, M, V as DB1 (docs/s7-map.md; 102 needs root)")

@@ -28,8 +28,12 @@ from plc.params import ParameterError
 
 __all__ = ["ModbusTcpDriver"]
 
-# shared memory: seq, applied, requests, refused 01/02/03 (u64 each), then the snapshot
-_HDR = struct.Struct("<6Q")
+# shared memory: seq, applied, requests, refused 01/02/03, connections refused (over the
+# limit), connections closed idle (u64 each), then the snapshot
+_HDR = struct.Struct("<8Q")
+
+MAX_CLIENTS = 8          # the S7-200 SMART's Modbus TCP server connections
+IDLE_TIMEOUT_S = 60.0    # a client silent this long is disconnected
 
 
 def _snap_struct(n_hr: int) -> struct.Struct:
@@ -174,11 +178,58 @@ class _Server:
         return None
 
 
-def _server_main(shm_name, writes, host, port, read_only, device_id, program, ready, stop,
-                 errors, status):
-    import logging
+def limited_tcp_server(device, address, max_clients: int, idle_s: float, counters):
+    """A pymodbus Modbus TCP server that serves at most ``max_clients`` connections (one more
+    is closed at once, not queued: ``counters.refused``) and disconnects a client silent for
+    ``idle_s`` seconds (``counters.idle``), as a CPU's server does."""
+    import time
 
     from pymodbus.server import ModbusTcpServer
+    from pymodbus.server.requesthandler import ServerRequestHandler
+
+    class _Handler(ServerRequestHandler):
+        def __init__(self, *a):
+            super().__init__(*a)
+            self.last_rx = time.monotonic()
+
+        def callback_data(self, data, addr=None):
+            self.last_rx = time.monotonic()
+            return super().callback_data(data, addr)
+
+    class _Refuse(asyncio.Protocol):
+        def connection_made(self, transport):
+            transport.close()
+
+    class _Server(ModbusTcpServer):
+        def handle_new_connection(self):
+            if len(self.active_connections) >= max_clients:
+                counters.refused += 1
+                return _Refuse()
+            return super().handle_new_connection()
+
+        def callback_new_connection(self):
+            return _Handler(self, self.trace_packet, self.trace_pdu, self.trace_connect)
+
+        async def reap_idle(self, stop):
+            while not stop.is_set():
+                await asyncio.sleep(min(1.0, idle_s / 4))
+                now = time.monotonic()
+                for h in list(self.active_connections.values()):
+                    if now - getattr(h, "last_rx", now) > idle_s:
+                        counters.idle += 1
+                        h.close()
+
+    return _Server(device, address=address)
+
+
+class _Counters:
+    refused = 0
+    idle = 0
+
+
+def _server_main(shm_name, writes, host, port, read_only, device_id, program, max_clients,
+                 idle_s, ready, stop, errors, status):
+    import logging
 
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
     try:  # below the scan (50), above ordinary processes: a request is served when it comes
@@ -190,8 +241,11 @@ def _server_main(shm_name, writes, host, port, read_only, device_id, program, re
         hmap = MAPS[program]
         server = _Server(_Shared(shm, hmap.n_hr), writes, read_only, device_id, hmap)
 
+        counters = _Counters()
+
         async def main():
-            srv = ModbusTcpServer(server.device(), address=(host, port))
+            srv = limited_tcp_server(server.device(), (host, port), max_clients, idle_s,
+                                     counters)
             try:
                 await srv.serve_forever(background=True)
             except BaseException as exc:  # noqa: BLE001 - reported to the parent
@@ -201,8 +255,17 @@ def _server_main(shm_name, writes, host, port, read_only, device_id, program, re
                 return
             status.value = 1
             ready.set()
+
+            class _Flag:                 # the stop event, polled from the loop
+                @staticmethod
+                def is_set():
+                    return stop.is_set()
+            reaper = asyncio.create_task(srv.reap_idle(_Flag))
             while not stop.is_set():
                 await asyncio.sleep(0.05)
+                server.shared.set_counter(6, counters.refused)
+                server.shared.set_counter(7, counters.idle)
+            reaper.cancel()
             await srv.shutdown()
 
         asyncio.run(main())
@@ -218,11 +281,17 @@ class ModbusTcpDriver(SharedImageDriver):
     name = "modbus-tcp"
 
     def __init__(self, host: str = "127.0.0.1", port: int = 5020, read_only: bool = False,
-                 device_id: int = 0, program: str = "soybean") -> None:
+                 device_id: int = 0, program: str = "soybean", max_clients: int = MAX_CLIENTS,
+                 idle_timeout_s: float = IDLE_TIMEOUT_S) -> None:
         if program not in MAPS:
             raise ValueError(f"no Modbus map for program {program!r}; known: {', '.join(MAPS)}")
+        if not 1 <= max_clients <= 1024:
+            raise ValueError(f"--max-clients must be in 1..1024, got {max_clients}")
+        if not 0.1 <= idle_timeout_s <= 86400:
+            raise ValueError(f"--idle-timeout must be in 0.1..86400 s, got {idle_timeout_s}")
         self.host, self.port, self.read_only, self.device_id = host, port, read_only, device_id
         self.program = program
+        self.max_clients, self.idle_timeout_s = max_clients, idle_timeout_s
         self.hmap = MAPS[program]
         self._size = _HDR.size + _snap_struct(self.hmap.n_hr).size
         self._applied = 0
@@ -236,13 +305,20 @@ class ModbusTcpDriver(SharedImageDriver):
         h = self._view.header() if self._view is not None else (0, 0, 0) + self._final[1:]
         return {1: h[3], 2: h[4], 3: h[5]}
 
-    _final = (0, 0, 0, 0)
+    @property
+    def connections(self) -> dict[str, int]:
+        """Connections refused over the limit and closed for silence."""
+        h = self._view.header() if self._view is not None else (0,) * 3 + self._final[1:]
+        return {"refused": h[6], "idle_closed": h[7]}
+
+    _final = (0, 0, 0, 0, 0, 0)
 
     def open(self, image: ProcessImage) -> None:
         self._start_server(self._size, lambda shm: _Shared(shm, self.hmap.n_hr),
                            lambda: self.write_outputs(image, 0), _server_main, "modbus-tcp",
                            f"Modbus TCP server on {self.host}:{self.port}",
-                           (self.host, self.port, self.read_only, self.device_id, self.program))
+                           (self.host, self.port, self.read_only, self.device_id, self.program,
+                            self.max_clients, self.idle_timeout_s))
 
     def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
         self._view.publish(self._applied, bytes(image.Q), bytes(image.I), image.AIW,
@@ -251,5 +327,5 @@ class ModbusTcpDriver(SharedImageDriver):
     def close(self) -> None:
         def last_look(view):
             h = view.header()
-            self._final = (h[2], h[3], h[4], h[5])
+            self._final = (h[2], h[3], h[4], h[5], h[6], h[7])
         self._stop_server(last_look)

@@ -75,28 +75,108 @@ def percentile(sorted_values, q: float) -> float:
     return float(sorted_values[k])
 
 
+class Histogram:
+    """Counts of non-negative integers (ns) in log-linear buckets, in fixed memory: every value
+    below 128 exactly, above it 64 buckets per power of two (a bucket is at most 1/64 = 1.6 %
+    wide), the largest value exactly. What the scan statistics keep for days of scans."""
+
+    SUB = 64
+    SIZE = 128 + 57 * 64            # values up to 2**63
+
+    __slots__ = ("counts", "n", "max")
+
+    def __init__(self) -> None:
+        self.counts = array("q", bytes(8 * self.SIZE))
+        self.n = 0
+        self.max = 0
+
+    @classmethod
+    def index(cls, v: int) -> int:
+        if v < 128:
+            return v
+        e = v.bit_length() - 7
+        return 128 + (e - 1) * cls.SUB + ((v >> e) - cls.SUB)
+
+    @classmethod
+    def low(cls, i: int) -> int:
+        """The smallest value of bucket ``i``."""
+        if i < 128:
+            return i
+        e, m = divmod(i - 128, cls.SUB)
+        return (m + cls.SUB) << (e + 1)
+
+    def add(self, v: int) -> None:
+        v = 0 if v < 0 else int(v)
+        self.counts[self.index(v)] += 1
+        self.n += 1
+        if v > self.max:
+            self.max = v
+
+    def percentile(self, q: float) -> float:
+        """The nearest-rank percentile (as :func:`percentile` of the sorted values), to the
+        bucket's lower edge; the maximum exactly."""
+        if self.n == 0:
+            return 0.0
+        k = max(0, min(self.n - 1, int(round(q / 100.0 * (self.n - 1)))))
+        if k == self.n - 1:
+            return float(self.max)
+        seen = 0
+        for i, c in enumerate(self.counts):
+            seen += c
+            if seen > k:
+                return float(min(self.low(i), self.max))
+        return float(self.max)
+
+
+class RecentSamples(array):
+    """The latest samples (at least ``KEEP``) for live views; trimmed as it grows, so that its
+    memory stays bounded (at most 2 x KEEP values)."""
+
+    KEEP = 16384
+
+    def __new__(cls, *a):
+        return super().__new__(cls, "q", *a[1:]) if a and a[0] == "q" else \
+            super().__new__(cls, "q", *a)
+
+    def append(self, v: int) -> None:
+        super().append(v)
+        if len(self) > 2 * self.KEEP:
+            del self[:len(self) - self.KEEP]
+
+
 class ScanStats:
-    """Per-scan duration and lateness samples (ns) and the overrun counters."""
+    """Scan duration and lateness (ns): histograms for the summary (fixed memory, however long
+    the runtime runs), the latest samples for live views (``duration_ns``, ``lateness_ns``:
+    bounded), and the overrun counters."""
 
     def __init__(self) -> None:
         self.scans = 0
         self.overruns = 0
         self.skipped_ticks = 0
-        self.duration_ns = array("q")
-        self.lateness_ns = array("q")
+        self.duration = Histogram()
+        self.lateness = Histogram()
+        self.duration_ns = RecentSamples("q")
+        self.lateness_ns = RecentSamples("q")
         self.overrun_at_ms: list[int] = []   # logical times of the scans that overran (first 100)
 
+    def add_duration(self, ns: int) -> None:
+        self.duration.add(ns)
+        self.duration_ns.append(ns)
+
+    def add_lateness(self, ns: int) -> None:
+        self.lateness.add(ns)
+        self.lateness_ns.append(ns)
+
     def summary(self) -> dict:
-        d = sorted(self.duration_ns)
-        lat = sorted(self.lateness_ns)
+        d, lat = self.duration, self.lateness
         return {
             "scans": self.scans,
-            "scan_us": {"median": round(percentile(d, 50) / 1000.0, 2),
-                        "p99": round(percentile(d, 99) / 1000.0, 2),
-                        "max": round((d[-1] if d else 0) / 1000.0, 2)},
-            "lateness_ms": {"p50": round(percentile(lat, 50) / 1e6, 4),
-                            "p99": round(percentile(lat, 99) / 1e6, 4),
-                            "max": round((lat[-1] if lat else 0) / 1e6, 4)},
+            "scan_us": {"median": round(d.percentile(50) / 1000.0, 2),
+                        "p99": round(d.percentile(99) / 1000.0, 2),
+                        "max": round(d.max / 1000.0, 2)},
+            "lateness_ms": {"p50": round(lat.percentile(50) / 1e6, 4),
+                            "p99": round(lat.percentile(99) / 1e6, 4),
+                            "max": round(lat.max / 1e6, 4)},
             "overruns": self.overruns,
             "skipped_ticks": self.skipped_ticks,
         }
@@ -230,7 +310,7 @@ class Runtime:
         dur = time.perf_counter_ns() - t_start
         self.stats.scans += 1
         if self.keep_samples:
-            self.stats.duration_ns.append(dur)
+            self.stats.add_duration(dur)
         return dur
 
     def _run_interrupts(self, period: int, now_ms: int) -> None:
@@ -285,7 +365,7 @@ class Runtime:
                 if clock.realtime:
                     late = clock.now_ns() - deadline
                     if self.keep_samples:
-                        stats.lateness_ns.append(late)
+                        stats.add_lateness(late)
                 self._scan(self.now_ms)
                 self.tick += 1
                 if clock.realtime:

@@ -8,9 +8,27 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import queue
+import struct
 from multiprocessing import shared_memory
 
-__all__ = ["ServerProcess", "SharedImageDriver"]
+__all__ = ["ServerProcess", "SharedImageDriver", "WriteQueue"]
+
+
+class WriteQueue:
+    """The queue of validated writes from a server process to the scan, with a count of the
+    writes put on it in shared memory: the scan looks at the count, a word, and touches the
+    queue (a lock and a pipe) only when a write is waiting."""
+
+    def __init__(self, ctx) -> None:
+        self.q = ctx.Queue()
+        self.posted = ctx.Value("Q", 0, lock=False)
+
+    def put(self, item) -> None:
+        self.q.put(item)
+        self.posted.value += 1    # (one writer: the server process)
+
+    def get_nowait(self):
+        return self.q.get_nowait()
 
 
 class ServerProcess:
@@ -20,7 +38,8 @@ class ServerProcess:
     def __init__(self, what: str) -> None:
         self.what = what
         self._ctx = mp.get_context("spawn")
-        self.writes = self._ctx.Queue()
+        self.writes = WriteQueue(self._ctx)
+        self._taken = 0
         self._stop = self._ctx.Event()
         self._proc = None
 
@@ -28,9 +47,13 @@ class ServerProcess:
         ready = self._ctx.Event()
         errors = self._ctx.Queue()
         status = self._ctx.Value("i", 0)
-        self._proc = self._ctx.Process(target=target, name=name, daemon=True,
-                                       args=(*args, ready, self._stop, errors, status))
-        self._proc.start()
+        proc = self._ctx.Process(target=target, name=name, daemon=True,
+                                 args=(*args, ready, self._stop, errors, status))
+        try:
+            proc.start()
+        except (RuntimeError, OSError) as exc:
+            raise RuntimeError(f"{self.what} could not be started: {exc}") from None
+        self._proc = proc
         if not ready.wait(timeout_s):
             self.stop()
             raise RuntimeError(f"{self.what} did not start")
@@ -47,16 +70,20 @@ class ServerProcess:
         holding registers in V memory (register k = VW(hold_start + 2k), big-endian as the S7):
         called before a scan. Returns how many writes were applied."""
         n = 0
-        while True:
+        while self.writes.posted.value != self._taken:
             try:
                 address, values = self.writes.get_nowait()
-            except (queue.Empty, OSError, ValueError):
+            except queue.Empty:
+                return n           # put, not through the pipe yet: the next scan takes it
+            except (OSError, ValueError):
                 return n
+            self._taken += 1
             for k, v in enumerate(values):
                 a = hold_start + 2 * (address + k)
                 V[a] = (v >> 8) & 0xFF
                 V[a + 1] = v & 0xFF
             n += 1
+        return n
 
     def stop(self) -> None:
         self._stop.set()
@@ -117,6 +144,4 @@ class SharedImageDriver:
 
     def _holding_registers(self, image) -> list[int]:
         """The parameter block in V memory as the holding registers (big-endian words)."""
-        V = image.V
-        h0 = self.hmap.hold_start
-        return [(V[h0 + 2 * k] << 8) | V[h0 + 2 * k + 1] for k in range(self.hmap.n_hr)]
+        return list(struct.unpack_from(f">{self.hmap.n_hr}H", image.V, self.hmap.hold_start))

@@ -40,7 +40,8 @@ def pytest_collection_modifyitems(session, config, items):
 # loadfile), and a long file dealt out last leaves the other worker idle while it runs. Longest
 # first, the rest after them in their own order, balances the two (a file missing from the list
 # only runs later, never not at all).
-LONGEST_FILES = ("test_boom_experiments.py", "test_seed_sweep.py", "test_st_export.py",
+LONGEST_FILES = ("test_boom_experiments.py", "test_runtime_memory.py", "test_seed_sweep.py",
+                 "test_st_export.py",
                  "test_boom_seeds.py", "test_soybean_experiments.py", "test_cli_paths.py",
                  "test_explain.py", "test_vision_cli.py", "test_spray.py", "test_modbus.py")
 

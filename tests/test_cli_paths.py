@@ -129,7 +129,7 @@ def test_serve_with_a_servo_drive_at_a_url():
 
 def test_serve_refuses_a_bad_servo_url():
     p = subprocess.run([sys.executable, "-m", "host.cli", "serve", "--port", str(free_port()),
-                        "--servo", "tcp://x:1", "--seconds", "1"], capture_output=True,
+                        "--servo", "udp://x:1", "--seconds", "1"], capture_output=True,
                        text=True, timeout=60)
     assert p.returncode == 2 and "socket://HOST:PORT" in p.stderr
     assert "Traceback" not in p.stderr
