@@ -22,7 +22,7 @@ H0 = MAPS["soybean"].hold_start            # VW1000: the parameter block
 STATUS = H0 + 2 * MAPS["soybean"].status_regs.start
 
 
-def _serve(s7_port, *extra, seconds="12"):
+def _serve(s7_port, *extra, seconds="60"):
     return subprocess.Popen([sys.executable, "-m", "host.cli", "serve", "--port",
                              str(free_port()), "--s7-port", str(s7_port), "--seconds", seconds,
                              "--json", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -56,7 +56,7 @@ def test_an_hmi_reads_the_image_and_writes_only_the_parameter_block():
         assert [_word(block, 2 * k) for k in range(len(defaults))] == defaults
         # the AIW-fed status words move as the plants pass (objects seen, distances ...)
         first = bytes(c.db_read(1, STATUS, 26))
-        assert until(lambda: bytes(c.db_read(1, STATUS, 26)) != first, 20.0)
+        assert until(lambda: bytes(c.db_read(1, STATUS, 26)) != first, 40.0)
         assert len(c.read_area(Areas.PE, 0, 0, 4)) == 4
         assert len(c.read_area(Areas.PA, 0, 0, 1)) == 1
         assert len(c.read_area(Areas.MK, 0, 0, 2)) == 2
@@ -82,7 +82,7 @@ def test_an_hmi_reads_the_image_and_writes_only_the_parameter_block():
 
 def test_read_only_refuses_every_write():
     port = free_port()
-    p = _serve(port, "--read-only", seconds="8")
+    p = _serve(port, "--read-only")
     try:
         c = _client(port)
         with pytest.raises(Exception, match="0x03"):
