@@ -144,7 +144,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
                          " (the soybean program has no CAN link)")
     modbus = _modbus_server(args, "soybean")
     s7 = _s7_server(args, "soybean")
-    extra = [modbus] + ([s7] if s7 else []) + ([web] if web else [])
+    retain = _retain(args, "soybean")
+    extra = [modbus] + ([s7] if s7 else []) + ([web] if web else []) + \
+        ([retain] if retain else [])
     drive = link = None
     if args.sim_servo:
         from sim.servo_drive import SimServoDrive
@@ -196,6 +198,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         rt.keep_samples = True
         if web is not None:
             web.attach(rt)
+        if retain is not None:
+            retain.attach(prog)
 
     io = _remote_io(args)
     bench = (f"remote I/O of {args.io}" if io is not None
@@ -221,6 +225,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
     res["read_only"] = args.read_only
     res.update(_modbus_counts(modbus))
     res.update(_s7_counts(s7))
+    if retain is not None:
+        res["retain"] = retain.summary()
     if args.json:
         _emit_json(res)
     elif io is not None:
@@ -300,7 +306,8 @@ def cmd_sim_io(args: argparse.Namespace) -> int:
     return 0
 
 
-def _serve_boom_remote(args, io, bus, modbus, status, web, seconds, s7=None) -> int:
+def _serve_boom_remote(args, io, bus, modbus, status, web, seconds, s7=None, retain=None,
+                       started=None) -> int:
     """The boom program with its I/O on remote modules and its guidance from ``bus`` (none:
     the program holds, as without a camera)."""
     from host.can_link import GuidanceReceiver
@@ -312,10 +319,9 @@ def _serve_boom_remote(args, io, bus, modbus, status, web, seconds, s7=None) -> 
     program = make_program(BoomProgram(BoomParams(controller=args.controller)), args.engine)
     rx = GuidanceReceiver(bus, threaded=True) if bus is not None else None
     drivers = [*([rx] if rx else []), modbus, status, *([s7] if s7 else []),
-               *([web] if web else [])]
+               *([web] if web else []), *([retain] if retain else [])]
     try:
-        res = remote_session(program, io, seconds, True, drivers,
-                             (lambda rt, prog: web.attach(rt)) if web else None, args.log,
+        res = remote_session(program, io, seconds, True, drivers, started, args.log,
                              {"program": "boom", "controller": args.controller,
                               "engine": args.engine})
     except (ValueError, RuntimeError) as exc:
@@ -328,13 +334,30 @@ def _serve_boom_remote(args, io, bus, modbus, status, web, seconds, s7=None) -> 
         res["can"] = {"interface": args.can_interface, "channel": args.can_channel,
                       "received": rx.received, "bad_frames": rx.bad_frames,
                       "last_error": rx.last_error}
-    res.update(read_only=args.read_only, **_modbus_counts(modbus), **_s7_counts(s7))
+    res.update(read_only=args.read_only, **_modbus_counts(modbus), **_s7_counts(s7),
+               **({"retain": retain.summary()} if retain else {}))
     if args.json:
         _emit_json(res)
     else:
         print(f"stopped after {res['seconds']:.1f} s: remote I/O {res['io']['polls']} polls, "
               f"{res['io']['errors']} errors, {modbus.requests} Modbus requests")
     return 0
+
+
+def _retain(args: argparse.Namespace, program: str):
+    """``--retain FILE`` (default out/retain-PROGRAM.json; ``--no-retain``, or no --retain with
+    FIELDPLC_RETAIN=off as the test suite sets it: none), with ``--cold-start``: the RETAIN
+    store (host.retain), attached to the program on start."""
+    if args.no_retain or (not args.retain and os.environ.get("FIELDPLC_RETAIN") == "off"):
+        if args.cold_start:
+            raise UsageError("--cold-start clears the retain file: it needs --retain, not "
+                             "--no-retain")
+        return None
+    from host.modbus_map import MAPS
+    from host.retain import RetainStore
+    path = args.retain or os.path.join("out", f"retain-{program}.json")
+    return RetainStore(path, MAPS[program], cold=args.cold_start,
+                       log=lambda m: print(m, file=sys.stderr, flush=True))
 
 
 def _modbus_server(args: argparse.Namespace, program: str):
@@ -414,7 +437,14 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
             raise UsageError(str(exc)) from None
     modbus = _modbus_server(args, "boom")
     s7 = _s7_server(args, "boom")
+    retain = _retain(args, "boom")
     last = [0.0]
+
+    def started(rt, prog):
+        if web is not None:
+            web.attach(rt)
+        if retain is not None:
+            retain.attach(prog)
 
     class Status(Driver):
         name = "status-line"
@@ -441,7 +471,8 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
     seconds = args.seconds or 86400.0
     io = _remote_io(args)
     if io is not None:
-        return _serve_boom_remote(args, io, bus, modbus, Status(), web, seconds, s7)
+        return _serve_boom_remote(args, io, bus, modbus, Status(), web, seconds, s7, retain,
+                                  started)
     try:
         from host.experiments.boom import field_scenario, sand_track
         # the experiment's worlds: the sand track's layouts, or the field with navigation on
@@ -452,10 +483,10 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
                                       duration_ms=int(seconds * 1000),
                                       extra_drivers=[modbus, Status(),
                                                      *([s7] if s7 else []),
-                                                     *([web] if web else [])],
-                                      engine=args.engine,
-                                      on_start=(lambda rt, prog: web.attach(rt)) if web
-                                      else None, guidance_bus=bus)
+                                                     *([web] if web else []),
+                                                     *([retain] if retain else [])],
+                                      engine=args.engine, on_start=started,
+                                      guidance_bus=bus)
     except (ValueError, RuntimeError) as exc:
         raise UsageError(str(exc)) from None
     finally:
@@ -465,7 +496,8 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
     m = {"program": "boom", "controller": args.controller, "layout": args.layout,
          "speed_m_s": args.speed, "read_only": args.read_only, **m,
          "frames_accepted": prog.filter.accepted, "frames_replaced": prog.filter.replaced,
-         **_modbus_counts(modbus), **_s7_counts(s7)}
+         **_modbus_counts(modbus), **_s7_counts(s7),
+         **({"retain": retain.summary()} if retain else {})}
     if bus is not None:
         m["can"] = {"interface": args.can_interface, "channel": args.can_channel, **m["can"]}
     if args.json:
@@ -887,6 +919,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the web monitor's bind address (default 127.0.0.1)")
     from host.can_link import add_can_arguments
     add_can_arguments(s)        # --program boom: the guidance from a real adapter
+    s.add_argument("--retain", metavar="FILE", default=None,
+                   help="keep the RETAIN data (the parameter block, the counters) in FILE across "
+                        "restarts (default out/retain-PROGRAM.json; docs/bench.md)")
+    s.add_argument("--no-retain", action="store_true", help="keep nothing across restarts")
+    s.add_argument("--cold-start", action="store_true",
+                   help="start from the defaults and reset the retain file (a memory reset)")
     s.add_argument("--max-clients", type=int, default=8, metavar="N",
                    help="Modbus (and S7) clients served at once; one more is refused at once "
                         "(default 8, as the S7-200 SMART)")

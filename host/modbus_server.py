@@ -164,6 +164,10 @@ class _Server:
                 address + len(values) > self.params.stop:
             self.refused[1] += 1
             return ExcCodes.ILLEGAL_ADDRESS
+        if self.shared.header()[0] < 4:
+            # no scan has published the block in force yet (a client as fast as the start):
+            # busy, try again, rather than judge the write against an empty block
+            return ExcCodes.DEVICE_BUSY
         words = list(self.pending)
         for k, v in enumerate(values):
             words[address + k] = _signed(int(v))
@@ -231,6 +235,8 @@ def _server_main(shm_name, writes, host, port, read_only, device_id, program, ma
                  idle_s, ready, stop, errors, status):
     import logging
 
+    from host.server_process import die_with_parent
+    die_with_parent()
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
     try:  # below the scan (50), above ordinary processes: a request is served when it comes
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(40))

@@ -133,6 +133,9 @@ def _make_server(view: _View, writes, read_only: bool, program: str, max_clients
                     or not data:
                 self.refused[0] += 1
                 return 0x03
+            if view.header()[0] < 4:     # no scan has published the block in force yet
+                self.refused[0] += 1
+                return 0x03
             applied, raw = view.read("V", h0, 2 * n)
             if applied == self.accepted:      # every accepted write is in the image
                 self.pending = [w - 65536 if w & 0x8000 else w
@@ -170,6 +173,8 @@ def _server_main(shm_name, writes, host, port, read_only, program, max_clients, 
                  errors, status):
     import logging
 
+    from host.server_process import die_with_parent
+    die_with_parent()
     logging.getLogger("snap7").setLevel(logging.CRITICAL)
     shm = shared_memory.SharedMemory(name=shm_name)
     try:

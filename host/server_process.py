@@ -11,7 +11,33 @@ import queue
 import struct
 from multiprocessing import shared_memory
 
-__all__ = ["ServerProcess", "SharedImageDriver", "WriteQueue"]
+__all__ = ["ServerProcess", "SharedImageDriver", "WriteQueue", "die_with_parent"]
+
+
+def die_with_parent() -> None:
+    """In a server process: end when the soft-PLC that started it dies, however it dies (a
+    SIGKILL leaves no chance to set the stop event): Linux's parent-death signal, and a thread
+    that watches the parent's pid where that is not available."""
+    import os
+    import signal
+    import threading
+    parent = os.getppid()
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(1, signal.SIGTERM, 0, 0, 0) == 0:   # PR_SET_PDEATHSIG
+            if os.getppid() != parent:                     # it died before the call
+                os._exit(0)
+            return
+    except (OSError, AttributeError):
+        pass
+
+    def watch():
+        import time
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(0)
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 class WriteQueue:

@@ -79,6 +79,9 @@ class BoomProgram(ScanProgram):
     PARAMS_VAR = "vw"
     STATUS_VAR = "status"
     STATUS_BASE = BOOM_STATUS_BASE
+    # a warm restart keeps the parameter block (V memory: a retentive range, VB1300-...) and
+    # the count of refused blocks
+    RETAIN = ("vw", "pb", "param_errors")
     VAR = {
         "hc1": DINT, "hc2": DINT, "limit_left": BOOL, "limit_right": BOOL, "g_heading": INT,
         "g_offset": INT, "g_counter": INT, "g_valid": BOOL, "g_new": BOOL, "q_pwm": BOOL,

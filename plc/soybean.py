@@ -245,6 +245,8 @@ class SoybeanClassifier:
         "c_min": INT, "c_leaf": INT, "stem_min_cnt": DINT, "leaf_max_cnt": DINT,
         "upper_min_cnt": DINT, "dz_mm": REAL,
     }
+    # the counters an operator keeps across a restart (the rest starts afresh)
+    RETAIN = ("plants", "objects", "rejected")
     VAR_OUTPUT = {"n_new": INT, "new_pos": ARRAY(5, DINT), "objects": INT, "plants": INT,
                   "rejected": INT, "recent_pos": ARRAY(8, DINT), "n_retract": INT,
                   "retracted": INT, "retract_pos": ARRAY(4, DINT),

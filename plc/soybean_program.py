@@ -81,6 +81,9 @@ class SoybeanProgram(ScanProgram):
     PARAMS_VAR = "vw"
     STATUS_VAR = "status"
     STATUS_BASE = STATUS_BASE
+    # a warm restart keeps the parameter block (V memory: on the S7-200 SMART a retentive
+    # range, VB1000-VB1099) and the fault count; the classifier keeps its counters
+    RETAIN = ("vw", "pb", "fault_events")
     VAR = {
         "hc0": DINT, "raw_lo": INT, "raw_up": INT, "q_comb": BOOL, "q_fault": BOOL,
         "vw": SoybeanParamBlock, "pb": SoybeanParamBlock,

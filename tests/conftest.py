@@ -57,3 +57,6 @@ import tempfile as _tempfile  # noqa: E402
 
 os.environ.setdefault("FIELDPLC_PLOTS_INDEX",
                       os.path.join(_tempfile.mkdtemp(prefix="fieldplc-plots-"), "index.json"))
+# every `serve` of a test starts cold unless the test names its own --retain file (one test's
+# parameter writes must not reach the next through out/retain-*.json)
+os.environ.setdefault("FIELDPLC_RETAIN", "off")

@@ -18,7 +18,8 @@ __all__ = ["NS", "build", "write", "read_back"]
 NS = "http://www.plcopen.org/xml/tc6_0201"
 XHTML = "http://www.w3.org/1999/xhtml"
 _SECTIONS = {"VAR_INPUT": "inputVars", "VAR_OUTPUT": "outputVars", "VAR": "localVars",
-             "VAR_TEMP": "tempVars", "VAR CONSTANT": "localVars"}
+             "VAR_TEMP": "tempVars", "VAR CONSTANT": "localVars",
+             "VAR_OUTPUT RETAIN": "outputVars", "VAR RETAIN": "localVars"}
 _KINDS = {"FUNCTION": "function", "FUNCTION_BLOCK": "functionBlock", "PROGRAM": "program"}
 
 
@@ -103,6 +104,7 @@ def build(when: _dt.datetime | None = None) -> etree._ElementTree:
             _type(_e(itf, "returnType"), p.ret)
         for kw, vs in p.blocks:
             block = _e(itf, _SECTIONS[kw], **({"constant": "true"} if kw == "VAR CONSTANT"
+                                               else {"retain": "true"} if kw.endswith(" RETAIN")
                                                else {}))
             for v in vs:
                 _variable(block, v, constant=kw == "VAR CONSTANT")
@@ -170,6 +172,8 @@ def read_back(path: str) -> dict:
             if tag == "returnType":
                 continue
             kw = "VAR CONSTANT" if block.get("constant") == "true" else sections[tag]
+            if block.get("retain") == "true":
+                kw += " RETAIN"
             lines.append(kw)
             for v in block.iterfind("p:variable", ns):
                 at = f" AT {v.get('address')}" if v.get("address") else ""

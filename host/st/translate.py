@@ -980,11 +980,20 @@ class _Module:
         for t in cls.VAR.values():
             if is_struct(t):
                 self.tr.structs[type_name(t)] = t
+        # RETAIN (plc/decl.py): what a warm restart keeps, in sections of their own
+        retain = set(cls.__dict__.get("RETAIN", ()))
+
+        def split(d):
+            return ({n: t for n, t in d.items() if n not in retain},
+                    {n: t for n, t in d.items() if n in retain})
+        outs, outs_r = split(cls.VAR_OUTPUT)
+        own, own_r = split({n: t for n, t in cls.VAR.items() if n not in located})
         blocks = [("VAR_INPUT", self._vars(cls.VAR_INPUT, inst)),
-                  ("VAR_OUTPUT", self._vars(cls.VAR_OUTPUT, inst)),
+                  ("VAR_OUTPUT", self._vars(outs, inst)),
+                  ("VAR_OUTPUT RETAIN", self._vars(outs_r, inst)),
                   ("VAR", [Var(n, t, None, iec, s7) for n, (iec, t, s7, _d) in located.items()]),
-                  ("VAR", self._vars({n: t for n, t in cls.VAR.items() if n not in located},
-                                     inst)),
+                  ("VAR", self._vars(own, inst)),
+                  ("VAR RETAIN", self._vars(own_r, inst)),
                   ("VAR_TEMP", [Var(n, t) for n, t in pou.temps.items()]),
                   ("VAR CONSTANT", [Var(n, t, v) for n, (t, v) in pou.consts.items()])]
         return PouRecord(pou.name, kind, self._doc(cls), blocks, b.lines)

@@ -226,6 +226,8 @@ def serve_main(shm_name, writes, host, port, program, read_only, plots_index, re
 
     from aiohttp import web
 
+    from host.server_process import die_with_parent
+    die_with_parent()
     logging.getLogger("aiohttp").setLevel(logging.CRITICAL)
     shm = shared_memory.SharedMemory(name=shm_name)
     try:

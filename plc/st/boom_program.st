@@ -94,8 +94,6 @@ VAR
     q_right AT %QX0.3 : BOOL;   (* Q0.3 *)
 END_VAR
 VAR
-    vw : BoomParamBlock;
-    pb : BoomParamBlock;
     status : ARRAY[0..8] OF INT;
     filter : GuidanceFilter;
     cycle : DelayCycle;
@@ -106,7 +104,6 @@ VAR
     have_travel0 : BOOL;
     faults : INT;
     moving : BOOL;
-    param_errors : INT;
     target_mm : REAL := 250.0;
     improved : BOOL;
     boom_cpm : REAL := 4.0;
@@ -115,6 +112,11 @@ VAR
     lo_mm : REAL := 2.0;
     hi_mm : REAL := 498.0;
     tol_mm : REAL := 2.0;
+END_VAR
+VAR RETAIN
+    vw : BoomParamBlock;
+    pb : BoomParamBlock;
+    param_errors : INT;
 END_VAR
 VAR_TEMP
     apply_stroke : REAL;

@@ -203,9 +203,6 @@ END_VAR
 VAR_OUTPUT
     n_new : INT;
     new_pos : ARRAY[0..4] OF DINT;
-    objects : INT;
-    plants : INT;
-    rejected : INT;
     recent_pos : ARRAY[0..7] OF DINT;
     n_retract : INT;
     retracted : INT;
@@ -216,6 +213,11 @@ VAR_OUTPUT
     dec_width : ARRAY[0..15] OF DINT;
     dec_up_width : ARRAY[0..15] OF DINT;
     last_why : INT;
+END_VAR
+VAR_OUTPUT RETAIN
+    objects : INT;
+    plants : INT;
+    rejected : INT;
 END_VAR
 VAR
     pend_n : INT;

@@ -140,8 +140,6 @@ VAR
     q_fault AT %QX0.1 : BOOL;   (* Q0.1 *)
 END_VAR
 VAR
-    vw : SoybeanParamBlock;
-    pb : SoybeanParamBlock;
     status : ARRAY[0..12] OF INT;
     lower : RecordCounter;
     upper : RecordCounter;
@@ -154,7 +152,6 @@ VAR
     isr_n : INT;
     isr_lost : INT;
     faults : INT;
-    fault_events : INT;
     hold_active : BOOL;
     hold_from : DINT;
     param_errors : INT;
@@ -170,6 +167,11 @@ VAR
     wire_break_raw : INT := 4976;
     sensor_ms : INT := 4;
     adaptive : BOOL;
+END_VAR
+VAR RETAIN
+    vw : SoybeanParamBlock;
+    pb : SoybeanParamBlock;
+    fault_events : INT;
 END_VAR
 VAR_TEMP
     n : INT;
