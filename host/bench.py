@@ -146,14 +146,21 @@ def _wait_serving(rt, seconds: float = 60.0) -> None:
 
 
 def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
-                 saturate_s: float = 10.0) -> dict:
+                 saturate_s: float = 10.0, idle_s: float = 10.0, flood_n: int = 1000) -> dict:
     """The soybean program in real time on the simulated bench with the Modbus server, loaded
     from a second process by ``clients`` concurrent clients:
 
     * for ``seconds`` at ``rate`` requests/s in all (above the 3000/s target): the clients'
       requests/s and p99 latency, and the 10 ms loop's lateness and overruns meanwhile;
     * then for ``saturate_s`` back to back: the most the server answers (``max_*`` keys), which
-      saturates both cores of the bench machine."""
+      saturates both cores of the bench machine;
+    * idle for ``idle_s`` and under the paced load, a bare 10 ms loop runs beside it in another
+      process (``bare_p99_ms``, ``lateness_ratio`` = ours / bare at p99);
+    * ``flood_n`` connections opened at once (all but the server's limit closed at once): the
+      loop's lateness meanwhile (``flood``);
+    * the same paced and saturating loads on a stock pymodbus server (plain datastore, its own
+      process, same run): ``stock``, ``p99_ratio`` (ours / stock at the paced load),
+      ``throughput_ratio`` (ours / stock saturated)."""
     import json
     import subprocess
     import threading
@@ -168,7 +175,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     from sim.soybean_bench import SoybeanBench
 
     port = free_loopback_port()
-    total = seconds + saturate_s
+    total = seconds + saturate_s + idle_s + 10.0
     rng = np.random.default_rng(1)
     objs = lay_out_row(rng, draw_plant_population(rng, int(total * 3) + 20),
                        weed_stats=WeedStats())
@@ -185,30 +192,93 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         return json.loads(p.stdout) if p.returncode == 0 else {"requests_per_s": 0.0,
                                                                 "p99_ms": None}
 
-    # the loaded part only (the latest samples keep at least RecentSamples.KEEP: 160 s)
-    rt.stats.lateness_ns = type(rt.stats.lateness_ns)("q")
-    rt.stats.duration_ns = type(rt.stats.duration_ns)("q")
+    def bare(secs):
+        """A bare 10 ms loop in a process of its own, started now, for ``secs``."""
+        return subprocess.Popen([sys.executable, "-m", "host.bench_baselines", "--bare-loop",
+                                 str(secs)], stdout=subprocess.PIPE, text=True)
+
+    def bare_p99(proc):
+        out, _ = proc.communicate(timeout=120)
+        try:
+            return json.loads(out)["lateness_p99_ms"]
+        except (ValueError, KeyError):
+            return None
+
+    def window():
+        """Lateness and durations of what follows only (the latest samples keep at least
+        RecentSamples.KEEP: 160 s of scans)."""
+        rt.stats.lateness_ns = type(rt.stats.lateness_ns)("q")
+        rt.stats.duration_ns = type(rt.stats.duration_ns)("q")
+
+    def p99(samples):
+        return round(percentile(sorted(samples), 99) / 1e6, 4)
+
+    def ratio(a, b):
+        return round(a / b, 3) if a is not None and b else None
+
+    # idle: the soft-PLC alone, beside a bare 10 ms loop
+    window()
+    b = bare(idle_s)
+    time.sleep(idle_s)
+    idle_p99 = p99(rt.stats.lateness_ns)
+    bare_idle = bare_p99(b)
+    # the paced load, beside a bare loop again
+    window()
     overruns0 = rt.stats.overruns
+    b = bare(seconds)
     paced = load(seconds, rate)
+    bare_loaded = bare_p99(b)
     lat = sorted(rt.stats.lateness_ns)
     overruns = rt.stats.overruns - overruns0
     worst_scan = max(rt.stats.duration_ns, default=0)
     overrun_at = list(rt.stats.overrun_at_ms[overruns0:])
-    rt.stats.lateness_ns = type(rt.stats.lateness_ns)("q")
+    # a flood of connections: all but max_clients closed at once
+    window()
+    from host.bench_baselines import flood as _flood
+    fl = _flood("127.0.0.1", port, flood_n, min(5.0, idle_s))
+    fl["lateness_p99_ms"] = p99(rt.stats.lateness_ns)
+    fl["refused"] = modbus.connections["refused"]
+    window()
     sat = load(saturate_s, 0.0) if saturate_s > 0 else {"requests_per_s": None, "p99_ms": None}
     lat_sat = sorted(rt.stats.lateness_ns)
     rt.request_stop()
     th.join(30)
+    # the same load on a stock pymodbus server (plain datastore), its own process, same run
+    from host.bench_baselines import stock_server_main
+    from host.server_process import ServerProcess
+    port = free_loopback_port()
+    stock_srv = ServerProcess(f"stock pymodbus server on 127.0.0.1:{port}")
+    stock_srv.start(stock_server_main, "stock-modbus", ("127.0.0.1", port))
+    try:
+        stock = load(seconds, rate)
+        stock_sat = load(saturate_s, 0.0) if saturate_s > 0 else {"requests_per_s": None}
+    finally:
+        stock_srv.stop()
+    lat_p99 = round(percentile(lat, 99) / 1e6, 4)
     return {"modbus": {"clients": clients, "requests_per_s": paced["requests_per_s"],
                        "p99_ms": paced["p99_ms"], "offered_per_s": rate,
                        "max_requests_per_s": sat["requests_per_s"],
-                       "max_p99_ms": sat["p99_ms"]},
+                       "max_p99_ms": sat["p99_ms"],
+                       "stock": {"requests_per_s": stock["requests_per_s"],
+                                 "p99_ms": stock["p99_ms"],
+                                 "max_requests_per_s": stock_sat["requests_per_s"]},
+                       # latency at the paced load; throughput at saturation (paced, both
+                       # answer what is offered)
+                       "p99_ratio": ratio(paced["p99_ms"], stock["p99_ms"]),
+                       "throughput_ratio": ratio(sat["requests_per_s"],
+                                                 stock_sat["requests_per_s"])},
             "realtime": {"seconds": seconds,
                          "lateness_p50_ms": round(percentile(lat, 50) / 1e6, 4),
-                         "lateness_p99_ms": round(percentile(lat, 99) / 1e6, 4),
+                         "lateness_p99_ms": lat_p99,
                          "overruns": overruns, "overrun_at_ms": overrun_at,
                          "max_scan_ms": round(worst_scan / 1e6, 3),
-                         "saturated_lateness_p99_ms": round(percentile(lat_sat, 99) / 1e6, 4)}}
+                         "saturated_lateness_p99_ms": round(percentile(lat_sat, 99) / 1e6, 4),
+                         "bare_p99_ms": bare_loaded,
+                         "lateness_ratio": ratio(lat_p99, bare_loaded),
+                         "idle": {"seconds": idle_s, "lateness_p99_ms": idle_p99,
+                                  "bare_p99_ms": bare_idle,
+                                  "lateness_ratio": ratio(idle_p99, bare_idle)},
+                         "flood": fl}}
 
 
 def bench_web(seconds: float = 30.0, clients: int = 5, idle_s: float = 10.0) -> dict:
@@ -358,7 +428,8 @@ def run_bench(only: list[str] | None = None, seconds: float | None = None) -> di
     for n in names:
         print(f"bench: {n} ...", file=sys.stderr, flush=True)
         if n == "modbus" and seconds is not None:
-            _merge(out, bench_modbus(seconds=seconds))
+            _merge(out, bench_modbus(seconds=seconds, saturate_s=min(10.0, seconds),
+                                     idle_s=min(10.0, seconds)))
         else:
             _merge(out, PARTS[n]())
     return out

@@ -209,3 +209,11 @@ def test_bench_modbus_part_on_one_second():
     assert m["clients"] >= 1 and m["requests_per_s"] > 0 and m["p99_ms"] > 0
     assert rt["seconds"] == 1.0 and rt["lateness_p99_ms"] >= rt["lateness_p50_ms"] >= 0
     assert rt["overruns"] == len(rt["overrun_at_ms"])
+    # the baselines of the same run: a stock pymodbus server, a bare 10 ms loop, a flood
+    assert m["stock"]["requests_per_s"] > 0 and m["stock"]["p99_ms"] > 0
+    assert m["p99_ratio"] == round(m["p99_ms"] / m["stock"]["p99_ms"], 3)
+    assert m["throughput_ratio"] > 0
+    assert rt["bare_p99_ms"] is not None and rt["lateness_ratio"] is not None
+    assert rt["idle"]["bare_p99_ms"] is not None and rt["idle"]["lateness_p99_ms"] >= 0
+    fl = rt["flood"]
+    assert fl["connections"] == 1000 and fl["kept_open"] <= 8 and fl["refused"] >= 900

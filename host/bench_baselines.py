@@ -1,0 +1,123 @@
+"""Baselines the bench measures beside the soft-PLC in the same run, so that its figures are
+judged as ratios (the absolute ones move with the machine):
+
+* a stock pymodbus server (a plain datastore, no soft-PLC behind it) in a process of its own, as
+  the soft-PLC's Modbus server runs: ``stock_server_main`` for host.server_process;
+* a bare 10 ms loop (sleep, then spin to the deadline: the runtime's own clock and scheduling,
+  nothing in the cycle), in a process of its own: ``python -m host.bench_baselines --bare-loop SECONDS``
+  prints its lateness percentiles as one JSON object;
+* a connection flood: ``flood(host, port, n)`` opens ``n`` TCP connections at once and holds
+  them, as a misbehaving HMI network would.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import sys
+import time
+
+__all__ = ["stock_server_main", "bare_loop", "flood"]
+
+
+def stock_server_main(host, port, ready, stop, errors, status):
+    """A pymodbus Modbus TCP server on a plain datastore (the registers the load reads)."""
+    import asyncio
+    import logging
+
+    from pymodbus.server import ModbusTcpServer
+    from pymodbus.simulator import DataType, SimData, SimDevice
+
+    from host.server_process import die_with_parent
+    die_with_parent()
+    logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
+
+    async def main():
+        dev = SimDevice(id=0, simdata=(
+            [SimData(0, count=2, values=False, datatype=DataType.BITS)],
+            [SimData(0, count=2, values=False, datatype=DataType.BITS)],
+            [SimData(0, count=100, values=0, datatype=DataType.REGISTERS)],
+            [SimData(0, count=56, values=0, datatype=DataType.REGISTERS)]))
+        srv = ModbusTcpServer(dev, address=(host, port))
+        try:
+            await srv.serve_forever(background=True)
+        except BaseException as exc:  # noqa: BLE001 - reported to the parent
+            errors.put(str(exc) or type(exc).__name__)
+            status.value = 2
+            ready.set()
+            return
+        status.value = 1
+        ready.set()
+        while not stop.is_set():
+            await asyncio.sleep(0.05)
+        await srv.shutdown()
+
+    asyncio.run(main())
+
+
+def bare_loop(seconds: float, cycle_ms: int = 10) -> dict:
+    """A 10 ms loop that does nothing but wait for its deadlines, with the runtime's clock:
+    its lateness is what the machine itself gives a 10 ms loop."""
+    from host.runtime import RealClock, _raise_priority, percentile
+    clock = RealClock()
+    _raise_priority()        # the runtime's own scheduling (SCHED_FIFO 50 where permitted)
+    cycle = cycle_ms * 1_000_000
+    t0 = clock.now_ns()
+    lat = []
+    k = 1
+    end = t0 + int(seconds * 1e9)
+    while True:
+        deadline = t0 + k * cycle
+        if deadline > end:
+            break
+        clock.wait_until(deadline)
+        lat.append(clock.now_ns() - deadline)
+        k += 1
+    lat.sort()
+    return {"seconds": seconds, "cycles": len(lat),
+            "lateness_p50_ms": round(percentile(lat, 50) / 1e6, 4),
+            "lateness_p99_ms": round(percentile(lat, 99) / 1e6, 4),
+            "lateness_max_ms": round((lat[-1] if lat else 0) / 1e6, 4)}
+
+
+def flood(host: str, port: int, n: int, hold_s: float) -> dict:
+    """``n`` connections opened at once and held ``hold_s`` seconds; how many the server kept
+    open (the rest it closed at once)."""
+    socks = []
+    failed = 0
+    for _ in range(n):
+        s = socket.socket()
+        s.setblocking(False)
+        try:
+            s.connect_ex((host, port))
+            socks.append(s)
+        except OSError:
+            failed += 1
+            s.close()
+    time.sleep(hold_s)
+    alive = 0
+    for s in socks:
+        try:
+            s.setblocking(False)
+            data = s.recv(1)
+            alive += data != b""       # b"": closed by the server
+        except BlockingIOError:
+            alive += 1                 # still open, nothing to read
+        except OSError:
+            pass
+        finally:
+            s.close()
+    return {"connections": n, "failed": failed, "kept_open": alive}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--bare-loop", type=float, metavar="SECONDS", required=True)
+    a = ap.parse_args(argv)
+    sys.stdout.write(json.dumps(bare_loop(a.bare_loop)) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
