@@ -154,6 +154,31 @@ def test_a_parameter_written_over_modbus_survives_sigkill_and_restart(tmp_path):
     assert json.loads(out)["retain"]["restored"] is True
 
 
+def test_a_parameter_written_over_s7_survives_sigkill_and_restart(tmp_path):
+    snap7 = pytest.importorskip("snap7")
+    from snap7.client import Client
+    path = tmp_path / "retain.json"
+    s7 = free_port()
+    p, c = _serve(path, "--s7-port", str(s7))
+    c.close()
+    k = Client()
+    try:
+        assert until(lambda: (k.connect("127.0.0.1", 0, 1, s7), True)[1], 30.0)
+        k.db_write(1, SOY.hold_start + 2 * N_MM, bytearray((13).to_bytes(2, "big")))
+        assert until(lambda: path.exists() and _stored(path) == 13)
+        k.disconnect()
+    finally:
+        p.send_signal(signal.SIGKILL)
+        p.communicate(timeout=30)
+    p, c = _serve(path)
+    try:
+        assert c.read_holding_registers(N_MM, count=1).registers == [13]
+    finally:
+        c.close()
+        p.send_signal(signal.SIGTERM)
+        p.communicate(timeout=30)
+
+
 def test_sigkill_during_writes_never_leaves_a_torn_file(tmp_path):
     """A client writes n_mm = 10, 11, 10, ... as fast as it can; the process is killed at a
     random moment, five times: the file is whole every time, its block one the program takes,
