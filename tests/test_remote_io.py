@@ -247,3 +247,24 @@ def test_a_bad_io_file_on_the_command_line_is_refused(args, says):
     p = subprocess.run([sys.executable, "-m", "host.cli", *args, "--seconds", "1"],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and says in p.stderr and "Traceback" not in p.stderr
+
+
+def test_the_boom_example_file_and_serve_boom_io_failing_safe(tmp_path):
+    """The boom's file maps its counters, end switches and drive outputs (a switch nobody can
+    read counts as pressed: on_stale = true); with no module answering, serve --program boom
+    runs and reports every input stale."""
+    cfg = load_io_config(str(EXAMPLE.parent / "boom.toml"))
+    assert [p.point for p in cfg.inputs] == ["HC1", "HC2", "I0.4", "I0.5"]
+    assert [p.on_stale for p in cfg.inputs[2:]] == [True, True]
+    text = (EXAMPLE.parent / "boom.toml").read_text()
+    for old in (5512, 5513, 5514):
+        text = text.replace(f"127.0.0.1:{old}", f"127.0.0.1:{free_port()}")
+    p = tmp_path / "boom.toml"
+    p.write_text(text)
+    r = subprocess.run([sys.executable, "-m", "host.cli", "serve", "--program", "boom", "--io",
+                        str(p), "--port", str(free_port()), "--seconds", "2", "--json"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["program"] == "boom" and res["io"]["stale_inputs"] == 4
+    assert res["io"]["polls"] == 0 and "cannot connect" in res["io"]["last_error"]["counter"]
