@@ -4,6 +4,7 @@ and the whole chain: fieldplc sim-io -> Modbus -> fieldplc serve --io."""
 
 import json
 import math
+import re
 import subprocess
 import sys
 import threading
@@ -26,12 +27,15 @@ from tests.waits import until
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "io" / "soybean.toml"
 
 
-def _config(tmp_path, ports=None):
-    """The example file with free ports (the tests run side by side)."""
+def _config(tmp_path, ports=None, patient=False):
+    """The example file with free ports (the tests run side by side); ``patient``: answer times
+    and staleness a loaded test machine keeps to (2 s), so that only a broken link counts."""
     text = EXAMPLE.read_text()
     ports = ports or [free_port() for _ in range(3)]
     for old, new in zip((5502, 5503, 5504), ports):
         text = text.replace(f"127.0.0.1:{old}", f"127.0.0.1:{new}")
+    if patient:
+        text = re.sub(r"stale_ms = \d+", "stale_ms = 2000\ntimeout_ms = 2000", text)
     p = tmp_path / "io.toml"
     p.write_text(text)
     return p
@@ -151,7 +155,7 @@ def _run(program, drivers, seconds):
 
 
 def test_inputs_come_from_the_modules_and_outputs_reach_the_world(tmp_path):
-    cfg = load_io_config(str(_config(tmp_path)))
+    cfg = load_io_config(str(_config(tmp_path, patient=True)))
     world = soybean_world(20, 0.3, 7)
     sim = SimIoModules(cfg, world).start()
     io = RemoteIO(cfg)
@@ -206,7 +210,7 @@ def _cli(*args):
 
 
 def test_sim_io_and_serve_io_run_the_whole_chain(tmp_path):
-    cfg = _config(tmp_path)
+    cfg = _config(tmp_path, patient=True)
     sim = _cli("sim-io", "--config", str(cfg), "--seconds", "9", "--json")
     try:
         line = sim.stderr.readline()
