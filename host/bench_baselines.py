@@ -29,7 +29,7 @@ def stock_server_main(host, port, ready, stop, errors, status):
     from pymodbus.server import ModbusTcpServer
     from pymodbus.simulator import DataType, SimData, SimDevice
 
-    from host.server_process import die_with_parent
+    from host.server_process import die_with_parent, report
     die_with_parent()
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
 
@@ -43,12 +43,9 @@ def stock_server_main(host, port, ready, stop, errors, status):
         try:
             await srv.serve_forever(background=True)
         except BaseException as exc:  # noqa: BLE001 - reported to the parent
-            errors.put(str(exc) or type(exc).__name__)
-            status.value = 2
-            ready.set()
+            report(ready, status, errors, exc)
             return
-        status.value = 1
-        ready.set()
+        report(ready, status)
         while not stop.is_set():
             await asyncio.sleep(0.05)
         await srv.shutdown()

@@ -22,7 +22,7 @@ import struct
 from multiprocessing import shared_memory
 
 from host.modbus_map import COILS, DISCRETE_INPUTS, INPUT_REGISTERS, MAPS, HoldingMap
-from host.server_process import SharedImageDriver
+from host.server_process import SharedImageDriver, read_consistent, report
 from plc.image import ProcessImage
 from plc.params import ParameterError
 
@@ -74,15 +74,7 @@ class _Shared:
 
     def read_bytes(self, offset: int, n: int) -> tuple[int, bytes]:
         """(applied, n bytes at offset) from one complete snapshot."""
-        buf = self.buf
-        while True:
-            s1 = struct.unpack_from("<Q", buf, 0)[0]
-            if s1 & 1:
-                continue
-            applied = struct.unpack_from("<Q", buf, 8)[0]
-            data = bytes(buf[offset:offset + n])
-            if struct.unpack_from("<Q", buf, 0)[0] == s1:
-                return applied, data
+        return read_consistent(self.buf, offset, n)
 
 
 # -- the server process ----------------------------------------------------------------------------
@@ -255,12 +247,9 @@ def _server_main(shm_name, writes, host, port, read_only, device_id, program, ma
             try:
                 await srv.serve_forever(background=True)
             except BaseException as exc:  # noqa: BLE001 - reported to the parent
-                errors.put(str(exc) or type(exc).__name__)
-                status.value = 2
-                ready.set()
+                report(ready, status, errors, exc)
                 return
-            status.value = 1
-            ready.set()
+            report(ready, status)
 
             class _Flag:                 # the stop event, polled from the loop
                 @staticmethod

@@ -30,7 +30,7 @@ import struct
 from multiprocessing import shared_memory
 
 from host.modbus_map import MAPS
-from host.server_process import SharedImageDriver
+from host.server_process import SharedImageDriver, read_consistent, report
 from plc.image import BYTE_AREA_SIZES, ProcessImage
 from plc.params import ParameterError
 
@@ -70,16 +70,7 @@ class _View:
         struct.pack_into("<Q", buf, 0, seq + 2)
 
     def read(self, area: str, start: int, n: int) -> tuple[int, bytes]:
-        buf = self.buf
-        off = _OFF[area] + start
-        while True:
-            s1 = struct.unpack_from("<Q", buf, 0)[0]
-            if s1 & 1:
-                continue
-            applied = struct.unpack_from("<Q", buf, 8)[0]
-            data = bytes(buf[off:off + n])
-            if struct.unpack_from("<Q", buf, 0)[0] == s1:
-                return applied, data
+        return read_consistent(self.buf, _OFF[area] + start, n)
 
 
 # -- the server process --------------------------------------------------------------------------
@@ -192,12 +183,9 @@ def _server_main(shm_name, writes, host, port, read_only, program, max_clients, 
             if rc not in (0, None):
                 raise OSError(f"snap7 server start returned {rc}")
         except Exception as exc:      # noqa: BLE001 - reported to the parent
-            errors.put(str(exc) or type(exc).__name__)
-            status.value = 2
-            ready.set()
+            report(ready, status, errors, exc)
             return
-        status.value = 1
-        ready.set()
+        report(ready, status)
         stop.wait()
         srv.stop()
     finally:

@@ -11,7 +11,32 @@ import queue
 import struct
 from multiprocessing import shared_memory
 
-__all__ = ["ServerProcess", "SharedImageDriver", "WriteQueue", "die_with_parent"]
+__all__ = ["ServerProcess", "SharedImageDriver", "WriteQueue", "die_with_parent",
+           "read_consistent", "report"]
+
+
+def read_consistent(buf, offset: int, n: int) -> tuple[int, bytes]:
+    """(applied, the n bytes at offset) of one complete snapshot of a shared block whose first
+    two u64 are a sequence (odd while the scan writes) and the count of writes applied: the
+    reader's half of the sequence lock."""
+    while True:
+        s1 = struct.unpack_from("<Q", buf, 0)[0]
+        if s1 & 1:
+            continue
+        applied = struct.unpack_from("<Q", buf, 8)[0]
+        data = bytes(buf[offset:offset + n])
+        if struct.unpack_from("<Q", buf, 0)[0] == s1:
+            return applied, data
+
+
+def report(ready, status, errors=None, exc: BaseException | None = None) -> None:
+    """A server process's word to its parent: listening, or (with ``exc``) why it cannot."""
+    if exc is not None:
+        errors.put(str(exc) or type(exc).__name__)
+        status.value = 2
+    else:
+        status.value = 1
+    ready.set()
 
 
 def die_with_parent() -> None:

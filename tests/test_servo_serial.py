@@ -6,42 +6,20 @@ Linux clears PARENB on it, so both ends say parity=N here.)"""
 import os
 import subprocess
 import sys
-import threading
 
 import pytest
 
 from host.link_url import parse_link_url
 from host.net import free_loopback_port as free_port
-from host.runtime import RealClock, Runtime
 from host.servo_link import LINK_STATUS_BASE, ServoLink
 from sim.null_modem import NullModem
 from sim.servo_drive import SimServoDrive
+from tests.test_servo_link import Command, Toggle, _start
 from tests.waits import until
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs pseudo-terminals")
 
 N = "parity=N"
-
-
-class Command:
-    def __init__(self):
-        self.open = False
-
-    def scan(self, image, now_ms):
-        image.set_bit("Q", 0, 0, self.open)
-
-
-class Toggle:
-    def scan(self, image, now_ms):
-        image.set_bit("Q", 0, 0, (now_ms % 500) < 200)
-
-
-def _start(program, drivers, seconds=20.0):
-    rt = Runtime(program, drivers, clock=RealClock())
-    th = threading.Thread(target=rt.run, kwargs={"duration_ms": int(seconds * 1000)},
-                          daemon=True)
-    th.start()
-    return rt, th
 
 
 @pytest.fixture

@@ -226,7 +226,7 @@ def serve_main(shm_name, writes, host, port, program, read_only, plots_index, re
 
     from aiohttp import web
 
-    from host.server_process import die_with_parent
+    from host.server_process import die_with_parent, report
     die_with_parent()
     logging.getLogger("aiohttp").setLevel(logging.CRITICAL)
     shm = shared_memory.SharedMemory(name=shm_name)
@@ -241,13 +241,10 @@ def serve_main(shm_name, writes, host, port, program, read_only, plots_index, re
                 site = web.TCPSite(runner, host, port)
                 await site.start()
             except BaseException as exc:  # noqa: BLE001 - reported to the parent
-                errors.put(str(exc) or type(exc).__name__)
-                status.value = 2
-                ready.set()
+                report(ready, status, errors, exc)
                 await runner.cleanup()
                 return
-            status.value = 1
-            ready.set()
+            report(ready, status)
             while not stop.is_set():
                 await asyncio.sleep(0.05)
             await runner.cleanup()
