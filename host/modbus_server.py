@@ -144,7 +144,11 @@ class _Server:
                     f"<{count}H", raw)
             return None
         finally:
-            self._count()
+            # a read only moves the request count; a write may move the refusals too
+            if values is None:
+                sh.set_counter(2, self.requests)
+            else:
+                self._count()
 
     def check_write(self, fc, address, values):
         from pymodbus.constants import ExcCodes
