@@ -250,7 +250,10 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     stock_srv = ServerProcess(f"stock pymodbus server on 127.0.0.1:{port}")
     stock_srv.start(stock_server_main, "stock-modbus", ("127.0.0.1", port))
     try:
+        # the same conditions as ours had: a bare 10 ms loop beside it during the paced load
+        b = bare(seconds)
         stock = load(seconds, rate)
+        bare_p99(b)
         stock_sat = load(saturate_s, 0.0) if saturate_s > 0 else {"requests_per_s": None}
     finally:
         stock_srv.stop()

@@ -93,19 +93,21 @@ def flood(host: str, port: int, n: int, hold_s: float) -> dict:
             failed += 1
             s.close()
     time.sleep(hold_s)
-    alive = 0
+    closed = 0
     for s in socks:
         try:
             s.setblocking(False)
-            data = s.recv(1)
-            alive += data != b""       # b"": closed by the server
+            closed += s.recv(1) == b""     # b"": the server closed it
         except BlockingIOError:
-            alive += 1                 # still open, nothing to read
+            pass                           # open: served, or still in the listen backlog
         except OSError:
-            pass
+            closed += 1                    # reset
         finally:
             s.close()
-    return {"connections": n, "failed": failed, "kept_open": alive}
+    # (what is neither closed nor served is still queued in the kernel's listen backlog,
+    # waiting for the server's accept: the server itself queues nothing)
+    return {"connections": n, "failed": failed, "closed_by_server": closed,
+            "not_closed": len(socks) - closed}
 
 
 def main(argv=None) -> int:

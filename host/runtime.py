@@ -215,9 +215,10 @@ class RealClock:
             if remaining <= 0:
                 return
             if remaining > self.spin_ns:
-                # wake a little early; the stop event makes Ctrl-C prompt on long cycles
+                # wake a little early; on long waits the stop event makes Ctrl-C prompt (a
+                # 10 ms cycle sleeps as a bare loop does: the same wake-up path)
                 t = (remaining - self.spin_ns) / 1e9
-                if stop is not None:
+                if stop is not None and t > 0.05:
                     if stop.wait(t):
                         return
                 else:

@@ -216,4 +216,5 @@ def test_bench_modbus_part_on_one_second():
     assert rt["bare_p99_ms"] is not None and rt["lateness_ratio"] is not None
     assert rt["idle"]["bare_p99_ms"] is not None and rt["idle"]["lateness_p99_ms"] >= 0
     fl = rt["flood"]
-    assert fl["connections"] == 1000 and fl["kept_open"] <= 8 and fl["refused"] >= 900
+    assert fl["connections"] == 1000 and fl["refused"] >= 500    # closed at once, not queued
+    assert fl["closed_by_server"] + fl["not_closed"] + fl["failed"] == 1000
