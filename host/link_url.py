@@ -21,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from urllib.parse import parse_qsl
 
-__all__ = ["LinkUrl", "parse_link_url", "BAUD_RATES", "FORMS"]
+__all__ = ["LinkUrl", "parse_link_url", "modbus_client", "cannot_open", "BAUD_RATES", "FORMS"]
 
 BAUD_RATES = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
 FORMS = ("socket://HOST:PORT, tcp://HOST:PORT or "
@@ -109,3 +109,28 @@ def parse_link_url(url: str) -> LinkUrl:
     if url.startswith("serial:"):
         return _serial(url, url[len("serial:"):])
     raise ValueError(f"link {url!r}: expected {FORMS}")
+
+
+def modbus_client(url: LinkUrl, timeout_s: float):
+    """The pymodbus async client for a link: RTU on a serial port, RTU over TCP (socket://),
+    Modbus TCP (tcp://); no retries (the caller counts a missed answer), quick reconnects."""
+    from pymodbus import FramerType
+    from pymodbus.client import AsyncModbusSerialClient, AsyncModbusTcpClient
+    if url.kind == "serial":
+        return AsyncModbusSerialClient(url.device, framer=FramerType.RTU, baudrate=url.baudrate,
+                                       parity=url.parity, stopbits=url.stopbits,
+                                       bytesize=url.bytesize, timeout=timeout_s, retries=0,
+                                       reconnect_delay=0.1, reconnect_delay_max=1.0)
+    framer = FramerType.SOCKET if url.kind == "mbap" else FramerType.RTU
+    return AsyncModbusTcpClient(url.host, port=url.port, framer=framer, timeout=timeout_s,
+                                retries=0, reconnect_delay=0.1, reconnect_delay_max=1.0)
+
+
+def cannot_open(url: LinkUrl) -> str:
+    """Why a link's client did not connect, as far as can be told from here."""
+    if url.kind == "serial":
+        import os
+        if not os.path.exists(url.device):
+            return f"cannot open serial port {url.device}: no such device"
+        return f"cannot open serial port {url.device} ({url.line})"
+    return f"cannot connect to {url}"

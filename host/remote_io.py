@@ -48,6 +48,8 @@ import time
 import tomllib
 from dataclasses import dataclass, field
 
+from host.link_url import cannot_open, modbus_client
+from host.loop_thread import LoopThread
 from plc.image import AddressError, ProcessImage, parse_address
 
 __all__ = ["IoConfig", "IoModule", "IoPoint", "RemoteIO", "IoConfigError", "IO_STATUS_BASE",
@@ -169,14 +171,19 @@ def _need(where: str, entry: dict, key: str, kind, default=None, check=None, wha
     return v
 
 
+def _entry(where: str, e, allowed: set) -> None:
+    """An entry of the file is a table with only the keys it may have."""
+    if not isinstance(e, dict):
+        raise IoConfigError(f"{where} is not a table")
+    unknown = set(e) - allowed
+    if unknown:
+        raise IoConfigError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
+
+
 def _module(path: str, name: str, m) -> IoModule:
     from host.link_url import FORMS, parse_link_url
     where = f"{path}: [modules.{name}]"
-    if not isinstance(m, dict):
-        raise IoConfigError(f"{where} is not a table")
-    unknown = set(m) - {"url", "device_id", "poll_ms", "timeout_ms", "stale_ms"}
-    if unknown:
-        raise IoConfigError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
+    _entry(where, m, {"url", "device_id", "poll_ms", "timeout_ms", "stale_ms"})
     url_s = _need(where, m, "url", str)
     try:
         url = parse_link_url(url_s)
@@ -194,13 +201,8 @@ def _module(path: str, name: str, m) -> IoModule:
 def _point(path: str, k: int, e, modules, output: bool) -> IoPoint:
     kind = "outputs" if output else "inputs"
     where = f"{path}: [[{kind}]] #{k + 1}"
-    if not isinstance(e, dict):
-        raise IoConfigError(f"{where} is not a table")
-    allowed = {"point", "module", "table", "address", "type", "scale", "offset", "word_order",
-               "byte_swap"} | (set() if output else {"on_stale"})
-    unknown = set(e) - allowed
-    if unknown:
-        raise IoConfigError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
+    _entry(where, e, {"point", "module", "table", "address", "type", "scale", "offset",
+                      "word_order", "byte_swap"} | (set() if output else {"on_stale"}))
     point = _need(where, e, "point", str)
     try:
         a = parse_address(point)
@@ -223,8 +225,9 @@ def _point(path: str, k: int, e, modules, output: bool) -> IoPoint:
     default_type = "bool" if table in ("coil", "discrete") else "uint16"
     typ = _need(where, e, "type", str, default_type, lambda v: v in TYPES, " | ".join(TYPES))
     if (table in ("coil", "discrete")) != (typ == "bool"):
-        raise IoConfigError(f"{where}: a {table} carries {'a bool' if typ != 'bool' else 'no '}"
-                            f"{'' if typ != 'bool' else 'bool: use a coil or discrete input'}")
+        raise IoConfigError(f"{where}: a {table} carries a bool, not {typ}" if typ != "bool"
+                            else f"{where}: a {table} register carries a number, not a bool "
+                                 f"(use a coil or a discrete input)")
     if (a.width == "X") != (typ == "bool"):
         raise IoConfigError(f"{where}: a bit point takes a bool, a word or counter a number "
                             f"type")
@@ -236,15 +239,13 @@ def _point(path: str, k: int, e, modules, output: bool) -> IoPoint:
     byte_swap = bool(_need(where, e, "byte_swap", bool, False))
     on_stale = e.get("on_stale", "fault" if a.area == "AIW" else "hold")
     if not output:
-        if isinstance(on_stale, str) and on_stale not in ("fault", "hold"):
+        if on_stale not in ("fault", "hold") and (isinstance(on_stale, str) or
+                                                  not isinstance(on_stale, (bool, int, float))):
             raise IoConfigError(f"{where}: 'on_stale' = {on_stale!r} is not fault, hold or a "
                                 f"value")
         if on_stale == "fault" and a.area != "AIW":
             raise IoConfigError(f"{where}: on_stale = 'fault' is for analog inputs (32767); "
                                 f"say hold or the value to read")
-        if not isinstance(on_stale, (str, bool, int, float)):
-            raise IoConfigError(f"{where}: 'on_stale' = {on_stale!r} is not fault, hold or a "
-                                f"value")
     return IoPoint(a.text, module, table, address, typ, scale, offset, word_order, byte_swap,
                    on_stale, output)
 
@@ -285,21 +286,6 @@ def load_io_config(path: str) -> IoConfig:
 
 # -- the driver ----------------------------------------------------------------------------------
 
-def _client(mod: IoModule):
-    from pymodbus import FramerType
-    from pymodbus.client import AsyncModbusSerialClient, AsyncModbusTcpClient
-    u = mod.url
-    t = mod.timeout_ms / 1000.0
-    if u.kind == "serial":
-        return AsyncModbusSerialClient(u.device, framer=FramerType.RTU, baudrate=u.baudrate,
-                                       parity=u.parity, stopbits=u.stopbits,
-                                       bytesize=u.bytesize, timeout=t, retries=0,
-                                       reconnect_delay=0.1, reconnect_delay_max=1.0)
-    framer = FramerType.SOCKET if u.kind == "mbap" else FramerType.RTU
-    return AsyncModbusTcpClient(u.host, port=u.port, framer=framer, timeout=t, retries=0,
-                                reconnect_delay=0.1, reconnect_delay_max=1.0)
-
-
 def _groups(points: list[IoPoint]) -> list[tuple[str, int, int, list[IoPoint]]]:
     """The module's inputs as few reads as the protocol allows: per table, runs of addresses
     at most 125 registers (2000 bits) long."""
@@ -325,10 +311,11 @@ def _group(table, run):
     return table, start, end - start, run
 
 
-class RemoteIO:
+class RemoteIO(LoopThread):
     """The runtime driver of a remote-I/O file (see the module docstring)."""
 
     name = "remote-io"
+    thread_name = "remote-io"
 
     def __init__(self, config: IoConfig) -> None:
         self.config = config
@@ -342,10 +329,9 @@ class RemoteIO:
         self.writes = 0
         self.stale = 0
         self.last_error: dict[str, str] = {m: "" for m in config.modules}
-        self._t0 = time.monotonic()
-        self._thread: threading.Thread | None = None
-        self._loop = None
-        self._stop: asyncio.Event | None = None
+        # what the scan needs of each input, looked up once: (point, a bit?, stale after s)
+        self._inputs = [(p, parse_address(p.point).width == "X",
+                         config.modules[p.module].stale_ms / 1000.0) for p in config.inputs]
         logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
 
     # -- the poller thread ---------------------------------------------------------------------
@@ -365,7 +351,7 @@ class RemoteIO:
         return r
 
     async def _serve_module(self, mod: IoModule) -> None:
-        client = _client(mod)
+        client = modbus_client(mod.url, mod.timeout_ms / 1000.0)
         inputs = [p for p in self.config.inputs if p.module == mod.name]
         groups = _groups(inputs)
         outputs = {p.point: p for p in self.config.outputs if p.module == mod.name}
@@ -380,7 +366,7 @@ class RemoteIO:
                     ok = False
                 if not ok:
                     self.errors += 1
-                    self.last_error[mod.name] = f"{mod.url}: cannot connect"
+                    self.last_error[mod.name] = cannot_open(mod.url)
                     client.close()
                     await self._sleep(0.1)
                     continue
@@ -434,30 +420,16 @@ class RemoteIO:
             await self._sleep(max(0.0, t_next - time.monotonic()))
         client.close()
 
-    async def _sleep(self, s: float) -> None:
-        try:
-            await asyncio.wait_for(self._stop.wait(), s)
-        except asyncio.TimeoutError:
-            pass
-
     async def _run(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._stop = asyncio.Event()
         await asyncio.gather(*(self._serve_module(m) for m in self.config.modules.values()))
 
-    # -- runtime driver ------------------------------------------------------------------------
-    def open(self, image: ProcessImage) -> None:
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._run()),
-                                        name="remote-io", daemon=True)
-        self._thread.start()
-
+    # -- runtime driver (open and close: LoopThread) --------------------------------------------
     def _apply(self, image: ProcessImage) -> None:
         now = time.monotonic()
         stale = 0
-        for p in self.config.inputs:
+        for p, bit, stale_s in self._inputs:
             got = self._latest.get(p.point)
-            mod = self.config.modules[p.module]
-            if got is None or (now - got[1]) * 1000.0 > mod.stale_ms:
+            if got is None or now - got[1] > stale_s:
                 stale += 1
                 if p.on_stale == "hold":
                     if got is None:
@@ -469,8 +441,7 @@ class RemoteIO:
                     value = p.on_stale
             else:
                 value = got[0]
-            image.write(p.point, bool(value) if parse_address(p.point).width == "X"
-                        else int(value))
+            image.write(p.point, bool(value) if bit else int(value))
         self.stale = stale
         image.set_bit(*IO_FAULT_BIT, stale > 0)
         b = IO_STATUS_BASE
@@ -490,17 +461,6 @@ class RemoteIO:
                 self._last_out[p.point] = v
                 with self._lock:
                     self._pending[p.module][p.point] = v
-
-    def close(self) -> None:
-        if self._thread is None:
-            return
-        if self._loop is not None and self._stop is not None:
-            try:
-                self._loop.call_soon_threadsafe(self._stop.set)
-            except RuntimeError:
-                pass
-        self._thread.join(5.0)
-        self._thread = None
 
     def summary(self) -> dict:
         return {"config": self.config.path, "polls": self.polls, "errors": self.errors,

@@ -29,13 +29,11 @@ from __future__ import annotations
 import asyncio
 import collections
 import logging
-import threading
 
-from pymodbus import FramerType
-from pymodbus.client import AsyncModbusSerialClient, AsyncModbusTcpClient
 from pymodbus.exceptions import ModbusException
 
-from host.link_url import FORMS, parse_link_url
+from host.link_url import FORMS, cannot_open, modbus_client, parse_link_url
+from host.loop_thread import LoopThread
 from plc.image import ProcessImage
 from sim.servo_drive import REG_COMMAND, REG_STATE
 
@@ -52,8 +50,9 @@ def parse_socket_url(url: str) -> tuple[str, int]:
     return u.host, u.port
 
 
-class ServoLink:
+class ServoLink(LoopThread):
     name = "servo-link"
+    thread_name = "servo-link"
 
     def __init__(self, url: str, device_id: int = 1, timeout_s: float = 0.05,
                  poll_ms: int = 50) -> None:
@@ -75,9 +74,6 @@ class ServoLink:
         self.reconnects = 0
         self.fault = False
         self.error = ""             # why the link last failed ("" while it works)
-        self._stop: asyncio.Event | None = None
-        self._loop = None
-        self._thread: threading.Thread | None = None
         logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
 
     # -- link thread ----------------------------------------------------------------------------
@@ -101,32 +97,8 @@ class ServoLink:
         self.error = ""
         return r
 
-    def _client(self):
-        u = self.url
-        if u.kind == "serial":
-            return AsyncModbusSerialClient(u.device, framer=FramerType.RTU, baudrate=u.baudrate,
-                                           parity=u.parity, stopbits=u.stopbits,
-                                           bytesize=u.bytesize, timeout=self.timeout_s,
-                                           retries=0, reconnect_delay=0.1,
-                                           reconnect_delay_max=1.0)
-        framer = FramerType.SOCKET if u.kind == "mbap" else FramerType.RTU
-        return AsyncModbusTcpClient(u.host, port=u.port, framer=framer,
-                                    timeout=self.timeout_s, retries=0,
-                                    reconnect_delay=0.1, reconnect_delay_max=1.0)
-
-    def _cannot_open(self) -> str:
-        u = self.url
-        if u.kind == "serial":
-            import os
-            if not os.path.exists(u.device):
-                return f"cannot open serial port {u.device}: no such device"
-            return f"cannot open serial port {u.device} ({u.line})"
-        return f"cannot connect to {u}"
-
     async def _run(self) -> None:
-        self._loop = asyncio.get_running_loop()
-        self._stop = asyncio.Event()
-        client = self._client()
+        client = modbus_client(self.url, self.timeout_s)
         while not self._stop.is_set():
             if not client.connected:
                 try:
@@ -136,7 +108,7 @@ class ServoLink:
                 if not ok:
                     self.timeouts += 1
                     self.fault = True
-                    self.error = self._cannot_open()
+                    self.error = cannot_open(self.url)
                     client.close()
                     await asyncio.sleep(0.1)
                     continue
@@ -158,18 +130,10 @@ class ServoLink:
                 self.opening = r.registers[2]
             elif r is None:
                 client.close()
-            try:
-                await asyncio.wait_for(self._stop.wait(), self.poll_ms / 1000.0)
-            except asyncio.TimeoutError:
-                pass
+            await self._sleep(self.poll_ms / 1000.0)
         client.close()
 
-    # -- runtime driver -------------------------------------------------------------------------
-    def open(self, image: ProcessImage) -> None:
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._run()),
-                                        name="servo-link", daemon=True)
-        self._thread.start()
-
+    # -- runtime driver (open and close: LoopThread) --------------------------------------------
     def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
         image.set_bit("M", 0, 0, self.fault)
         b = LINK_STATUS_BASE
@@ -184,14 +148,3 @@ class ServoLink:
             if len(self._commands) > 8:      # a dead link: only the newest command matters
                 self._commands.clear()
             self._commands.append(cmd)
-
-    def close(self) -> None:
-        if self._thread is None:
-            return                           # never opened, or closed already
-        if self._loop is not None and self._stop is not None:
-            try:
-                self._loop.call_soon_threadsafe(self._stop.set)
-            except RuntimeError:
-                pass                         # the link's loop has ended by itself
-        self._thread.join(5.0)
-        self._thread = None
