@@ -121,8 +121,7 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
         raise KeyboardInterrupt
     m = tracking_metrics(bench.deviation_mm) if guidance_bus is None else {}
     if guidance_bus is not None:
-        m["can"] = {"received": receiver.received, "bad_frames": receiver.bad_frames,
-                    "last_error": receiver.last_error}
+        m["can"] = receiver.summary()
     m["both_commanded"] = actuator.both_commanded
     m["simulated_s"] = rt.now_ms / 1000.0
     return m, bench, program

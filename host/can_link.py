@@ -229,6 +229,11 @@ class GuidanceReceiver:
             image.V[b + 7] = 0
         image.set_word("V", b + 10, self.bad_frames)
 
+    def summary(self) -> dict:
+        """Frames received and refused, and why the last one was refused."""
+        return {"received": self.received, "bad_frames": self.bad_frames,
+                "last_error": self.last_error}
+
     def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
         pass
 

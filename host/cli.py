@@ -332,8 +332,7 @@ def _serve_boom_remote(args, io, bus, modbus, status, web, seconds, s7=None, ret
     sys.stderr.write("\n")
     if rx is not None:
         res["can"] = {"interface": args.can_interface, "channel": args.can_channel,
-                      "received": rx.received, "bad_frames": rx.bad_frames,
-                      "last_error": rx.last_error}
+                      **rx.summary()}
     res.update(read_only=args.read_only, **_modbus_counts(modbus), **_s7_counts(s7),
                **({"retain": retain.summary()} if retain else {}))
     if args.json:
@@ -427,7 +426,11 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
         check_can_args(args)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    bus = None
+    modbus = _modbus_server(args, "boom")
+    s7 = _s7_server(args, "boom")
+    retain = _retain(args, "boom")
+    io = _remote_io(args)
+    bus = None      # opened last: every option above is checked before an adapter is taken
     if args.can_interface != "virtual":
         # a real adapter: the guidance comes from the machine's bus, not the simulated camera
         from host.can_link import bus_from_args
@@ -435,9 +438,6 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
             bus = bus_from_args(args)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
-    modbus = _modbus_server(args, "boom")
-    s7 = _s7_server(args, "boom")
-    retain = _retain(args, "boom")
     last = [0.0]
 
     def started(rt, prog):
@@ -469,7 +469,6 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
           f"{args.host}:{args.port}{f', live page on {web.url}' if web else ''}; Ctrl-C to "
           f"stop", file=sys.stderr)
     seconds = args.seconds or 86400.0
-    io = _remote_io(args)
     if io is not None:
         return _serve_boom_remote(args, io, bus, modbus, Status(), web, seconds, s7, retain,
                                   started)

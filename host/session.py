@@ -51,10 +51,11 @@ def judged(bench: SoybeanBench, now_ms: float) -> dict:
     }, outs
 
 
-def remote_session(program, io, seconds, realtime, extra_drivers, on_start, log_prefix,
-                   meta) -> dict:
-    """``program`` with its I/O on the remote modules of ``io`` (and ``extra_drivers``)."""
-    drivers = [io, *extra_drivers]
+def _run(program, drivers, seconds, realtime, on_start, log_prefix, taps=()):
+    """The session's runtime: ``drivers``, then ``taps`` (they see the drivers' inputs), then
+    the data log (last: it sees every input and output of the scan); run for ``seconds``
+    (None: until stopped). Returns the runtime and the log's files."""
+    drivers = [*drivers[:1], *taps, *drivers[1:]]
     log = None
     if log_prefix:
         from host.datalog import DataLog
@@ -65,15 +66,25 @@ def remote_session(program, io, seconds, realtime, extra_drivers, on_start, log_
         on_start(rt, program)
     with stop_on_signals(rt):
         rt.run(duration_ms=None if seconds is None else int(seconds * 1000))
+    return rt, (log.files if log is not None else [])
+
+
+def _timing(rt, log_files) -> dict:
     s = rt.stats.summary()
+    return {"scans": s["scans"], "scan_us": s["scan_us"], "lateness_ms": s["lateness_ms"],
+            "overruns": s["overruns"], "stopped_early": rt.stop_requested, "log": log_files}
+
+
+def remote_session(program, io, seconds, realtime, extra_drivers, on_start, log_prefix,
+                   meta) -> dict:
+    """``program`` with its I/O on the remote modules of ``io`` (and ``extra_drivers``)."""
+    rt, files = _run(program, [io, *extra_drivers], seconds, realtime, on_start, log_prefix)
     c = getattr(program, "classifier", None)
     counts = ({"decided_plants": c.plants, "decided_rejected": c.rejected,
                "objects": c.objects} if c is not None else {})
     return {**meta, "seconds": rt.now_ms / 1000.0, "realtime": realtime, **counts,
             "faults": getattr(program, "fault_events", 0), "io": io.summary(),
-            "scans": s["scans"], "scan_us": s["scan_us"], "lateness_ms": s["lateness_ms"],
-            "overruns": s["overruns"], "stopped_early": rt.stop_requested,
-            "log": log.files if log is not None else []}
+            **_timing(rt, files)}
 
 
 def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
@@ -96,23 +107,14 @@ def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
         return remote_session(program, io, seconds, realtime, extra_drivers, on_start,
                                log_prefix, {"model": model, "seed": seed, "engine": engine})
     bench = soybean_world(seconds, speed_m_s, seed, row_seconds)
-    drivers = [bench, *extra_drivers]
-    log = None
-    if log_prefix:
-        from host.datalog import DataLog
-        log = DataLog(log_prefix, program)
-        drivers.append(log)       # last: it sees every input and output of the scan
-    drivers.insert(1, DetectionTap(program, bench, on_scan, keep_runs=False))
+    taps = [DetectionTap(program, bench, on_scan, keep_runs=False)]
     tap = None
     if explain:
         from host.experiments.explain import ExplainTap
         tap = ExplainTap(program, bench)
-        drivers.insert(1, tap)
-    rt = Runtime(program, drivers, clock=RealClock() if realtime else VirtualClock())
-    if on_start is not None:
-        on_start(rt, program)
-    with stop_on_signals(rt):
-        rt.run(duration_ms=None if seconds is None else int(seconds * 1000))
+        taps.insert(0, tap)
+    rt, files = _run(program, [bench, *extra_drivers], seconds, realtime, on_start, log_prefix,
+                     taps)
     counts, outs = judged(bench, rt.now_ms)
     extra = {}
     if tap is not None:
@@ -120,12 +122,8 @@ def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
         extra["explain"] = explain_pass(outs, bench, tap, {
             "seed": seed, "pass": 0, "row": "session", "speed": f"{speed_m_s:g}",
             "model": model, "ai": "instant"}, trace=trace)
-    s = rt.stats.summary()
     return {
         "model": model, "speed_m_s": speed_m_s, "seconds": rt.now_ms / 1000.0,
         "realtime": realtime, "seed": seed, "engine": engine, **counts,
-        "faults": program.fault_events,
-        "scans": s["scans"], "scan_us": s["scan_us"], "lateness_ms": s["lateness_ms"],
-        "overruns": s["overruns"], "stopped_early": rt.stop_requested,
-        "log": log.files if log is not None else [], **extra,
+        "faults": program.fault_events, **_timing(rt, files), **extra,
     }
