@@ -83,6 +83,9 @@ class RetainStore:
     def attach(self, program) -> None:
         """The program whose retentive data this is (before the runtime opens)."""
         self.program = program
+        self._key = None
+        self._v_block = (self.hmap.hold_start + 2 * self.hmap.param_regs.start,
+                         2 * len(self.hmap.param_regs))
         self.names = retained_names(program)
         self.layout = self._layout()
 
@@ -218,6 +221,13 @@ class RetainStore:
         pass
 
     def write_outputs(self, image, now_ms: int) -> None:
+        # the scan's cheap look: the block as the scan left it in V memory (the block in
+        # force, which the program publishes every scan) and the counters
+        b, n = self._v_block
+        key = (image.V[b:b + n], [_get(self.program, name) for name in self.names])
+        if key == self._key:
+            return
+        self._key = key
         state = self.snapshot(image)
         if state != self._last:
             self._last = state

@@ -37,6 +37,10 @@ class SimIoModules:
     def __init__(self, config: IoConfig, world) -> None:
         self.config = config
         self.world = world
+        # each module's points by table, looked up once (a request only reads its own)
+        self._points: dict[tuple[str, str], list] = {}
+        for p in (*config.inputs, *config.outputs):
+            self._points.setdefault((p.module, p.table), []).append(p)
         self.image = ProcessImage()
         self.requests = 0
         self.refused = 0
@@ -82,11 +86,10 @@ class SimIoModules:
                      6: "holding", 16: "holding", 4: "input"}.get(fc)
             if table is None:
                 return None
-            pts = [p for p in (*self.config.inputs, *self.config.outputs)
-                   if p.module == mod.name and p.table == table]
+            pts = self._points.get((mod.name, table), [])
             self.world.read_inputs(self.image, t)
             if table in ("coil", "discrete"):
-                first_bit = (start + 0) * 16
+                first_bit = start * 16
                 for p in pts:
                     k = p.address - first_bit
                     if 0 <= k < 16 * len(registers):
