@@ -22,7 +22,8 @@ import struct
 from multiprocessing import shared_memory
 
 from host.modbus_map import COILS, DISCRETE_INPUTS, INPUT_REGISTERS, MAPS, HoldingMap
-from host.server_process import SharedImageDriver, read_consistent, report
+from host.server_process import (SharedImageDriver, begin_write, end_write, read_consistent,
+                                 report)
 from plc.image import ProcessImage
 from plc.params import ParameterError
 
@@ -60,11 +61,9 @@ class _Shared:
         struct.pack_into("<Q", self.buf, 8 * index, value)
 
     def publish(self, applied: int, q: bytes, i: bytes, aiw, hr) -> None:
-        seq = struct.unpack_from("<Q", self.buf, 0)[0]
-        struct.pack_into("<Q", self.buf, 0, seq + 1)          # odd: being written
-        struct.pack_into("<Q", self.buf, 8, applied)
+        seq = begin_write(self.buf, applied)
         self.snap.pack_into(self.buf, _HDR.size, q, i, *aiw, *hr)
-        struct.pack_into("<Q", self.buf, 0, seq + 2)          # even: complete
+        end_write(self.buf, seq)
 
     # byte offsets of the snapshot's parts
     OFF_Q = _HDR.size

@@ -30,7 +30,8 @@ import struct
 from multiprocessing import shared_memory
 
 from host.modbus_map import MAPS
-from host.server_process import SharedImageDriver, read_consistent, report
+from host.server_process import (SharedImageDriver, begin_write, end_write, read_consistent,
+                                 report)
 from plc.image import BYTE_AREA_SIZES, ProcessImage
 from plc.params import ParameterError
 
@@ -61,13 +62,11 @@ class _View:
 
     def publish(self, applied: int, image: ProcessImage) -> None:
         buf = self.buf
-        seq = struct.unpack_from("<Q", buf, 0)[0]
-        struct.pack_into("<Q", buf, 0, seq + 1)
-        struct.pack_into("<Q", buf, 8, applied)
+        seq = begin_write(buf, applied)
         for a in S7_AREAS:
             src = image._areas[a]
             buf[_OFF[a]:_OFF[a] + len(src)] = src
-        struct.pack_into("<Q", buf, 0, seq + 2)
+        end_write(buf, seq)
 
     def read(self, area: str, start: int, n: int) -> tuple[int, bytes]:
         return read_consistent(self.buf, _OFF[area] + start, n)

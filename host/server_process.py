@@ -12,21 +12,40 @@ import struct
 from multiprocessing import shared_memory
 
 __all__ = ["ServerProcess", "SharedImageDriver", "WriteQueue", "die_with_parent",
-           "read_consistent", "report"]
+           "begin_write", "end_write", "consistent", "read_consistent", "report"]
 
 
-def read_consistent(buf, offset: int, n: int) -> tuple[int, bytes]:
-    """(applied, the n bytes at offset) of one complete snapshot of a shared block whose first
-    two u64 are a sequence (odd while the scan writes) and the count of writes applied: the
-    reader's half of the sequence lock."""
+# A shared block between the scan (its only writer) and a server process: its first two u64
+# are a sequence, odd while the scan writes, and the count of writes the scan has applied.
+
+def begin_write(buf, applied: int) -> int:
+    """The writer's half of the sequence lock: mark the block being written (and the writes
+    applied); returns the sequence to give :func:`end_write`."""
+    seq = struct.unpack_from("<Q", buf, 0)[0]
+    struct.pack_into("<Q", buf, 0, seq + 1)
+    struct.pack_into("<Q", buf, 8, applied)
+    return seq
+
+
+def end_write(buf, seq: int) -> None:
+    struct.pack_into("<Q", buf, 0, seq + 2)
+
+
+def consistent(buf, read):
+    """The reader's half: ``read()`` of one complete snapshot (retried while the scan writes)."""
     while True:
         s1 = struct.unpack_from("<Q", buf, 0)[0]
         if s1 & 1:
             continue
-        applied = struct.unpack_from("<Q", buf, 8)[0]
-        data = bytes(buf[offset:offset + n])
+        value = read()
         if struct.unpack_from("<Q", buf, 0)[0] == s1:
-            return applied, data
+            return value
+
+
+def read_consistent(buf, offset: int, n: int) -> tuple[int, bytes]:
+    """(applied, the n bytes at offset) of one complete snapshot."""
+    return consistent(buf, lambda: (struct.unpack_from("<Q", buf, 8)[0],
+                                    bytes(buf[offset:offset + n])))
 
 
 def report(ready, status, errors=None, exc: BaseException | None = None) -> None:

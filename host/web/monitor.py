@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from multiprocessing import shared_memory
 
 from host.modbus_map import INPUT_REGISTERS, MAPS
-from host.server_process import SharedImageDriver
+from host.server_process import SharedImageDriver, begin_write, consistent, end_write
 from plc.image import ProcessImage
 
 __all__ = ["Channel", "CHANNELS", "WebMonitorDriver", "SharedView", "RING", "SNAPSHOT_MS",
@@ -115,27 +115,19 @@ class SharedView:
         struct.pack_into("<Q", self.buf, 16, n + 1)
 
     def publish(self, applied: int, scans: int, overruns: int, stats, q, i, aiw, hr) -> None:
-        seq = struct.unpack_from("<Q", self.buf, 0)[0]
-        struct.pack_into("<Q", self.buf, 0, seq + 1)          # odd: being written
-        struct.pack_into("<Q", self.buf, 8, applied)
+        seq = begin_write(self.buf, applied)
         struct.pack_into("<2Q", self.buf, 24, scans, overruns)
         _STATS.pack_into(self.buf, self.off_stats, *stats)
         self.snap.pack_into(self.buf, self.off_snap, q, i, *aiw, *hr)
-        struct.pack_into("<Q", self.buf, 0, seq + 2)          # even: complete
+        end_write(self.buf, seq)
 
     # -- the web process's side ---------------------------------------------------------------
     def snapshot(self) -> dict:
         """One complete snapshot: applied writes, scans, overruns, stats, Q, I, AIW, HR."""
         buf = self.buf
-        while True:
-            s1 = struct.unpack_from("<Q", buf, 0)[0]
-            if s1 & 1:
-                continue
-            hdr = _HDR.unpack_from(buf, 0)
-            stats = _STATS.unpack_from(buf, self.off_stats)
-            snap = self.snap.unpack_from(buf, self.off_snap)
-            if struct.unpack_from("<Q", buf, 0)[0] == s1:
-                break
+        hdr, stats, snap = consistent(buf, lambda: (_HDR.unpack_from(buf, 0),
+                                                    _STATS.unpack_from(buf, self.off_stats),
+                                                    self.snap.unpack_from(buf, self.off_snap)))
         q, i = snap[0], snap[1]
         aiw = list(snap[2:2 + INPUT_REGISTERS])
         hr = list(snap[2 + INPUT_REGISTERS:])
