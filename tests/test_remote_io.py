@@ -187,11 +187,12 @@ def test_a_silent_module_is_stale_and_fails_safe(tmp_path):
         assert until(lambda: io.polls > 20 and rt.image.AIW[8] != 32767)
         hc = rt.image.HC[0]
         sim.stop()                                   # the modules go away
-        assert until(lambda: rt.image.get_bit("M", 0, 1))
         img = rt.image
+        # each module's inputs age out on their own last poll: wait for all three
+        assert until(lambda: img.get_word("V", IO_STATUS_BASE + 2) == 3)   # three stale
+        assert img.get_bit("M", 0, 1)
         assert img.AIW[8] == 32767 and img.AIW[9] == 32767   # "no value": a broken wire
         assert img.HC[0] >= hc                       # the counter holds its last count
-        assert img.get_word("V", IO_STATUS_BASE + 2) == 3     # three stale inputs
         assert until(lambda: io.errors > 0 and img.get_word("V", IO_STATUS_BASE) > 0)
         scans = rt.stats.scans
         assert until(lambda: rt.stats.scans > scans + 20)    # the scan never waits for it
