@@ -23,7 +23,10 @@ __all__ = ["paper_point", "exact_point", "heading_offset", "camera_for", "locali
 def camera_for(geometry: CameraGeometry | None, width: int, height: int) -> CameraGeometry:
     """``geometry`` at this image size; the paper's camera (1.2 m above the canopy, 60 deg
     depression, 90 deg across) when None: what an image of unknown origin is localized with."""
-    return (geometry or CameraGeometry()).scaled(width, height)
+    geo = geometry or CameraGeometry()
+    if geo.width == width and geo.height == height:
+        return geo                  # frozen: the same camera (replace() would validate it again)
+    return geo.scaled(width, height)
 
 
 def paper_point(geo: CameraGeometry, x0, y0, plane_z_m: float = 0.0):

@@ -68,7 +68,12 @@ class _Spectra:
         mean = (profiles * win).sum(axis=1, keepdims=True) / self.ws
         p = profiles - mean
         self.var = (p * p * win).sum(axis=1) / self.ws
-        self.spec = np.fft.rfft((p * win).astype(np.float32), n=self.n, axis=1)
+        # the rows' spectra by OpenCV's DFT (a third of numpy's time on these short rows):
+        # zero-padded to n, the non-negative frequencies as complex64
+        padded = np.zeros((nb, self.n), dtype=np.float32)
+        padded[:, :w] = p * win
+        full = cv2.dft(padded, flags=cv2.DFT_ROWS | cv2.DFT_COMPLEX_OUTPUT, nonzeroRows=nb)
+        self.spec = np.ascontiguousarray(full[:, :self.n // 2 + 1]).view(np.complex64)[..., 0]
         # the power spectrum as a share of each band's variance (for harmonic_power)
         amp2 = (np.abs(self.spec) * (2.0 / self.ws)) ** 2 / 2.0
         self.share = np.where(self.var[:, None] > 1e-12,
@@ -98,16 +103,15 @@ class _Spectra:
         d = np.asarray(d, dtype=float)
         rows = np.broadcast_to(np.arange(self.share.shape[0]), d.shape)
         top = self.share.shape[1] - 2
-        total = np.zeros(d.shape)
-        for m in range(1, harmonics + 1):
-            k = self.n * m / np.maximum(d, 1e-6)
-            ok = k <= top * 0.8              # below the profile's Nyquist frequency
-            kc = np.clip(k, 0, top)
-            k0 = kc.astype(int)
-            f = kc - k0
-            v = self.share[rows, k0] * (1 - f) + self.share[rows, k0 + 1] * f
-            total += np.where(ok, v, 0.0)
-        return total
+        # all harmonics at once: (harmonics, *d.shape)
+        m = np.arange(1, harmonics + 1, dtype=float).reshape((-1,) + (1,) * d.ndim)
+        k = self.n * m / np.maximum(d, 1e-6)
+        ok = k <= top * 0.8              # below the profile's Nyquist frequency
+        kc = np.clip(k, 0, top)
+        k0 = kc.astype(int)
+        f = kc - k0
+        v = self.share[rows, k0] * (1 - f) + self.share[rows, k0 + 1] * f
+        return np.where(ok, v, 0.0).sum(axis=0)
 
 
 def band_periods(spectra: "_Spectra", d_min: float, d_max: float):
@@ -127,6 +131,39 @@ def band_periods(spectra: "_Spectra", d_min: float, d_max: float):
 
 
 _NBINS = 48
+
+
+def _polyval(p, x):
+    """``numpy.polyval`` by Horner's rule, the same operations without its argument handling
+    (called some fifty times a frame on a handful of numbers)."""
+    y = 0.0 * np.asarray(x, dtype=float) + p[0]
+    for a in p[1:]:
+        y = y * x + a
+    return y
+
+
+def _polyfit(x, y, deg: int, w=None) -> np.ndarray:
+    """``numpy.polyfit(x, y, deg, w=w)`` (``w`` multiplies the residuals) without its overhead:
+    the normal equations on x centred and scaled to -1..1, where they are well conditioned for
+    the low degrees used here, and the solution turned back into powers of x."""
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    lo, hi = float(x.min()), float(x.max())
+    m, s = 0.5 * (hi + lo), (0.5 * (hi - lo) or 1.0)
+    V = ((x - m) / s)[:, None] ** np.arange(deg, -1, -1)[None, :]
+    if w is not None:
+        w = np.asarray(w, dtype=float)
+        V, y = V * w[:, None], y * w
+    try:
+        a = np.linalg.solve(V.T @ V, V.T @ y)
+    except np.linalg.LinAlgError:
+        return np.polyfit(x, y / w if w is not None else y, deg, w=w)
+    c = a[:1]
+    lin = np.array([1.0 / s, -m / s])
+    for ak in a[1:]:
+        c = np.convolve(c, lin)
+        c[-1] += ak
+    return c
 
 
 def _fold(prof: np.ndarray, d: np.ndarray, origin: np.ndarray | None = None):
@@ -173,7 +210,7 @@ def _refine_spacing(spectra: "_Spectra", vc: np.ndarray, d_coef: np.ndarray) -> 
     first four harmonics of the period (a folded profile's variance, by Parseval), two passes
     of a 7 x 7 search over the spacing at the top and at the bottom band."""
     va, vb = float(vc[0]), float(vc[-1])
-    da, db = float(np.polyval(d_coef, va)), float(np.polyval(d_coef, vb))
+    da, db = float(_polyval(d_coef, va)), float(_polyval(d_coef, vb))
     for span in (0.12, 0.03):
         g = 1.0 + np.linspace(-span, span, 7)
         A, B = np.meshgrid(da * g, db * g, indexing="ij")
@@ -194,8 +231,8 @@ def _wls(x, y, w, deg, drop, rounds=3):
     for _ in range(rounds):
         if keep.sum() < deg + 1:
             return coef, keep
-        coef = np.polyfit(x[keep], y[keep], deg, w=w[keep])
-        res = np.abs(np.polyval(coef, x) - y)
+        coef = _polyfit(x[keep], y[keep], deg, w=w[keep])
+        res = np.abs(_polyval(coef, x) - y)
         new = keep & (res <= drop(x))
         if new.sum() == keep.sum():
             break
@@ -238,7 +275,7 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
         det.reason = "crop row spacing not consistent across the image"
         return det
     d_coef = _refine_spacing(spectra, vc, d_coef)
-    dm = np.polyval(d_coef, vc)
+    dm = _polyval(d_coef, vc)
     if np.any(dm[d_keep] <= 2.0):
         det.reason = "crop row spacing not consistent across the image"
         return det
@@ -265,10 +302,10 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
     # straight unless bending halves the squared residuals (as for the refined model below)
     c_coef, c_keep, c_ssr = None, use, None
     for deg in range(1, min(3, int(use.sum()) // 3) + 1):
-        cf, ck = _wls(vc, cu, sz * use, deg, lambda x: 0.2 * np.polyval(d_coef, x))
+        cf, ck = _wls(vc, cu, sz * use, deg, lambda x: 0.2 * _polyval(d_coef, x))
         if cf is None:
             continue
-        r = (np.polyval(cf, vc) - cu)[ck]
+        r = (_polyval(cf, vc) - cu)[ck]
         ssr = float(np.sum(sz[ck] * r * r) / max(np.sum(sz[ck]), 1e-12))
         if c_ssr is None or ssr < _BEND_GAIN * c_ssr:
             c_coef, c_keep, c_ssr = cf, ck, ssr
@@ -294,24 +331,26 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
     for c_deg, d_deg in _MODELS:
         if kept.size < c_deg + d_deg + 3:
             break
-        cc = np.polyfit(vc[kept], np.polyval(c_coef, vc[kept]), c_deg)
-        dc = np.polyfit(vc[kept], np.polyval(d_coef, vc[kept]), d_deg)
+        cc = _polyfit(vc[kept], _polyval(c_coef, vc[kept]), c_deg)
+        dc = _polyfit(vc[kept], _polyval(d_coef, vc[kept]), d_deg)
         refit = _joint_fit(cums, kept, vc, cc, dc, w, c_deg)
         if refit is not None and (best is None or refit[2] < _BEND_GAIN * best[2]):
             best = refit
     # the refined model, unless the comb's rows lie closer to the vegetation's own centroids
     # around them (a real photograph's rows may not be the even lattice the refinement
     # assumes); both measured the same way
-    if best is not None and _lattice_residual(cums, kept, vc, c_coef, d_coef, w) >= \
-            _lattice_residual(cums, kept, vc, best[0], best[1], w):
-        c_coef, d_coef = best[0], best[1]
-    i_left = int(math.floor((-np.polyval(c_coef, h - 1.0)) / np.polyval(d_coef, h - 1.0)))
-    if np.polyval(d_coef, np.array([v_top, h - 1.0])).min() <= 2.0:
+    residual = _lattice_residual(cums, kept, vc, c_coef, d_coef, w)
+    if best is not None:
+        r_best = _lattice_residual(cums, kept, vc, best[0], best[1], w)
+        if residual >= r_best:
+            c_coef, d_coef, residual = best[0], best[1], r_best
+    i_left = int(math.floor((-_polyval(c_coef, h - 1.0)) / _polyval(d_coef, h - 1.0)))
+    if _polyval(d_coef, np.array([v_top, h - 1.0])).min() <= 2.0:
         det.reason = "crop row spacing not consistent across the image"
         return det
 
     def row_u(i, v):
-        return w / 2.0 + np.polyval(c_coef, v) + i * np.polyval(d_coef, v)
+        return w / 2.0 + _polyval(c_coef, v) + i * _polyval(d_coef, v)
 
     # pixel index -> the frame's continuous coordinates (pixel i spans [i, i + 1))
     sx, sy = w0 / w, h0 / h
@@ -321,7 +360,7 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
 
     # every row of the model in view over the bands it was fitted on
     vv = np.linspace(v_top, h - 1.0, 24)
-    c_v, d_v = np.polyval(c_coef, vv), np.polyval(d_coef, vv)
+    c_v, d_v = _polyval(c_coef, vv), _polyval(d_coef, vv)
     i_lo = int(math.ceil(np.min((-w / 2.0 - c_v) / d_v)))
     i_hi = int(math.floor(np.max((w / 2.0 - c_v) / d_v)))
     det.row_polylines = []
@@ -338,7 +377,7 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
     # confidence: how periodic the bands are, how many of them, and how close the vegetation's
     # own centroids lie to the final lattice's rows (1 on them, 0 a tenth of a period off)
     strength = float(np.mean(sz[use]))
-    fit = 1.0 - min(1.0, _lattice_residual(cums, kept, vc, c_coef, d_coef, w) / 0.01)
+    fit = 1.0 - min(1.0, residual / 0.01)
     det.confidence = max(0.0, min(1.0, strength * 1.6 * use.sum() / nb * fit))
     if det.confidence < _MIN_CONFIDENCE:
         # the rows are reported, the guidance is not: a line this weakly supported is more
@@ -353,7 +392,7 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
         setattr(det, side, full(row_u(i, v_top), v_top) + full(row_u(i, h - 1.0), h - 1.0))
 
     def guide_u(v):
-        return w / 2.0 + np.polyval(c_coef, v) + (i_left + 0.5) * np.polyval(d_coef, v)
+        return w / 2.0 + _polyval(c_coef, v) + (i_left + 0.5) * _polyval(d_coef, v)
 
     gv = np.linspace(v_top, h - 1.0, 16)
     det.guidance_polyline = np.stack([(guide_u(gv) + 0.5) * sx, (gv + 0.5) * sy], 1).tolist()
@@ -377,8 +416,8 @@ def _apparent_plane(geo, c_coef, d_coef, i_left, v_top, h, sx, sy, spacing_m) ->
     same rays are dx0 (H - z) / H apart, so z = H (1 - spacing / dx0), the mean over the rows
     of the view (bounded to the lower nine tenths of the camera's height)."""
     vs = np.linspace(v_top, h - 1.0, 9)
-    u0 = geo.width / 2.0 / sx + np.polyval(c_coef, vs) + i_left * np.polyval(d_coef, vs)
-    u1 = u0 + np.polyval(d_coef, vs)
+    u0 = geo.width / 2.0 / sx + _polyval(c_coef, vs) + i_left * _polyval(d_coef, vs)
+    u1 = u0 + _polyval(d_coef, vs)
     xa, _ = geo.ground((u0 + 0.5) * sx, (vs + 0.5) * sy, 0.0)
     xb, _ = geo.ground((u1 + 0.5) * sx, (vs + 0.5) * sy, 0.0)
     dx0 = np.abs(np.asarray(xb) - np.asarray(xa))
@@ -395,7 +434,7 @@ def _joint_fit(cums, kept, vc, c_coef, d_coef, w, c_deg):
     dropped and the fit repeated. Returns (c, d, weighted mean squared residual) or None when
     too few points are left."""
     vb = vc[kept]
-    c_b, d_b = np.polyval(c_coef, vb), np.polyval(d_coef, vb)
+    c_b, d_b = _polyval(c_coef, vb), _polyval(d_coef, vb)
     i_lo = int(math.floor(np.min((-w / 2.0 - c_b) / d_b)))
     i_hi = int(math.ceil(np.max((w / 2.0 - c_b) / d_b)))
     rows = np.arange(i_lo, i_hi + 1, dtype=float)
@@ -418,7 +457,7 @@ def _joint_fit(cums, kept, vc, c_coef, d_coef, w, c_deg):
             return None
         sw = np.sqrt(Wt[keep])
         sol = np.linalg.lstsq(A[keep] * sw[:, None], U[keep] * sw, rcond=None)[0]
-        d_here = np.abs(np.polyval(sol[c_deg + 1:], V))
+        d_here = np.abs(_polyval(sol[c_deg + 1:], V))
         new = np.abs(A @ sol - U) <= 0.1 * np.maximum(d_here, 1.0)
         if np.array_equal(new, keep):
             break
@@ -434,7 +473,7 @@ def _lattice_residual(cums, kept, vc, c_coef, d_coef, w) -> float:
     tenth of the period, in periods, squared and averaged by mass; rows the bands do not show
     count as capped. Lower is better."""
     vb = vc[kept]
-    c_b, d_b = np.polyval(c_coef, vb), np.polyval(d_coef, vb)
+    c_b, d_b = _polyval(c_coef, vb), _polyval(d_coef, vb)
     if np.any(d_b <= 2.0):
         return math.inf
     i_lo = int(math.floor(np.min((-w / 2.0 - c_b) / d_b)))
@@ -502,7 +541,7 @@ def _fit_spacing(vc, d, st, good):
     keep[idx[agree[best]]] = True
     if keep.sum() < 3:
         return None, keep
-    coef = np.polyfit(vc[keep], d[keep], 1, w=st[keep])
-    if np.polyval(coef, vc).min() <= 2.0:
+    coef = _polyfit(vc[keep], d[keep], 1, w=st[keep])
+    if _polyval(coef, vc).min() <= 2.0:
         coef = np.array([slope[best], icpt[best]])
     return coef, keep
