@@ -70,21 +70,25 @@ def test_ours_reports_the_rows_left_to_right_and_the_two_beside_the_path():
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12 open: the row model takes a 20 m curve for "
-                   "a straight row (the rows' windows do not follow the bend)")
-def test_ours_follows_curved_rows():
-    line = curved_rows(0.0, 0.0, 20.0, start_mm=6000.0 + 701.0 * 3)
-    frame, truth, cam = _frame(line=line)
-    det = detect(frame, "ours", geometry=cam.geometry)
-    assert det.valid, det.reason
-    # the guidance polyline bends the way the rows do: its top leans right of its straight chord
-    g = np.asarray(det.guidance_polyline)
-    chord = g[0, 0] + (g[-1, 0] - g[0, 0]) * (g[:, 1] - g[0, 1]) / (g[-1, 1] - g[0, 1])
-    assert np.max(np.abs(g[:, 0] - chord)) > 3.0
-    # and it lies on the true line within a few pixels where both are
-    t = np.asarray(truth.guidance_px)
-    tu = np.interp(g[:, 1], t[:, 1], t[:, 0])
-    assert np.median(np.abs(g[:, 0] - tu)) < 0.01 * frame.shape[1]
-    assert abs(det.heading_deg - truth.heading_deg) < 3.0
+                   "a straight row on most frames (the bend's 2-3 cm over the view is within "
+                   "the plants' own scatter; the model keeps a bend only when it halves the "
+                   "residuals)")
+@pytest.mark.parametrize("radius_m", [20.0, -20.0])
+def test_ours_follows_curved_rows(radius_m):
+    for seed in (3, 4, 5, 6):
+        line = curved_rows(0.0, 0.0, radius_m, start_mm=6000.0 + 701.0 * seed)
+        frame, truth, cam = _frame(line=line, seed=seed)
+        det = detect(frame, "ours", geometry=cam.geometry)
+        assert det.valid, det.reason
+        # the guidance polyline bends the way the rows do: its top leans off its straight chord
+        g = np.asarray(det.guidance_polyline)
+        chord = g[0, 0] + (g[-1, 0] - g[0, 0]) * (g[:, 1] - g[0, 1]) / (g[-1, 1] - g[0, 1])
+        assert np.max(np.abs(g[:, 0] - chord)) > 3.0, seed
+        # and it lies on the true line within a few pixels where both are
+        t = np.asarray(truth.guidance_px)
+        tu = np.interp(g[:, 1], t[:, 1], t[:, 0])
+        assert np.median(np.abs(g[:, 0] - tu)) < 0.01 * frame.shape[1], seed
+        assert abs(det.heading_deg - truth.heading_deg) < 3.0, seed
 
 
 @pytest.mark.parametrize("scene", [{"weeds_per_m2": 44.0}, {"light": "high"},
@@ -95,6 +99,21 @@ def test_ours_holds_in_weeds_light_and_shadow(scene):
         _, dh, do = _errors("ours", *_frame(30.0, 1.0, seed=seed, **scene))
         errs.append((abs(dh), abs(do)))
     assert max(a for a, _ in errs) < 5.0 and max(b for _, b in errs) < 5.0, errs
+
+
+@pytest.mark.parametrize("seed, index", [(101, 29), (7, 37)])
+def test_ours_is_not_sheared_onto_the_neighbouring_rows(seed, index):
+    """Two frames of the accuracy experiment (40 cm maize in low light, weeds) where the row
+    centre's phase straddles half a period: unwrapped along a line through two noisy bands,
+    the bands after stepped a period at a time onto the neighbouring rows (a sheared lattice:
+    guidance 87 cm off on the first, none on the second). Unwrapped next to the bands below,
+    the lattice is the rows'."""
+    from host.experiments.vision import draw_frame, frame_errors
+    rng = np.random.default_rng(seed)
+    for _ in range(index + 1):
+        frame, truth, cam = draw_frame(rng)
+    e = frame_errors(frame, truth, cam, "ours")
+    assert e["found"] and e["accurate"], e
 
 
 def test_ours_in_tall_maize_never_guides_onto_another_row():

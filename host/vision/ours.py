@@ -43,6 +43,7 @@ _MIN_STRENGTH = 0.12
 _MODELS = ((1, 1), (2, 1))
 _BEND_GAIN = 0.5      # a bent row model must leave at most this share of a straight one's
 _MIN_CONFIDENCE = 0.2   # below it the rows are reported but no guidance line
+_FAR_POWER = 2.0       # the joint fit's weight grows with the distance to this power (fit docstring)
 _FLOOR = 12            # excess green below this is never vegetation (8-bit units)
 
 
@@ -224,6 +225,22 @@ def _refine_spacing(spectra: "_Spectra", vc: np.ndarray, d_coef: np.ndarray) -> 
     return np.array([slope, da - slope * va])
 
 
+_UNWRAP_BANDS = 3     # a band's phase is unwrapped next to the mean of this many below it
+
+
+def _unwrap_reference(cu, sz, recent) -> float:
+    """The row centre the next band's phase is unwrapped next to: the strength-weighted mean
+    of the last bands unwrapped below it. No slope is extrapolated: a line through a few noisy
+    bands (a large plant's leaf in one of them) tilts, and every band after follows the tilt a
+    period at a time, a lattice sheared onto the neighbouring rows; the row centre itself moves
+    a few pixels a band, far less than the half period a wrong unwrapping needs."""
+    ws = [float(sz[a]) for a in recent]
+    sw = sum(ws)
+    if sw <= 0.0:
+        return float(cu[recent[-1]])
+    return sum(w * float(cu[a]) for w, a in zip(ws, recent)) / sw
+
+
 def _wls(x, y, w, deg, drop, rounds=3):
     """Weighted polynomial fit dropping points farther than ``drop(x)`` from it."""
     keep = np.isfinite(y) & (w > 0)
@@ -291,11 +308,7 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
     cu[order[0]] = cz[order[0]]
     done = [order[0]]
     for b in order[1:]:
-        if len(done) >= 2:
-            a0, a1 = done[-1], done[-min(3, len(done))]
-            pred = cu[a0] + (cu[a0] - cu[a1]) / (vc[a0] - vc[a1]) * (vc[b] - vc[a0])
-        else:
-            pred = cu[done[-1]]
+        pred = _unwrap_reference(cu, sz, done[-_UNWRAP_BANDS:])
         m = round((pred - cz[b]) / dm[b])
         cu[b] = cz[b] + m * dm[b]
         done.append(b)
@@ -443,7 +456,16 @@ def _joint_fit(cums, kept, vc, c_coef, d_coef, w, c_deg):
     ok = np.isfinite(u)
     V = np.broadcast_to(vb[None, :], u.shape)[ok]
     I = np.broadcast_to(rows[:, None], u.shape)[ok]
-    U, Wt = u[ok] - w / 2.0, m[ok]
+    # weights: a row's centroid in a band is the mean of the plants in it, each off its stem by
+    # a few centimetres on the ground; a band far ahead holds more plants (~ distance^2) and
+    # shows a centimetre smaller (~ 1 / distance), so by the plants alone its centroid's error
+    # in pixels would go with 1 / distance^2 and the inverse-variance weight with distance^4
+    # (the distance from the lattice's own spacing, ~ 1 / d). The far rows are also the
+    # thinnest, a few pixels wide at the work width, where the mask loses thin leaves: the
+    # weight grows with distance^_FAR_POWER, 2 (measured: 2 and 4 equal on the synthetic
+    # camera, both better than 0; on the CRBD photographs 0, 2 and 4 within their scatter)
+    far = np.broadcast_to(((np.median(d_b) / d_b) ** _FAR_POWER)[None, :], u.shape)
+    U, Wt = u[ok] - w / 2.0, m[ok] * far[ok]
     if V.size < c_deg + 4:
         return None
     # columns: v^c_deg .. v^0 for c, then i * v^d_deg .. i for d
