@@ -70,9 +70,9 @@ def test_ours_reports_the_rows_left_to_right_and_the_two_beside_the_path():
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12 open: the row model takes a 20 m curve for "
-                   "a straight row on most frames (the bend's 2-3 cm over the view is within "
-                   "the plants' own scatter; the model keeps a bend only when it halves the "
-                   "residuals)")
+                   "a straight row on most frames (the bend's 1-3 cm sagitta over the view is "
+                   "within the plants' own scatter: a bent model leaves 0.86-1.22 of a straight "
+                   "one's residuals on curved rows and 0.85-1.17 on straight ones)")
 @pytest.mark.parametrize("radius_m", [20.0, -20.0])
 def test_ours_follows_curved_rows(radius_m):
     for seed in (3, 4, 5, 6):

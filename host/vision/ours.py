@@ -39,8 +39,12 @@ from sim.camera import CameraGeometry
 __all__ = ["detect_ours", "vegetation_mask", "band_periods"]
 
 _MIN_STRENGTH = 0.12
-# the row models tried, simplest first: (degree of the centre c(v), of the spacing d(v))
-_MODELS = ((1, 1), (2, 1))
+# the row models the joint refinement tries, simplest first: (degree of the centre c(v), of
+# the spacing d(v)). Only the straight one: a bent refit, (2, 1), never halved the straight
+# one's residuals on 56 CRBD photographs, 40 experiment frames and 24 frames of 16-20 m
+# curves (a bend within the view is a centimetre or two, inside the plants' scatter); the bends
+# CRBD's rows do show come from the comb's own centre, up to cubic (23 of the 56)
+_MODELS = ((1, 1),)
 _BEND_GAIN = 0.5      # a bent row model must leave at most this share of a straight one's
 _MIN_CONFIDENCE = 0.2   # below it the rows are reported but no guidance line
 _FAR_POWER = 2.0       # the joint fit's weight grows with the distance to this power (fit docstring)
