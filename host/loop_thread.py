@@ -11,7 +11,8 @@ __all__ = ["LoopThread"]
 
 class LoopThread:
     """Subclasses give ``async _run()``, which returns once ``_stop`` is set, and a
-    ``thread_name``."""
+    ``thread_name``. ``close()`` may come at any time after ``open()``, even before the loop
+    has started: the link then stops as soon as it starts."""
 
     thread_name = "link"
     _thread: threading.Thread | None = None
@@ -19,13 +20,24 @@ class LoopThread:
     _stop: asyncio.Event | None = None
 
     def open(self, image) -> None:
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._main()),
-                                        name=self.thread_name, daemon=True)
+        self._closing = threading.Event()       # close() asked for it
+        self._ready = threading.Event()         # the loop and its stop event exist
+        self._thread = threading.Thread(target=self._thread_main, name=self.thread_name,
+                                        daemon=True)
         self._thread.start()
+
+    def _thread_main(self) -> None:
+        try:
+            asyncio.run(self._main())
+        finally:
+            self._ready.set()                   # close() never waits on a thread that ended
 
     async def _main(self) -> None:
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
+        self._ready.set()
+        if self._closing.is_set():              # closed before the loop was running
+            self._stop.set()
         await self._run()
 
     async def _run(self) -> None:
@@ -41,6 +53,10 @@ class LoopThread:
     def close(self) -> None:
         if self._thread is None:
             return                           # never opened, or closed already
+        self._closing.set()
+        # the loop may not be running yet: wait until it is (or its thread has ended)
+        while not self._ready.wait(0.05) and self._thread.is_alive():
+            pass
         if self._loop is not None and self._stop is not None:
             try:
                 self._loop.call_soon_threadsafe(self._stop.set)
