@@ -131,6 +131,23 @@ def test_ours_in_tall_maize_never_guides_onto_another_row():
         assert abs(det.heading_deg - rh) < 5.0 and abs(det.offset_cm - ro) < 10.0
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 3), st.integers(0, 2**31 - 1), st.booleans())
+def test_ours_least_squares_is_numpys_polyfit(deg, seed, weighted):
+    """The lattice fits' polynomial least squares (centred normal equations, host.vision.ours)
+    gives numpy.polyfit's polynomial, weights multiplying the residuals as there."""
+    from host.vision.ours import _polyfit, _polyval
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(deg + 2, 40))
+    x = np.sort(rng.choice(np.arange(0.0, 400.0), size=n, replace=False)) + rng.uniform(0, 0.5)
+    y = rng.normal(0.0, 50.0, n) + 0.01 * x ** 2
+    w = rng.uniform(0.05, 1.0, n) if weighted else None
+    ours = _polyfit(x, y, deg, w)
+    ref = np.polyfit(x, y, deg, w=w)
+    assert ours.shape == ref.shape
+    assert np.allclose(_polyval(ours, x), np.polyval(ref, x), rtol=1e-7, atol=1e-6)
+
+
 def test_ours_works_at_any_size():
     frame, truth, cam = _frame(size=(1920, 1080))
     ref = detect(frame, "ours", geometry=cam.geometry)
