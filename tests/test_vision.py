@@ -148,6 +148,32 @@ def test_ours_least_squares_is_numpys_polyfit(deg, seed, weighted):
     assert np.allclose(_polyval(ours, x), np.polyval(ref, x), rtol=1e-7, atol=1e-6)
 
 
+def test_offset_at_moves_the_offset_along_the_line():
+    from host.vision.localize import offset_at
+    assert offset_at(45.0, 10.0, 2.0, 3.0) == pytest.approx(110.0)
+    assert offset_at(-45.0, 10.0, 2.0, 1.5) == pytest.approx(60.0)
+    assert offset_at(3.0, -7.0, 2.4, 2.4) == -7.0
+
+
+def test_the_offset_at_the_cameras_aiming_point_is_the_trues():
+    """A pipeline reports its offset at the top edge of its view on the plane it localized on
+    (``aim_m``, nearer than the top edge on the ground when the crop stands); moved to the
+    camera's aiming point on the ground (``CameraGeometry.d_max_m``) it is the true offset
+    there, without the bias of tan(heading) x the distance between the two (about 0.9 cm on
+    rows 4 deg oblique)."""
+    from host.vision.localize import offset_at
+    errs = []
+    for heading in (4.0, -4.0):
+        for seed in (3, 4, 5, 6):
+            line = straight_rows(0.0, heading)
+            frame, truth, cam = _frame(line=line, seed=seed)
+            det = detect(frame, "ours", geometry=cam.geometry)
+            assert det.valid and det.aim_m < cam.geometry.d_max_m - 0.05
+            at_aim = offset_at(det.heading_deg, det.offset_cm, det.aim_m, cam.geometry.d_max_m)
+            errs.append(math.copysign(1.0, heading) * (at_aim - truth.offset_cm))
+    assert abs(np.mean(errs)) < 0.5, errs
+
+
 def test_ours_works_at_any_size():
     frame, truth, cam = _frame(size=(1920, 1080))
     ref = detect(frame, "ours", geometry=cam.geometry)

@@ -31,6 +31,7 @@ from host.boom_session import run_tracking, tracking_metrics
 from host.experiments import boom as B
 from host.vision import detect
 from host.vision.kalman import GuidanceTracker
+from host.vision.localize import offset_at
 from sim.camera import SceneSpec, SyntheticCamera
 
 __all__ = ["VisionCamera", "closed_loop", "closed_loop_bars", "CLOSED_SPEEDS"]
@@ -71,7 +72,10 @@ class VisionCamera:
         y = v.y_mm + ahead * math.sin(v.psi)
         frame, _ = self.cam.render(x, y, v.psi, frame_seed=k)
         det = detect(frame, self.pipeline, geometry=self.cam.geometry)
-        out = (det.heading_deg, det.offset_cm) if det.valid else (None, None)
+        # the offset at the camera's aiming point (the top edge of its view on the ground, l1
+        # ahead of the nozzle), not at the top edge on the plane the pipeline localized on
+        out = (det.heading_deg, offset_at(det.heading_deg, det.offset_cm, det.aim_m,
+                                          self.aim_m)) if det.valid else (None, None)
         self.cache[k] = out
         return out
 

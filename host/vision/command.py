@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from host.vision.localize import camera_for, offset_at
 from host.vision.pipelines import IMAGE_SUFFIXES, PIPELINES, detect, load_image
 from host.vision.result import Detection, VisionError
 
@@ -205,7 +206,13 @@ def cmd_video(args) -> int:
                 errors += 1
             else:
                 det = detect(frame, args.pipeline, geometry=geo, **params)
-            f = tracker.update(det.heading_deg if det else None, det.offset_cm if det else None)
+            # the offset at the camera's aiming point: the top edge of its view on the ground
+            # (CameraGeometry.d_max_m), a fixed distance ahead whatever the crop's height
+            o_aim = None
+            if det is not None and det.valid:
+                aim = camera_for(geo, frame.shape[1], frame.shape[0]).d_max_m
+                o_aim = offset_at(det.heading_deg, det.offset_cm, det.aim_m, aim)
+            f = tracker.update(det.heading_deg if det else None, o_aim)
             ok = f.valid and f.fresh
             try:
                 if ok:
@@ -223,7 +230,7 @@ def cmd_video(args) -> int:
             rec = {"frame": name, "valid": bool(ok),
                    "raw_heading_deg": None if not det or not det.valid else
                    round(det.heading_deg, 3),
-                   "raw_offset_cm": None if not det or not det.valid else round(det.offset_cm, 3),
+                   "raw_offset_cm": None if o_aim is None else round(o_aim, 3),
                    "heading_deg": round(f.heading_deg, 3) if ok else None,
                    "offset_cm": round(f.offset_cm, 3) if ok else None,
                    "distorted": f.distorted}

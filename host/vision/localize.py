@@ -17,7 +17,8 @@ import numpy as np
 
 from sim.camera import CameraGeometry
 
-__all__ = ["paper_point", "exact_point", "heading_offset", "camera_for", "localize_guidance"]
+__all__ = ["paper_point", "exact_point", "heading_offset", "camera_for", "localize_guidance",
+           "offset_at"]
 
 
 def camera_for(geometry: CameraGeometry | None, width: int, height: int) -> CameraGeometry:
@@ -76,12 +77,23 @@ def heading_offset(geo: CameraGeometry, xs, ys, method: str = "exact",
     return math.degrees(math.atan(k)), x_aim * 100.0, aim
 
 
+def offset_at(heading_deg: float, offset_cm: float, from_m: float, to_m: float) -> float:
+    """The offset (cm) the guidance line given by ``heading_deg`` and ``offset_cm`` at
+    ``from_m`` ahead has at ``to_m`` ahead (the line taken straight between them). A pipeline
+    reports its offset at the top edge of its view on the plane it localized on (``Detection.
+    aim_m``: the paper's D_max, whose H is measured from the canopy), and that point moves with
+    the crop's height; a controller whose aiming point is a fixed distance ahead of its nozzle
+    needs the offset there."""
+    return offset_cm + math.tan(math.radians(heading_deg)) * (to_m - from_m) * 100.0
+
+
 def localize_guidance(det, geo: CameraGeometry, xs, ys, method: str,
                       plane_z_m: float = 0.0) -> bool:
     """Sets ``det``'s heading and offset from its guidance line's image points (xs, ys); when
     the line does not meet the ground ahead, clears its guidance and gives the reason."""
     try:
-        det.heading_deg, det.offset_cm, _ = heading_offset(geo, xs, ys, method, plane_z_m)
+        det.heading_deg, det.offset_cm, det.aim_m = heading_offset(geo, xs, ys, method,
+                                                                  plane_z_m)
     except ValueError as exc:
         det.guidance = None
         det.reason = str(exc)

@@ -24,7 +24,10 @@ class Detection:
     """Rows as [x1, y1, x2, y2] (top point first, pixels), left to right; ``left``/``right`` the
     auxiliary lines beside the path and ``guidance`` the guidance line, None where not found;
     heading (deg, positive: the line turns to the right ahead) and offset (cm at the aiming point,
-    positive: to the right) on the ground; ``confidence`` 0..1; ``ms`` the time it took."""
+    positive: to the right) on the ground; ``aim_m`` that aiming point's distance ahead (the top
+    edge of the view on the plane the pipeline localized on: it moves with the crop's height,
+    host.vision.localize.offset_at moves the offset to a fixed point); ``confidence`` 0..1;
+    ``ms`` the time it took."""
 
     width: int
     height: int
@@ -39,6 +42,7 @@ class Detection:
     row_polylines: list | None = None
     guidance_polyline: list | None = None
     plane_z_m: float | None = None
+    aim_m: float | None = None          # the distance ahead (ground, m) offset_cm applies at
     reason: str = ""
 
     @property
@@ -50,7 +54,8 @@ class Detection:
                "rows": [_line(r) for r in self.rows], "left": _line(self.left),
                "right": _line(self.right), "guidance": _line(self.guidance),
                "heading_deg": _r(self.heading_deg, 3), "offset_cm": _r(self.offset_cm, 3),
-               "confidence": round(float(self.confidence), 3), "ms": round(float(self.ms), 3)}
+               "confidence": round(float(self.confidence), 3), "ms": round(float(self.ms), 3),
+               "aim_m": _r(self.aim_m, 4)}
         if self.row_polylines is not None:
             out["row_polylines"] = [[[round(float(x), 1), round(float(y), 1)] for x, y in pl]
                                     for pl in self.row_polylines]
