@@ -69,7 +69,13 @@ def heading_offset(geo: CameraGeometry, xs, ys, method: str = "exact",
     near = gy >= gy.min() + 0.5 * (gy.max() - gy.min())
     if near.sum() < 2:
         near = np.ones_like(gy, dtype=bool)
-    k, b = np.polyfit(gy[near], gx[near], 1)
+    # the least-squares line x = k y + b (closed form: numpy.polyfit's result, without its
+    # overhead, which is a tenth of a frame's time in the pipelines)
+    yn, xn = gy[near], gx[near]
+    ym, xm = float(yn.mean()), float(xn.mean())
+    syy = float(((yn - ym) ** 2).sum())
+    k = float(((yn - ym) * (xn - xm)).sum()) / syy if syy > 0.0 else 0.0
+    b = xm - k * ym
     if gy.max() >= aim - 1e-6:
         x_aim = float(np.interp(aim, gy, gx))
     else:
