@@ -5,24 +5,29 @@ spaced: row i sits at ``u = w / 2 + c(v) + i * d(v)``, with the spacing d(v) lin
 perspective of a plane) and the centre c(v) linear for straight rows, curved for curved ones
 (the model of the CRBD ground truth). So:
 
-1. Excess green ``2G - R - B`` on a copy at most ``work_width`` pixels wide (INTER_AREA), an
-   Otsu threshold with a floor (no threshold to tune), the vegetation mask.
+1. Excess green ``2G - R - B`` on a copy at most ``work_width`` pixels wide (a bilinear
+   reduction), an Otsu threshold with a floor (no threshold to tune): the vegetation mask.
 2. The mask's column profile in ``bands`` horizontal bands; in each band the row period d and
-   phase c from the profile's strongest spatial frequency (a Hann-windowed DFT, peak refined
-   and evaluated at the exact period), and the share of the profile that is periodic (the
-   band's strength).
-3. d(v) fitted as a line and c(v), unwrapped from the bottom band up, as a quadratic, both by
-   weighted least squares with outlier bands dropped.
-4. Each row followed on its own: in every band the profile's centroid within a third of a
-   period of the model, then a quadratic per row through its band points (robust); these are
-   ``row_polylines``, and the rows' least-squares lines are ``rows``.
+   phase c from the profile's strongest spatial frequency (a Hann-windowed, zero-padded DFT),
+   and the share of the profile that is periodic (the band's strength).
+3. d(v) as the line most bands agree with (consensus over pairs of bands), refined to the line
+   under which the bands' folded profiles are sharpest; c(v) from each band's folded peak,
+   unwrapped from the bottom band up next to the bands below it (``_unwrap_reference``),
+   straight unless bending (up to cubic) halves the residuals.
+4. The lattice refined on every row at once: each row's centroid in every band (a mean shift
+   within a quarter period), then c and d by weighted least squares, far bands weighing more
+   (``_FAR_POWER``); of the comb's lattice and the refined one, the one whose rows lie closer
+   to the vegetation's centroids. Every row of the lattice in view is a ``row_polylines``
+   entry, its end points a ``rows`` entry.
 5. The auxiliary lines are the two rows either side of the image centre at the bottom; the
    guidance line is their midpoint row by row (on the ground it is the centre line between
    them, exactly so for a camera without roll); heading and offset at the aiming point by the
-   pinhole camera (host.vision.localize.exact_point).
+   pinhole camera (host.vision.localize.exact_point), on the plane the rows appear in (from
+   their known spacing, ``_apparent_plane``).
 
-Confidence: the strength of the bands that agree with the model times the share of the bands
-that do.
+Confidence: the bands' periodic strength, times the share of the bands strong enough to use,
+times how close the vegetation's centroids lie to the final rows; below ``_MIN_CONFIDENCE``
+the rows are reported and the guidance withheld.
 """
 
 from __future__ import annotations
