@@ -145,6 +145,25 @@ def _wait_serving(rt, seconds: float = 60.0) -> None:
         raise RuntimeError("the soft-PLC did not start scanning within a minute")
 
 
+def _median(xs):
+    xs = sorted(xs)
+    if not xs:
+        return None
+    n = len(xs)
+    return xs[n // 2] if n % 2 else (xs[n // 2 - 1] + xs[n // 2]) / 2.0
+
+
+def _pooled(runs: list) -> dict:
+    """Segments of one paced load: requests/s summed over time (their mean), p99 the median of
+    the segments' p99s (each segment's own tail; the median keeps one slow phase of the
+    machine from deciding the figure)."""
+    rps = [r["requests_per_s"] for r in runs if r.get("requests_per_s") is not None]
+    p99s = [r["p99_ms"] for r in runs if r.get("p99_ms") is not None]
+    return {"requests_per_s": round(sum(rps) / len(rps), 1) if rps else 0.0,
+            "p99_ms": round(_median(p99s), 3) if p99s else None,
+            "segments": len(runs)}
+
+
 def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                  saturate_s: float = 10.0, idle_s: float = 10.0, flood_n: int = 1000) -> dict:
     """The soybean program in real time on the simulated bench with the Modbus server, loaded
@@ -160,7 +179,9 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
       loop's lateness meanwhile (``flood``);
     * the same paced and saturating loads on a stock pymodbus server (plain datastore, its own
       process, same run): ``stock``, ``p99_ratio`` (ours / stock at the paced load),
-      ``throughput_ratio`` (ours / stock saturated)."""
+      ``throughput_ratio`` (ours / stock saturated). The paced load goes to the two servers in
+      alternating segments (``segments`` each, up to 3 of ``seconds`` / 3): p99 is the median of
+      a server's segments, so that one slow phase of the machine does not decide the ratio."""
     import json
     import subprocess
     import threading
@@ -175,7 +196,8 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     from sim.soybean_bench import SoybeanBench
 
     port = free_loopback_port()
-    total = seconds + saturate_s + idle_s + 10.0
+    # ours and the stock server take turns under the paced load: twice ``seconds`` in all
+    total = 2 * seconds + saturate_s + idle_s + 10.0
     rng = np.random.default_rng(1)
     objs = lay_out_row(rng, draw_plant_population(rng, int(total * 3) + 20),
                        weed_stats=WeedStats())
@@ -185,17 +207,31 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     th.start()
     _wait_serving(rt)
 
-    def load(secs, r):
-        p = subprocess.run([sys.executable, "-m", "host.modbus_load", "--port", str(port),
-                            "--clients", str(clients), "--seconds", str(secs), "--rate", str(r)],
-                           capture_output=True, text=True, timeout=secs + 60)
-        return json.loads(p.stdout) if p.returncode == 0 else {"requests_per_s": 0.0,
-                                                                "p99_ms": None}
+    def load(secs, r, to_port=None, started=None):
+        """The load generator for ``secs``; ``started()`` is called once its interpreter has
+        started (its start-up, a second of one core, is no part of what is measured)."""
+        p = subprocess.Popen([sys.executable, "-m", "host.modbus_load", "--port",
+                              str(to_port or port), "--clients", str(clients), "--seconds",
+                              str(secs), "--rate", str(r)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        if started is not None:
+            time.sleep(min(1.5, secs / 4.0))
+            started()
+        try:
+            out, _ = p.communicate(timeout=secs + 60)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.communicate()
+            return {"requests_per_s": 0.0, "p99_ms": None}
+        return json.loads(out) if p.returncode == 0 else {"requests_per_s": 0.0,
+                                                           "p99_ms": None}
 
-    def bare(secs):
-        """A bare 10 ms loop in a process of its own, started now, for ``secs``."""
+    def bare(secs, skip=0.0):
+        """A bare 10 ms loop in a process of its own, started now, for ``secs`` (its first
+        ``skip`` seconds not counted)."""
         return subprocess.Popen([sys.executable, "-m", "host.bench_baselines", "--bare-loop",
-                                 str(secs)], stdout=subprocess.PIPE, text=True)
+                                 str(secs), "--skip", str(skip)], stdout=subprocess.PIPE,
+                                text=True)
 
     def bare_p99(proc):
         out, _ = proc.communicate(timeout=120)
@@ -216,50 +252,80 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     def ratio(a, b):
         return round(a / b, 3) if a is not None and b else None
 
-    # idle: the soft-PLC alone, beside a bare 10 ms loop
+    # idle: the soft-PLC alone, beside a bare 10 ms loop (both without the bare loop's own
+    # start-up, as under load below)
+    skip = min(1.5, idle_s / 4.0)
+    b = bare(idle_s, skip)
+    time.sleep(skip)
     window()
-    b = bare(idle_s)
-    time.sleep(idle_s)
+    time.sleep(idle_s - skip)
     idle_p99 = p99(rt.stats.lateness_ns)
     bare_idle = bare_p99(b)
-    # the paced load, beside a bare loop again
-    window()
-    overruns0 = rt.stats.overruns
-    b = bare(seconds)
-    paced = load(seconds, rate)
-    bare_loaded = bare_p99(b)
-    lat = sorted(rt.stats.lateness_ns)
-    overruns = rt.stats.overruns - overruns0
-    worst_scan = max(rt.stats.duration_ns, default=0)
-    overrun_at = list(rt.stats.overrun_at_ms[overruns0:])
-    # a flood of connections: all but max_clients closed at once
-    window()
+    # the paced load on ours and on a stock pymodbus server (plain datastore, its own process),
+    # in alternating segments of one run: the machine's own slow and fast phases (a shared
+    # virtual CPU) fall on both alike. A bare 10 ms loop runs beside ours in its segments.
     from host.bench_baselines import flood as _flood
-    fl = _flood("127.0.0.1", port, flood_n, min(5.0, idle_s))
-    fl["lateness_p99_ms"] = p99(rt.stats.lateness_ns)
-    fl["refused"] = modbus.connections["refused"]
-    window()
-    sat = load(saturate_s, 0.0) if saturate_s > 0 else {"requests_per_s": None, "p99_ms": None}
-    lat_sat = sorted(rt.stats.lateness_ns)
-    rt.request_stop()
-    th.join(30)
-    # the same load on a stock pymodbus server (plain datastore), its own process, same run
     from host.bench_baselines import stock_server_main
     from host.server_process import ServerProcess
-    port = free_loopback_port()
-    stock_srv = ServerProcess(f"stock pymodbus server on 127.0.0.1:{port}")
-    stock_srv.start(stock_server_main, "stock-modbus", ("127.0.0.1", port))
+    stock_port = free_loopback_port()
+    stock_srv = ServerProcess(f"stock pymodbus server on 127.0.0.1:{stock_port}")
     try:
-        # the same conditions as ours had: a bare 10 ms loop beside it during the paced load
-        b = bare(seconds)
-        stock = load(seconds, rate)
-        bare_p99(b)
-        stock_sat = load(saturate_s, 0.0) if saturate_s > 0 else {"requests_per_s": None}
+        stock_srv.start(stock_server_main, "stock-modbus", ("127.0.0.1", stock_port))
+        rounds = max(1, min(3, int(seconds // 10)))
+        seg = seconds / rounds
+        ours_runs, stock_runs, bares, lat = [], [], [], []
+        overruns = 0
+        overrun_at: list = []
+        worst_scan = 0
+        for _ in range(rounds):
+            overruns0 = rt.stats.overruns
+            # the loops' lateness from when the load generator runs, not while two
+            # interpreters start beside them (ours and the bare loop leave the same first
+            # seconds out)
+            skip = min(1.5, seg / 4.0)
+            b = bare(seg, skip)
+            ours_runs.append(load(seg, rate, started=window))
+            bares.append(bare_p99(b))
+            lat += list(rt.stats.lateness_ns)
+            overruns += rt.stats.overruns - overruns0
+            overrun_at += list(rt.stats.overrun_at_ms[overruns0:])
+            worst_scan = max(worst_scan, max(rt.stats.duration_ns, default=0))
+            b = bare(seg)
+            stock_runs.append(load(seg, rate, stock_port))
+            bare_p99(b)
+        lat.sort()
+        paced = _pooled(ours_runs)
+        stock = _pooled(stock_runs)
+        bare_loaded = _median([x for x in bares if x is not None])
+        # the stock server is not left beside ours while ours is flooded and saturated (a
+        # third busy process on two cores); it comes back, alone, for its own saturation
+        stock_srv.stop()
+        # a flood of connections: all but max_clients closed at once
+        window()
+        fl = _flood("127.0.0.1", port, flood_n, min(5.0, idle_s))
+        fl["lateness_p99_ms"] = p99(rt.stats.lateness_ns)
+        fl["refused"] = modbus.connections["refused"]
+        window()
+        sat = load(saturate_s, 0.0) if saturate_s > 0 else {"requests_per_s": None,
+                                                              "p99_ms": None}
+        lat_sat = sorted(rt.stats.lateness_ns)
+        rt.request_stop()
+        th.join(30)
+        stock_sat = {"requests_per_s": None}
+        if saturate_s > 0:
+            stock_port = free_loopback_port()
+            stock_srv = ServerProcess(f"stock pymodbus server on 127.0.0.1:{stock_port}")
+            stock_srv.start(stock_server_main, "stock-modbus", ("127.0.0.1", stock_port))
+            stock_sat = load(saturate_s, 0.0, stock_port)
     finally:
+        if th.is_alive():
+            rt.request_stop()
+            th.join(30)
         stock_srv.stop()
     lat_p99 = round(percentile(lat, 99) / 1e6, 4)
     return {"modbus": {"clients": clients, "requests_per_s": paced["requests_per_s"],
                        "p99_ms": paced["p99_ms"], "offered_per_s": rate,
+                       "segments": paced["segments"],
                        "max_requests_per_s": sat["requests_per_s"],
                        "max_p99_ms": sat["p99_ms"],
                        "stock": {"requests_per_s": stock["requests_per_s"],

@@ -53,9 +53,10 @@ def stock_server_main(host, port, ready, stop, errors, status):
     asyncio.run(main())
 
 
-def bare_loop(seconds: float, cycle_ms: int = 10) -> dict:
+def bare_loop(seconds: float, cycle_ms: int = 10, skip_s: float = 0.0) -> dict:
     """A 10 ms loop that does nothing but wait for its deadlines, with the runtime's clock:
-    its lateness is what the machine itself gives a 10 ms loop."""
+    its lateness is what the machine itself gives a 10 ms loop. The first ``skip_s`` seconds
+    are not counted (the soft-PLC's window beside it starts as late)."""
     from host.runtime import RealClock, _raise_priority, percentile
     clock = RealClock()
     _raise_priority()        # the runtime's own scheduling (SCHED_FIFO 50 where permitted)
@@ -69,7 +70,8 @@ def bare_loop(seconds: float, cycle_ms: int = 10) -> dict:
         if deadline > end:
             break
         clock.wait_until(deadline)
-        lat.append(clock.now_ns() - deadline)
+        if deadline - t0 >= skip_s * 1e9:
+            lat.append(clock.now_ns() - deadline)
         k += 1
     lat.sort()
     return {"seconds": seconds, "cycles": len(lat),
@@ -113,8 +115,10 @@ def flood(host: str, port: int, n: int, hold_s: float) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--bare-loop", type=float, metavar="SECONDS", required=True)
+    ap.add_argument("--skip", type=float, metavar="SECONDS", default=0.0,
+                    help="leave the first SECONDS out of the figures")
     a = ap.parse_args(argv)
-    sys.stdout.write(json.dumps(bare_loop(a.bare_loop)) + "\n")
+    sys.stdout.write(json.dumps(bare_loop(a.bare_loop, skip_s=a.skip)) + "\n")
     return 0
 
 
