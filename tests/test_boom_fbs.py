@@ -2,7 +2,7 @@
 position loop."""
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from plc.decl import f32
@@ -142,6 +142,9 @@ def test_travel_window_takes_the_vision_lag_off():
 
 @given(st.lists(st.tuples(st.booleans(), st.floats(-1e4, 1e4), st.floats(0, 50),
                           st.floats(0, 3000)), min_size=1, max_size=400))
+@example(steps=[(True, 64.54708517733889, 0.0, 2028.0), (False, 0.0, 50.0, 48.0),
+                (False, 0.0, 47.0, 28.0), (False, 10.0, 50.0, 33.0), (False, 27.0, 50.0, 0.0)]
+         + [(False, 0.0, 50.0, 0.0)] * 40)      # the REAL rounding hypothesis found in CI
 @settings(max_examples=150)
 def test_travel_window_never_overflows_and_stays_in_the_range_of_its_targets(steps):
     w = TravelWindow()
@@ -150,11 +153,15 @@ def test_travel_window_never_overflows_and_stays_in_the_range_of_its_targets(ste
     for push, target, dx, speed in steps:
         travel += dx
         if push:
-            seen.append(target)
+            seen.append(f32(target))         # the targets as the PLC holds them: REAL
         w(push, target, travel, speed)
         assert 0 <= w.count <= TravelWindow.SIZE
         if w.has_target and w.n > 0 and w.n < 3:
-            assert min(seen) - 1e-6 <= w.target <= max(seen) + 1e-6
+            # within the targets' range up to the REAL arithmetic of the window (a few units
+            # in the last place: 64.547085 is held as 64.547089)
+            lo, hi = min(seen), max(seen)
+            tol = 1e-6 + 4 * 2.0 ** -23 * max(abs(lo), abs(hi))
+            assert lo - tol <= w.target <= hi + tol
 
 
 def _actuator(loop, pos, speed_mm_s=240.0, dt_ms=10):
