@@ -44,12 +44,6 @@ from sim.camera import CameraGeometry
 __all__ = ["detect_ours", "vegetation_mask", "band_periods"]
 
 _MIN_STRENGTH = 0.12
-# the row models the joint refinement tries, simplest first: (degree of the centre c(v), of
-# the spacing d(v)). Only the straight one: a bent refit, (2, 1), never halved the straight
-# one's residuals on 56 CRBD photographs, 40 experiment frames and 24 frames of 16-20 m
-# curves (a bend within the view is a centimetre or two, inside the plants' scatter); the bends
-# CRBD's rows do show come from the comb's own centre, up to cubic (23 of the 56)
-_MODELS = ((1, 1),)
 _BEND_GAIN = 0.5      # a bent row model must leave at most this share of a straight one's
 _MIN_CONFIDENCE = 0.2   # below it the rows are reported but no guidance line
 _FAR_POWER = 2.0       # the joint fit's weight grows with the distance to this power (fit docstring)
@@ -163,11 +157,11 @@ def _polyfit(x, y, deg: int, w=None) -> np.ndarray:
     V = ((x - m) / s)[:, None] ** np.arange(deg, -1, -1)[None, :]
     if w is not None:
         w = np.asarray(w, dtype=float)
-        V, y = V * w[:, None], y * w
+    Vw, yw = (V, y) if w is None else (V * w[:, None], y * w)
     try:
-        a = np.linalg.solve(V.T @ V, V.T @ y)
+        a = np.linalg.solve(Vw.T @ Vw, Vw.T @ yw)
     except np.linalg.LinAlgError:
-        return np.polyfit(x, y / w if w is not None else y, deg, w=w)
+        return np.polyfit(x, y, deg, w=w)
     c = a[:1]
     lin = np.array([1.0 / s, -m / s])
     for ak in a[1:]:
@@ -343,21 +337,19 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
     v_top = max(0.0, v_lo - 0.5 * (edges[1] - edges[0]))
     # the model refined on every row at once: each row's own centroid in every band, then
     # u - w/2 = c(v) + i d(v) by weighted least squares (linear in the coefficients), twice;
-    # the rows are taken straight (c linear, as straight rows on flat ground are) unless
-    # bending them halves the squared residuals
+    # straight, c and d linear in v, as straight rows on flat ground are (a bent refit,
+    # quadratic c, never halved the straight one's residuals on 56 CRBD photographs, 40
+    # experiment frames and 24 frames of 16-20 m curves: a bend within the view is a centimetre
+    # or two, inside the plants' scatter; the bends CRBD's rows do show come from the comb's
+    # own centre above, up to cubic, on 23 of the 56)
     best = None
     cums = _Cums(prof)
-    # every band strong enough takes part: the refinement measures the rows itself, and a
-    # curve the comb's straight centre missed is in the bands it dropped
+    # every band strong enough takes part: the refinement measures the rows itself
     kept = np.flatnonzero(use)
-    for c_deg, d_deg in _MODELS:
-        if kept.size < c_deg + d_deg + 3:
-            break
-        cc = _polyfit(vc[kept], _polyval(c_coef, vc[kept]), c_deg)
-        dc = _polyfit(vc[kept], _polyval(d_coef, vc[kept]), d_deg)
-        refit = _joint_fit(cums, kept, vc, cc, dc, w, c_deg)
-        if refit is not None and (best is None or refit[2] < _BEND_GAIN * best[2]):
-            best = refit
+    if kept.size >= 5:                  # the four coefficients and one point to spare
+        cc = _polyfit(vc[kept], _polyval(c_coef, vc[kept]), 1)
+        dc = _polyfit(vc[kept], _polyval(d_coef, vc[kept]), 1)
+        best = _joint_fit(cums, kept, vc, cc, dc, w, 1)
     # the refined model, unless the comb's rows lie closer to the vegetation's own centroids
     # around them (a real photograph's rows may not be the even lattice the refinement
     # assumes); both measured the same way
