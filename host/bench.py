@@ -6,6 +6,7 @@ merges the fragments of the parts asked for. Parts not built yet are simply not 
 
 from __future__ import annotations
 
+import statistics
 import sys
 import time
 from typing import Callable
@@ -145,14 +146,6 @@ def _wait_serving(rt, seconds: float = 60.0) -> None:
         raise RuntimeError("the soft-PLC did not start scanning within a minute")
 
 
-def _median(xs):
-    xs = sorted(xs)
-    if not xs:
-        return None
-    n = len(xs)
-    return xs[n // 2] if n % 2 else (xs[n // 2 - 1] + xs[n // 2]) / 2.0
-
-
 def _pooled(runs: list) -> dict:
     """Segments of one paced load: requests/s summed over time (their mean), p99 the median of
     the segments' p99s (each segment's own tail; the median keeps one slow phase of the
@@ -160,7 +153,7 @@ def _pooled(runs: list) -> dict:
     rps = [r["requests_per_s"] for r in runs if r.get("requests_per_s") is not None]
     p99s = [r["p99_ms"] for r in runs if r.get("p99_ms") is not None]
     return {"requests_per_s": round(sum(rps) / len(rps), 1) if rps else 0.0,
-            "p99_ms": round(_median(p99s), 3) if p99s else None,
+            "p99_ms": round(statistics.median(p99s), 3) if p99s else None,
             "segments": len(runs)}
 
 
@@ -188,9 +181,12 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
 
     import numpy as np
 
+    from host.bench_baselines import flood as _flood
+    from host.bench_baselines import stock_server_main
     from host.modbus_server import ModbusTcpDriver
     from host.net import free_loopback_port
     from host.runtime import RealClock, percentile
+    from host.server_process import ServerProcess
     from plc.soybean_program import SoybeanProgram
     from sim.plants import WeedStats, draw_plant_population, lay_out_row
     from sim.soybean_bench import SoybeanBench
@@ -207,15 +203,27 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     th.start()
     _wait_serving(rt)
 
+    def startup(secs):
+        """How long a window of ``secs`` leaves out at its start, while the interpreters of the
+        load generator and the bare loop start beside the soft-PLC (a second of one core)."""
+        return min(1.5, secs / 4.0)
+
+    def stock_server():
+        """A stock pymodbus server in a process of its own, started: (process, port)."""
+        to = free_loopback_port()
+        srv = ServerProcess(f"stock pymodbus server on 127.0.0.1:{to}")
+        srv.start(stock_server_main, "stock-modbus", ("127.0.0.1", to))
+        return srv, to
+
     def load(secs, r, to_port=None, started=None):
         """The load generator for ``secs``; ``started()`` is called once its interpreter has
-        started (its start-up, a second of one core, is no part of what is measured)."""
+        started (its start-up is no part of what is measured)."""
         p = subprocess.Popen([sys.executable, "-m", "host.modbus_load", "--port",
                               str(to_port or port), "--clients", str(clients), "--seconds",
                               str(secs), "--rate", str(r)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         if started is not None:
-            time.sleep(min(1.5, secs / 4.0))
+            time.sleep(startup(secs))
             started()
         try:
             out, _ = p.communicate(timeout=secs + 60)
@@ -254,7 +262,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
 
     # idle: the soft-PLC alone, beside a bare 10 ms loop (both without the bare loop's own
     # start-up, as under load below)
-    skip = min(1.5, idle_s / 4.0)
+    skip = startup(idle_s)
     b = bare(idle_s, skip)
     time.sleep(skip)
     window()
@@ -264,13 +272,9 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     # the paced load on ours and on a stock pymodbus server (plain datastore, its own process),
     # in alternating segments of one run: the machine's own slow and fast phases (a shared
     # virtual CPU) fall on both alike. A bare 10 ms loop runs beside ours in its segments.
-    from host.bench_baselines import flood as _flood
-    from host.bench_baselines import stock_server_main
-    from host.server_process import ServerProcess
-    stock_port = free_loopback_port()
-    stock_srv = ServerProcess(f"stock pymodbus server on 127.0.0.1:{stock_port}")
+    stock_srv = None
     try:
-        stock_srv.start(stock_server_main, "stock-modbus", ("127.0.0.1", stock_port))
+        stock_srv, stock_port = stock_server()
         rounds = max(1, min(3, int(seconds // 10)))
         seg = seconds / rounds
         ours_runs, stock_runs, bares, lat = [], [], [], []
@@ -282,8 +286,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
             # the loops' lateness from when the load generator runs, not while two
             # interpreters start beside them (ours and the bare loop leave the same first
             # seconds out)
-            skip = min(1.5, seg / 4.0)
-            b = bare(seg, skip)
+            b = bare(seg, startup(seg))
             ours_runs.append(load(seg, rate, started=window))
             bares.append(bare_p99(b))
             lat += list(rt.stats.lateness_ns)
@@ -296,7 +299,8 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         lat.sort()
         paced = _pooled(ours_runs)
         stock = _pooled(stock_runs)
-        bare_loaded = _median([x for x in bares if x is not None])
+        bares = [x for x in bares if x is not None]
+        bare_loaded = statistics.median(bares) if bares else None
         # the stock server is not left beside ours while ours is flooded and saturated (a
         # third busy process on two cores); it comes back, alone, for its own saturation
         stock_srv.stop()
@@ -313,15 +317,14 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         th.join(30)
         stock_sat = {"requests_per_s": None}
         if saturate_s > 0:
-            stock_port = free_loopback_port()
-            stock_srv = ServerProcess(f"stock pymodbus server on 127.0.0.1:{stock_port}")
-            stock_srv.start(stock_server_main, "stock-modbus", ("127.0.0.1", stock_port))
+            stock_srv, stock_port = stock_server()
             stock_sat = load(saturate_s, 0.0, stock_port)
     finally:
         if th.is_alive():
             rt.request_stop()
             th.join(30)
-        stock_srv.stop()
+        if stock_srv is not None:
+            stock_srv.stop()
     lat_p99 = round(percentile(lat, 99) / 1e6, 4)
     return {"modbus": {"clients": clients, "requests_per_s": paced["requests_per_s"],
                        "p99_ms": paced["p99_ms"], "offered_per_s": rate,

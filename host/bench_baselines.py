@@ -29,7 +29,7 @@ def stock_server_main(host, port, ready, stop, errors, status):
     from pymodbus.server import ModbusTcpServer
     from pymodbus.simulator import DataType, SimData, SimDevice
 
-    from host.server_process import die_with_parent, report
+    from host.server_process import die_with_parent, listen_and_report
     die_with_parent()
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
 
@@ -40,12 +40,9 @@ def stock_server_main(host, port, ready, stop, errors, status):
             [SimData(0, count=100, values=0, datatype=DataType.REGISTERS)],
             [SimData(0, count=56, values=0, datatype=DataType.REGISTERS)]))
         srv = ModbusTcpServer(dev, address=(host, port))
-        try:
-            await srv.serve_forever(background=True)
-        except BaseException as exc:  # noqa: BLE001 - reported to the parent
-            report(ready, status, errors, exc)
+        if not await listen_and_report(srv.serve_forever(background=True), ready, status,
+                                       errors):
             return
-        report(ready, status)
         while not stop.is_set():
             await asyncio.sleep(0.05)
         await srv.shutdown()

@@ -22,8 +22,8 @@ import struct
 from multiprocessing import shared_memory
 
 from host.modbus_map import COILS, DISCRETE_INPUTS, INPUT_REGISTERS, MAPS, HoldingMap
-from host.server_process import (SharedImageDriver, begin_write, end_write, read_consistent,
-                                 report)
+from host.server_process import (SharedImageDriver, begin_write, end_write,
+                                 listen_and_report, read_consistent)
 from plc.image import ProcessImage
 from plc.params import ParameterError
 
@@ -247,12 +247,9 @@ def _server_main(shm_name, writes, host, port, read_only, device_id, program, ma
         async def main():
             srv = limited_tcp_server(server.device(), (host, port), max_clients, idle_s,
                                      counters)
-            try:
-                await srv.serve_forever(background=True)
-            except BaseException as exc:  # noqa: BLE001 - reported to the parent
-                report(ready, status, errors, exc)
+            if not await listen_and_report(srv.serve_forever(background=True), ready, status,
+                                           errors):
                 return
-            report(ready, status)
 
             class _Flag:                 # the stop event, polled from the loop
                 @staticmethod

@@ -58,6 +58,18 @@ def report(ready, status, errors=None, exc: BaseException | None = None) -> None
     ready.set()
 
 
+async def listen_and_report(start, ready, status, errors) -> bool:
+    """In a server process's asyncio loop: await ``start`` (the server's listen), then tell the
+    parent it listens, or why it cannot (``report``); False when it could not start."""
+    try:
+        await start
+    except BaseException as exc:  # noqa: BLE001 - reported to the parent
+        report(ready, status, errors, exc)
+        return False
+    report(ready, status)
+    return True
+
+
 def die_with_parent() -> None:
     """In a server process: end when the soft-PLC that started it dies, however it dies (a
     SIGKILL leaves no chance to set the stop event): Linux's parent-death signal, and a thread

@@ -132,6 +132,19 @@ def _stored(path):
     return json.loads(path.read_text())["params"][N_MM]
 
 
+def _restarted(path):
+    """serve started again on ``path``: n_mm as Modbus reads it, then stopped with SIGTERM;
+    (registers, stdout, stderr)."""
+    p, c = _serve(path)
+    try:
+        regs = c.read_holding_registers(N_MM, count=1).registers
+    finally:
+        c.close()
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=30)
+    return regs, out, err
+
+
 def test_a_parameter_written_over_modbus_survives_sigkill_and_restart(tmp_path):
     path = tmp_path / "retain.json"
     p, c = _serve(path)
@@ -143,13 +156,8 @@ def test_a_parameter_written_over_modbus_survives_sigkill_and_restart(tmp_path):
         c.close()
         p.send_signal(signal.SIGKILL)
         p.communicate(timeout=30)
-    p, c = _serve(path)
-    try:
-        assert c.read_holding_registers(N_MM, count=1).registers == [12]
-    finally:
-        c.close()
-        p.send_signal(signal.SIGTERM)
-        out, err = p.communicate(timeout=30)
+    regs, out, err = _restarted(path)
+    assert regs == [12]
     assert f"retain: restored the parameter block (27 words)" in err
     assert json.loads(out)["retain"]["restored"] is True
 
@@ -170,13 +178,8 @@ def test_a_parameter_written_over_s7_survives_sigkill_and_restart(tmp_path):
     finally:
         p.send_signal(signal.SIGKILL)
         p.communicate(timeout=30)
-    p, c = _serve(path)
-    try:
-        assert c.read_holding_registers(N_MM, count=1).registers == [13]
-    finally:
-        c.close()
-        p.send_signal(signal.SIGTERM)
-        p.communicate(timeout=30)
+    regs, _, _ = _restarted(path)
+    assert regs == [13]
 
 
 def test_sigkill_during_writes_never_leaves_a_torn_file(tmp_path):

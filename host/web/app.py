@@ -226,7 +226,7 @@ def serve_main(shm_name, writes, host, port, program, read_only, plots_index, re
 
     from aiohttp import web
 
-    from host.server_process import die_with_parent, report
+    from host.server_process import die_with_parent, listen_and_report
     die_with_parent()
     logging.getLogger("aiohttp").setLevel(logging.CRITICAL)
     shm = shared_memory.SharedMemory(name=shm_name)
@@ -237,14 +237,11 @@ def serve_main(shm_name, writes, host, port, program, read_only, plots_index, re
         async def main():
             runner = web.AppRunner(make_app(mon), access_log=None)
             await runner.setup()
-            try:
-                site = web.TCPSite(runner, host, port)
-                await site.start()
-            except BaseException as exc:  # noqa: BLE001 - reported to the parent
-                report(ready, status, errors, exc)
+            async def listen():
+                await web.TCPSite(runner, host, port).start()
+            if not await listen_and_report(listen(), ready, status, errors):
                 await runner.cleanup()
                 return
-            report(ready, status)
             while not stop.is_set():
                 await asyncio.sleep(0.05)
             await runner.cleanup()
