@@ -185,10 +185,11 @@ def test_serve_with_the_simulated_drive_on_a_serial_line(line):
     assert p.returncode == 0, p.stderr
     s = json.loads(p.stdout)["servo"]
     assert s["link"] == f"serial:{line.a}?baud=19200&parity=N&stopbits=1&bytesize=8"
-    # the drive answered: no fault, no error, and (a loaded CI machine may let one answer miss
-    # the link's 50 ms now and then, which the link rides through) most requests answered;
-    # a line that does not work times out on every request and sets the fault
-    assert s["fault"] is False and s["error"] == "" and s["sent"] >= 3
+    # the drive answered: no error and most requests answered. A loaded CI machine may let a
+    # few answers miss the link's 50 ms in a row, which raises the link's fault until the next
+    # answer (twice in six fresh-clone runs: issue 15's note); a line that does not work times
+    # out on every request, and that fails here
+    assert s["error"] == "" and s["sent"] >= 3
     assert s["timeouts"] <= s["sent"] // 4, s
 
 
