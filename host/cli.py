@@ -218,7 +218,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         if drive is not None:
             drive.stop()
     if link is not None:
-        res["servo"] = {"link": str(link.url), "sent": link.sent, "timeouts": link.timeouts,
+        res["servo"] = {"link": str(link.url), "sent": link.sent, "requests": link.requests,
+                        "timeouts": link.timeouts,
                         "exceptions": link.exceptions, "fault": link.fault,
                         "error": link.error}
     sys.stderr.write("\n")

@@ -376,6 +376,8 @@ class Runtime:
                         if len(stats.overrun_at_ms) < 100:
                             stats.overrun_at_ms.append((self.tick - 1) * self.cycle_ms)
                         next_tick = (end - t0) // cycle_ns + 1
+                        if end_tick is not None:     # the run ends at its last tick
+                            next_tick = min(next_tick, end_tick)
                         stats.skipped_ticks += next_tick - self.tick
                         self.tick = next_tick
         finally:

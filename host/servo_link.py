@@ -71,6 +71,7 @@ class ServoLink(LoopThread):
         self.timeouts = 0
         self.exceptions = 0
         self.sent = 0
+        self.requests = 0           # requests made (commands and status reads), answered or not
         self.reconnects = 0
         self.fault = False
         self.error = ""             # why the link last failed ("" while it works)
@@ -78,6 +79,7 @@ class ServoLink(LoopThread):
 
     # -- link thread ----------------------------------------------------------------------------
     async def _request(self, coro_fn):
+        self.requests += 1
         try:
             r = await asyncio.wait_for(coro_fn(), self.timeout_s * 2)
         except (asyncio.TimeoutError, ModbusException, OSError):

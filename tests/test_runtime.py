@@ -141,6 +141,22 @@ def test_realtime_schedule_properties(costs_ms):
     assert rt.stats.overruns == sum(1 for c in costs_ms if c > 10)
 
 
+@given(st.lists(st.integers(0, 45), min_size=1, max_size=40), st.integers(1, 400))
+@settings(max_examples=200)
+def test_a_timed_realtime_run_accounts_for_each_of_its_ticks(costs_ms, duration_ms):
+    """A run of ``duration_ms``: every tick of it was scanned or skipped, none past its end
+    (an overrun in the last scan does not count ticks the run never had)."""
+    ms = 1_000_000
+    clock = FakeClock([c * ms for c in costs_ms])
+    prog = CostProgram(clock)
+    rt = Runtime(prog, clock=clock)
+    rt.run(duration_ms=duration_ms)
+    ticks = -(-duration_ms // 10)
+    assert rt.stats.scans + rt.stats.skipped_ticks == ticks
+    assert all(t < duration_ms for t in prog.times)
+    assert rt.tick == ticks
+
+
 def test_virtual_and_real_time_give_the_same_outputs():
     def trace(clock):
         outs = []

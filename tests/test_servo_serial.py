@@ -185,12 +185,14 @@ def test_serve_with_the_simulated_drive_on_a_serial_line(line):
     assert p.returncode == 0, p.stderr
     s = json.loads(p.stdout)["servo"]
     assert s["link"] == f"serial:{line.a}?baud=19200&parity=N&stopbits=1&bytesize=8"
-    # the drive answered: no error and most requests answered. A loaded CI machine may let a
-    # few answers miss the link's 50 ms in a row, which raises the link's fault until the next
-    # answer (twice in six fresh-clone runs: issue 15's note); a line that does not work times
-    # out on every request, and that fails here
-    assert s["error"] == "" and s["sent"] >= 3
-    assert s["timeouts"] <= s["sent"] // 4, s
+    # the drive answered: the status was read and most requests were answered. A loaded CI
+    # machine may let an answer miss the link's 0.1 s now and then, even the last one (then
+    # ``error`` says so at the end; five times in about twenty fresh-clone runs); a line that
+    # does not work times out on every request, and that fails here
+    assert s["sent"] >= 3 and s["requests"] >= 20, s
+    assert s["timeouts"] <= s["requests"] // 4, s
+    assert s["error"] in ("", f"no valid answer from drive 1 on {line.a} within 0.1 s (line "
+                          f"19200 8N1: a drive set to other line settings answers garbled)"), s
 
 
 @pytest.mark.parametrize("args, says", [
