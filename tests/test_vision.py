@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 from host.vision import VisionError, detect, load_image
 from host.vision.crda import crda, rows_u_from_polylines
 from host.vision.kalman import GuidanceTracker, ScalarKalman
-from host.vision.localize import exact_point, heading_offset, paper_point
+from host.vision.localize import exact_point, heading_offset, offset_at, paper_point
+from host.vision.result import Detection
 from host.vision.paper import coupled_grey, slope_outlier_filter, tangent_bisector
 from sim.camera import CameraGeometry, SceneSpec, SyntheticCamera, curved_rows, straight_rows
 
@@ -114,6 +115,28 @@ def test_ours_is_not_sheared_onto_the_neighbouring_rows(seed, index):
         frame, truth, cam = draw_frame(rng)
     e = frame_errors(frame, truth, cam, "ours")
     assert e["found"] and e["accurate"], e
+
+
+@pytest.mark.parametrize("further_m", [0.12, -0.2])
+def test_the_experiments_compare_both_lines_at_the_same_ground_point(monkeypatch, further_m):
+    """A pipeline that reports the true line, but at an aiming point of its own (its plane
+    found a little off the canopy's), is exact: its offset is taken where the reference's is.
+    Compared at two different points, a 4 deg line would be ``further_m`` x tan(4 deg) off."""
+    import host.experiments.vision as V
+    from dataclasses import replace as _replace
+    frame, truth, cam = _frame(40.0, 4.0, size=(960, 540))
+    geo = cam.geometry
+    g = np.asarray(truth.guidance_px, dtype=float)
+    rh, ro, aim = heading_offset(_replace(geo, pitch_deg=0.0, roll_deg=0.0), g[:, 0], g[:, 1],
+                                 "exact", truth.plane_z_m)
+    assert abs(rh) > 3.0
+    det = Detection(960, 540, guidance=[0.0, 0.0, 1.0, 540.0], heading_deg=rh,
+                    offset_cm=offset_at(rh, ro, aim, aim + further_m), aim_m=aim + further_m)
+    assert abs(det.offset_cm - ro) > 0.5          # the two points' offsets differ
+    monkeypatch.setattr(V, "detect", lambda *a, **k: det)
+    e = V.frame_errors(frame, truth, cam, "ours")
+    assert e["angle_err"] == pytest.approx(0.0, abs=1e-9)
+    assert e["offset_err"] == pytest.approx(0.0, abs=1e-9)
 
 
 def test_ours_in_tall_maize_never_guides_onto_another_row():

@@ -30,7 +30,7 @@ from sim.spray import (NOZZLE_110, NOZZLE_40, ROW_SPACING_M, SprayConditions, St
 __all__ = ["PAPER_TABLE4", "PAPER_TOTALS_ML", "PAPER_SAVING", "COLUMNS", "papers",
            "sample_papers", "deposition_table", "spray_experiment", "spray_bars",
            "SPEEDS", "LAYOUTS", "CONTROLLERS", "DEFAULT_SEED", "PAPER_CV", "PLANT_BAND_M",
-           "row_track", "total_runs", "table4_run", "LEAF_SHADE",
+           "row_track", "total_runs", "table4_run", "LEAF_SHADE", "test_strips",
            "controller_gap"]
 
 DEFAULT_SEED = 20230691
@@ -174,13 +174,14 @@ def _both_ways(make: Callable[[SprayConditions], StripDeposit], cond: SprayCondi
                         0.5 * (a.outside_ml + b.outside_ml))
 
 
+def _scenario(layout: str, speed: float):
+    from host.experiments import boom as B
+    return _field_scenario(speed) if layout == "field" else B.sand_track(layout, speed)
+
+
 def _tracking(layout: str, controller: str, speed: float, seed: int):
     from host.boom_session import run_tracking
-    from host.experiments import boom as B
-    if layout == "field":
-        sc = _field_scenario(speed)
-    else:
-        sc = B.sand_track(layout, speed)
+    sc = _scenario(layout, speed)
     m, bench, _ = run_tracking(sc, controller, seed=seed)
     return m, bench, sc
 
@@ -192,6 +193,20 @@ def _field_scenario(speed: float):
     on = [r for r in B.PAPER_TABLE3 if r[0] == "on"]
     nav, v, vm, vs, *_ = min(on, key=lambda r: abs(r[1] - speed))
     return B.field_scenario("on", speed, vm, vs)
+
+
+def test_strips(layout: str, record_m: float) -> list[float]:
+    """Where the test strip lies on a run's record (m after the run-in). A sand-track layout
+    has its one feature (the step, the crossing, the S) at a fixed place: one strip, 0.5 m in.
+    The field rows wander alike everywhere: the strip is laid end to end along the whole
+    record, a plant spacing apart, as many times as it fits (each a test of its own, with fresh
+    papers), so that one field run weighs as much of its track as it has."""
+    length = (PLANTS - 1) * PLANT_SPACING_M
+    if layout != "field":
+        return [0.5]
+    step = length + PLANT_SPACING_M
+    n = max(1, int((record_m - 0.5 - length) // step) + 1)
+    return [0.5 + k * step for k in range(n)]
 
 
 def _draw(seq: np.random.SeedSequence) -> np.ndarray:
@@ -269,22 +284,27 @@ def spray_experiment(seed: int = DEFAULT_SEED, passes: int = 12,
         for layout in LAYOUTS:
             seq = next(cell_seqs)
             run_seeds = [int(s.generate_state(1)[0]) for s in seq.spawn(passes)]
-            noises = [(_draw(a), _draw(b)) for a, b in
-                      (np.random.SeedSequence(s).spawn(2) for s in run_seeds)]
+            strips = test_strips(layout, _scenario(layout, v).record_m)
+            # each strip of a run its own papers: the first strip's draws are the first two
+            # children of the run's seed, the others' the next ones
+            noises = [[(_draw(ch[2 * k]), _draw(ch[2 * k + 1])) for k in range(len(strips))]
+                      for ch in (np.random.SeedSequence(s).spawn(2 * len(strips))
+                                 for s in run_seeds)]
             for ctl in CONTROLLERS:
                 acc = {"saving_overall": [], "saving_inter_row": [], "on_band": [],
                        "mean_abs_cm": []}
-                for s, (nf, nr) in zip(run_seeds, noises):
+                for s, draws in zip(run_seeds, noises):
                     m, bench, sc = _tracking(layout, ctl, v, s)
-                    x_from = sc.run_in_m * 1000.0 + 500.0
-                    err, side = row_track(bench, x_from, x, v)
-                    row_all = _both_ways(lambda c: _row(c, x, err, side, None), cv)
-                    tab = deposition_table(sample_papers(full_all, 0.0, nf),
-                                           sample_papers(row_all, 0.0, nr))
-                    acc["saving_overall"].append(tab["saving"]["overall"])
-                    acc["saving_inter_row"].append(tab["saving"]["inter_row"])
-                    acc["on_band"].append(_on_band(row_all, rows_u))
-                    acc["mean_abs_cm"].append(float(np.mean(np.abs(err))) * 100.0)
+                    for at_m, (nf, nr) in zip(strips, draws):
+                        x_from = (sc.run_in_m + at_m) * 1000.0
+                        err, side = row_track(bench, x_from, x, v)
+                        row_all = _both_ways(lambda c: _row(c, x, err, side, None), cv)
+                        tab = deposition_table(sample_papers(full_all, 0.0, nf),
+                                               sample_papers(row_all, 0.0, nr))
+                        acc["saving_overall"].append(tab["saving"]["overall"])
+                        acc["saving_inter_row"].append(tab["saving"]["inter_row"])
+                        acc["on_band"].append(_on_band(row_all, rows_u))
+                        acc["mean_abs_cm"].append(float(np.mean(np.abs(err))) * 100.0)
                     if progress:
                         progress()
                 cell = {k: round(float(np.mean(vals)), 4) for k, vals in acc.items()}

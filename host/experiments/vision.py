@@ -5,7 +5,7 @@ Protocol, as the paper's: a frame's reference is the true guidance line drawn on
 paper's "manually extracted guidance line", sec. 2.4.2), through the camera as it actually stood
 (vibration and all), localized by the same formulas as the pipeline's own line; a frame is
 identified accurately when the heading differs by less than 5 deg and the offset by less than
-5 cm. The true line is the stems' (``FrameTruth.guidance_px``), not a fit through the plants the
+5 cm, both lines' offsets taken at the reference's aiming point. The true line is the stems' (``FrameTruth.guidance_px``), not a fit through the plants the
 frame shows: with some ten plants of each row in view such a fit is itself a degree and
 centimetres off, and the sprayer needs the stems. Table 1's success is the same criterion (the paper counted a frame successful when two
 auxiliary lines and a guidance line came out; we also require that line to be right, and report
@@ -31,7 +31,7 @@ import numpy as np
 
 from host.vision import detect
 from host.vision.kalman import GuidanceTracker
-from host.vision.localize import heading_offset
+from host.vision.localize import heading_offset, offset_at
 from sim.camera import (GROWTH_HEIGHTS_CM, LIGHT_BANDS, SceneSpec, SyntheticCamera,
                         curved_rows, straight_rows)
 
@@ -97,12 +97,18 @@ def frame_errors(frame, truth, cam, pipeline: str, **params) -> dict:
     det = detect(frame, pipeline, geometry=geo,
                  plane_z_m=truth.plane_z_m if pipeline == "paper" else None, **params)
     g = np.asarray(truth.guidance_px, dtype=float)
-    ref_h, ref_o, _ = heading_offset(replace(geo, pitch_deg=0.0, roll_deg=0.0), g[:, 0], g[:, 1],
-                                     method, truth.plane_z_m)
+    ref_h, ref_o, ref_aim = heading_offset(replace(geo, pitch_deg=0.0, roll_deg=0.0), g[:, 0],
+                                           g[:, 1], method, truth.plane_z_m)
     out = {"found": det.valid, "ms": det.ms, "target_pixel_ratio": truth.target_pixel_ratio,
            "true_heading_deg": truth.heading_deg, "true_offset_cm": truth.offset_cm}
     if det.valid:
-        dh, do = det.heading_deg - ref_h, det.offset_cm - ref_o
+        # both lines at the same ground point, the reference's aiming point: a pipeline that
+        # finds the canopy's plane itself (ours) reports its offset at the top edge of its view
+        # on that plane, which lies ahead or short of the reference's by as much as the plane
+        # is off (ours about 12 cm further, for a plane some 7 cm low); the paper's is given
+        # the true plane and so the same point
+        do = offset_at(det.heading_deg, det.offset_cm, det.aim_m, ref_aim) - ref_o
+        dh = det.heading_deg - ref_h
         out.update(angle_err=abs(dh), offset_err=abs(do),
                    accurate=abs(dh) < ACCURATE_DEG and abs(do) < ACCURATE_CM)
     else:
