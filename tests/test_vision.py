@@ -426,3 +426,26 @@ def test_frames_of_the_wrong_kind_are_refused():
         detect(np.zeros((10, 10, 2), np.uint8))
     with pytest.raises(VisionError, match="pipeline"):
         detect(np.zeros((10, 10, 3), np.uint8), "magic")
+
+
+def test_robustness_bars_name_each_missed_cell_in_plain_numbers():
+    from host.experiments.vision import robustness_bars
+
+    def cells(s30, s80, high=None):
+        return {"30": {"low": {"success": s30}, "mid": {"success": s30},
+                       "high": {"success": s30 if high is None else high}},
+                "80": {"low": {"success": s80}, "mid": {"success": s80},
+                       "high": {"success": s80 if high is None else high}}}
+    good = {"ours": cells(1.0, 0.95), "paper": cells(0.9, 0.5, high=0.4)}
+    assert robustness_bars(good) == []
+    bad = {"ours": cells(1.0, 0.3), "paper": {"30": {"low": {"success": 0.5},
+                                                       "mid": {"success": 0.3},
+                                                       "high": {"success": 0.6}},
+                                                "80": {"low": {"success": 0.1},
+                                                       "mid": {"success": 0.2 / 3},
+                                                       "high": {"success": 0.0}}}}
+    fails = robustness_bars(bad)
+    assert "ours at 80 cm, low light: 0.30 < 0.95" in fails
+    assert "paper: lowest band is mid, not high ({'low': 0.3, 'mid': 0.183, 'high': 0.3})" \
+        in fails
+    assert not any("np." in f for f in fails)

@@ -271,8 +271,9 @@ def robustness_bars(res: dict) -> list[str]:
             if c["success"] < 0.95:
                 fails.append(f"ours at {h} cm, {b} light: {c['success']:.2f} < 0.95")
     p = res["paper"]
-    by_h = {h: np.mean([c["success"] for c in bands.values()]) for h, bands in p.items()}
-    by_b = {b: np.mean([p[h][b]["success"] for h in p]) for b in LIGHT_BANDS}
+    by_h = {h: round(float(np.mean([c["success"] for c in bands.values()])), 3)
+            for h, bands in p.items()}
+    by_b = {b: round(float(np.mean([p[h][b]["success"] for h in p])), 3) for b in LIGHT_BANDS}
     if min(by_h, key=by_h.get) != "80":
         fails.append(f"paper: lowest stage is {min(by_h, key=by_h.get)} cm, not 80 cm ({by_h})")
     if min(by_b, key=by_b.get) != "high":
