@@ -173,8 +173,10 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     * the same paced and saturating loads on a stock pymodbus server (plain datastore, its own
       process, same run): ``stock``, ``p99_ratio`` (ours / stock at the paced load),
       ``throughput_ratio`` (ours / stock saturated). The paced load goes to the two servers in
-      alternating segments (``segments`` each, up to 3 of ``seconds`` / 3): p99 is the median of
-      a server's segments, so that one slow phase of the machine does not decide the ratio."""
+      alternating segments (``segments`` each, up to 6, of 10 s or more): p99 is the median of
+      a server's segments, so that one slow phase of the machine does not decide the ratio.
+      The stock server's process is scheduled as ours is (host.server_process.serve_promptly:
+      SCHED_FIFO where permitted), so the ratio compares the servers, not their priorities."""
     import json
     import subprocess
     import threading
@@ -275,7 +277,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     stock_srv = None
     try:
         stock_srv, stock_port = stock_server()
-        rounds = max(1, min(3, int(seconds // 10)))
+        rounds = max(1, min(6, int(seconds // 10)))
         seg = seconds / rounds
         ours_runs, stock_runs, bares, lat = [], [], [], []
         overruns = 0

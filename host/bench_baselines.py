@@ -22,15 +22,17 @@ __all__ = ["stock_server_main", "bare_loop", "flood"]
 
 
 def stock_server_main(host, port, ready, stop, errors, status):
-    """A pymodbus Modbus TCP server on a plain datastore (the registers the load reads)."""
+    """A pymodbus Modbus TCP server on a plain datastore (the registers the load reads), in
+    a process scheduled as the soft-PLC's server is (``serve_promptly``)."""
     import asyncio
     import logging
 
     from pymodbus.server import ModbusTcpServer
     from pymodbus.simulator import DataType, SimData, SimDevice
 
-    from host.server_process import die_with_parent, listen_and_report
+    from host.server_process import die_with_parent, listen_and_report, serve_promptly
     die_with_parent()
+    serve_promptly()         # the soft-PLC's server's own scheduling: the same process layout
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
 
     async def main():

@@ -17,7 +17,6 @@ scan only between scans:
 from __future__ import annotations
 
 import asyncio
-import os
 import struct
 from multiprocessing import shared_memory
 
@@ -230,13 +229,10 @@ def _server_main(shm_name, writes, host, port, read_only, device_id, program, ma
                  idle_s, ready, stop, errors, status):
     import logging
 
-    from host.server_process import die_with_parent
+    from host.server_process import die_with_parent, serve_promptly
     die_with_parent()
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
-    try:  # below the scan (50), above ordinary processes: a request is served when it comes
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(40))
-    except (OSError, AttributeError):
-        pass
+    serve_promptly()
     shm = shared_memory.SharedMemory(name=shm_name)
     try:
         hmap = MAPS[program]

@@ -12,6 +12,7 @@ import struct
 from multiprocessing import shared_memory
 
 __all__ = ["ServerProcess", "SharedImageDriver", "WriteQueue", "die_with_parent",
+           "serve_promptly",
            "begin_write", "end_write", "consistent", "read_consistent", "report"]
 
 
@@ -68,6 +69,21 @@ async def listen_and_report(start, ready, status, errors) -> bool:
         return False
     report(ready, status)
     return True
+
+
+SERVER_PRIORITY = 40     # SCHED_FIFO: below the scan thread's 50, above ordinary processes
+
+
+def serve_promptly() -> bool:
+    """In a server process: SCHED_FIFO ``SERVER_PRIORITY`` where the OS permits it (as root),
+    so that a request is served when it comes, below the scan and above ordinary processes.
+    True if it was granted."""
+    import os
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(SERVER_PRIORITY))
+        return True
+    except (OSError, AttributeError):
+        return False
 
 
 def die_with_parent() -> None:
