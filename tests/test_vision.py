@@ -70,10 +70,12 @@ def test_ours_reports_the_rows_left_to_right_and_the_two_beside_the_path():
         assert key in j
 
 
-@pytest.mark.xfail(strict=True, reason="issue 12 open: the row model takes a 20 m curve for "
-                   "a straight row on most frames (the bend's 1-3 cm sagitta over the view is "
-                   "within the plants' own scatter: a bent model leaves 0.86-1.22 of a straight "
-                   "one's residuals on curved rows and 0.85-1.17 on straight ones)")
+@pytest.mark.xfail(strict=True, reason="issue 12 open: the straight row model (one frame's "
+                   "default) takes a 20 m curve for a straight row on most frames (the bend's "
+                   "1-3 cm sagitta over the view is within the plants' own scatter: a bent model "
+                   "leaves 0.86-1.22 of a straight one's residuals on curved rows and 0.85-1.17 "
+                   "on straight ones); rows='curved' follows it (the test below), with more "
+                   "scatter per frame")
 @pytest.mark.parametrize("radius_m", [20.0, -20.0])
 def test_ours_follows_curved_rows(radius_m):
     for seed in (3, 4, 5, 6):
@@ -90,6 +92,40 @@ def test_ours_follows_curved_rows(radius_m):
         tu = np.interp(g[:, 1], t[:, 1], t[:, 0])
         assert np.median(np.abs(g[:, 0] - tu)) < 0.01 * frame.shape[1], seed
         assert abs(det.heading_deg - truth.heading_deg) < 3.0, seed
+
+
+@pytest.mark.parametrize("radius_m", [20.0, -20.0])
+def test_ours_curved_row_model_follows_a_bend_to_the_aiming_point(radius_m):
+    """``rows="curved"`` (the closed loop's and vision video's model): on 20 m curves the
+    guidance polyline bends the rows' way, lies on the true line within 1 % of the width, and
+    its top end, the aiming point, is nearer the true line than the straight model's (whose end
+    lies about L^2 / 12R off, ours docstring)."""
+    top = {"straight": [], "curved": []}
+    for seed in (3, 4, 5, 6):
+        line = curved_rows(0.0, 0.0, radius_m, start_mm=6000.0 + 701.0 * seed)
+        frame, truth, cam = _frame(line=line, seed=seed)
+        t = np.asarray(truth.guidance_px)
+        for rows in top:
+            det = detect(frame, "ours", geometry=cam.geometry, rows=rows)
+            assert det.valid, det.reason
+            g = np.asarray(det.guidance_polyline)
+            tu = np.interp(g[:, 1], t[:, 1], t[:, 0])
+            top[rows].append(abs(g[0, 0] - tu[0]))
+            if rows == "curved":
+                chord = g[0, 0] + (g[-1, 0] - g[0, 0]) * (g[:, 1] - g[0, 1]) / (g[-1, 1] - g[0, 1])
+                bend = g[:, 0] - chord
+                assert np.max(np.abs(bend)) > 3.0, seed
+                # a row bending right (positive radius) bows the polyline's middle left of
+                # its chord in the image, and the other way
+                assert np.sign(bend[len(bend) // 2]) == -np.sign(radius_m), seed
+                assert np.median(np.abs(g[:, 0] - tu)) < 0.01 * frame.shape[1], seed
+    assert np.mean(top["curved"]) < 0.6 * np.mean(top["straight"]), top
+
+
+def test_a_row_model_that_is_not_one_is_refused():
+    frame, _, cam = _frame()
+    with pytest.raises(VisionError, match="row model 'bent' is not one of straight, curved"):
+        detect(frame, "ours", geometry=cam.geometry, rows="bent")
 
 
 @pytest.mark.parametrize("scene", [{"weeds_per_m2": 44.0}, {"light": "high"},

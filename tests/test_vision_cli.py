@@ -44,6 +44,19 @@ def test_detect_one_image_prints_the_design_json(capsys, frames):
     assert all(len(r) == 4 for r in j["rows"]) and "row_polylines" in j
 
 
+def test_detect_takes_our_row_model_and_the_paper_pipeline_refuses_it(capsys, frames):
+    d, truths = frames
+    code, out, _ = _run(capsys, "vision", "detect", str(d / "f00.png"), "--rows", "curved",
+                        "--json")
+    assert code == 0 and abs(json.loads(out)["offset_cm"] - truths[0].offset_cm) < 5.0
+    code, _, err = _run(capsys, "vision", "detect", str(d / "f00.png"), "--rows", "curved",
+                        "--pipeline", "paper")
+    assert code == 2 and "--rows is our pipeline's row model" in err
+    with pytest.raises(SystemExit):
+        main(["vision", "detect", str(d / "f00.png"), "--rows", "bent"])
+    assert "invalid choice: 'bent'" in capsys.readouterr().err
+
+
 def test_detect_a_folder_with_a_bad_file_reports_each(capsys, frames, tmp_path):
     d, _ = frames
     for k in range(2):

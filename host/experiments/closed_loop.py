@@ -71,7 +71,9 @@ class VisionCamera:
         x = v.x_mm + ahead * math.cos(v.psi)
         y = v.y_mm + ahead * math.sin(v.psi)
         frame, _ = self.cam.render(x, y, v.psi, frame_seed=k)
-        det = detect(frame, self.pipeline, geometry=self.cam.geometry)
+        # ours follows the rows' bend: the tracker filters the curved model's scatter
+        det = detect(frame, self.pipeline, geometry=self.cam.geometry,
+                     **({"rows": "curved"} if self.pipeline == "ours" else {}))
         # the offset at the camera's aiming point (the top edge of its view on the ground, l1
         # ahead of the nozzle), not at the top edge on the plane the pipeline localized on
         out = (det.heading_deg, offset_at(det.heading_deg, det.offset_cm, det.aim_m,

@@ -209,12 +209,17 @@ def vision_kalman(seed: int = DEFAULT_SEED, frames: int = 50, speed_m_s: float =
         d_line = (line(x + 1.0) - line(x - 1.0)) / 2.0
         psi = math.atan(d_line - d_off)           # the vehicle's path: y = line(x) - off(x)
         frame, truth = cam.render(x, line(x) - off, psi, frame_seed=k)
+        # a video, as ``vision video`` runs it: ours with the curved row model
         det = detect(frame, pipeline, geometry=cam.geometry,
-                     plane_z_m=truth.plane_z_m if pipeline == "paper" else None)
-        f = tracker.update(det.heading_deg, det.offset_cm)
+                     plane_z_m=truth.plane_z_m if pipeline == "paper" else None,
+                     **({"rows": "curved"} if pipeline == "ours" else {}))
+        # the offset at the truth's aiming point (as vision-accuracy compares it)
+        raw_o = offset_at(det.heading_deg, det.offset_cm, det.aim_m, truth.aim_m) \
+            if det.valid else None
+        f = tracker.update(det.heading_deg, raw_o)
         series.append({"frame": k, "true_heading_deg": truth.heading_deg,
                        "true_offset_cm": truth.offset_cm, "raw_heading_deg": det.heading_deg,
-                       "raw_offset_cm": det.offset_cm, "heading_deg": f.heading_deg,
+                       "raw_offset_cm": raw_o, "heading_deg": f.heading_deg,
                        "offset_cm": f.offset_cm, "distorted": f.distorted})
         x += speed_m_s * dt_ms
         if progress:

@@ -12,6 +12,7 @@ import numpy as np
 
 from host.vision.localize import camera_for, offset_at
 from host.vision.pipelines import IMAGE_SUFFIXES, PIPELINES, detect, load_image
+from host.vision.ours import ROW_MODELS
 from host.vision.result import Detection, VisionError
 
 __all__ = ["add_parser", "run", "image_paths"]
@@ -47,12 +48,15 @@ def image_paths(args: list[str]) -> list[Path]:
 
 def _params(args) -> dict:
     if args.pipeline == "paper":
+        if getattr(args, "rows", None) is not None:
+            raise _Usage("--rows is our pipeline's row model; the paper's fits straight lines")
         if args.threshold is not None and not 1 <= args.threshold <= 10000:
             raise _Usage(f"--threshold must be in 1..10000, got {args.threshold}")
         return {"thr": 35 if args.threshold is None else args.threshold}
     if args.threshold is not None:
         raise _Usage("--threshold is the paper's pipeline's accumulated threshold; ours has none")
-    return {}
+    rows = getattr(args, "rows", None)
+    return {} if rows is None else {"rows": rows}
 
 
 def _synthetic(n: int, seed: int, size=(1920, 1080)):
@@ -183,6 +187,8 @@ def cmd_video(args) -> int:
     from host.can_link import FrameError, GuidanceSender, bus_from_args
     from host.vision.kalman import GuidanceTracker
 
+    if args.pipeline == "ours" and args.rows is None:
+        args.rows = "curved"        # a sequence: the tracker filters the curved model's scatter
     params = _params(args)
     if not 1.0 <= args.fps <= 240.0:
         raise _Usage(f"--fps must be in 1..240, got {args.fps}")
@@ -321,6 +327,9 @@ def add_parser(sub) -> None:
     d.add_argument("--draw", metavar="DIR", help="write each image with the lines drawn")
     d.add_argument("--synthetic", type=int, default=0, metavar="N",
                    help="instead of images: N frames of the synthetic camera, with the truth")
+    d.add_argument("--rows", choices=ROW_MODELS, default=None,
+                   help="ours: the rows' centre straight (default for single images) or "
+                        "curved")
     common(d)
     d.set_defaults(func=run, vision_func=cmd_detect)
 
@@ -335,6 +344,9 @@ def add_parser(sub) -> None:
                    help="--synthetic: the vehicle's speed in m/s (default 0.5)")
     v.add_argument("--aim-distance-cm", type=float, default=200.0,
                    help="the aiming point's distance to the nozzle, l1 (default 200 cm)")
+    v.add_argument("--rows", choices=ROW_MODELS, default=None,
+                   help="ours: the rows' centre curved (default for a sequence: the Kalman "
+                        "filter takes the scatter) or straight")
     add_can_arguments(v)
     common(v)
     v.set_defaults(func=run, vision_func=cmd_video)

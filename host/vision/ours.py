@@ -18,7 +18,13 @@ perspective of a plane) and the centre c(v) linear for straight rows, curved for
    within a quarter period), then c and d by weighted least squares, far bands weighing more
    (``_FAR_POWER``); of the comb's lattice and the refined one, the one whose rows lie closer
    to the vegetation's centroids. Every row of the lattice in view is a ``row_polylines``
-   entry, its end points a ``rows`` entry.
+   entry, its end points a ``rows`` entry. The refined centre c(v) is straight by default
+   (``rows="straight"``): one frame cannot tell a bend of a few centimetres within the view
+   from the plants' scatter, and a quadratic's far end scatters half as much again. A frame
+   sequence whose guidance a tracker filters takes it quadratic (``rows="curved"``: the
+   closed loop and ``vision video``): the tracker averages the scatter away, not the bias a
+   straight line has on a bending row (a straight fit's end lies some L^2 / 12R off a row of
+   radius R over L of view: a centimetre on the S-shaped track's 16 m).
 5. The auxiliary lines are the two rows either side of the image centre at the bottom; the
    guidance line is their midpoint row by row (on the ground it is the centre line between
    them, exactly so for a camera without roll); heading and offset at the aiming point by the
@@ -41,7 +47,7 @@ from host.vision.localize import camera_for, localize_guidance
 from host.vision.result import Detection
 from sim.camera import CameraGeometry
 
-__all__ = ["detect_ours", "vegetation_mask", "band_periods"]
+__all__ = ["detect_ours", "vegetation_mask", "band_periods", "ROW_MODELS"]
 
 _MIN_STRENGTH = 0.12
 _BEND_GAIN = 0.5      # a bent row model must leave at most this share of a straight one's
@@ -260,9 +266,18 @@ def _wls(x, y, w, deg, drop, rounds=3):
     return coef, keep
 
 
+ROW_MODELS = ("straight", "curved")
+
+
 def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
                 plane_z_m: float | None = None, work_width: int = 320, bands: int = 24,
-                row_spacing_m: float = 0.6) -> Detection:
+                row_spacing_m: float = 0.6, rows: str = "straight") -> Detection:
+    """``rows``: the refined lattice's centre straight (``straight``, for a single frame) or
+    bending, quadratic in v (``curved``, for a frame sequence whose guidance a tracker filters:
+    step 4 of the module docstring)."""
+    if rows not in ROW_MODELS:
+        raise ValueError(f"row model {rows!r} is not one of {', '.join(ROW_MODELS)}")
+    c_deg = 1 if rows == "straight" else 2
     h0, w0 = bgr.shape[:2]
     det = Detection(w0, h0)
     s = max(1, math.ceil(w0 / work_width))
@@ -346,10 +361,12 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
     cums = _Cums(prof)
     # every band strong enough takes part: the refinement measures the rows itself
     kept = np.flatnonzero(use)
-    if kept.size >= 5:                  # the four coefficients and one point to spare
-        cc = _polyfit(vc[kept], _polyval(c_coef, vc[kept]), 1)
+    if kept.size >= 3 + c_deg:          # the coefficients and one point to spare
+        # the straight start (a curved model's v^2 term starts at 0)
+        cc = np.concatenate([np.zeros(c_deg - 1),
+                             _polyfit(vc[kept], _polyval(c_coef, vc[kept]), 1)])
         dc = _polyfit(vc[kept], _polyval(d_coef, vc[kept]), 1)
-        best = _joint_fit(cums, kept, vc, cc, dc, w, 1)
+        best = _joint_fit(cums, kept, vc, cc, dc, w, c_deg)
     # the refined model, unless the comb's rows lie closer to the vegetation's own centroids
     # around them (a real photograph's rows may not be the even lattice the refinement
     # assumes); both measured the same way

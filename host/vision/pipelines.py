@@ -9,7 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from host.vision.ours import detect_ours
+from host.vision.ours import ROW_MODELS, detect_ours
 from host.vision.paper import detect_paper
 from host.vision.result import Detection, VisionError
 from sim.camera import CameraGeometry
@@ -61,7 +61,7 @@ def detect(image: np.ndarray, pipeline: str = "ours", geometry: CameraGeometry |
     """The guidance of one BGR frame by ``pipeline`` (``ours`` or ``paper``); ``geometry`` the
     camera (the paper's by default, scaled to the frame), ``plane_z_m`` the height of the plane
     the rows are localized in (mid-canopy). ``params`` go to the pipeline (``thr`` for the
-    paper's)."""
+    paper's, ``rows`` for ours: host.vision.ours.detect_ours)."""
     if pipeline not in PIPELINES:
         raise VisionError(f"pipeline {pipeline!r} is not one of {', '.join(PIPELINES)}")
     if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim not in (2, 3):
@@ -74,6 +74,8 @@ def detect(image: np.ndarray, pipeline: str = "ours", geometry: CameraGeometry |
         raise VisionError(f"a colour frame needs 3 channels, this one has {image.shape[2]}")
     if "thr" in params and not 1 <= int(params["thr"]) <= 10000:
         raise VisionError(f"accumulated threshold {params['thr']} is outside 1..10000")
+    if "rows" in params and params["rows"] not in ROW_MODELS:
+        raise VisionError(f"row model {params['rows']!r} is not one of {', '.join(ROW_MODELS)}")
     t0 = time.perf_counter()
     h, w = image.shape[:2]
     if h < 8 or w < 8:
