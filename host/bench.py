@@ -158,7 +158,7 @@ def _pooled(runs: list) -> dict:
 
 
 def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
-                 saturate_s: float = 10.0, idle_s: float = 10.0, flood_n: int = 1000) -> dict:
+                 saturate_s: float = 10.0, idle_s: float = 30.0, flood_n: int = 1000) -> dict:
     """The soybean program in real time on the simulated bench with the Modbus server, loaded
     from a second process by ``clients`` concurrent clients:
 
@@ -167,7 +167,9 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     * then for ``saturate_s`` back to back: the most the server answers (``max_*`` keys), which
       saturates both cores of the bench machine;
     * idle for ``idle_s`` and under the paced load, a bare 10 ms loop runs beside it in another
-      process (``bare_p99_ms``, ``lateness_ratio`` = ours / bare at p99);
+      process (``bare_p99_ms``, ``lateness_ratio`` = ours / bare at p99); idle 30 s by default:
+      a p99 of some ten microseconds over 1000 scans is its ten largest samples, and the ratio
+      of two such moved from 1.1 to 2.1 between runs of the same code;
     * ``flood_n`` connections opened at once (all but the server's limit closed at once): the
       loop's lateness meanwhile (``flood``);
     * the same paced and saturating loads on a stock pymodbus server (plain datastore, its own
@@ -503,7 +505,7 @@ def run_bench(only: list[str] | None = None, seconds: float | None = None) -> di
         print(f"bench: {n} ...", file=sys.stderr, flush=True)
         if n == "modbus" and seconds is not None:
             _merge(out, bench_modbus(seconds=seconds, saturate_s=min(10.0, seconds),
-                                     idle_s=min(10.0, seconds)))
+                                     idle_s=min(30.0, seconds / 2.0)))
         else:
             _merge(out, PARTS[n]())
     return out
