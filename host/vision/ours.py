@@ -361,7 +361,7 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
     cums = _Cums(prof)
     # every band strong enough takes part: the refinement measures the rows itself
     kept = np.flatnonzero(use)
-    if kept.size >= 3 + c_deg:          # the coefficients and one point to spare
+    if kept.size >= 5:                  # five bands at least (the joint fit counts its points)
         # the straight start (a curved model's v^2 term starts at 0)
         cc = np.concatenate([np.zeros(c_deg - 1),
                              _polyfit(vc[kept], _polyval(c_coef, vc[kept]), 1)])
