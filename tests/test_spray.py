@@ -254,21 +254,21 @@ def test_the_field_rows_are_tested_along_the_whole_record():
     from host.experiments.boom import FIELD_RECORD_M, SAND_RECORD_M
     length = (P.PLANTS - 1) * P.PLANT_SPACING_M
     for layout in ("parallel", "oblique", "s-shape"):
-        assert P.test_strips(layout, SAND_RECORD_M) == [0.5]
-    strips = P.test_strips("field", FIELD_RECORD_M)
+        assert P.strip_starts(layout, SAND_RECORD_M) == [0.5]
+    strips = P.strip_starts("field", FIELD_RECORD_M)
     assert len(strips) == 3 and strips[0] == 0.5
     assert all(b - a == pytest.approx(length + P.PLANT_SPACING_M)
                for a, b in zip(strips, strips[1:]))
     assert strips[-1] + length <= FIELD_RECORD_M
-    assert P.test_strips("field", 0.5 + length) == [0.5]       # one strip, if that is all
-    assert len(P.test_strips("field", 100.0)) == int((100.0 - 0.5 - length) //
+    assert P.strip_starts("field", 0.5 + length) == [0.5]       # one strip, if that is all
+    assert len(P.strip_starts("field", 100.0)) == int((100.0 - 0.5 - length) //
                                                      (length + P.PLANT_SPACING_M)) + 1
 
 
 def test_every_field_run_gives_every_strip_and_a_sand_run_one(one_pass):
     res, keep = one_pass
     calls = keep["row_track_from_mm"]
-    n_field = len(P.test_strips("field", 20.0))
+    n_field = len(P.strip_starts("field", 20.0))
     # Table 4's one pass, then one pass a cell: 3 sand layouts x 1 strip + the field x n
     # strips, per speed and controller
     assert len(calls) == 1 + len(P.SPEEDS) * len(P.CONTROLLERS) * (3 + n_field)

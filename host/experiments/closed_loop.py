@@ -30,8 +30,8 @@ import numpy as np
 from host.boom_session import run_tracking, tracking_metrics
 from host.experiments import boom as B
 from host.vision import detect
+from host.vision.pipelines import sequence_params
 from host.vision.kalman import GuidanceTracker
-from host.vision.localize import offset_at
 from sim.camera import SceneSpec, SyntheticCamera
 
 __all__ = ["VisionCamera", "closed_loop", "closed_loop_bars", "CLOSED_SPEEDS"]
@@ -71,13 +71,11 @@ class VisionCamera:
         x = v.x_mm + ahead * math.cos(v.psi)
         y = v.y_mm + ahead * math.sin(v.psi)
         frame, _ = self.cam.render(x, y, v.psi, frame_seed=k)
-        # ours follows the rows' bend: the tracker filters the curved model's scatter
         det = detect(frame, self.pipeline, geometry=self.cam.geometry,
-                     **({"rows": "curved"} if self.pipeline == "ours" else {}))
+                     **sequence_params(self.pipeline))
         # the offset at the camera's aiming point (the top edge of its view on the ground, l1
         # ahead of the nozzle), not at the top edge on the plane the pipeline localized on
-        out = (det.heading_deg, offset_at(det.heading_deg, det.offset_cm, det.aim_m,
-                                          self.aim_m)) if det.valid else (None, None)
+        out = (det.heading_deg, det.offset_ahead(self.aim_m)) if det.valid else (None, None)
         self.cache[k] = out
         return out
 

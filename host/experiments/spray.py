@@ -30,7 +30,7 @@ from sim.spray import (NOZZLE_110, NOZZLE_40, ROW_SPACING_M, SprayConditions, St
 __all__ = ["PAPER_TABLE4", "PAPER_TOTALS_ML", "PAPER_SAVING", "COLUMNS", "papers",
            "sample_papers", "deposition_table", "spray_experiment", "spray_bars",
            "SPEEDS", "LAYOUTS", "CONTROLLERS", "DEFAULT_SEED", "PAPER_CV", "PLANT_BAND_M",
-           "row_track", "total_runs", "table4_run", "LEAF_SHADE", "test_strips",
+           "row_track", "total_runs", "table4_run", "LEAF_SHADE", "strip_starts",
            "controller_gap"]
 
 DEFAULT_SEED = 20230691
@@ -195,7 +195,7 @@ def _field_scenario(speed: float):
     return B.field_scenario("on", speed, vm, vs)
 
 
-def test_strips(layout: str, record_m: float) -> list[float]:
+def strip_starts(layout: str, record_m: float) -> list[float]:
     """Where the test strip lies on a run's record (m after the run-in). A sand-track layout
     has its one feature (the step, the crossing, the S) at a fixed place: one strip, 0.5 m in.
     The field rows wander alike everywhere: the strip is laid end to end along the whole
@@ -284,7 +284,7 @@ def spray_experiment(seed: int = DEFAULT_SEED, passes: int = 12,
         for layout in LAYOUTS:
             seq = next(cell_seqs)
             run_seeds = [int(s.generate_state(1)[0]) for s in seq.spawn(passes)]
-            strips = test_strips(layout, _scenario(layout, v).record_m)
+            strips = strip_starts(layout, _scenario(layout, v).record_m)
             # each strip of a run its own papers: the first strip's draws are the first two
             # children of the run's seed, the others' the next ones
             noises = [[(_draw(ch[2 * k]), _draw(ch[2 * k + 1])) for k in range(len(strips))]

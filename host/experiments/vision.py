@@ -31,7 +31,8 @@ import numpy as np
 
 from host.vision import detect
 from host.vision.kalman import GuidanceTracker
-from host.vision.localize import heading_offset, offset_at
+from host.vision.localize import heading_offset
+from host.vision.pipelines import sequence_params
 from sim.camera import (GROWTH_HEIGHTS_CM, LIGHT_BANDS, SceneSpec, SyntheticCamera,
                         curved_rows, straight_rows)
 
@@ -107,7 +108,7 @@ def frame_errors(frame, truth, cam, pipeline: str, **params) -> dict:
         # on that plane, which lies ahead or short of the reference's by as much as the plane
         # is off (ours about 12 cm further, for a plane some 7 cm low); the paper's is given
         # the true plane and so the same point
-        do = offset_at(det.heading_deg, det.offset_cm, det.aim_m, ref_aim) - ref_o
+        do = det.offset_ahead(ref_aim) - ref_o
         dh = det.heading_deg - ref_h
         out.update(angle_err=abs(dh), offset_err=abs(do),
                    accurate=abs(dh) < ACCURATE_DEG and abs(do) < ACCURATE_CM)
@@ -209,13 +210,12 @@ def vision_kalman(seed: int = DEFAULT_SEED, frames: int = 50, speed_m_s: float =
         d_line = (line(x + 1.0) - line(x - 1.0)) / 2.0
         psi = math.atan(d_line - d_off)           # the vehicle's path: y = line(x) - off(x)
         frame, truth = cam.render(x, line(x) - off, psi, frame_seed=k)
-        # a video, as ``vision video`` runs it: ours with the curved row model
+        # a video, as ``vision video`` runs it
         det = detect(frame, pipeline, geometry=cam.geometry,
                      plane_z_m=truth.plane_z_m if pipeline == "paper" else None,
-                     **({"rows": "curved"} if pipeline == "ours" else {}))
+                     **sequence_params(pipeline))
         # the offset at the truth's aiming point (as vision-accuracy compares it)
-        raw_o = offset_at(det.heading_deg, det.offset_cm, det.aim_m, truth.aim_m) \
-            if det.valid else None
+        raw_o = det.offset_ahead(truth.aim_m) if det.valid else None
         f = tracker.update(det.heading_deg, raw_o)
         series.append({"frame": k, "true_heading_deg": truth.heading_deg,
                        "true_offset_cm": truth.offset_cm, "raw_heading_deg": det.heading_deg,

@@ -10,8 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from host.vision.localize import camera_for, offset_at
-from host.vision.pipelines import IMAGE_SUFFIXES, PIPELINES, detect, load_image
+from host.vision.localize import camera_for
+from host.vision.pipelines import (IMAGE_SUFFIXES, PIPELINES, detect, load_image,
+                                   sequence_params)
 from host.vision.ours import ROW_MODELS
 from host.vision.result import Detection, VisionError
 
@@ -187,9 +188,7 @@ def cmd_video(args) -> int:
     from host.can_link import FrameError, GuidanceSender, bus_from_args
     from host.vision.kalman import GuidanceTracker
 
-    if args.pipeline == "ours" and args.rows is None:
-        args.rows = "curved"        # a sequence: the tracker filters the curved model's scatter
-    params = _params(args)
+    params = {**sequence_params(args.pipeline), **_params(args)}
     if not 1.0 <= args.fps <= 240.0:
         raise _Usage(f"--fps must be in 1..240, got {args.fps}")
     if not 0.0 <= args.aim_distance_cm <= 1000.0:
@@ -216,8 +215,7 @@ def cmd_video(args) -> int:
             # (CameraGeometry.d_max_m), a fixed distance ahead whatever the crop's height
             o_aim = None
             if det is not None and det.valid:
-                aim = camera_for(geo, frame.shape[1], frame.shape[0]).d_max_m
-                o_aim = offset_at(det.heading_deg, det.offset_cm, det.aim_m, aim)
+                o_aim = det.offset_ahead(camera_for(geo, frame.shape[1], frame.shape[0]).d_max_m)
             f = tracker.update(det.heading_deg if det else None, o_aim)
             ok = f.valid and f.fresh
             try:

@@ -44,7 +44,7 @@ import cv2
 import numpy as np
 
 from host.vision.localize import camera_for, localize_guidance
-from host.vision.result import Detection
+from host.vision.result import Detection, VisionError
 from sim.camera import CameraGeometry
 
 __all__ = ["detect_ours", "vegetation_mask", "band_periods", "ROW_MODELS"]
@@ -276,7 +276,7 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
     bending, quadratic in v (``curved``, for a frame sequence whose guidance a tracker filters:
     step 4 of the module docstring)."""
     if rows not in ROW_MODELS:
-        raise ValueError(f"row model {rows!r} is not one of {', '.join(ROW_MODELS)}")
+        raise VisionError(f"row model {rows!r} is not one of {', '.join(ROW_MODELS)}")
     c_deg = 1 if rows == "straight" else 2
     h0, w0 = bgr.shape[:2]
     det = Detection(w0, h0)

@@ -9,12 +9,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from host.vision.ours import ROW_MODELS, detect_ours
+from host.vision.ours import detect_ours
 from host.vision.paper import detect_paper
 from host.vision.result import Detection, VisionError
 from sim.camera import CameraGeometry
 
-__all__ = ["PIPELINES", "detect", "load_image", "IMAGE_SUFFIXES"]
+__all__ = ["PIPELINES", "detect", "load_image", "IMAGE_SUFFIXES", "sequence_params"]
 
 PIPELINES = ("ours", "paper")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
@@ -56,6 +56,13 @@ def load_image(path: str | Path) -> np.ndarray:
     return img
 
 
+def sequence_params(pipeline: str) -> dict:
+    """What a pipeline is given for a frame sequence whose guidance a tracker filters (``vision
+    video``, the closed loop, the Kalman test): ours follows the rows' bend (``rows="curved"``,
+    host.vision.ours step 4); the paper's takes the same parameters as for one frame."""
+    return {"rows": "curved"} if pipeline == "ours" else {}
+
+
 def detect(image: np.ndarray, pipeline: str = "ours", geometry: CameraGeometry | None = None,
            plane_z_m: float | None = None, **params) -> Detection:
     """The guidance of one BGR frame by ``pipeline`` (``ours`` or ``paper``); ``geometry`` the
@@ -74,8 +81,6 @@ def detect(image: np.ndarray, pipeline: str = "ours", geometry: CameraGeometry |
         raise VisionError(f"a colour frame needs 3 channels, this one has {image.shape[2]}")
     if "thr" in params and not 1 <= int(params["thr"]) <= 10000:
         raise VisionError(f"accumulated threshold {params['thr']} is outside 1..10000")
-    if "rows" in params and params["rows"] not in ROW_MODELS:
-        raise VisionError(f"row model {params['rows']!r} is not one of {', '.join(ROW_MODELS)}")
     t0 = time.perf_counter()
     h, w = image.shape[:2]
     if h < 8 or w < 8:

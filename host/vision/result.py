@@ -49,6 +49,12 @@ class Detection:
     def valid(self) -> bool:
         return self.guidance is not None and self.offset_cm is not None
 
+    def offset_ahead(self, to_m: float) -> float:
+        """The guidance line's offset (cm) ``to_m`` ahead instead of at ``aim_m``
+        (host.vision.localize.offset_at)."""
+        from host.vision.localize import offset_at
+        return offset_at(self.heading_deg, self.offset_cm, self.aim_m, to_m)
+
     def as_json(self) -> dict:
         out = {"width": self.width, "height": self.height,
                "rows": [_line(r) for r in self.rows], "left": _line(self.left),
