@@ -6,8 +6,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim.camera import (CameraGeometry, SceneSpec, SyntheticCamera, curved_rows,
-                        straight_rows)
+from sim.camera import (LEAF_SCALE, CameraGeometry, SceneSpec, SyntheticCamera, curved_rows,
+                        leaf_scale, straight_rows)
 
 SMALL = (640, 360)
 
@@ -99,6 +99,29 @@ def test_taller_maize_covers_more_of_the_frame():
                               size=SMALL)
         ratios.append(cam.render(5000.0, frame_seed=1)[1].target_pixel_ratio)
     assert ratios[0] < ratios[1] < ratios[2]      # Table 1: the ratio grows with the stage
+
+
+@pytest.mark.parametrize("growth_cm, lo, hi", [(30, 5.2, 9.57), (40, 6.7, 12.9),
+                                                (80, 9.1, 16.3)])
+def test_target_pixel_ratio_falls_in_table_1s_range(growth_cm, lo, hi):
+    """The leaves' size (``LEAF_SCALE``) puts the mean target pixel ratio of the experiments'
+    full-HD frames at each stage inside the range Table 1 reports for that stage over its light
+    bands, away from its edges (frames of a seed the calibration did not use)."""
+    import numpy as np
+
+    from host.experiments.vision import draw_frame
+    rng = np.random.default_rng(77)
+    r = [draw_frame(rng, growth_cm=growth_cm, light="mid")[1].target_pixel_ratio * 100.0
+         for _ in range(6)]
+    margin = 0.15 * (hi - lo)
+    assert lo + margin < float(np.mean(r)) < hi - margin, r
+
+
+def test_leaf_scale_is_linear_between_the_stages_and_constant_outside():
+    assert leaf_scale(30.0) == LEAF_SCALE[0][1] and leaf_scale(80.0) == LEAF_SCALE[-1][1]
+    assert leaf_scale(10.0) == leaf_scale(30.0) and leaf_scale(120.0) == leaf_scale(80.0)
+    mid = leaf_scale(60.0)
+    assert mid == pytest.approx((LEAF_SCALE[1][1] + LEAF_SCALE[2][1]) / 2.0)
 
 
 def test_the_top_light_band_overexposes():

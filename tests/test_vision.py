@@ -101,10 +101,18 @@ def test_ours_curved_row_model_follows_a_bend_to_the_aiming_point(radius_m):
     its top end, the aiming point, is nearer the true line than the straight model's (whose end
     lies about L^2 / 12R off, ours docstring)."""
     top = {"straight": [], "curved": []}
+    bends, true_bends = [], []
+
+    def bow(g):                     # the polyline's largest distance from its chord, px
+        chord = g[0, 0] + (g[-1, 0] - g[0, 0]) * (g[:, 1] - g[0, 1]) / (g[-1, 1] - g[0, 1])
+        b = g[:, 0] - chord
+        return b, float(np.max(np.abs(b)))
+
     for seed in (3, 4, 5, 6):
         line = curved_rows(0.0, 0.0, radius_m, start_mm=6000.0 + 701.0 * seed)
         frame, truth, cam = _frame(line=line, seed=seed)
         t = np.asarray(truth.guidance_px)
+        true_bends.append(bow(t)[1])
         for rows in top:
             det = detect(frame, "ours", geometry=cam.geometry, rows=rows)
             assert det.valid, det.reason
@@ -112,13 +120,14 @@ def test_ours_curved_row_model_follows_a_bend_to_the_aiming_point(radius_m):
             tu = np.interp(g[:, 1], t[:, 1], t[:, 0])
             top[rows].append(abs(g[0, 0] - tu[0]))
             if rows == "curved":
-                chord = g[0, 0] + (g[-1, 0] - g[0, 0]) * (g[:, 1] - g[0, 1]) / (g[-1, 1] - g[0, 1])
-                bend = g[:, 0] - chord
-                assert np.max(np.abs(bend)) > 3.0, seed
+                bend, size = bow(g)
+                bends.append(size)
                 # a row bending right (positive radius) bows the polyline's middle left of
                 # its chord in the image, and the other way
                 assert np.sign(bend[len(bend) // 2]) == -np.sign(radius_m), seed
                 assert np.median(np.abs(g[:, 0] - tu)) < 0.01 * frame.shape[1], seed
+    # the bow is the rows' (some 9 px at 960x540 here), give or take the plants' scatter
+    assert np.mean(bends) > 0.4 * np.mean(true_bends), (bends, true_bends)
     assert np.mean(top["curved"]) < 0.6 * np.mean(top["straight"]), top
 
 

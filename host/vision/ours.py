@@ -51,7 +51,7 @@ __all__ = ["detect_ours", "vegetation_mask", "band_periods", "ROW_MODELS"]
 
 _MIN_STRENGTH = 0.12
 _BEND_GAIN = 0.5      # a bent row model must leave at most this share of a straight one's
-_MIN_CONFIDENCE = 0.2   # below it the rows are reported but no guidance line
+_MIN_CONFIDENCE = 0.15  # below it the rows are reported but no guidance line
 _FAR_POWER = 2.0       # the joint fit's weight grows with the distance to this power (fit docstring)
 _FLOOR = 12            # excess green below this is never vegetation (8-bit units)
 
