@@ -18,8 +18,9 @@ What a frame holds (every number with its source or ``ours``):
 - Plants at the three growth heights of Table 1 (30, 40, 80 cm) as 3-D leaves (maize is
   distichous: the leaves alternate in one plane, ours), more leaves and larger with height, their
   size calibrated (``LEAF_SCALE``) so that the frames' target pixel ratio falls in the middle of
-  Table 1's range at each stage (7.4, 9.8 and 12.7 %); at 80 cm nine leaves a plant, the leaves
-  of neighbouring plants overlapping along the row (sec. 3.1: "overlapped with each other").
+  Table 1's range at each stage (7.4, 9.8 and 12.7 %); at 80 cm nine leaves a plant, long and
+  narrow, their tips reaching the middle of the inter-row where the neighbouring row's meet them
+  (sec. 3.1: "overlapped with each other, close to ridge sealing").
 - Weeds at ``weeds_per_m2`` (Table 1: 11-44 plants/m^2) as small rosettes.
 - Soil with the paper's colour statistics (sec. 2.2.2, Figure 4a: soil B above R and G),
   texture and clods.
@@ -225,21 +226,24 @@ _LEAF_BGR = np.array([58.0, 150.0, 92.0], dtype=np.float32)
 _WEED_BGR = np.array([62.0, 128.0, 104.0], dtype=np.float32)
 _MID_LUX = 8.0
 
-# Leaf size against growth height: a factor on the leaves' length and width (both), calibrated so
-# that the frames' mean target pixel ratio at each of Table 1's stages falls in the middle of the
-# range Table 1 reports for that stage over its three light bands (30 cm: 5.2-9.57 %, 40 cm:
-# 6.7-12.9 %, 80 cm: 9.1-16.3 %); linear in between, constant outside. Without it (a factor 1:
-# leaves 0.7 of the plant's height long, 2 cm + 5 % of it wide, a common maize habit) the frames
-# held 10.5, 15.9 and 52.9 % at the three stages: the paper's 80 cm maize, whose leaves it says
-# overlap "close to ridge sealing", covers a seventh of its frames, not half. Measured by
-# tests/test_camera.py (`test_target_pixel_ratio_falls_in_table_1s_range`).
-LEAF_SCALE = ((30.0, 0.82), (40.0, 0.76), (80.0, 0.40))
+# Leaf size against growth height: (growth cm, factor on the leaves' length, factor on their
+# width), linear in between, constant outside. Without it (factors 1: leaves 0.7 of the plant's
+# height long, 2 cm + 5 % of it wide, a common maize habit) the frames held 10.5, 15.9 and
+# 52.9 % target pixels at the three stages, where Table 1 reports 5.2-9.57, 6.7-12.9 and
+# 9.1-16.3 % (over its light bands): the paper's 80 cm maize covers a seventh of its frames,
+# not half. So: at 30 and 40 cm one factor on both, calibrated so that the frames' mean ratio
+# falls in the middle of Table 1's range (7.4 and 9.8 %); at 80 cm the length from sec. 3.1
+# ("obviously enlarged, and overlapped with each other, close to ridge sealing": the longest
+# leaf's tip reaches the middle of the inter-row, 0.3 m from its stem) and the width calibrated
+# to the middle of the range (12.7 %). Calibrated on seed 1's frames; tests/test_camera.py
+# checks the ratio on another seed's.
+LEAF_SCALE = ((30.0, 0.82, 0.82), (40.0, 0.76, 0.76), (80.0, 0.58, 0.25))
 
 
-def leaf_scale(growth_cm: float) -> float:
-    """The factor on leaf length and width at ``growth_cm`` (``LEAF_SCALE``)."""
-    hs, ks = zip(*LEAF_SCALE)
-    return float(np.interp(growth_cm, hs, ks))
+def leaf_scale(growth_cm: float) -> tuple[float, float]:
+    """The factors on leaf length and on leaf width at ``growth_cm`` (``LEAF_SCALE``)."""
+    hs, kl, kw = zip(*LEAF_SCALE)
+    return float(np.interp(growth_cm, hs, kl)), float(np.interp(growth_cm, hs, kw))
 
 
 class SyntheticCamera:
@@ -454,13 +458,13 @@ class SyntheticCamera:
         i = np.arange(n_max)[None, :]
         az = plane[:, None] + np.where(i % 2 == 1, math.pi, 0.0) + (d[..., 0] - 0.5) * 0.5
         az = az + s.wind_m_s * 0.03 * frng.normal(0.0, 1.0, az.shape)      # wind
-        k = leaf_scale(s.growth_cm)
+        k, kw = leaf_scale(s.growth_cm)
         length = (h * 0.7 * k)[:, None] * (0.85 + 0.15 * d[..., 1]) * (0.55 + 0.45 * (i + 1) /
                                                                        n[:, None])
         z0 = h[:, None] * (0.08 + 0.55 * i / np.maximum(1, n[:, None] - 1)) * 0.8
         rise = 0.5 + 0.5 * d[..., 2]
         droop = (0.6 + 0.5 * d[..., 3]) * (1.0 + s.wind_m_s * 0.02)
-        width = ((0.02 + 0.05 * h) * k)[:, None] * (0.7 + 0.4 * d[..., 4])
+        width = ((0.02 + 0.05 * h) * kw)[:, None] * (0.7 + 0.4 * d[..., 4])
         t = np.linspace(0.0, 1.0, 7)
         r = length[..., None] * t * 0.92
         z = np.maximum(z0[..., None] + length[..., None] * (rise[..., None] * t - droop[..., None]

@@ -118,10 +118,20 @@ def test_target_pixel_ratio_falls_in_table_1s_range(growth_cm, lo, hi):
 
 
 def test_leaf_scale_is_linear_between_the_stages_and_constant_outside():
-    assert leaf_scale(30.0) == LEAF_SCALE[0][1] and leaf_scale(80.0) == LEAF_SCALE[-1][1]
+    assert leaf_scale(30.0) == LEAF_SCALE[0][1:] and leaf_scale(80.0) == LEAF_SCALE[-1][1:]
     assert leaf_scale(10.0) == leaf_scale(30.0) and leaf_scale(120.0) == leaf_scale(80.0)
-    mid = leaf_scale(60.0)
-    assert mid == pytest.approx((LEAF_SCALE[1][1] + LEAF_SCALE[2][1]) / 2.0)
+    length, width = leaf_scale(60.0)
+    assert length == pytest.approx((LEAF_SCALE[1][1] + LEAF_SCALE[2][1]) / 2.0)
+    assert width == pytest.approx((LEAF_SCALE[1][2] + LEAF_SCALE[2][2]) / 2.0)
+
+
+def test_at_80_cm_the_leaves_reach_the_middle_of_the_inter_row():
+    """Sec. 3.1: at 80 cm "the leaves were obviously enlarged, and overlapped with each other,
+    close to ridge sealing": the longest leaf's tip reaches half the 0.6 m row spacing, and the
+    leaves are longer than at 40 cm (narrower, so that the pixel ratio stays Table 1's)."""
+    reach = lambda h: 0.7 * h * leaf_scale(h * 100)[0] * 0.92    # _leaves: r = length t 0.92
+    assert reach(0.8) == pytest.approx(0.3, abs=0.01)
+    assert reach(0.8) > 1.4 * reach(0.4)
 
 
 def test_the_top_light_band_overexposes():

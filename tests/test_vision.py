@@ -14,7 +14,8 @@ from host.vision.crda import crda, rows_u_from_polylines
 from host.vision.kalman import GuidanceTracker, ScalarKalman
 from host.vision.localize import exact_point, heading_offset, offset_at, paper_point
 from host.vision.result import Detection
-from host.vision.paper import coupled_grey, slope_outlier_filter, tangent_bisector
+from host.vision.paper import (coupled_grey, image_slope, slope_outlier_filter,
+                               tangent_bisector)
 from sim.camera import CameraGeometry, SceneSpec, SyntheticCamera, curved_rows, straight_rows
 
 
@@ -261,6 +262,15 @@ def test_algorithm_1_drops_the_farthest_slope_until_all_are_within_t():
     assert sorted(keep) == [0, 1, 2, 4]
     assert slope_outlier_filter([0.1, 0.2, 0.25], 0.2) == [0, 1, 2]
     assert slope_outlier_filter([], 0.2) == []
+
+
+def test_algorithm_1_filters_the_slopes_as_the_images_dy_dx():
+    """Rows near the vertical: three lines at 80 deg from the horizontal and one at 77 deg. As
+    dy/dx (5.67 and 4.33) T = 0.2 drops the odd one; as dx/dy (0.176 and 0.231) it would not."""
+    k_dxdy = [1 / math.tan(math.radians(a)) for a in (80.0, 80.0, 80.0, 77.0)]
+    assert slope_outlier_filter(k_dxdy, 0.2) == [0, 1, 2, 3]
+    assert slope_outlier_filter([image_slope(k) for k in k_dxdy], 0.2) == [0, 1, 2]
+    assert image_slope(-0.25) == -4.0 and image_slope(0.0) == 1e6
 
 
 @given(st.floats(-2, 2), st.floats(-2, 2))

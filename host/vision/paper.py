@@ -12,8 +12,13 @@
    ``thr`` (35 best of 25 / 35 / 45, Table 2).
 6. Lines that run through the ROI (over the middle four fifths of the height) split into the left and right sets by the sign of their
    slope, Algorithm 1 on each (T = 0.2: the element farthest from the set's mean is dropped
-   while it is farther than T); each auxiliary line is the mean of its set's inliers, each
-   weighted by its accumulated votes.
+   while it is farther than T) on the slopes as the image's dy/dx, the slope's usual sense and
+   formula (2)'s eta: on rows seen near the vertical (dy/dx some 4-20) T = 0.2 keeps the lines
+   of nearly one direction, the "preferring small" the paper chose it by (on dx/dy, 0.2 is some
+   11 deg and passed lines through a few chance-aligned points: 45.0-61.7 % accurate at
+   threshold 35 on three seeds where dy/dx gives 58.3-68.3 %, and threshold 25 then best on
+   one of them); each auxiliary line is the mean of its set's inliers, each weighted by its
+   accumulated votes.
 7. The guidance line bisects the two auxiliary lines: the tangent formula (2) gives its slope,
    it runs through their intersection.
 8. Heading and offset at the aiming point by formulas (5) and (6).
@@ -35,7 +40,7 @@ from host.vision.result import Detection
 from sim.camera import CameraGeometry
 
 __all__ = ["detect_paper", "coupled_grey", "feature_points", "slope_outlier_filter",
-           "tangent_bisector"]
+           "image_slope", "tangent_bisector"]
 
 WORK_ROWS = 1080
 
@@ -105,6 +110,14 @@ def slope_outlier_filter(slopes: list, t: float = 0.2) -> list:
     return idx
 
 
+def image_slope(k_dxdy: float) -> float:
+    """The line's slope as the image's y over x (formula (2)'s and Algorithm 1's eta) from our
+    dx/dy; a vertical line (dx/dy 0) as +-1e6, the sign of the set it was put in (right)."""
+    if abs(k_dxdy) < 1e-6:
+        return math.copysign(1e6, k_dxdy) if k_dxdy else 1e6
+    return 1.0 / k_dxdy
+
+
 def tangent_bisector(k1: float, k2: float) -> float:
     """Formula (2) for slopes in dx/dy: the slope whose angle is equally far from both lines,
     the bisector that lies between them (near the vertical)."""
@@ -164,7 +177,7 @@ def detect_paper(bgr: np.ndarray, geometry: CameraGeometry | None = None,
         return det
     aux = []
     for side in (left, right):
-        keep = slope_outlier_filter([k for k, _, _ in side], outlier_t)
+        keep = slope_outlier_filter([image_slope(k) for k, _, _ in side], outlier_t)
         wts = [side[i][2] for i in keep]           # each line as strong as its votes
         xt = float(np.average([side[i][1][0] for i in keep], weights=wts))
         xb = float(np.average([side[i][1][1] for i in keep], weights=wts))
