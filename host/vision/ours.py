@@ -51,7 +51,11 @@ __all__ = ["detect_ours", "vegetation_mask", "band_periods", "ROW_MODELS"]
 
 _MIN_STRENGTH = 0.12
 _BEND_GAIN = 0.5      # a bent row model must leave at most this share of a straight one's
-_MIN_CONFIDENCE = 0.15  # below it the rows are reported but no guidance line
+# below it the rows are reported but no guidance line: frames without crop rows (weeds only at
+# 150 /m^2, or the crop strewn 0.3 m either side of its rows; 12 frames each, session 13)
+# measure 0.05 and 0.11 at most, frames of rows 0.19 at least (120 frames of two seeds, all
+# right); 0.2 until the frames' leaves were calibrated to Table 1, when rows measured higher
+_MIN_CONFIDENCE = 0.15
 _FAR_POWER = 2.0       # the joint fit's weight grows with the distance to this power (fit docstring)
 _FLOOR = 12            # excess green below this is never vegetation (8-bit units)
 
