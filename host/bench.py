@@ -169,7 +169,11 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     * idle for ``idle_s`` and under the paced load, a bare 10 ms loop runs beside it in another
       process (``bare_p99_ms``, ``lateness_ratio`` = ours / bare at p99); idle 30 s by default:
       a p99 of some ten microseconds over 1000 scans is its ten largest samples, and the ratio
-      of two such moved from 1.1 to 2.1 between runs of the same code;
+      of two such moved from 1.1 to 2.1 between runs of the same code. Both ratios compare like
+      with like: the median over the turns (idle: up to three of 10 s or more) or the load's
+      segments of each side's p99 in that turn (until session 13 the loaded ratio divided the
+      p99 of all segments pooled, which a single slow segment decides, by the median of the
+      bare loop's; ``lateness_p99_ms`` is still the pooled one, against the 0.5 ms target);
     * ``flood_n`` connections opened at once (all but the server's limit closed at once): the
       loop's lateness meanwhile (``flood``);
     * the same paced and saturating loads on a stock pymodbus server (plain datastore, its own
@@ -264,15 +268,27 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     def ratio(a, b):
         return round(a / b, 3) if a is not None and b else None
 
+    def median(xs):
+        xs = [x for x in xs if x is not None]
+        return statistics.median(xs) if xs else None
+
     # idle: the soft-PLC alone, beside a bare 10 ms loop (both without the bare loop's own
-    # start-up, as under load below)
-    skip = startup(idle_s)
-    b = bare(idle_s, skip)
-    time.sleep(skip)
-    window()
-    time.sleep(idle_s - skip)
-    idle_p99 = p99(rt.stats.lateness_ns)
-    bare_idle = bare_p99(b)
+    # start-up, as under load below), in turns of 10 s or more (up to three): each side's p99
+    # is the median of its turns', as under the load, so that one slow phase of the machine
+    # does not decide the ratio
+    turns = max(1, min(3, int(idle_s // 10)))
+    idle_lat, idle_ours, idle_bare = [], [], []
+    for _ in range(turns):
+        turn = idle_s / turns
+        skip = startup(turn)
+        b = bare(turn, skip)
+        time.sleep(skip)
+        window()
+        time.sleep(turn - skip)
+        idle_ours.append(p99(rt.stats.lateness_ns))
+        idle_lat += list(rt.stats.lateness_ns)
+        idle_bare.append(bare_p99(b))
+    idle_p99 = p99(sorted(idle_lat))
     # the paced load on ours and on a stock pymodbus server (plain datastore, its own process),
     # in alternating segments of one run: the machine's own slow and fast phases (a shared
     # virtual CPU) fall on both alike. A bare 10 ms loop runs beside ours in its segments.
@@ -281,7 +297,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         stock_srv, stock_port = stock_server()
         rounds = max(1, min(6, int(seconds // 10)))
         seg = seconds / rounds
-        ours_runs, stock_runs, bares, lat = [], [], [], []
+        ours_runs, stock_runs, bares, lat, lat_segs = [], [], [], [], []
         overruns = 0
         overrun_at: list = []
         worst_scan = 0
@@ -293,6 +309,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
             b = bare(seg, startup(seg))
             ours_runs.append(load(seg, rate, started=window))
             bares.append(bare_p99(b))
+            lat_segs.append(p99(rt.stats.lateness_ns))
             lat += list(rt.stats.lateness_ns)
             overruns += rt.stats.overruns - overruns0
             overrun_at += list(rt.stats.overrun_at_ms[overruns0:])
@@ -303,8 +320,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         lat.sort()
         paced = _pooled(ours_runs)
         stock = _pooled(stock_runs)
-        bares = [x for x in bares if x is not None]
-        bare_loaded = statistics.median(bares) if bares else None
+        bare_loaded = median(bares)
         # the stock server is not left beside ours while ours is flooded and saturated (a
         # third busy process on two cores); it comes back, alone, for its own saturation
         stock_srv.stop()
@@ -349,11 +365,17 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                          "overruns": overruns, "overrun_at_ms": overrun_at,
                          "max_scan_ms": round(worst_scan / 1e6, 3),
                          "saturated_lateness_p99_ms": round(percentile(lat_sat, 99) / 1e6, 4),
+                         # the ratios: the median of the segments' p99s on both sides (the
+                         # bare loop reports one p99 a segment); lateness_p99_ms pools them
+                         "segments_p99_ms": median(lat_segs),
                          "bare_p99_ms": bare_loaded,
-                         "lateness_ratio": ratio(lat_p99, bare_loaded),
-                         "idle": {"seconds": idle_s, "lateness_p99_ms": idle_p99,
-                                  "bare_p99_ms": bare_idle,
-                                  "lateness_ratio": ratio(idle_p99, bare_idle)},
+                         "lateness_ratio": ratio(median(lat_segs), bare_loaded),
+                         "idle": {"seconds": idle_s, "turns": turns,
+                                  "lateness_p99_ms": idle_p99,
+                                  "turns_p99_ms": median(idle_ours),
+                                  "bare_p99_ms": median(idle_bare),
+                                  "lateness_ratio": ratio(median(idle_ours),
+                                                          median(idle_bare))},
                          "flood": fl}}
 
 

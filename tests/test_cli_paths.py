@@ -220,7 +220,12 @@ def test_bench_modbus_part_on_one_second():
     assert m["p99_ratio"] == round(m["p99_ms"] / m["stock"]["p99_ms"], 3)
     assert m["throughput_ratio"] > 0
     assert rt["bare_p99_ms"] is not None and rt["lateness_ratio"] is not None
-    assert rt["idle"]["bare_p99_ms"] is not None and rt["idle"]["lateness_p99_ms"] >= 0
+    # like with like: the median of the segments' p99s over the bare loop's
+    assert rt["lateness_ratio"] == round(rt["segments_p99_ms"] / rt["bare_p99_ms"], 3)
+    idle = rt["idle"]
+    assert idle["bare_p99_ms"] is not None and idle["lateness_p99_ms"] >= 0
+    assert idle["turns"] >= 1
+    assert idle["lateness_ratio"] == round(idle["turns_p99_ms"] / idle["bare_p99_ms"], 3)
     fl = rt["flood"]
     assert fl["connections"] == 1000 and fl["refused"] >= 500    # closed at once, not queued
     assert fl["closed_by_server"] + fl["not_closed"] + fl["failed"] == 1000
