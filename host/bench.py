@@ -154,7 +154,7 @@ def _pooled(runs: list) -> dict:
     p99s = [r["p99_ms"] for r in runs if r.get("p99_ms") is not None]
     return {"requests_per_s": round(sum(rps) / len(rps), 1) if rps else 0.0,
             "p99_ms": round(statistics.median(p99s), 3) if p99s else None,
-            "segments": len(runs)}
+            "segments": len(runs), "segments_p99_ms": [round(x, 3) for x in p99s]}
 
 
 def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
@@ -270,7 +270,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
 
     def median(xs):
         xs = [x for x in xs if x is not None]
-        return statistics.median(xs) if xs else None
+        return round(statistics.median(xs), 5) if xs else None
 
     # idle: the soft-PLC alone, beside a bare 10 ms loop (both without the bare loop's own
     # start-up, as under load below), in turns of 10 s or more (up to three): each side's p99
@@ -349,10 +349,12 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     return {"modbus": {"clients": clients, "requests_per_s": paced["requests_per_s"],
                        "p99_ms": paced["p99_ms"], "offered_per_s": rate,
                        "segments": paced["segments"],
+                       "segments_p99_ms": paced["segments_p99_ms"],
                        "max_requests_per_s": sat["requests_per_s"],
                        "max_p99_ms": sat["p99_ms"],
                        "stock": {"requests_per_s": stock["requests_per_s"],
                                  "p99_ms": stock["p99_ms"],
+                                 "segments_p99_ms": stock["segments_p99_ms"],
                                  "max_requests_per_s": stock_sat["requests_per_s"]},
                        # latency at the paced load; throughput at saturation (paced, both
                        # answer what is offered)

@@ -218,6 +218,7 @@ def test_bench_modbus_part_on_one_second():
     # the baselines of the same run: a stock pymodbus server, a bare 10 ms loop, a flood
     assert m["stock"]["requests_per_s"] > 0 and m["stock"]["p99_ms"] > 0
     assert m["p99_ratio"] == round(m["p99_ms"] / m["stock"]["p99_ms"], 3)
+    assert len(m["segments_p99_ms"]) == m["segments"] == len(m["stock"]["segments_p99_ms"])
     assert m["throughput_ratio"] > 0
     assert rt["bare_p99_ms"] is not None and rt["lateness_ratio"] is not None
     # like with like: the median of the segments' p99s over the bare loop's
