@@ -504,3 +504,22 @@ def test_robustness_bars_name_each_missed_cell_in_plain_numbers():
     assert "paper: lowest band is mid, not high ({'low': 0.3, 'mid': 0.183, 'high': 0.3})" \
         in fails
     assert not any("np." in f for f in fails)
+
+
+def test_the_curved_models_bend_is_the_cameras_image_of_a_ground_parabola():
+    """Rows bending on the ground as a parabola (sim.camera.curved_rows, 16 m): their image is
+    ``a + b v + k g(v)`` exactly (host.vision.ours._Bend), where a quadratic in v leaves tens of
+    times the residual at full HD."""
+    from host.vision.ours import _bend_basis
+    cam = SyntheticCamera(curved_rows(0.0, 0.0, 16.0, start_mm=0.0),
+                          SceneSpec(vibration_deg=0.0), seed=3)
+    _, truth = cam.render(0.0, 0.0, 0.0, frame_seed=1)
+    t = np.asarray(truth.guidance_px)
+    v, u = t[:, 1] - 0.5, t[:, 0]
+    g = _bend_basis(cam.geometry, 1.0, cam.geometry.height)
+    A = np.stack([g(v), v, np.ones_like(v)], 1)
+    bent = u - A @ np.linalg.lstsq(A, u, rcond=None)[0]
+    quad = u - np.polyval(np.polyfit(v, u, 2), v)
+    assert np.max(np.abs(bent)) < 0.05, np.max(np.abs(bent))
+    assert np.max(np.abs(quad)) > 20 * np.max(np.abs(bent)), (np.max(np.abs(quad)),
+                                                              np.max(np.abs(bent)))

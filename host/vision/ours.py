@@ -24,7 +24,9 @@ perspective of a plane) and the centre c(v) linear for straight rows, curved for
    sequence whose guidance a tracker filters takes it quadratic (``rows="curved"``: the
    closed loop and ``vision video``): the tracker averages the scatter away, not the bias a
    straight line has on a bending row (a straight fit's end lies some L^2 / 12R off a row of
-   radius R over L of view: a centimetre on the S-shaped track's 16 m).
+   radius R over L of view: a centimetre on the S-shaped track's 16 m). The curved centre is
+   not a polynomial in v but the camera's image of a parabola on the ground (``_Bend``: a
+   quadratic in v under-bends toward the top of the view, where the aiming point is).
 5. The auxiliary lines are the two rows either side of the image centre at the bottom; the
    guidance line is their midpoint row by row (on the ground it is the centre line between
    them, exactly so for a camera without roll); heading and offset at the aiming point by the
@@ -147,9 +149,46 @@ def band_periods(spectra: "_Spectra", d_min: float, d_max: float):
 _NBINS = 48
 
 
+class _Bend:
+    """The row centre of the curved model: ``c(v) = k g(v) + b v + a``, where ``g`` is the image
+    of a parabola on the ground (lateral ``Y^2``, Y the distance ahead) seen through the camera:
+    for a camera without roll a lateral ground offset X shows at ``f X / z`` (z the depth along
+    the axis), so the ground model ``X = X0 + theta Y + kappa Y^2 / 2`` shows as ``a + b v`` (X0
+    and theta Y over z are affine in v on a plane) plus ``kappa / 2 Y^2 / z``, which no
+    polynomial in v follows toward the top of the view, where Y grows fastest (a quadratic in v
+    under-bends there, at the aiming point). The plane's height only scales g (absorbed in k).
+    ``g`` is normalized to span about the image's height over its rows."""
+
+    __slots__ = ("coef", "g")
+
+    def __init__(self, coef, g) -> None:
+        self.coef = np.asarray(coef, dtype=float)
+        self.g = g
+
+    def __call__(self, v):
+        k, b, a = self.coef
+        return k * self.g(v) + b * np.asarray(v, dtype=float) + a
+
+
+def _bend_basis(geo: CameraGeometry, sy: float, h: int):
+    """``g(v)`` of :class:`_Bend` for a work image ``sy`` times smaller than ``geo``'s frame."""
+    def raw(v):
+        vf = (np.asarray(v, dtype=float) + 0.5) * sy
+        _, Y = geo.ground(np.full(np.shape(vf), geo.width / 2.0), vf, 0.0)
+        _, _, z = geo.project(0.0, Y, 0.0)
+        return Y * Y / z
+    lo, hi = raw(np.array([h - 1.0, 0.0]))
+    scale = (h / (hi - lo)) if np.isfinite(hi - lo) and hi != lo else 0.0
+    base = float(lo)
+    return lambda v: (raw(v) - base) * scale
+
+
 def _polyval(p, x):
     """``numpy.polyval`` by Horner's rule, the same operations without its argument handling
-    (called some fifty times a frame on a handful of numbers)."""
+    (called some fifty times a frame on a handful of numbers); a :class:`_Bend` evaluates
+    itself."""
+    if isinstance(p, _Bend):
+        return p(x)
     y = 0.0 * np.asarray(x, dtype=float) + p[0]
     for a in p[1:]:
         y = y * x + a
@@ -370,7 +409,10 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
         cc = np.concatenate([np.zeros(c_deg - 1),
                              _polyfit(vc[kept], _polyval(c_coef, vc[kept]), 1)])
         dc = _polyfit(vc[kept], _polyval(d_coef, vc[kept]), 1)
-        best = _joint_fit(cums, kept, vc, cc, dc, w, c_deg)
+        g = _bend_basis(camera_for(geometry, w0, h0), h0 / h, h) if c_deg == 2 else None
+        if g is not None:
+            cc = _Bend(cc, g)
+        best = _joint_fit(cums, kept, vc, cc, dc, w, c_deg, g)
     # the refined model, unless the comb's rows lie closer to the vegetation's own centroids
     # around them (a real photograph's rows may not be the even lattice the refinement
     # assumes); both measured the same way
@@ -463,7 +505,7 @@ def _apparent_plane(geo, c_coef, d_coef, i_left, v_top, h, sx, sy, spacing_m) ->
     return float(min(max(z, 0.0), 0.9 * geo.height_m))
 
 
-def _joint_fit(cums, kept, vc, c_coef, d_coef, w, c_deg):
+def _joint_fit(cums, kept, vc, c_coef, d_coef, w, c_deg, g=None):
     """Every row's centroid in every kept band (near the model), then the model's coefficients
     by weighted least squares on all of them; points more than a tenth of a period off are
     dropped and the fit repeated. Returns (c, d, weighted mean squared residual) or None when
@@ -492,8 +534,11 @@ def _joint_fit(cums, kept, vc, c_coef, d_coef, w, c_deg):
         return None
     # columns: v^c_deg .. v^0 for c, then i * v^d_deg .. i for d
     d_deg = len(d_coef) - 1
-    A = np.concatenate([V[:, None] ** np.arange(c_deg, -1, -1)[None, :],
-                        I[:, None] * V[:, None] ** np.arange(d_deg, -1, -1)[None, :]], axis=1)
+    cols = V[:, None] ** np.arange(c_deg, -1, -1)[None, :]
+    if g is not None:                   # the curved model's bend as the camera shows it
+        cols[:, 0] = g(V)
+    A = np.concatenate([cols, I[:, None] * V[:, None] ** np.arange(d_deg, -1, -1)[None, :]],
+                       axis=1)
     keep = np.ones(V.size, dtype=bool)
     sol = None
     for _ in range(2):
@@ -508,7 +553,8 @@ def _joint_fit(cums, kept, vc, c_coef, d_coef, w, c_deg):
         keep = new
     r = (A @ sol - U)[keep]
     ssr = float(np.sum(Wt[keep] * r * r) / max(np.sum(Wt[keep]), 1e-12))
-    return sol[:c_deg + 1], sol[c_deg + 1:], ssr
+    c = _Bend(sol[:c_deg + 1], g) if g is not None else sol[:c_deg + 1]
+    return c, sol[c_deg + 1:], ssr
 
 
 def _lattice_residual(cums, kept, vc, c_coef, d_coef, w) -> float:
