@@ -16,7 +16,7 @@
    formula (2)'s eta: on rows seen near the vertical (dy/dx some 4-20) T = 0.2 keeps the lines
    of nearly one direction, the "preferring small" the paper chose it by (on dx/dy, 0.2 is some
    11 deg and passed lines through a few chance-aligned points: 45.0-61.7 % accurate at
-   threshold 35 on three seeds where dy/dx gives 58.3-68.3 %, and threshold 25 then best on
+   threshold 35 on three seeds where dy/dx gives 55.0-68.3 %, and threshold 25 then best on
    one of them); each auxiliary line is the mean of its set's inliers, each weighted by its
    accumulated votes.
 7. The guidance line bisects the two auxiliary lines: the tangent formula (2) gives its slope,
