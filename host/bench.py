@@ -288,7 +288,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         idle_ours.append(p99(rt.stats.lateness_ns))
         idle_lat += list(rt.stats.lateness_ns)
         idle_bare.append(bare_p99(b))
-    idle_p99 = p99(sorted(idle_lat))
+    idle_p99 = p99(idle_lat)
     # the paced load on ours and on a stock pymodbus server (plain datastore, its own process),
     # in alternating segments of one run: the machine's own slow and fast phases (a shared
     # virtual CPU) fall on both alike. A bare 10 ms loop runs beside ours in its segments.

@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -107,8 +108,6 @@ def test_target_pixel_ratio_falls_in_table_1s_range(growth_cm, lo, hi):
     """The leaves' size (``LEAF_SCALE``) puts the mean target pixel ratio of the experiments'
     full-HD frames at each stage inside the range Table 1 reports for that stage over its light
     bands, away from its edges (frames of a seed the calibration did not use)."""
-    import numpy as np
-
     from host.experiments.vision import draw_frame
     rng = np.random.default_rng(77)
     r = [draw_frame(rng, growth_cm=growth_cm, light="mid")[1].target_pixel_ratio * 100.0

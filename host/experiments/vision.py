@@ -106,8 +106,8 @@ def frame_errors(frame, truth, cam, pipeline: str, **params) -> dict:
         # both lines at the same ground point, the reference's aiming point: a pipeline that
         # finds the canopy's plane itself (ours) reports its offset at the top edge of its view
         # on that plane, which lies ahead or short of the reference's by as much as the plane
-        # is off (ours about 12 cm further, for a plane some 7 cm low); the paper's is given
-        # the true plane and so the same point
+        # is off (session 12: ours about 12 cm further, for a plane some 7 cm low); the
+        # paper's is given the true plane and so the same point
         do = det.offset_ahead(ref_aim) - ref_o
         dh = det.heading_deg - ref_h
         out.update(angle_err=abs(dh), offset_err=abs(do),

@@ -21,7 +21,7 @@ perspective of a plane) and the centre c(v) linear for straight rows, curved for
    entry, its end points a ``rows`` entry. The refined centre c(v) is straight by default
    (``rows="straight"``): one frame cannot tell a bend of a few centimetres within the view
    from the plants' scatter, and a quadratic's far end scatters half as much again. A frame
-   sequence whose guidance a tracker filters takes it quadratic (``rows="curved"``: the
+   sequence whose guidance a tracker filters takes it bending (``rows="curved"``: the
    closed loop and ``vision video``): the tracker averages the scatter away, not the bias a
    straight line has on a bending row (a straight fit's end lies some L^2 / 12R off a row of
    radius R over L of view: a centimetre on the S-shaped track's 16 m). The curved centre is
@@ -316,8 +316,8 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
                 plane_z_m: float | None = None, work_width: int = 320, bands: int = 24,
                 row_spacing_m: float = 0.6, rows: str = "straight") -> Detection:
     """``rows``: the refined lattice's centre straight (``straight``, for a single frame) or
-    bending, quadratic in v (``curved``, for a frame sequence whose guidance a tracker filters:
-    step 4 of the module docstring)."""
+    bending as the camera shows a parabola on the ground (``curved``, for a frame sequence
+    whose guidance a tracker filters: step 4 of the module docstring, ``_Bend``)."""
     if rows not in ROW_MODELS:
         raise VisionError(f"row model {rows!r} is not one of {', '.join(ROW_MODELS)}")
     c_deg = 1 if rows == "straight" else 2
@@ -332,6 +332,7 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
     if w < 16 or h < 16:
         det.reason = f"image {w0}x{h0} is too small to find crop rows in"
         return det
+    geo = camera_for(geometry, w0, h0)
     mask = vegetation_mask(small)
     if mask.mean() < 0.002:
         det.reason = "no vegetation in the image"
@@ -408,11 +409,10 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
         # the straight start (a curved model's v^2 term starts at 0)
         cc = np.concatenate([np.zeros(c_deg - 1),
                              _polyfit(vc[kept], _polyval(c_coef, vc[kept]), 1)])
+        if c_deg == 2:
+            cc = _Bend(cc, _bend_basis(geo, h0 / h, h))
         dc = _polyfit(vc[kept], _polyval(d_coef, vc[kept]), 1)
-        g = _bend_basis(camera_for(geometry, w0, h0), h0 / h, h) if c_deg == 2 else None
-        if g is not None:
-            cc = _Bend(cc, g)
-        best = _joint_fit(cums, kept, vc, cc, dc, w, c_deg, g)
+        best = _joint_fit(cums, kept, vc, cc, dc, w, c_deg)
     # the refined model, unless the comb's rows lie closer to the vegetation's own centroids
     # around them (a real photograph's rows may not be the even lattice the refinement
     # assumes); both measured the same way
@@ -475,7 +475,6 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
     det.guidance_polyline = np.stack([(guide_u(gv) + 0.5) * sx, (gv + 0.5) * sy], 1).tolist()
     det.guidance = full(guide_u(-0.5), -0.5) + full(guide_u(h - 1.0), h - 1.0)
     det.model = (c_coef, d_coef, w, h)
-    geo = camera_for(geometry, w0, h0)
     if plane_z_m is None:
         plane_z_m = _apparent_plane(geo, c_coef, d_coef, i_left, v_top, h, sx, sy,
                                     row_spacing_m)
@@ -505,7 +504,7 @@ def _apparent_plane(geo, c_coef, d_coef, i_left, v_top, h, sx, sy, spacing_m) ->
     return float(min(max(z, 0.0), 0.9 * geo.height_m))
 
 
-def _joint_fit(cums, kept, vc, c_coef, d_coef, w, c_deg, g=None):
+def _joint_fit(cums, kept, vc, c_coef, d_coef, w, c_deg):
     """Every row's centroid in every kept band (near the model), then the model's coefficients
     by weighted least squares on all of them; points more than a tenth of a period off are
     dropped and the fit repeated. Returns (c, d, weighted mean squared residual) or None when
@@ -534,6 +533,7 @@ def _joint_fit(cums, kept, vc, c_coef, d_coef, w, c_deg, g=None):
         return None
     # columns: v^c_deg .. v^0 for c, then i * v^d_deg .. i for d
     d_deg = len(d_coef) - 1
+    g = c_coef.g if isinstance(c_coef, _Bend) else None
     cols = V[:, None] ** np.arange(c_deg, -1, -1)[None, :]
     if g is not None:                   # the curved model's bend as the camera shows it
         cols[:, 0] = g(V)
