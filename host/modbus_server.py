@@ -122,6 +122,11 @@ class _Server:
                 if applied == self.accepted:   # every accepted write is in the image
                     self.pending = [_signed(v) for v in struct.unpack(f"<{n}H", raw)]
                 return self.check_write(fc, address, values)
+            if sh.header()[0] < 4:
+                # no scan has published the image yet: what the block holds now is not the
+                # program's (an HMI would show zeros, or write them back): busy, try again
+                from pymodbus.constants import ExcCodes
+                return ExcCodes.DEVICE_BUSY
             if fc in (1, 2):
                 # for a bit block pymodbus hands in the bit address and the number of 16-bit
                 # words that hold the requested bits (not the number of bits)

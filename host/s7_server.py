@@ -107,6 +107,8 @@ def _make_server(view: _View, writes, read_only: bool, program: str, max_clients
                 return 0x0A, bytearray()
             if start < 0 or count < 0 or start + count > BYTE_AREA_SIZES[name]:
                 return 0x05, bytearray()
+            if view.header()[0] < 4:     # no scan has published the image yet (as writes)
+                return 0x03, bytearray()
             return 0xFF, bytearray(view.read(name, start, count)[1])
 
         def _check_write(self, area, db_number, start, data) -> int:

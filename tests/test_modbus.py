@@ -96,6 +96,14 @@ def test_every_area_of_the_map_on_a_known_image():
     try:
         c = ModbusTcpClient("127.0.0.1", port=port, timeout=2)
         assert c.connect()
+        # before the first scan has published the image every read is busy (06), never the
+        # block as it stands before the program ran (zeros an HMI would show or write back)
+        for r in (c.read_coils(0, count=8, device_id=1),
+                  c.read_discrete_inputs(0, count=8, device_id=1),
+                  c.read_input_registers(0, count=2, device_id=1),
+                  c.read_holding_registers(0, count=2, device_id=1)):
+            assert r.isError() and r.exception_code == 6
+        drv.write_outputs(img, 10)                 # the first scan's outputs
         coils = c.read_coils(0, count=256, device_id=1).bits[:256]
         assert coils == [bool(img.Q[k // 8] >> (k % 8) & 1) for k in range(256)]
         inputs = c.read_discrete_inputs(0, count=256, device_id=1).bits[:256]

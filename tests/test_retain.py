@@ -123,8 +123,9 @@ def _serve(path, *extra):
     c = ModbusTcpClient("127.0.0.1", port=port, timeout=2)
     assert until(lambda: p.poll() is None and c.connect(), 60.0), p.stderr.read() if \
         p.poll() is not None else "no server"
-    # the first scan has published the block in force (before it a write is answered busy)
-    assert until(lambda: c.read_holding_registers(0, count=1).registers != [0], 30.0)
+    # the first scan has published the block in force (before it every request is answered
+    # busy, 06)
+    assert until(lambda: not c.read_holding_registers(0, count=1).isError(), 30.0)
     return p, c
 
 

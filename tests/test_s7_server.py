@@ -110,3 +110,28 @@ def test_a_port_in_use_is_named():
         s.close()
     assert p.returncode == 2 and f"S7 server on 127.0.0.1:{port} could not listen" in p.stderr
     assert "Traceback" not in p.stderr
+
+
+def test_a_read_before_the_first_scan_is_refused_not_zeros():
+    """Until a scan has published the image, a read is refused (0x03, as a write is then), not
+    answered with the block as it stands before the program ran (zeros an HMI would show, or
+    write back)."""
+    from host.s7_server import S7Driver
+    from plc.image import ProcessImage
+
+    img = ProcessImage()
+    img.set_word("V", H0 + 6, 9)
+    port = free_port()
+    drv = S7Driver("127.0.0.1", port)
+    drv.open(img)
+    try:
+        c = _client(port)
+        with pytest.raises(Exception, match="0x03"):
+            c.db_read(1, H0, 8)
+        with pytest.raises(Exception, match="0x03"):
+            c.read_area(Areas.PE, 0, 0, 4)
+        drv.write_outputs(img, 10)                 # the first scan's outputs
+        assert _word(c.db_read(1, H0 + 6, 2)) == 9
+        c.disconnect()
+    finally:
+        drv.close()
