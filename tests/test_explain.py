@@ -69,12 +69,32 @@ def test_a_tall_weed_taken_by_the_height_model_names_the_decision():
     assert r["failed"] == []
 
 
+def test_a_weed_taken_for_a_plant_says_whether_a_right_decision_would_have_weeded_it():
+    """The pass again without the weed: in the middle of a gap the comb is shut where it would
+    have passed (a right decision weeds it); 12 mm before a plant the comb already stands open
+    for that plant (spared whatever the classifier decides on it)."""
+    mid = [plant(150.0, ident=1), weed(200.0, d=2.8, d_up=2.8, ident=1000),
+           plant(250.0, ident=2)]
+    _, (r,) = explained_pass(mid, 0.2, "height", seed=9)
+    assert r["outcome"] == "weed_as_plant"
+    assert r["spared_anyway"] is False and r["comb_without_it"] <= 0.5
+    assert abs(r["nearest_plant_mm"]) == 50.0
+    close = [plant(150.0, ident=1), weed(238.0, d=2.8, d_up=2.8, ident=1000),
+             plant(250.0, ident=2)]
+    _, (r,) = explained_pass(close, 0.2, "height", seed=9)
+    assert r["outcome"] == "weed_as_plant"
+    assert r["spared_anyway"] is True and r["comb_without_it"] > 0.5
+    assert r["nearest_plant_mm"] == 12.0
+    s = summarise([r])
+    assert s["weeds_spared_anyway"] == [{"model": "height", "speed": "0.2", "count": 1}]
+
+
 def test_a_run_with_nothing_lost_reports_nothing():
     row = [plant(150.0 + 100.0 * i, ident=i) for i in range(6)]
     outs, recs = explained_pass(row, 0.2, "paper-optimized", seed=11)
     assert all(o.safe for o in outs) and recs == []
     assert summarise(recs) == {"lost": 0, "weeds_as_plants": 0, "lost_by_cause": [],
-                               "weeds_by_decision": []}
+                               "weeds_by_decision": [], "weeds_spared_anyway": []}
 
 
 def test_records_are_the_same_with_the_generated_st():

@@ -280,7 +280,32 @@ def explained_pass(objects, speed_m_s: float, model: str, seed: int, meta: dict 
                                ai_model=ai_model, engine=engine, attach=attach)
     info = {"seed": seed, "pass": 0, "row": "plants", **(meta or {}),
             "speed": _speed_key(speed_m_s), "model": model, "ai": ai_model}
-    return outs, explain_pass(outs, bench, taps[0], info, trace=trace)
+    recs = explain_pass(outs, bench, taps[0], info, trace=trace)
+    for rec in recs:
+        if rec["outcome"] == "weed_as_plant":
+            rec.update(_without(objects, rec["object"]["id"], speed_m_s, model, seed, params,
+                                ai_model, engine))
+    return outs, recs
+
+
+def _without(objects, ident: int, speed_m_s, model, seed, params, ai_model, engine) -> dict:
+    """What a right decision on weed ``ident`` would have changed: the same pass (same seed,
+    sensor noise and encoder) again without that weed, and the comb's opening when the weed
+    would have reached the comb line. Above half open the comb stands open there for the
+    plants around it anyway (at speed it must open early for a plant right behind): the weed
+    is spared whatever the classifier decides on it (``spared_anyway``); at most half open a
+    right decision would have weeded it. ``nearest_plant_mm``: the nearest plant's stem, belt
+    mm after the weed's (negative: before it)."""
+    from host.experiments.soybean import run_pass
+    weed = next(o for o in objects if o.ident == ident)
+    rest = [o for o in objects if o.ident != ident]
+    _, bench, *_ = run_pass(rest, speed_m_s, model, seed, params=params, ai_model=ai_model,
+                            engine=engine)
+    spec, conv = bench.comb.spec, bench.conveyor
+    opening = bench.comb.position(conv.time_at_travel(weed.x_mm + spec.sensor_to_comb_mm))
+    plants = [o.x_mm - weed.x_mm for o in objects if o.kind == "plant"]
+    return {"comb_without_it": round(opening, 3), "spared_anyway": opening > 0.5,
+            "nearest_plant_mm": round(min(plants, key=abs), 1) if plants else None}
 
 
 def summarise(records: list[dict]) -> dict:
@@ -289,7 +314,12 @@ def summarise(records: list[dict]) -> dict:
     weeds = [r for r in records if r["outcome"] == "weed_as_plant"]
     causes = Counter((r["model"], r["speed"], c) for r in lost for c in (r["failed"] or ["?"]))
     weed_causes = Counter((r["model"], r["speed"], r["verdict"]) for r in weeds)
+    spared = Counter((r["model"], r["speed"]) for r in weeds if r.get("spared_anyway"))
     return {"lost": len(lost), "weeds_as_plants": len(weeds),
+            # of those weeds, the ones the comb would have spared had they been rejected (it
+            # stood open there for a plant beside them, ``spared_anyway``)
+            "weeds_spared_anyway": [{"model": m, "speed": s, "count": n}
+                                    for (m, s), n in sorted(spared.items())],
             "lost_by_cause": [{"model": m, "speed": s, "cause": c, "count": n}
                               for (m, s, c), n in sorted(causes.items())],
             "weeds_by_decision": [{"model": m, "speed": s, "decision": v, "count": n}
@@ -344,5 +374,8 @@ def print_records(res: dict) -> None:
         print(f"lost: {c['model']} at {c['speed']} m/s: {c['cause']} x{c['count']}")
     for c in s["weeds_by_decision"]:
         print(f"weed: {c['model']} at {c['speed']} m/s: {c['decision']} x{c['count']}")
+    for c in s["weeds_spared_anyway"]:
+        print(f"weed: {c['model']} at {c['speed']} m/s: spared anyway (the comb stood open "
+              f"there for a plant beside it) x{c['count']}")
     for p in res.get("explain_plots", []):
         print(f"plot: {p}")
