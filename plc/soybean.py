@@ -243,7 +243,7 @@ class SoybeanClassifier:
         # parameters (counts of HSC0, mm), set by the program from the V-memory block
         "model": INT, "m_cnt": DINT, "a_cnt": DINT, "b_cnt": DINT, "s_cnt": DINT, "skips": INT,
         "c_min": INT, "c_leaf": INT, "stem_min_cnt": DINT, "leaf_max_cnt": DINT,
-        "upper_min_cnt": DINT, "dz_mm": REAL,
+        "upper_min_cnt": DINT, "dz_mm": REAL, "counts_per_mm": REAL,
     }
     # the counters an operator keeps across a restart (the rest starts afresh)
     RETAIN = ("plants", "objects", "rejected")
@@ -261,7 +261,8 @@ class SoybeanClassifier:
            "pend_dok": ARRAY(4, BOOL), "up_centre": ARRAY(4, DINT), "up_d": ARRAY(4, REAL),
            "up_dok": ARRAY(4, BOOL), "up_width": ARRAY(4, DINT), "up_valid": ARRAY(4, BOOL),
            "up_i": INT, "has_ref": BOOL, "ref_pos": DINT, "ref_strong": BOOL, "has_ref2": BOOL,
-           "ref2_pos": DINT, "ref_up_w": DINT, "ref_up_c": DINT, "ref_lo_c": DINT}
+           "ref2_pos": DINT, "ref_up_w": DINT, "ref_up_c": DINT, "ref_lo_c": DINT,
+           "ref_lo_d": REAL, "ref_lo_dok": BOOL}
 
     PEND = 4
     __slots__ = ("model", "m_cnt", "a_cnt", "b_cnt", "s_cnt", "skips", "c_min", "c_leaf",
@@ -270,6 +271,7 @@ class SoybeanClassifier:
                  "pend_d", "pend_dok", "up_centre", "up_d", "up_dok", "up_width",
                  "upper_min_cnt", "dz_mm", "up_valid", "up_i", "has_ref", "ref_pos",
                  "ref_strong", "has_ref2", "ref2_pos", "ref_up_w", "ref_up_c", "ref_lo_c",
+                 "ref_lo_d", "ref_lo_dok", "counts_per_mm",
                  "recent_pos", "retracted", "retract_pos", "n_retract", "dec_why", "dec_pos",
                  "dec_c", "dec_width", "dec_up_width", "last_why")
 
@@ -310,6 +312,9 @@ class SoybeanClassifier:
         self.ref_up_w = 0
         self.ref_up_c = 0
         self.ref_lo_c = 0
+        self.ref_lo_d = 0.0         # the previous plant's lower run: its distance, known
+        self.ref_lo_dok = False
+        self.counts_per_mm = 10.0
         self.recent_pos = [0] * 8
         self.retracted = 0          # plants withdrawn (adaptive), retract_pos[k MOD 4]
         self.retract_pos = [0] * 4
@@ -464,6 +469,23 @@ class SoybeanClassifier:
                 borrowed = self.up_centre[up_idx] == self.ref_up_c
                 near_up = (abs(dint_diff(self.up_centre[up_idx], centre)) <
                            abs(dint_diff(self.up_centre[up_idx], self.ref_lo_c)))
+                if (borrowed and self.up_dok[up_idx] and self.pend_dok[0] and
+                        self.ref_lo_dok and self.counts_per_mm > 0.0):
+                    # nearer in space, along the row and in depth, when all three distances
+                    # are known: one stem shows at both beams a lean apart in both, a leaf
+                    # hanging before or behind the stem at a depth of its own (seed 21: the
+                    # leaf's run 2.8 mm from the upper run along the row but 12.6 mm deeper,
+                    # the stem's 3.2 mm and 1.3 mm)
+                    ex_new: REAL = f32(f32(float(abs(dint_diff(self.up_centre[up_idx],
+                                                               centre)))) /
+                                       self.counts_per_mm)
+                    ez_new: REAL = f32(self.up_d[up_idx] - self.pend_d[0])
+                    ex_old: REAL = f32(f32(float(abs(dint_diff(self.up_centre[up_idx],
+                                                               self.ref_lo_c)))) /
+                                       self.counts_per_mm)
+                    ez_old: REAL = f32(self.up_d[up_idx] - self.ref_lo_d)
+                    near_up = (f32(f32(ex_new * ex_new) + f32(ez_new * ez_new)) <
+                               f32(f32(ex_old * ex_old) + f32(ez_old * ez_old)))
             if not height or thin:
                 plant = False
             elif not self.has_ref or spacing:
@@ -545,6 +567,8 @@ class SoybeanClassifier:
             self.ref_pos = centre
             self.ref_up_w = up_w
             self.ref_lo_c = self.pend_centre[0]
+            self.ref_lo_d = self.pend_d[0]
+            self.ref_lo_dok = self.pend_dok[0]
             if up_idx >= 0:
                 self.ref_up_c = self.up_centre[up_idx]
             self.plants += 1

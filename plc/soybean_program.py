@@ -181,6 +181,7 @@ class SoybeanProgram(ScanProgram):
         self.classifier.stem_min_cnt = int(f32(f32(float(self.pb.stem_min_x10_mm) * cpm) / 10.0))
         self.classifier.leaf_max_cnt = int(f32(f32(float(self.pb.leaf_max_x10_mm) * cpm) / 10.0))
         self.classifier.dz_mm = float(self.pb.dz_mm)
+        self.classifier.counts_per_mm = cpm
         self.classifier.upper_min_cnt = int(f32(f32(float(self.pb.upper_min_x10_mm) * cpm) /
                                                 10.0))
         self.speed.counts_per_mm = cpm

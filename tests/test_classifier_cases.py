@@ -375,3 +375,23 @@ def test_adaptive_the_stem_behind_its_leaf_takes_over_from_the_leaf_decision():
     assert f.run(lower, upper, 3000) == [1070, 1050]
     assert [r[1:] for r in f.retracted] == [(1, 1070)]
     assert bool(f.c.dec_why[2] & WHY_BORROWED)
+
+
+@pytest.mark.parametrize("depth, plants, withdrawn", [
+    (200.0, [1000, 1080], [1000]),   # at the stem's depth: the lower run nearer along the row
+    (212.0, [1000], []),             # 12 mm deeper (a leaf hanging behind the stem): not it
+])
+def test_adaptive_of_two_lower_runs_one_upper_run_vouches_for_the_one_nearer_in_space(
+        depth, plants, withdrawn):
+    """A stem at 1000 and, 8 mm behind it, a lower run that shares its one upper run (at
+    1060): along the row the second run is nearer (2 mm against 6); when the beams' distances
+    are known, nearness counts in depth too, and a run 12 mm deeper than the upper run (a leaf
+    behind the stem, seed 21 with the integrating module) is farther from it than the stem at
+    its own depth: the stem stays the plant."""
+    f = AFeed()
+    f.c.dz_mm = 15.0                     # the program's lean tolerance between the beams
+    lower = [_stem(1000), (1060, 1100, depth)]
+    upper = [(1040, 1080, 200.0)]
+    assert f.run(lower, upper, 3000) == plants
+    assert [r[1:] for r in f.retracted] == [(1, w) for w in withdrawn]
+    assert bool(f.c.dec_why[2] & WHY_BORROWED)

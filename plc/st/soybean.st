@@ -199,6 +199,7 @@ VAR_INPUT
     leaf_max_cnt : DINT := 130;
     upper_min_cnt : DINT := 33;
     dz_mm : REAL := 9.0;
+    counts_per_mm : REAL := 10.0;
 END_VAR
 VAR_OUTPUT
     n_new : INT;
@@ -241,6 +242,8 @@ VAR
     ref_up_w : DINT;
     ref_up_c : DINT;
     ref_lo_c : DINT;
+    ref_lo_d : REAL;
+    ref_lo_dok : BOOL;
 END_VAR
 VAR_TEMP
     reset_k : INT;
@@ -296,6 +299,10 @@ VAR_TEMP
     decide_wider : BOOL;
     decide_borrowed : BOOL;
     decide_near_up : BOOL;
+    decide_ex_new : REAL;
+    decide_ez_new : REAL;
+    decide_ex_old : REAL;
+    decide_ez_old : REAL;
     decide_k : INT;
     decide_n : INT;
 END_VAR
@@ -467,6 +474,13 @@ END_VAR
                 decide_wider := (up_width[decide_up_idx] >= (ref_up_w + decide_q_cnt));
                 decide_borrowed := (up_centre[decide_up_idx] = ref_up_c);
                 decide_near_up := (ABS(dint_diff(up_centre[decide_up_idx], decide_centre)) < ABS(dint_diff(up_centre[decide_up_idx], ref_lo_c)));
+                IF (decide_borrowed AND up_dok[decide_up_idx] AND pend_dok[0] AND ref_lo_dok AND (counts_per_mm > 0.0)) THEN
+                    decide_ex_new := (DINT_TO_REAL(ABS(dint_diff(up_centre[decide_up_idx], decide_centre))) / counts_per_mm);
+                    decide_ez_new := (up_d[decide_up_idx] - pend_d[0]);
+                    decide_ex_old := (DINT_TO_REAL(ABS(dint_diff(up_centre[decide_up_idx], ref_lo_c))) / counts_per_mm);
+                    decide_ez_old := (up_d[decide_up_idx] - ref_lo_d);
+                    decide_near_up := (((decide_ex_new * decide_ex_new) + (decide_ez_new * decide_ez_new)) < ((decide_ex_old * decide_ex_old) + (decide_ez_old * decide_ez_old)));
+                END_IF;
             END_IF;
             IF (NOT decide_height OR decide_thin) THEN
                 decide_plant := FALSE;
@@ -556,6 +570,8 @@ END_VAR
             ref_pos := decide_centre;
             ref_up_w := decide_up_w;
             ref_lo_c := pend_centre[0];
+            ref_lo_d := pend_d[0];
+            ref_lo_dok := pend_dok[0];
             IF (decide_up_idx >= 0) THEN
                 ref_up_c := up_centre[decide_up_idx];
             END_IF;

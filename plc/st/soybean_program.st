@@ -239,6 +239,7 @@ END_VAR
         classifier.stem_min_cnt := TRUNC(((INT_TO_REAL(pb.stem_min_x10_mm) * apply_cpm) / 10.0));
         classifier.leaf_max_cnt := TRUNC(((INT_TO_REAL(pb.leaf_max_x10_mm) * apply_cpm) / 10.0));
         classifier.dz_mm := INT_TO_REAL(pb.dz_mm);
+        classifier.counts_per_mm := apply_cpm;
         classifier.upper_min_cnt := TRUNC(((INT_TO_REAL(pb.upper_min_x10_mm) * apply_cpm) / 10.0));
         speed.counts_per_mm := apply_cpm;
         scheduler.L_cnt := TRUNC((INT_TO_REAL(pb.sensor_to_comb_mm) * apply_cpm));
@@ -278,6 +279,7 @@ END_VAR
             classifier.stem_min_cnt := TRUNC(((INT_TO_REAL(pb.stem_min_x10_mm) * apply_cpm) / 10.0));
             classifier.leaf_max_cnt := TRUNC(((INT_TO_REAL(pb.leaf_max_x10_mm) * apply_cpm) / 10.0));
             classifier.dz_mm := INT_TO_REAL(pb.dz_mm);
+            classifier.counts_per_mm := apply_cpm;
             classifier.upper_min_cnt := TRUNC(((INT_TO_REAL(pb.upper_min_x10_mm) * apply_cpm) / 10.0));
             speed.counts_per_mm := apply_cpm;
             scheduler.L_cnt := TRUNC((INT_TO_REAL(pb.sensor_to_comb_mm) * apply_cpm));
