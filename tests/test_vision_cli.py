@@ -153,6 +153,12 @@ def test_crbd_scores_a_folder(capsys, tmp_path):
     assert res["images"] == 2 and res["crda_mean"] > 0.8 and res["tmgem_mean"] is None
     code, _, err = _run(capsys, "vision", "crbd", str(tmp_path / "images"))
     assert code == 2 and "gt/" in err
+    # ours' row model is chosen as for detect; the paper's pipeline has none
+    code, out, _ = _run(capsys, "vision", "crbd", str(tmp_path), "--rows", "curved", "--json")
+    assert code == 0 and json.loads(out)["crda_mean"] > 0.8
+    code, _, err = _run(capsys, "vision", "crbd", str(tmp_path), "--rows", "curved",
+                        "--pipeline", "paper")
+    assert code == 2 and "row model" in err
 
 
 def test_vision_experiments_print_their_json(capsys, tmp_path):

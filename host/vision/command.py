@@ -352,6 +352,9 @@ def add_parser(sub) -> None:
     c = vs.add_parser("crbd", help="CRDA (m = 3) on a Crop Row Benchmark Dataset folder, "
                                    "beside TMGEM's")
     c.add_argument("folder", metavar="DIR", help="holding images/, gt/ and tmgem/")
+    c.add_argument("--rows", choices=ROW_MODELS, default=None,
+                   help="ours: the rows' centre straight (default, as for single images) or "
+                        "curved")
     common(c)
     c.set_defaults(func=run, vision_func=cmd_crbd)
 
