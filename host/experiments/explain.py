@@ -15,7 +15,10 @@ plant decision fell on, and reports
 * a verdict: not seen by a beam, rejected (which of the model's conditions failed), recognised
   but the comb was not fully open (late, early, or the decision withdrawn), or for a weed the
   decision that opened the comb for it and what held;
-* with ``trace`` the two sensors' distances and the comb opening around it, for the plots.
+* with ``trace`` the two sensors' distances and the comb opening around it, for the plots;
+* for a weed, in :func:`explained_pass` (the experiments, which can replay a pass), what a right
+  decision would have changed: the comb where it would have passed in the same pass without
+  it (``comb_without_it``, ``spared_anyway``) and the nearest plant (``nearest_plant_mm``).
 
 Nothing here decides anything: every condition is the PLC's own decision word.
 """
