@@ -467,8 +467,9 @@ class SoybeanClassifier:
                 # weed beside the stem, or its leaf: measured from the leaf run's own centre,
                 # not from where its decision was placed)
                 borrowed = self.up_centre[up_idx] == self.ref_up_c
-                near_up = (abs(dint_diff(self.up_centre[up_idx], centre)) <
-                           abs(dint_diff(self.up_centre[up_idx], self.ref_lo_c)))
+                dx_new: DINT = abs(dint_diff(self.up_centre[up_idx], centre))
+                dx_old: DINT = abs(dint_diff(self.up_centre[up_idx], self.ref_lo_c))
+                near_up = dx_new < dx_old
                 if (borrowed and self.up_dok[up_idx] and self.pend_dok[0] and
                         self.ref_lo_dok and self.counts_per_mm > 0.0):
                     # nearer in space, along the row and in depth, when all three distances
@@ -476,13 +477,9 @@ class SoybeanClassifier:
                     # hanging before or behind the stem at a depth of its own (seed 21: the
                     # leaf's run 2.8 mm from the upper run along the row but 12.6 mm deeper,
                     # the stem's 3.2 mm and 1.3 mm)
-                    ex_new: REAL = f32(f32(float(abs(dint_diff(self.up_centre[up_idx],
-                                                               centre)))) /
-                                       self.counts_per_mm)
+                    ex_new: REAL = f32(f32(float(dx_new)) / self.counts_per_mm)
                     ez_new: REAL = f32(self.up_d[up_idx] - self.pend_d[0])
-                    ex_old: REAL = f32(f32(float(abs(dint_diff(self.up_centre[up_idx],
-                                                               self.ref_lo_c)))) /
-                                       self.counts_per_mm)
+                    ex_old: REAL = f32(f32(float(dx_old)) / self.counts_per_mm)
                     ez_old: REAL = f32(self.up_d[up_idx] - self.ref_lo_d)
                     near_up = (f32(f32(ex_new * ex_new) + f32(ez_new * ez_new)) <
                                f32(f32(ex_old * ex_old) + f32(ez_old * ez_old)))

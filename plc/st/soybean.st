@@ -299,6 +299,8 @@ VAR_TEMP
     decide_wider : BOOL;
     decide_borrowed : BOOL;
     decide_near_up : BOOL;
+    decide_dx_new : DINT;
+    decide_dx_old : DINT;
     decide_ex_new : REAL;
     decide_ez_new : REAL;
     decide_ex_old : REAL;
@@ -473,11 +475,13 @@ END_VAR
                 decide_thinner := ((up_width[decide_up_idx] + decide_q_cnt) <= ref_up_w);
                 decide_wider := (up_width[decide_up_idx] >= (ref_up_w + decide_q_cnt));
                 decide_borrowed := (up_centre[decide_up_idx] = ref_up_c);
-                decide_near_up := (ABS(dint_diff(up_centre[decide_up_idx], decide_centre)) < ABS(dint_diff(up_centre[decide_up_idx], ref_lo_c)));
+                decide_dx_new := ABS(dint_diff(up_centre[decide_up_idx], decide_centre));
+                decide_dx_old := ABS(dint_diff(up_centre[decide_up_idx], ref_lo_c));
+                decide_near_up := (decide_dx_new < decide_dx_old);
                 IF (decide_borrowed AND up_dok[decide_up_idx] AND pend_dok[0] AND ref_lo_dok AND (counts_per_mm > 0.0)) THEN
-                    decide_ex_new := (DINT_TO_REAL(ABS(dint_diff(up_centre[decide_up_idx], decide_centre))) / counts_per_mm);
+                    decide_ex_new := (DINT_TO_REAL(decide_dx_new) / counts_per_mm);
                     decide_ez_new := (up_d[decide_up_idx] - pend_d[0]);
-                    decide_ex_old := (DINT_TO_REAL(ABS(dint_diff(up_centre[decide_up_idx], ref_lo_c))) / counts_per_mm);
+                    decide_ex_old := (DINT_TO_REAL(decide_dx_old) / counts_per_mm);
                     decide_ez_old := (up_d[decide_up_idx] - ref_lo_d);
                     decide_near_up := (((decide_ex_new * decide_ex_new) + (decide_ez_new * decide_ez_new)) < ((decide_ex_old * decide_ex_old) + (decide_ez_old * decide_ez_old)));
                 END_IF;
