@@ -157,32 +157,37 @@ def _pooled(runs: list) -> dict:
             "segments": len(runs), "segments_p99_ms": [round(x, 3) for x in p99s]}
 
 
+SLICE_S = 0.5      # the turns of the comparison with the stock server (host.modbus_load)
+
+
 def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                  saturate_s: float = 10.0, idle_s: float = 30.0, flood_n: int = 1000) -> dict:
     """The soybean program in real time on the simulated bench with the Modbus server, loaded
-    from a second process by ``clients`` concurrent clients:
+    from a second process by ``clients`` concurrent clients (their schedules staggered over
+    the period: host.modbus_load):
 
-    * for ``seconds`` at ``rate`` requests/s in all (above the 3000/s target): the clients'
-      requests/s and p99 latency, and the 10 ms loop's lateness and overruns meanwhile;
-    * then for ``saturate_s`` back to back: the most the server answers (``max_*`` keys), which
-      saturates both cores of the bench machine;
-    * idle for ``idle_s`` and under the paced load, a bare 10 ms loop runs beside it in another
-      process (``bare_p99_ms``, ``lateness_ratio`` = ours / bare at p99); idle 30 s by default:
-      a p99 of some ten microseconds over 1000 scans is its ten largest samples, and the ratio
-      of two such moved from 1.1 to 2.1 between runs of the same code. Both ratios compare like
-      with like: the median over the turns (idle: up to three of 10 s or more) or the load's
-      segments of each side's p99 in that turn (until session 13 the loaded ratio divided the
-      p99 of all segments pooled, which a single slow segment decides, by the median of the
-      bare loop's; ``lateness_p99_ms`` is still the pooled one, against the 0.5 ms target);
+    * ours alone for ``seconds`` at ``rate`` requests/s in all (above the 3000/s target), in
+      segments (up to 6, of 10 s or more): the 10 ms loop's lateness and overruns meanwhile,
+      beside a bare 10 ms loop in another process (``bare_p99_ms``, ``lateness_ratio`` = ours
+      / bare at p99: the median of each side's segments' p99s), and ours' figures (``alone``);
+    * idle for ``idle_s`` (turns of 10 s or more, up to three, each side's median p99): a p99
+      of some ten microseconds over 1000 scans is its ten largest samples, and the ratio of two
+      such moved from 1.1 to 2.1 between runs of the same code; ``lateness_p99_ms`` pools the
+      loaded segments, against the 0.5 ms target; then the control, two bare loops side by
+      side in the same turns (``idle.control``): the ratio two copies of the same loop give
+      on this run's machine; and the bare loop's cycles woken after the next deadline
+      (``bare_missed_cycles``), the machine's own stalls beside ours' ``overruns``;
+    * the comparison with a stock pymodbus server (plain datastore, its own process, scheduled
+      as ours is: host.server_process.serve_promptly, SCHED_FIFO where permitted): one load
+      generator holds connections to both and loads them in turns of ``SLICE_S`` (ours, stock,
+      ours, ...), the soft-PLC scanning throughout; ``seconds`` of the paced load (half on
+      each: ``requests_per_s``, ``p99_ms``, ``stock``, ``p99_ratio``) and ``2 x saturate_s``
+      back to back (``max_*``, ``throughput_ratio``). Until session 15 the two were loaded
+      in alternate segments of 10 s (saturated: 10 s each, a minute apart); on this virtual
+      machine the speed moves by a fifth within seconds and a segment's p99 fell in one of
+      two bands by the phase it met, so one run's ratio said which phases each met;
     * ``flood_n`` connections opened at once (all but the server's limit closed at once): the
-      loop's lateness meanwhile (``flood``);
-    * the same paced and saturating loads on a stock pymodbus server (plain datastore, its own
-      process, same run): ``stock``, ``p99_ratio`` (ours / stock at the paced load),
-      ``throughput_ratio`` (ours / stock saturated). The paced load goes to the two servers in
-      alternating segments (``segments`` each, up to 6, of 10 s or more): p99 is the median of
-      a server's segments, so that one slow phase of the machine does not decide the ratio.
-      The stock server's process is scheduled as ours is (host.server_process.serve_promptly:
-      SCHED_FIFO where permitted), so the ratio compares the servers, not their priorities."""
+      loop's lateness meanwhile (``flood``)."""
     import json
     import subprocess
     import threading
@@ -200,8 +205,10 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     from sim.soybean_bench import SoybeanBench
 
     port = free_loopback_port()
-    # ours and the stock server take turns under the paced load: twice ``seconds`` in all
-    total = 2 * seconds + saturate_s + idle_s + 10.0
+    # idle and its control (2 x idle_s), ours alone and the turns with the stock server (2 x
+    # seconds), the saturation in turns (2 x saturate_s), the flood, and the interpreters'
+    # start-ups: the soft-PLC runs until it is stopped, this long at most
+    total = 2 * seconds + 2 * saturate_s + 2 * idle_s + 60.0
     rng = np.random.default_rng(1)
     objs = lay_out_row(rng, draw_plant_population(rng, int(total * 3) + 20),
                        weed_stats=WeedStats())
@@ -242,6 +249,25 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         return json.loads(out) if p.returncode == 0 else {"requests_per_s": 0.0,
                                                            "p99_ms": None}
 
+    def in_turns(secs, r, to_port):
+        """One load generator for ``secs`` on ours and the stock server in turns of
+        ``SLICE_S`` (ours first): (ours' figures, the stock server's)."""
+        p = subprocess.Popen([sys.executable, "-m", "host.modbus_load", "--ports",
+                              f"{port},{to_port}", "--slice", str(SLICE_S), "--clients",
+                              str(clients), "--seconds", str(secs), "--rate", str(r)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        none = {"requests_per_s": 0.0, "p99_ms": None}
+        try:
+            out, _ = p.communicate(timeout=secs + 60)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.communicate()
+            return none, none
+        if p.returncode != 0:
+            return none, none
+        a, b = json.loads(out)["ports"]
+        return a, b
+
     def bare(secs, skip=0.0):
         """A bare 10 ms loop in a process of its own, started now, for ``secs`` (its first
         ``skip`` seconds not counted)."""
@@ -249,10 +275,14 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                                  str(secs), "--skip", str(skip)], stdout=subprocess.PIPE,
                                 text=True)
 
+    bare_missed = []        # the bare loop's cycles woken after the next deadline, by turn
+
     def bare_p99(proc):
         out, _ = proc.communicate(timeout=120)
         try:
-            return json.loads(out)["lateness_p99_ms"]
+            res = json.loads(out)
+            bare_missed.append(res["missed_cycles"])
+            return res["lateness_p99_ms"]
         except (ValueError, KeyError):
             return None
 
@@ -289,15 +319,28 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         idle_lat += list(rt.stats.lateness_ns)
         idle_bare.append(bare_p99(b))
     idle_p99 = p99(idle_lat)
-    # the paced load on ours and on a stock pymodbus server (plain datastore, its own process),
-    # in alternating segments of one run: the machine's own slow and fast phases (a shared
-    # virtual CPU) fall on both alike. A bare 10 ms loop runs beside ours in its segments.
+    idle_missed, idle_overruns = sum(bare_missed), rt.stats.overruns
+    # the control: two bare loops side by side in the same kind of turns, the same code on
+    # both, the soft-PLC idle beside them: how far this run's machine alone moves a ratio of
+    # p99s (session 15: two bare loops 0.06 and 0.18 ms in the same 8 s)
+    ctl_a, ctl_b = [], []
+    for _ in range(turns):
+        turn = idle_s / turns
+        skip = startup(turn)
+        a, b = bare(turn, skip), bare(turn, skip)
+        ctl_a.append(bare_p99(a))
+        ctl_b.append(bare_p99(b))
+    bare_missed.clear()
+    # the paced load on ours alone, in segments, a bare 10 ms loop beside it: the loop's
+    # lateness and overruns under the load; then the paced load and the saturating one on ours
+    # and on a stock pymodbus server (plain datastore, its own process) in turns of SLICE_S
+    # from one load generator: the machine's slow and fast phases fall on both alike
     stock_srv = None
     try:
         stock_srv, stock_port = stock_server()
         rounds = max(1, min(6, int(seconds // 10)))
         seg = seconds / rounds
-        ours_runs, stock_runs, bares, lat, lat_segs = [], [], [], [], []
+        ours_runs, bares, lat, lat_segs = [], [], [], []
         overruns = 0
         overrun_at: list = []
         worst_scan = 0
@@ -314,31 +357,33 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
             overruns += rt.stats.overruns - overruns0
             overrun_at += list(rt.stats.overrun_at_ms[overruns0:])
             worst_scan = max(worst_scan, max(rt.stats.duration_ns, default=0))
-            b = bare(seg)
-            stock_runs.append(load(seg, rate, stock_port))
-            bare_p99(b)
         lat.sort()
-        paced = _pooled(ours_runs)
-        stock = _pooled(stock_runs)
+        alone = _pooled(ours_runs)
         bare_loaded = median(bares)
-        # the stock server is not left beside ours while ours is flooded and saturated (a
-        # third busy process on two cores); it comes back, alone, for its own saturation
+        # the comparison, the soft-PLC scanning throughout: `seconds` of the paced load in
+        # turns (half of it on each server), then 2 x saturate_s back to back in turns
+        paced, stock = in_turns(seconds, rate, stock_port)
+        sat, stock_sat, lat_sat = {"requests_per_s": None, "p99_ms": None}, \
+            {"requests_per_s": None}, []
+        if saturate_s > 0:
+            window()
+            sat, stock_sat = in_turns(2 * saturate_s, 0.0, stock_port)
+            lat_sat = list(rt.stats.lateness_ns)
+        lat_sat.sort()
+        if not th.is_alive():
+            raise RuntimeError("bench: the soft-PLC's run ended before the Modbus bench did; "
+                               "its figures would be a stopped server's")
+        # the stock server is not left beside ours while ours is flooded
         stock_srv.stop()
         # a flood of connections: all but max_clients closed at once
         window()
         fl = _flood("127.0.0.1", port, flood_n, min(5.0, idle_s))
         fl["lateness_p99_ms"] = p99(rt.stats.lateness_ns)
         fl["refused"] = modbus.connections["refused"]
-        window()
-        sat = load(saturate_s, 0.0) if saturate_s > 0 else {"requests_per_s": None,
-                                                              "p99_ms": None}
-        lat_sat = sorted(rt.stats.lateness_ns)
+        if not th.is_alive():
+            raise RuntimeError("bench: the soft-PLC's run ended during the connection flood")
         rt.request_stop()
         th.join(30)
-        stock_sat = {"requests_per_s": None}
-        if saturate_s > 0:
-            stock_srv, stock_port = stock_server()
-            stock_sat = load(saturate_s, 0.0, stock_port)
     finally:
         if th.is_alive():
             rt.request_stop()
@@ -348,23 +393,30 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     lat_p99 = round(percentile(lat, 99) / 1e6, 4)
     return {"modbus": {"clients": clients, "requests_per_s": paced["requests_per_s"],
                        "p99_ms": paced["p99_ms"], "offered_per_s": rate,
-                       "segments": paced["segments"],
-                       "segments_p99_ms": paced["segments_p99_ms"],
+                       "turns": {"slice_s": SLICE_S, "seconds": seconds,
+                                 "saturated_seconds": 2 * saturate_s},
                        "max_requests_per_s": sat["requests_per_s"],
                        "max_p99_ms": sat["p99_ms"],
                        "stock": {"requests_per_s": stock["requests_per_s"],
                                  "p99_ms": stock["p99_ms"],
-                                 "segments_p99_ms": stock["segments_p99_ms"],
                                  "max_requests_per_s": stock_sat["requests_per_s"]},
                        # latency at the paced load; throughput at saturation (paced, both
-                       # answer what is offered)
+                       # answer what is offered); ours and the stock server in turns
                        "p99_ratio": ratio(paced["p99_ms"], stock["p99_ms"]),
                        "throughput_ratio": ratio(sat["requests_per_s"],
-                                                 stock_sat["requests_per_s"])},
+                                                 stock_sat["requests_per_s"]),
+                       # ours alone, the segments the loop's lateness is measured in
+                       "alone": {"requests_per_s": alone["requests_per_s"],
+                                 "p99_ms": alone["p99_ms"], "segments": alone["segments"],
+                                 "segments_p99_ms": alone["segments_p99_ms"]}},
             "realtime": {"seconds": seconds,
                          "lateness_p50_ms": round(percentile(lat, 50) / 1e6, 4),
                          "lateness_p99_ms": lat_p99,
                          "overruns": overruns, "overrun_at_ms": overrun_at,
+                         # the bare loop's cycles woken after the next deadline in the same
+                         # segments: the machine's own stalls (an overrun of ours with none
+                         # here is ours)
+                         "bare_missed_cycles": sum(bare_missed),
                          "max_scan_ms": round(worst_scan / 1e6, 3),
                          "saturated_lateness_p99_ms": round(percentile(lat_sat, 99) / 1e6, 4),
                          # the ratios: the median of the segments' p99s on both sides (the
@@ -376,6 +428,11 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                                   "lateness_p99_ms": idle_p99,
                                   "turns_p99_ms": median(idle_ours),
                                   "bare_p99_ms": median(idle_bare),
+                                  "overruns": idle_overruns,
+                                  "control": {"a_p99_ms": median(ctl_a),
+                                              "b_p99_ms": median(ctl_b),
+                                              "ratio": ratio(median(ctl_a), median(ctl_b))},
+                                  "bare_missed_cycles": idle_missed,
                                   "lateness_ratio": ratio(median(idle_ours),
                                                           median(idle_bare))},
                          "flood": fl}}

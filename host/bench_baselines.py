@@ -72,8 +72,11 @@ def bare_loop(seconds: float, cycle_ms: int = 10, skip_s: float = 0.0) -> dict:
         if deadline - t0 >= skip_s * 1e9:
             lat.append(clock.now_ns() - deadline)
         k += 1
+    # a cycle woken after the next deadline had passed: what an overrun is to the soft-PLC
+    # (its scan ending after the next deadline), here with no scan at all: the machine's
+    missed = sum(1 for x in lat if x >= cycle)
     lat.sort()
-    return {"seconds": seconds, "cycles": len(lat),
+    return {"seconds": seconds, "cycles": len(lat), "missed_cycles": missed,
             "lateness_p50_ms": round(percentile(lat, 50) / 1e6, 4),
             "lateness_p99_ms": round(percentile(lat, 99) / 1e6, 4),
             "lateness_max_ms": round((lat[-1] if lat else 0) / 1e6, 4)}

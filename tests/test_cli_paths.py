@@ -218,8 +218,12 @@ def test_bench_modbus_part_on_one_second():
     # the baselines of the same run: a stock pymodbus server, a bare 10 ms loop, a flood
     assert m["stock"]["requests_per_s"] > 0 and m["stock"]["p99_ms"] > 0
     assert m["p99_ratio"] == round(m["p99_ms"] / m["stock"]["p99_ms"], 3)
-    assert len(m["segments_p99_ms"]) == m["segments"] == len(m["stock"]["segments_p99_ms"])
-    assert m["throughput_ratio"] > 0
+    # the comparison ran in turns from one load generator, ours alone in segments
+    assert m["turns"]["slice_s"] > 0 and m["turns"]["seconds"] == 1.0
+    assert len(m["alone"]["segments_p99_ms"]) == m["alone"]["segments"] >= 1
+    assert m["alone"]["requests_per_s"] > 0
+    assert m["throughput_ratio"] == round(m["max_requests_per_s"]
+                                          / m["stock"]["max_requests_per_s"], 3)
     assert rt["bare_p99_ms"] is not None and rt["lateness_ratio"] is not None
     # like with like: the median of the segments' p99s over the bare loop's
     assert rt["lateness_ratio"] == round(rt["segments_p99_ms"] / rt["bare_p99_ms"], 3)
@@ -227,6 +231,10 @@ def test_bench_modbus_part_on_one_second():
     assert idle["bare_p99_ms"] is not None and idle["lateness_p99_ms"] >= 0
     assert idle["turns"] >= 1
     assert idle["lateness_ratio"] == round(idle["turns_p99_ms"] / idle["bare_p99_ms"], 3)
+    # the control: two bare loops side by side, the statistic's spread on this machine
+    ctl = idle["control"]
+    assert ctl["ratio"] == round(ctl["a_p99_ms"] / ctl["b_p99_ms"], 3)
+    assert rt["bare_missed_cycles"] >= 0 and idle["bare_missed_cycles"] >= 0
     fl = rt["flood"]
     assert fl["connections"] == 1000 and fl["refused"] >= 500    # closed at once, not queued
     assert fl["closed_by_server"] + fl["not_closed"] + fl["failed"] == 1000
