@@ -29,9 +29,9 @@ def send_at(start: float, k: int, rate: float, phase: float = 0.0) -> float:
     """When a paced client's request ``k`` goes out: an absolute schedule at ``rate`` per second
     from ``start``, shifted by ``phase`` of one period. N clients with the phases 0, 1/N, ...
     (N-1)/N together send one request every 1/(N rate) s; with one phase (``--lockstep``) they
-    send bursts of N at once, and the last of each burst waits for the N-1 before it: at 8
-    clients that queue, not the server, set the p99 (session 15: the stock server's p50 0.77
-    ms in bursts, 0.38-0.58 ms staggered, at 4000 requests/s)."""
+    send bursts of N at once, and the last of each burst waits for the N-1 before it: a queue
+    of the generator's making in every figure (session 15: the stock server's p50 0.55-0.83
+    ms in bursts, 0.38-0.58 ms staggered, at 4000 requests/s, four 5 s runs each way)."""
     return start + (k + phase) / rate
 
 
