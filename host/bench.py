@@ -230,42 +230,50 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         srv.start(stock_server_main, "stock-modbus", ("127.0.0.1", to))
         return srv, to
 
-    def load(secs, r, to_port=None, started=None):
-        """The load generator for ``secs``; ``started()`` is called once its interpreter has
-        started (its start-up is no part of what is measured)."""
-        p = subprocess.Popen([sys.executable, "-m", "host.modbus_load", "--port",
-                              str(to_port or port), "--clients", str(clients), "--seconds",
-                              str(secs), "--rate", str(r)],
+    def generator(args, secs, started=None):
+        """host.modbus_load with ``args`` for ``secs``: its JSON, or None (and why on stderr:
+        a figure left null says so where the user sees it)."""
+        p = subprocess.Popen([sys.executable, "-m", "host.modbus_load", "--clients",
+                              str(clients), "--seconds", str(secs), *args],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         if started is not None:
             time.sleep(startup(secs))
             started()
         try:
-            out, _ = p.communicate(timeout=secs + 60)
+            out, err = p.communicate(timeout=secs + 60)
         except subprocess.TimeoutExpired:
             p.kill()
             p.communicate()
-            return {"requests_per_s": 0.0, "p99_ms": None}
-        return json.loads(out) if p.returncode == 0 else {"requests_per_s": 0.0,
-                                                           "p99_ms": None}
+            sys.stderr.write(f"bench: the Modbus load generator did not end in {secs + 60:.0f} "
+                             "s; its figures are left null\n")
+            return None
+        if p.returncode != 0:
+            last = (err.strip().splitlines() or ["no message"])[-1]
+            sys.stderr.write(f"bench: the Modbus load generator failed ({last}); its figures "
+                             "are left null\n")
+            return None
+        res = json.loads(out)
+        if res.get("errors"):
+            sys.stderr.write(f"bench: {res['errors']} Modbus requests of the load failed "
+                             "(refused, timed out or an exception answer)\n")
+        return res
+
+    none = {"requests_per_s": 0.0, "p99_ms": None}
+
+    def load(secs, r, to_port=None, started=None):
+        """The paced or saturating load on one server for ``secs``; ``started()`` is called
+        once its interpreter has started (its start-up is no part of what is measured)."""
+        res = generator(["--port", str(to_port or port), "--rate", str(r)], secs, started)
+        return res if res is not None else dict(none)
 
     def in_turns(secs, r, to_port):
         """One load generator for ``secs`` on ours and the stock server in turns of
         ``SLICE_S`` (ours first): (ours' figures, the stock server's)."""
-        p = subprocess.Popen([sys.executable, "-m", "host.modbus_load", "--ports",
-                              f"{port},{to_port}", "--slice", str(SLICE_S), "--clients",
-                              str(clients), "--seconds", str(secs), "--rate", str(r)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        none = {"requests_per_s": 0.0, "p99_ms": None}
-        try:
-            out, _ = p.communicate(timeout=secs + 60)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.communicate()
-            return none, none
-        if p.returncode != 0:
-            return none, none
-        a, b = json.loads(out)["ports"]
+        res = generator(["--ports", f"{port},{to_port}", "--slice", str(SLICE_S), "--rate",
+                         str(r)], secs)
+        if res is None:
+            return dict(none), dict(none)
+        a, b = res["ports"]
         return a, b
 
     def bare(secs, skip=0.0):

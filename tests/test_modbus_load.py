@@ -67,3 +67,19 @@ def test_two_servers_loaded_in_turns_get_the_paced_load_half_each():
     assert a["requests_per_s"] == pytest.approx(800.0, rel=0.2)
     assert b["requests_per_s"] == pytest.approx(800.0, rel=0.2)
     assert res["requests"] == a["requests"]      # the first port's figures at the top level
+
+
+def test_bad_ports_are_refused_with_a_message(capsys):
+    from host.modbus_load import main
+    with pytest.raises(SystemExit) as e:
+        main(["--ports", "5020,x"])
+    assert e.value.code == 2 and "--ports takes port numbers" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--port", "70000"])
+
+
+def test_a_server_that_is_not_there_counts_as_errors_not_a_traceback():
+    from host.net import free_loopback_port
+    res = asyncio.run(run("127.0.0.1", [free_loopback_port()], clients=2, seconds=0.2,
+                          rate=100.0))
+    assert res["errors"] == 2 and res["requests"] == 0 and res["p99_ms"] == 0.0
