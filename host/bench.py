@@ -254,8 +254,10 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
             return None
         res = json.loads(out)
         if res.get("errors"):
-            sys.stderr.write(f"bench: {res['errors']} Modbus requests of the load failed "
-                             "(refused, timed out or an exception answer)\n")
+            kinds = ", ".join(f"{k}: {n}" for k, n in res.get("error_kinds", {}).items())
+            sys.stderr.write(f"bench: {res['errors']} failures in the Modbus load ({kinds}; "
+                             f"ours on port {port}); a client whose connection fails stops, "
+                             "the rest go on\n")
         return res
 
     none = {"requests_per_s": 0.0, "p99_ms": None}

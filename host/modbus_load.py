@@ -57,7 +57,7 @@ def time_in_slots(start: float, end: float, slice_s: float, n: int) -> list[floa
 
 
 async def _client(host: str, ports: list[int], until: float, lats: list[list[float]],
-                  errors: list[int], rate: float = 0.0, phase: float = 0.0,
+                  errors: list[str], rate: float = 0.0, phase: float = 0.0,
                   start: float | None = None, slice_s: float = 0.0):
     """One client with a connection to each server, sending Modbus TCP requests built once (no
     client library in the loop: the load generator must not be what limits the measurement)
@@ -67,7 +67,7 @@ async def _client(host: str, ports: list[int], until: float, lats: list[list[flo
         for p in ports:
             conns.append(await asyncio.open_connection(host, p))
     except OSError:
-        errors.append(1)
+        errors.append("connect")
         for _, w in conns:
             w.close()
         return
@@ -100,11 +100,18 @@ async def _client(host: str, ports: list[int], until: float, lats: list[list[flo
             tid, _, length, _ = struct.unpack(">HHHB", head)
             body = await asyncio.wait_for(reader.readexactly(length - 1), 2.0)
             lats[which].append(time.perf_counter() - t0)
-            if tid != k & 0xFFFF or body[0] & 0x80:
-                errors.append(1)
+            if tid != k & 0xFFFF:
+                errors.append(f"wrong transaction id from port {ports[which]}")
+            elif body[0] & 0x80:
+                code = body[1] if len(body) > 1 else 0
+                errors.append(f"exception {code:02d} from port {ports[which]}")
             k += 1
-    except (OSError, asyncio.IncompleteReadError, asyncio.TimeoutError):
-        errors.append(1)
+    except asyncio.IncompleteReadError:
+        errors.append("closed by the server")
+    except asyncio.TimeoutError:
+        errors.append("no answer in 2 s")
+    except OSError:
+        errors.append("connection error")
     finally:
         for _, w in conns:
             w.close()
@@ -124,7 +131,7 @@ async def run(host: str, ports: list[int], clients: int, seconds: float, rate: f
     """The load on ``ports`` (in turns of ``slice_s`` when there are several) for ``seconds``:
     one JSON-ready dict; with several ports the figures of each under ``ports``."""
     lats: list[list[float]] = [[] for _ in ports]
-    errors: list[int] = []
+    errors: list[str] = []
     t0 = time.perf_counter()
     # one schedule and one set of turns for all clients from a common start, once they have
     # connected (back to back as well when the load is shared out in turns)
@@ -137,7 +144,11 @@ async def run(host: str, ports: list[int], clients: int, seconds: float, rate: f
     end = max(until, time.perf_counter()) if rate > 0 else time.perf_counter()
     spans = time_in_slots(start, end, slice_s, len(ports))
     figs = [_figures(lat, s) for lat, s in zip(lats, spans)]
-    out = {"clients": clients, "rate": rate, "errors": len(errors), **figs[0]}
+    kinds: dict[str, int] = {}
+    for e in errors:
+        kinds[e] = kinds.get(e, 0) + 1
+    out = {"clients": clients, "rate": rate, "errors": len(errors), "error_kinds": kinds,
+           **figs[0]}
     if len(ports) > 1:
         out["slice_s"] = slice_s
         out["ports"] = [{"port": p, **f} for p, f in zip(ports, figs)]

@@ -83,3 +83,26 @@ def test_a_server_that_is_not_there_counts_as_errors_not_a_traceback():
     res = asyncio.run(run("127.0.0.1", [free_loopback_port()], clients=2, seconds=0.2,
                           rate=100.0))
     assert res["errors"] == 2 and res["requests"] == 0 and res["p99_ms"] == 0.0
+    assert res["error_kinds"] == {"connect": 2}
+
+
+def test_exception_answers_are_counted_with_their_code_and_port_and_the_load_goes_on():
+    async def go():
+        async def handle(reader, writer):
+            try:
+                while True:
+                    tid, _, length, unit = struct.unpack(">HHHB", await reader.readexactly(7))
+                    await reader.readexactly(length - 1)
+                    writer.write(struct.pack(">HHHBBB", tid, 0, 3, unit, 0x83, 6))   # busy
+            except (asyncio.IncompleteReadError, ConnectionError):
+                writer.close()
+        srv = await asyncio.start_server(handle, "127.0.0.1", 0)
+        port = srv.sockets[0].getsockname()[1]
+        try:
+            return port, await run("127.0.0.1", [port], clients=1, seconds=0.2, rate=50.0)
+        finally:
+            srv.close()
+
+    port, res = asyncio.run(go())
+    assert res["requests"] >= 5 and res["errors"] == res["requests"]
+    assert res["error_kinds"] == {f"exception 06 from port {port}": res["requests"]}
