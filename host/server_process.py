@@ -13,40 +13,63 @@ from multiprocessing import shared_memory
 
 __all__ = ["ServerProcess", "SharedImageDriver", "WriteQueue", "die_with_parent",
            "serve_promptly",
-           "begin_write", "end_write", "consistent", "read_consistent", "report"]
+           "begin_write", "end_write", "consistent", "read_consistent", "report",
+           "load_word", "store_word", "load_words"]
 
 
 # A shared block between the scan (its only writer) and a server process: its first two u64
 # are a sequence, odd while the scan writes, and the count of writes the scan has applied.
+#
+# The u64 words that one process writes while another reads them (the sequence, the
+# counters) are read and written whole, as one machine word: struct's "<Q" packs and unpacks
+# them byte by byte, and a reader in another process saw 0 in 264181 of 12.2 million reads
+# of a word being counted up (session 15; a Modbus read was answered 06, busy, as if no scan
+# had published, once in some 100000 requests). A memoryview cast to "Q" moves the word in
+# one aligned 8-byte access (0 of 17.2 million reads).
+
+def load_word(buf, index: int) -> int:
+    """The u64 word ``index`` of a shared block, read whole."""
+    return buf[8 * index:8 * index + 8].cast("Q")[0]
+
+
+def store_word(buf, index: int, value: int) -> None:
+    """Write the u64 word ``index`` of a shared block whole."""
+    buf[8 * index:8 * index + 8].cast("Q")[0] = value
+
+
+def load_words(buf, n: int) -> tuple[int, ...]:
+    """The first ``n`` u64 words of a shared block, each read whole (not all at one instant:
+    what must be read together is read under the sequence, :func:`consistent`)."""
+    return tuple(buf[:8 * n].cast("Q"))
+
 
 def begin_write(buf, applied: int) -> int:
     """The writer's half of the sequence lock: mark the block being written (and the writes
     applied); returns the sequence to give :func:`end_write`."""
-    seq = struct.unpack_from("<Q", buf, 0)[0]
-    struct.pack_into("<Q", buf, 0, seq + 1)
-    struct.pack_into("<Q", buf, 8, applied)
+    seq = load_word(buf, 0)
+    store_word(buf, 0, seq + 1)
+    store_word(buf, 1, applied)
     return seq
 
 
 def end_write(buf, seq: int) -> None:
-    struct.pack_into("<Q", buf, 0, seq + 2)
+    store_word(buf, 0, seq + 2)
 
 
 def consistent(buf, read):
     """The reader's half: ``read()`` of one complete snapshot (retried while the scan writes)."""
     while True:
-        s1 = struct.unpack_from("<Q", buf, 0)[0]
+        s1 = load_word(buf, 0)
         if s1 & 1:
             continue
         value = read()
-        if struct.unpack_from("<Q", buf, 0)[0] == s1:
+        if load_word(buf, 0) == s1:
             return value
 
 
 def read_consistent(buf, offset: int, n: int) -> tuple[int, bytes]:
     """(applied, the n bytes at offset) of one complete snapshot."""
-    return consistent(buf, lambda: (struct.unpack_from("<Q", buf, 8)[0],
-                                    bytes(buf[offset:offset + n])))
+    return consistent(buf, lambda: (load_word(buf, 1), bytes(buf[offset:offset + n])))
 
 
 def report(ready, status, errors=None, exc: BaseException | None = None) -> None:

@@ -22,7 +22,8 @@ from dataclasses import dataclass
 from multiprocessing import shared_memory
 
 from host.modbus_map import INPUT_REGISTERS, MAPS
-from host.server_process import SharedImageDriver, begin_write, consistent, end_write
+from host.server_process import (SharedImageDriver, begin_write, consistent, end_write,
+                                 load_word, load_words, store_word)
 from plc.image import ProcessImage
 
 __all__ = ["Channel", "CHANNELS", "WebMonitorDriver", "SharedView", "RING", "SNAPSHOT_MS",
@@ -107,16 +108,17 @@ class SharedView:
         return _HDR.size + _STATS.size + _snap_struct(n_hr).size + RING * _SAMPLE.size
 
     def header(self) -> tuple[int, ...]:
-        return _HDR.unpack_from(self.buf, 0)
+        return load_words(self.buf, 5)
 
     # -- the scan's side (the only writer) ---------------------------------------------------
     def push(self, n: int, t_ms: int, values) -> None:
         _SAMPLE.pack_into(self.buf, self.off_ring + (n % RING) * _SAMPLE.size, t_ms, *values)
-        struct.pack_into("<Q", self.buf, 16, n + 1)
+        store_word(self.buf, 2, n + 1)
 
     def publish(self, applied: int, scans: int, overruns: int, stats, q, i, aiw, hr) -> None:
         seq = begin_write(self.buf, applied)
-        struct.pack_into("<2Q", self.buf, 24, scans, overruns)
+        store_word(self.buf, 3, scans)
+        store_word(self.buf, 4, overruns)
         _STATS.pack_into(self.buf, self.off_stats, *stats)
         self.snap.pack_into(self.buf, self.off_snap, q, i, *aiw, *hr)
         end_write(self.buf, seq)
@@ -125,7 +127,7 @@ class SharedView:
     def snapshot(self) -> dict:
         """One complete snapshot: applied writes, scans, overruns, stats, Q, I, AIW, HR."""
         buf = self.buf
-        hdr, stats, snap = consistent(buf, lambda: (_HDR.unpack_from(buf, 0),
+        hdr, stats, snap = consistent(buf, lambda: (load_words(buf, 5),
                                                     _STATS.unpack_from(buf, self.off_stats),
                                                     self.snap.unpack_from(buf, self.off_snap)))
         q, i = snap[0], snap[1]
@@ -136,7 +138,7 @@ class SharedView:
 
     def samples(self, since: int) -> tuple[int, list[tuple]]:
         """The trace samples from number ``since`` on (at most RING back), and the next."""
-        n = struct.unpack_from("<Q", self.buf, 16)[0]
+        n = load_word(self.buf, 2)
         first = max(since, n - RING + 64)      # keep clear of the slot being overwritten
         out = []
         for k in range(max(first, 0), n):
