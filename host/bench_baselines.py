@@ -73,7 +73,8 @@ def bare_loop(seconds: float, cycle_ms: int = 10, skip_s: float = 0.0) -> dict:
             lat.append(clock.now_ns() - deadline)
         k += 1
     # a cycle woken after the next deadline had passed: what an overrun is to the soft-PLC
-    # (its scan ending after the next deadline), here with no scan at all: the machine's
+    # (its scan ending after the next deadline), here with no scan at all: the machine's own
+    # stall
     missed = sum(1 for x in lat if x >= cycle)
     lat.sort()
     return {"seconds": seconds, "cycles": len(lat), "missed_cycles": missed,

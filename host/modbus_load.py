@@ -22,7 +22,7 @@ import struct
 import sys
 import time
 
-__all__ = ["send_at", "slot", "run"]
+__all__ = ["send_at", "slot", "time_in_slots", "run"]
 
 
 def send_at(start: float, k: int, rate: float, phase: float = 0.0) -> float:
@@ -57,8 +57,8 @@ def time_in_slots(start: float, end: float, slice_s: float, n: int) -> list[floa
 
 
 async def _client(host: str, ports: list[int], until: float, lats: list[list[float]],
-                  errors: list[str], rate: float = 0.0, phase: float = 0.0,
-                  start: float | None = None, slice_s: float = 0.0):
+                  errors: list[str], rate: float, phase: float, start: float,
+                  slice_s: float):
     """One client with a connection to each server, sending Modbus TCP requests built once (no
     client library in the loop: the load generator must not be what limits the measurement)
     to the server whose turn it is."""
@@ -74,8 +74,6 @@ async def _client(host: str, ports: list[int], until: float, lats: list[list[flo
     reqs = [struct.pack(">HHHBBHH", 0, 0, 6, 1, 3, 0, 10),   # 10 holding registers
             struct.pack(">HHHBBHH", 0, 0, 6, 1, 4, 8, 2)]    # AIW16, AIW18
     k = 0
-    if start is None:
-        start = time.perf_counter()
     n = len(ports)
     try:
         while True:
@@ -137,7 +135,7 @@ async def run(host: str, ports: list[int], clients: int, seconds: float, rate: f
     # connected (back to back as well when the load is shared out in turns)
     lead = min(0.1, seconds / 10)
     start = t0 + lead if rate > 0 or len(ports) > 1 else t0
-    until = start + seconds - (lead if start > t0 else 0.0)
+    until = t0 + seconds
     await asyncio.gather(*(_client(host, ports, until, lats, errors, rate / clients,
                                    i / clients if stagger else 0.0, start, slice_s)
                            for i in range(clients)))

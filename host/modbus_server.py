@@ -22,7 +22,7 @@ from multiprocessing import shared_memory
 
 from host.modbus_map import COILS, DISCRETE_INPUTS, INPUT_REGISTERS, MAPS, HoldingMap
 from host.server_process import (SharedImageDriver, begin_write, end_write,
-                                 listen_and_report, load_word, load_words, read_consistent,
+                                 listen_and_report, load_words, published, read_consistent,
                                  store_word)
 from plc.image import ProcessImage
 from plc.params import ParameterError
@@ -56,11 +56,6 @@ class _Shared:
 
     def header(self) -> tuple[int, ...]:
         return load_words(self.buf, 8)
-
-    def published(self) -> bool:
-        """A scan has published the image (the sequence counts two a publication, from the
-        one the driver makes when it opens)."""
-        return load_word(self.buf, 0) >= 4
 
     def set_counter(self, index: int, value: int) -> None:
         store_word(self.buf, index, value)
@@ -128,7 +123,7 @@ class _Server:
                 if applied == self.accepted:   # every accepted write is in the image
                     self.pending = [_signed(v) for v in struct.unpack(f"<{n}H", raw)]
                 return self.check_write(fc, address, values)
-            if not sh.published():
+            if not published(sh.buf):
                 # no scan has published the image yet: what the block holds now is not the
                 # program's (an HMI would show zeros, or write them back): busy, try again
                 from pymodbus.constants import ExcCodes
@@ -169,7 +164,7 @@ class _Server:
                 address + len(values) > self.params.stop:
             self.refused[1] += 1
             return ExcCodes.ILLEGAL_ADDRESS
-        if not self.shared.published():
+        if not published(self.shared.buf):
             # no scan has published the block in force yet (a client as fast as the start):
             # busy, try again, rather than judge the write against an empty block
             return ExcCodes.DEVICE_BUSY

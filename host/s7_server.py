@@ -30,8 +30,8 @@ import struct
 from multiprocessing import shared_memory
 
 from host.modbus_map import MAPS
-from host.server_process import (SharedImageDriver, begin_write, end_write, load_word,
-                                 load_words, read_consistent, report, store_word)
+from host.server_process import (SharedImageDriver, begin_write, end_write, load_words,
+                                 published, read_consistent, report, store_word)
 from plc.image import BYTE_AREA_SIZES, ProcessImage
 from plc.params import ParameterError
 
@@ -56,11 +56,6 @@ class _View:
 
     def header(self) -> tuple[int, ...]:
         return load_words(self.buf, 6)
-
-    def published(self) -> bool:
-        """A scan has published the image (the sequence counts two a publication, from the
-        one the driver makes when it opens)."""
-        return load_word(self.buf, 0) >= 4
 
     def set_counter(self, index: int, value: int) -> None:
         store_word(self.buf, index, value)
@@ -112,7 +107,7 @@ def _make_server(view: _View, writes, read_only: bool, program: str, max_clients
                 return 0x0A, bytearray()
             if start < 0 or count < 0 or start + count > BYTE_AREA_SIZES[name]:
                 return 0x05, bytearray()
-            if not view.published():     # no scan has published the image yet (as writes)
+            if not published(view.buf):     # no scan has published the image yet (as writes)
                 return 0x03, bytearray()
             return 0xFF, bytearray(view.read(name, start, count)[1])
 
@@ -130,7 +125,7 @@ def _make_server(view: _View, writes, read_only: bool, program: str, max_clients
                     or not data:
                 self.refused[0] += 1
                 return 0x03
-            if not view.published():     # no scan has published the block in force yet
+            if not published(view.buf):     # no scan has published the block in force yet
                 self.refused[0] += 1
                 return 0x03
             applied, raw = view.read("V", h0, 2 * n)

@@ -14,7 +14,7 @@ from multiprocessing import shared_memory
 __all__ = ["ServerProcess", "SharedImageDriver", "WriteQueue", "die_with_parent",
            "serve_promptly",
            "begin_write", "end_write", "consistent", "read_consistent", "report",
-           "load_word", "store_word", "load_words"]
+           "load_word", "store_word", "load_words", "published"]
 
 
 # A shared block between the scan (its only writer) and a server process: its first two u64
@@ -41,6 +41,12 @@ def load_words(buf, n: int) -> tuple[int, ...]:
     """The first ``n`` u64 words of a shared block, each read whole (not all at one instant:
     what must be read together is read under the sequence, :func:`consistent`)."""
     return tuple(buf[:8 * n].cast("Q"))
+
+
+def published(buf) -> bool:
+    """A scan has published the image: the sequence counts two a publication, from the one
+    the driver makes when it opens the block (a server answers busy until then)."""
+    return load_word(buf, 0) >= 4
 
 
 def begin_write(buf, applied: int) -> int:

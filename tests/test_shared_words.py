@@ -8,7 +8,7 @@ import time
 from multiprocessing import shared_memory
 
 from host.server_process import (begin_write, consistent, end_write, load_word, load_words,
-                                 store_word)
+                                 published, store_word)
 
 START = 0x00FF_FFFF_FFF0     # every byte of the word changes as it counts past here
 
@@ -51,10 +51,12 @@ def test_a_word_counted_up_in_another_process_is_never_read_torn():
 def test_the_sequence_lock_words():
     buf = bytearray(64)
     mv = memoryview(buf)
+    end_write(mv, begin_write(mv, 0))          # the driver's own publication when it opens
+    assert not published(mv)                   # no scan yet: a server answers busy
     seq = begin_write(mv, 7)
     assert load_word(mv, 0) == seq + 1 and load_word(mv, 1) == 7      # odd: being written
     end_write(mv, seq)
-    assert load_word(mv, 0) == seq + 2
+    assert load_word(mv, 0) == seq + 2 and published(mv)
     store_word(mv, 5, 2**64 - 1)
     assert load_words(mv, 8) == (seq + 2, 7, 0, 0, 0, 2**64 - 1, 0, 0)
     assert consistent(mv, lambda: load_word(mv, 1)) == 7
