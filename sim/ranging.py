@@ -111,7 +111,9 @@ class RangingSensor:
                 if lf.h_lo_mm <= hb <= lf.h_hi_mm:
                     fps.append((o.x_mm + lf.x_lo_mm, o.x_mm + lf.x_hi_mm,
                                 o.lateral_mm + lf.lateral_mm, None, 0.0))
-        fps.sort()
+        # by place along the row, then distance; a stem before a leaf of the same place (a
+        # leaf has no centre: tuples that tie up to it cannot be compared past it)
+        fps.sort(key=lambda f: (f[0], f[1], f[2], f[3] is None, f[3] or 0.0, f[4]))
         self._fps = fps
         self._los = [f[0] for f in fps]
         self._max_w = max((f[1] - f[0] for f in fps), default=0.0)

@@ -88,3 +88,14 @@ def test_integrating_experiment_is_deterministic():
     a = run_pass([rod(5.0, 150.0)], 0.3, "paper-optimized", 11, ai_model="integrating")[3]
     b = run_pass([rod(5.0, 150.0)], 0.3, "paper-optimized", 11, ai_model="integrating")[3]
     assert a.lower_runs == b.lower_runs and a.lower_runs
+
+
+def test_a_leaf_exactly_as_wide_as_its_stem_and_at_its_distance_is_still_seen():
+    """Footprints that tie on place and distance: a stem and a leaf of the same width at the
+    same depth (hypothesis found it: sorting them compared the leaf's missing centre)."""
+    from sim.plants import Leaf, Stem
+    stem = Stem("plant", ROD_X, 200.0, 300.0, 4.0, 3.0, 0.0,
+                (Leaf(-2.0, 2.0, 60.0, 80.0, 0.0),), 0)
+    s = RangingSensor(LaserSpec(), 70.0, [stem], lambda t: SPEED * t, np.random.default_rng(1))
+    assert s.distance_at_travel(ROD_X) == pytest.approx(198.0, abs=0.01)   # the stem's front
+    assert s.distance_at_travel(ROD_X + 10.0) is None
