@@ -3,7 +3,7 @@ validated, results do not depend on the encoder origin, runs repeat bit for bit.
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
@@ -195,6 +195,25 @@ def test_origin_just_below_the_wrap():
     assert got[0] == ref[0]
 
 
+def _longest_run_mm(sensor) -> float:
+    """The longest stretch of travel over which ``sensor`` sees something: its footprints
+    widened by the beam and its cone at their distance, overlapping ones merged."""
+    import math
+    spec = sensor.spec
+    half = spec.beam_mm / 2 + spec.fringe_mm
+    cone = math.tan(math.radians(spec.cone_half_angle_deg))
+    spans = sorted((lo - half - cone * d, hi + half + cone * d)
+                   for lo, hi, d, _, _ in sensor._fps)
+    best, cur = 0.0, None
+    for lo, hi in spans:
+        if cur is None or lo > cur[1]:
+            cur = [lo, hi]
+        else:
+            cur[1] = max(cur[1], hi)
+        best = max(best, cur[1] - cur[0])
+    return best
+
+
 @given(conveyor_scenarios(lo=0.1, hi=0.6), st.sampled_from(["paper-optimized", "adaptive",
                                                             "height"]),
        st.sampled_from(["instant", "integrating"]))
@@ -202,6 +221,11 @@ def test_origin_just_below_the_wrap():
 def test_every_comb_opening_follows_a_recognised_plant(sc, model, ai):
     outs, bench, prog, tap = run_pass(sc.objects, sc.speed_m_s, model, sc.seed, origin=sc.origin,
                                       ai_model=ai)
+    # a row whose leaves merge on the lower beam into one run longer than stuck_mm is a
+    # blocked sensor to the program (a fault, the comb held open: tested on its own); this
+    # property is about rows without one (hypothesis found a plant's 31 mm leaf and a weed's
+    # 15 mm behind it: a 46 mm run)
+    assume(_longest_run_mm(bench.lower) < prog.pb.stuck_mm)
     assert prog.faults == 0 and prog.fault_events == 0
     # every open command comes after (and because of) a plant decision
     assert bench.comb.commands <= len(bench.detections_mm)
