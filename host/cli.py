@@ -172,7 +172,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UsageError(str(exc)) from None
         extra.append(link)
-    state = {"rt": None, "prog": None, "last": 0.0}
+    state = {"rt": None, "prog": None, "last": 0.0, "servo_error": ""}
 
     class Status(Driver):
         name = "status-line"
@@ -183,6 +183,16 @@ def cmd_serve(args: argparse.Namespace) -> int:
                 return
             state["last"] = t
             rt, prog = state["rt"], state["prog"]
+            servo = ""
+            if link is not None:
+                # the servo link's state changes said on a line of their own (a mistyped
+                # port or a drive that stopped answering must not pass unseen)
+                err = link.error if link.fault else ""
+                if err != state["servo_error"]:
+                    sys.stderr.write(f"\nservo link {link.url}: "
+                                     f"{err or 'the drive answers again'}\n")
+                    state["servo_error"] = err
+                servo = f"  servo {'FAULT' if link.fault else 'ok   '}"
             lat = sorted(rt.stats.lateness_ns[-500:])
             p99 = lat[int(0.99 * (len(lat) - 1))] / 1e6 if lat else 0.0
             c = prog.classifier
@@ -190,7 +200,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
                              f"{c.rejected:5d}  faults {prog.fault_events:3d}  comb "
                              f"{'open ' if prog.comb_open else 'shut '}  lateness p99 "
                              f"{p99:6.3f} ms  overruns {rt.stats.overruns:3d}  modbus "
-                             f"{modbus.requests:7d} req ")
+                             f"{modbus.requests:7d} req{servo} ")
             sys.stderr.flush()
 
     def started(rt, prog):
@@ -240,7 +250,17 @@ def cmd_serve(args: argparse.Namespace) -> int:
               f"({res['plants_safe'] * 100:.1f} % passed safely), {modbus.requests} Modbus "
               f"requests, lateness p99 {res['lateness_ms']['p99']} ms, "
               f"{res['overruns']} overruns")
+    if link is not None and not args.json:
+        print(_servo_summary(res["servo"]))
     return 0
+
+
+def _servo_summary(sv: dict) -> str:
+    """The servo link's line of serve's summary: what it delivered, and its fault if it ended
+    in one."""
+    line = (f"servo link {sv['link']}: {sv['sent']} commands delivered, {sv['timeouts']} "
+            f"timeouts, {sv['exceptions']} refusals")
+    return line + (f"; FAULT at the end: {sv['error']}" if sv["fault"] else "")
 
 
 def _live(now_ms: int, prog) -> str | None:

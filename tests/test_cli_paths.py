@@ -138,6 +138,30 @@ def test_serve_refuses_a_bad_servo_url():
     assert "Traceback" not in p.stderr
 
 
+def test_serve_says_a_servo_link_that_cannot_open_and_its_summary():
+    # a mistyped port: the scan goes on (M0.0 set), and the console says why, once, and the
+    # summary what the link delivered
+    p = subprocess.run([sys.executable, "-m", "host.cli", "serve", "--port", str(free_port()),
+                        "--servo", "serial:/dev/fieldplc-no-such-port", "--seconds", "2",
+                        "--no-retain"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0 and "Traceback" not in p.stderr
+    said = [ln for ln in p.stderr.splitlines() if ln.startswith("servo link serial:")]
+    assert len(said) == 1 and "cannot open serial port /dev/fieldplc-no-such-port" in said[0]
+    assert "servo FAULT" in p.stderr
+    assert "0 commands delivered" in p.stdout and "FAULT at the end: cannot open serial port" \
+        in p.stdout
+
+
+def test_serve_summary_of_a_working_servo_link():
+    p = subprocess.run([sys.executable, "-m", "host.cli", "serve", "--port", str(free_port()),
+                        "--sim-servo", str(free_port()), "--seconds", "3", "--no-retain"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0
+    line = [ln for ln in p.stdout.splitlines() if ln.startswith("servo link socket://")]
+    assert len(line) == 1 and "FAULT" not in line[0] and "0 refusals" in line[0]
+    assert int(line[0].split(": ")[1].split()[0]) >= 3      # commands delivered
+
+
 def test_serve_boom_with_layout_and_controller():
     res = _finish(_fieldplc("serve", "--program", "boom", "--port", str(free_port()),
                             "--layout", "oblique", "--controller", "improved", "--speed", "1.0",
