@@ -1021,6 +1021,44 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _writable_folder(folder: str, what: str) -> None:
+    """``folder`` exists (made if need be) and can be written to, or a UsageError that names
+    ``what`` (the option) and why: before a command runs, not after an hour of it."""
+    folder = folder or "."
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise UsageError(f"cannot write to {what} {folder}: not a folder")
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot write to {what} {folder}: {exc.strerror or exc}") from None
+    if not os.path.isdir(folder):
+        raise UsageError(f"cannot write to {what} {folder}: not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UsageError(f"cannot write to {what} {folder}: permission denied")
+
+
+def _command_name(args) -> str:
+    """The command as typed: ``vision detect``, ``run`` ..."""
+    sub = getattr(args, "vision_command", None)
+    return f"{args.command} {sub}" if sub else args.command
+
+
+def _check_output_paths(args) -> None:
+    """The folders a command will write its figures, drawings, data log and RETAIN file to."""
+    for opt in ("plots", "draw"):
+        v = getattr(args, opt, None)
+        if v:
+            _writable_folder(v, f"--{opt}")
+    log = getattr(args, "log", None)
+    if log:
+        _writable_folder(os.path.dirname(log), "--log")
+    retain = getattr(args, "retain", None)
+    if retain and not getattr(args, "no_retain", False):
+        if os.path.isdir(retain):
+            raise UsageError(f"--retain {retain}: a folder, not a file")
+        _writable_folder(os.path.dirname(retain), "--retain")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -1032,10 +1070,16 @@ def main(argv: list[str] | None = None) -> int:
         from host.experiments.soybean import DEFAULT_SEED
         args.seed = DEFAULT_SEED
     try:
+        _check_output_paths(args)
         return args.func(args)
     except UsageError as exc:
-        print(f"fieldplc {args.command}: error: {exc}", file=sys.stderr)
+        print(f"fieldplc {_command_name(args)}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        # a file that could not be written after all (a full disk, a folder removed meanwhile)
+        print(f"fieldplc {_command_name(args)}: error: {exc.filename or ''}"
+              f"{': ' if exc.filename else ''}{exc.strerror or exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -71,3 +71,31 @@ def test_console_script_bench_runtime():
 def test_generated_parameter_doc_is_current():
     from host.docs_gen import main as docs_main
     assert docs_main(["--check"]) == 0
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["experiment", "soybean-points", "--plots", "{file}/sub"], "cannot write to --plots"),
+    (["experiment", "vision-kalman", "--plots", "{file}"], "cannot write to --plots"),
+    (["run", "--seconds", "1", "--log", "{file}/x"], "cannot write to --log"),
+    (["vision", "detect", "{file}", "--draw", "{file}"], "fieldplc vision detect: error: "
+                                                          "cannot write to --draw"),
+    (["serve", "--seconds", "1", "--retain", "{file}/r.json"], "cannot write to --retain"),
+    (["serve", "--seconds", "1", "--retain", "{dir}"], "a folder, not a file"),
+])
+def test_an_output_path_that_cannot_be_written_is_refused_before_the_run(argv, says, tmp_path,
+                                                                         capsys):
+    # the command stops at once with the option's name, not with a traceback after its run
+    # (the soybean-points figures came after a minute of experiment)
+    f = tmp_path / "a-file"
+    f.write_text("x")
+    argv = [a.format(file=f, dir=tmp_path) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert says in err and str(tmp_path) in err, err
+
+
+def test_an_output_folder_is_made_when_missing(tmp_path, capsys):
+    prefix = tmp_path / "new" / "deeper" / "session"
+    assert main(["run", "--seconds", "1", "--log", str(prefix), "--json"]) == 0
+    logs = json.loads(capsys.readouterr().out)["log"]
+    assert logs and all(p.startswith(str(prefix)) for p in logs)
