@@ -122,6 +122,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
               f"{'every output matches' if not rep.mismatches else f'{rep.mismatches} scans differ'}")
         if rep.first_mismatch:
             print(f"first difference: {rep.first_mismatch}")
+        for c in rep.cut_short:
+            print(f"{c['file']} line {c['line']}: the last row is cut short (the logging "
+                  f"process stopped mid-write); not replayed")
     return 0 if rep.mismatches == 0 else 1
 
 

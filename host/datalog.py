@@ -16,7 +16,7 @@ from __future__ import annotations
 import csv
 import glob
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from host.runtime import Driver, Runtime, VirtualClock
 from plc.image import ProcessImage
@@ -120,10 +120,13 @@ class ReplayReport:
     scans: int
     mismatches: int
     first_mismatch: dict | None
+    # the last lines cut short (a process killed mid-write), not replayed: file and line
+    cut_short: list = field(default_factory=list)
 
     def as_json(self) -> dict:
         return {"files": self.files, "scans": self.scans, "mismatches": self.mismatches,
-                "match": self.mismatches == 0, "first_mismatch": self.first_mismatch}
+                "match": self.mismatches == 0, "first_mismatch": self.first_mismatch,
+                "cut_short": self.cut_short}
 
 
 _START = "# program parameters at start: "
@@ -146,25 +149,68 @@ def _start_params(path: str) -> list[int]:
     raise LogError(f"{path}: not a fieldplc data log (no '{_START.strip('# ')}' line)")
 
 
-def _rows(paths: list[str]):
+_INT_COLUMNS = ("t_ms", "HC0", "I0", "AIW16", "AIW18")
+
+
+def _check_row(where: str, row: dict) -> None:
+    """Every input of a row is what the logger writes, or a LogError naming the column."""
+    for c in _INT_COLUMNS:
+        try:
+            int(row[c])
+        except ValueError:
+            raise LogError(f"{where}: column {c} = {row[c]!r} is not an integer") from None
+    for part in row["isr"].split(";"):
+        if part and (len(part.split("/")) != 3 or
+                     not all(x.lstrip("-").isdigit() for x in part.split("/"))):
+            raise LogError(f"{where}: column isr: {part!r} is not a sample HC0/AIW16/AIW18")
+    pv = row["params"]
+    if pv:
+        try:
+            ok = len(bytes.fromhex(pv)) == _PBYTES
+        except ValueError:
+            ok = False
+        if not ok:
+            raise LogError(f"{where}: column params is not the parameter block as "
+                           f"{2 * _PBYTES} hex digits")
+
+
+def _rows(paths: list[str], cut: list | None = None):
+    """(path, line number, row) of every data row. A row cut short is allowed only as the last
+    line of a file (a process killed mid-write), not replayed, and named in ``cut``; anywhere
+    else, or a value that is not what the logger writes, is a LogError with the line."""
     for path in paths:
         try:
             f = open(path, newline="")
         except OSError as exc:
             raise LogError(f"cannot read {path}: {exc.strerror}") from None
         with f:
-            lines = (ln for ln in f if not ln.startswith("#"))
-            reader = csv.reader(lines)
-            header = next(reader, None)
-            if header is None or tuple(header) != COLUMNS:
-                raise LogError(f"{path}: not a fieldplc data log (header {header})")
-            for n, row in enumerate(reader, start=1):
-                if not row:
+            header = None
+            short = None                # (line number, fields) of a row cut short
+            for no, ln in enumerate(f, start=1):
+                if ln.startswith("#"):
                     continue
-                if len(row) != len(COLUMNS):
-                    # a process killed mid-write leaves a short last line: stop there
-                    break
-                yield path, n, dict(zip(COLUMNS, row))
+                if header is None:
+                    header = next(csv.reader([ln]), [])
+                    if tuple(header) != COLUMNS:
+                        raise LogError(f"{path}: not a fieldplc data log (header {header})")
+                    continue
+                if not ln.strip():
+                    continue
+                if short is not None:
+                    raise LogError(f"{path} line {short[0]}: a row cut short ({short[1]} of "
+                                   f"{len(COLUMNS)} fields) with rows after it: the log is "
+                                   f"damaged there")
+                row = next(csv.reader([ln]), [])
+                if len(row) != len(COLUMNS) or not ln.endswith("\n"):
+                    short = (no, len(row))
+                    continue
+                r = dict(zip(COLUMNS, row))
+                _check_row(f"{path} line {no}", r)
+                yield path, no, r
+            if header is None:
+                raise LogError(f"{path}: not a fieldplc data log (no header)")
+            if short is not None and cut is not None:
+                cut.append({"file": path, "line": short[0]})
 
 
 class _Feed(Driver):
@@ -211,14 +257,15 @@ def replay(paths: list[str], engine: str = "python") -> ReplayReport:
     rt = Runtime(program, [feed], clock=VirtualClock(), keep_samples=False)
     scans = mismatches = 0
     first = None
-    for path, n, r in _rows(files):
+    cut: list = []
+    for path, n, r in _rows(files, cut):
         feed.row = r
         feed.isr = [tuple(int(x) for x in s.split("/")) for s in r["isr"].split(";") if s]
         feed.isr_used = 0
         try:
             rt.scan_at(int(r["t_ms"]))
         except ValueError as exc:
-            raise LogError(f"{path} row {n}: {exc}") from None
+            raise LogError(f"{path} line {n}: {exc}") from None
         got = {"Q0": str(rt.image.Q[0]), "faults": str(program.faults),
                "plants": str(program.classifier.plants), "lower_c": str(program.lower.c),
                "upper_c": str(program.upper.c), "lower_d_mm": f"{program.lower.d_prev:.3f}",
@@ -230,9 +277,9 @@ def replay(paths: list[str], engine: str = "python") -> ReplayReport:
         if bad:
             mismatches += 1
             if first is None:
-                first = {"file": path, "row": n, "t_ms": int(r["t_ms"]),
+                first = {"file": path, "line": n, "t_ms": int(r["t_ms"]),
                          "differs": {k: {"logged": a, "replayed": b} for k, (a, b) in bad.items()}}
     rt.close()
     if scans == 0:
         raise LogError("the log has no rows")
-    return ReplayReport(files, scans, mismatches, first)
+    return ReplayReport(files, scans, mismatches, first, cut)

@@ -188,7 +188,7 @@ def _module(path: str, name: str, m) -> IoModule:
     try:
         url = parse_link_url(url_s)
     except ValueError as exc:
-        raise IoConfigError(f"{where}: {exc} (expected tcp://HOST:PORT, {FORMS})") from None
+        raise IoConfigError(f"{where}: {exc} (expected {FORMS})") from None
     mod = IoModule(
         name, url,
         _need(where, m, "device_id", int, 1, lambda v: 0 <= v <= 247, "a unit id 0..247"),

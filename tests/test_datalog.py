@@ -100,3 +100,52 @@ def test_replay_cli_json(tmp_path):
                        capture_output=True, text=True, check=True)
     obj = json.loads(p.stdout)
     assert obj["match"] and obj["scans"] == 200
+
+
+def _damaged(tmp_path, edit):
+    """A 3 s log with ``edit(lines, head)`` applied to its lines (head: the header's index)."""
+    res = run_session(3.0, 0.3, "paper-optimized", 3, False, log_prefix=str(tmp_path / "d"))
+    path = res["log"][0]
+    lines = open(path).read().splitlines(keepends=True)
+    head = [i for i, ln in enumerate(lines) if ln.startswith("t_ms")][0]
+    text = edit(lines, head)
+    open(path, "w").write(text)
+    return path, head
+
+
+def test_a_row_cut_short_in_the_middle_is_damage_not_the_end(tmp_path):
+    # it used to end the replay there and report every output matching (26 of 300 scans)
+    def edit(lines, head):
+        lines[head + 40] = lines[head + 40][:25] + "\n"
+        return "".join(lines)
+    path, head = _damaged(tmp_path, edit)
+    with pytest.raises(LogError, match=rf"line {head + 41}: a row cut short .* rows after it"):
+        replay([path])
+
+
+def test_a_last_row_cut_short_is_said_and_not_replayed(tmp_path):
+    def edit(lines, head):
+        return "".join(lines)[:-7]            # killed mid-write: no newline, a field short
+    path, head = _damaged(tmp_path, edit)
+    rep = replay([path])
+    assert rep.scans == 299 and rep.mismatches == 0
+    assert rep.cut_short == [{"file": path, "line": head + 301}]
+    p = subprocess.run([sys.executable, "-m", "host.cli", "replay", path], capture_output=True,
+                       text=True)
+    assert p.returncode == 0 and f"line {head + 301}: the last row is cut short" in p.stdout
+
+
+@pytest.mark.parametrize("column, value, says", [
+    ("AIW16", "12a", "column AIW16 = '12a' is not an integer"),
+    ("isr", "1/2", "column isr: '1/2' is not a sample"),
+    ("params", "00ff", "column params is not the parameter block"),
+])
+def test_a_bad_value_names_its_line_and_column(tmp_path, column, value, says):
+    def edit(lines, head):
+        cols = lines[head + 10].rstrip("\n").split(",")
+        cols[COLUMNS.index(column)] = value
+        lines[head + 10] = ",".join(cols) + "\n"
+        return "".join(lines)
+    path, head = _damaged(tmp_path, edit)
+    with pytest.raises(LogError, match=rf"line {head + 11}: {says}"):
+        replay([path])
