@@ -161,7 +161,7 @@ SLICE_S = 0.5      # the turns of the comparison with the stock server (host.mod
 
 
 def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
-                 saturate_s: float = 10.0, idle_s: float = 30.0, flood_n: int = 1000) -> dict:
+                 saturate_s: float = 10.0, idle_s: float = 60.0, flood_n: int = 1000) -> dict:
     """The soybean program in real time on the simulated bench with the Modbus server, loaded
     from a second process by ``clients`` concurrent clients (their schedules staggered over
     the period: host.modbus_load):
@@ -169,14 +169,14 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     * ours alone for ``seconds`` at ``rate`` requests/s in all (above the 3000/s target), in
       segments (up to 6, of 10 s or more): the 10 ms loop's lateness and overruns meanwhile,
       beside a bare 10 ms loop in another process (``bare_p99_ms``, ``lateness_ratio`` = ours
-      / bare at p99: the median of each side's segments' p99s), and ours' figures (``alone``);
-    * idle for ``idle_s`` (turns of 10 s or more, up to three, each side's median p99): a p99
-      of some ten microseconds over 1000 scans is its ten largest samples, and the ratio of two
-      such moved from 1.1 to 2.1 between runs of the same code; ``lateness_p99_ms`` pools the
-      loaded segments, against the 0.5 ms target; then the control, two bare loops side by
-      side in the same turns (``idle.control``): the ratio two copies of the same loop give
-      on this run's machine; and the bare loop's cycles woken after the next deadline
-      (``bare_missed_cycles``), the machine's own stalls beside ours' ``overruns``;
+      / bare at p99, each side's cycles of all segments pooled; ``lateness_p99_ms`` against
+      the 0.5 ms target), and ours' figures (``alone``);
+    * idle for ``idle_s`` (turns of 10 s or more, up to six, pooled in the same way: a p99
+      over 1000 scans is its ten largest samples, and the ratio of two such, or the median of
+      a few, is which of the machine's stalls each loop met); then the control, two bare
+      loops side by side in the same turns (``idle.control``): the ratio two copies of the
+      same loop give on this run's machine; and the bare loop's cycles woken after the next
+      deadline (``bare_missed_cycles``), the machine's own stalls beside ours' ``overruns``;
     * the comparison with a stock pymodbus server (plain datastore, its own process, scheduled
       as ours is: host.server_process.serve_promptly, SCHED_FIFO where permitted): one load
       generator holds connections to both and loads them in turns of ``SLICE_S`` (ours, stock,
@@ -282,19 +282,23 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         """A bare 10 ms loop in a process of its own, started now, for ``secs`` (its first
         ``skip`` seconds not counted)."""
         return subprocess.Popen([sys.executable, "-m", "host.bench_baselines", "--bare-loop",
-                                 str(secs), "--skip", str(skip)], stdout=subprocess.PIPE,
-                                text=True)
+                                 str(secs), "--skip", str(skip), "--samples"],
+                                stdout=subprocess.PIPE, text=True)
 
     bare_missed = []        # the bare loop's cycles woken after the next deadline, by turn
 
-    def bare_p99(proc):
+    def bare_samples(proc):
+        """The bare loop's lateness samples (ns), [] if it failed."""
         out, _ = proc.communicate(timeout=120)
         try:
             res = json.loads(out)
             bare_missed.append(res["missed_cycles"])
-            return res["lateness_p99_ms"]
+            return res["lateness_ns"]
         except (ValueError, KeyError):
-            return None
+            return []
+
+    def p99_or_none(samples):
+        return p99(samples) if samples else None
 
     def window():
         """Lateness and durations of what follows only (the latest samples keep at least
@@ -313,11 +317,14 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         return round(statistics.median(xs), 5) if xs else None
 
     # idle: the soft-PLC alone, beside a bare 10 ms loop (both without the bare loop's own
-    # start-up, as under load below), in turns of 10 s or more (up to three): each side's p99
-    # is the median of its turns', as under the load, so that one slow phase of the machine
-    # does not decide the ratio
-    turns = max(1, min(3, int(idle_s // 10)))
-    idle_lat, idle_ours, idle_bare = [], [], []
+    # start-up, as under load below), in turns of 10 s or more (up to six); each side's p99
+    # pools all its turns' cycles. The two run at the same time, so the machine's slow phases
+    # fall on both; what differs between two loops is which of its stalls each one meets, and
+    # that evens out over many cycles, not over a median of turns (session 16, two bare loops
+    # side by side for 60 s, three times: pooled p99 ratios 0.98, 0.98, 1.03; the median of
+    # their 10 s turns' p99s 0.69, 1.23, 1.32; of single 10 s turns 0.41-2.01)
+    turns = max(1, min(6, int(idle_s // 10)))
+    idle_lat, idle_ours, idle_bare, idle_bare_turns = [], [], [], []
     for _ in range(turns):
         turn = idle_s / turns
         skip = startup(turn)
@@ -327,19 +334,21 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         time.sleep(turn - skip)
         idle_ours.append(p99(rt.stats.lateness_ns))
         idle_lat += list(rt.stats.lateness_ns)
-        idle_bare.append(bare_p99(b))
+        got = bare_samples(b)
+        idle_bare += got
+        idle_bare_turns.append(p99_or_none(got))
     idle_p99 = p99(idle_lat)
     idle_missed, idle_overruns = sum(bare_missed), rt.stats.overruns
-    # the control: two bare loops side by side in the same kind of turns, the same code on
-    # both, the soft-PLC idle beside them: how far this run's machine alone moves a ratio of
-    # p99s (session 15: two bare loops 0.06 and 0.18 ms in the same 8 s)
+    # the control: two bare loops side by side in the same turns, the same code on both, the
+    # soft-PLC idle beside them, pooled as above: how far this run's machine alone moves a
+    # ratio of p99s
     ctl_a, ctl_b = [], []
     for _ in range(turns):
         turn = idle_s / turns
         skip = startup(turn)
         a, b = bare(turn, skip), bare(turn, skip)
-        ctl_a.append(bare_p99(a))
-        ctl_b.append(bare_p99(b))
+        ctl_a += bare_samples(a)
+        ctl_b += bare_samples(b)
     bare_missed.clear()
     # the paced load on ours alone, in segments, a bare 10 ms loop beside it: the loop's
     # lateness and overruns under the load; then the paced load and the saturating one on ours
@@ -350,7 +359,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         stock_srv, stock_port = stock_server()
         rounds = max(1, min(6, int(seconds // 10)))
         seg = seconds / rounds
-        ours_runs, bares, lat, lat_segs = [], [], [], []
+        ours_runs, bares, bare_segs, lat, lat_segs = [], [], [], [], []
         overruns = 0
         overrun_at: list = []
         worst_scan = 0
@@ -361,7 +370,9 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
             # seconds out)
             b = bare(seg, startup(seg))
             ours_runs.append(load(seg, rate, started=window))
-            bares.append(bare_p99(b))
+            got = bare_samples(b)
+            bares += got
+            bare_segs.append(p99_or_none(got))
             lat_segs.append(p99(rt.stats.lateness_ns))
             lat += list(rt.stats.lateness_ns)
             overruns += rt.stats.overruns - overruns0
@@ -369,7 +380,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
             worst_scan = max(worst_scan, max(rt.stats.duration_ns, default=0))
         lat.sort()
         alone = _pooled(ours_runs)
-        bare_loaded = median(bares)
+        bare_loaded = p99_or_none(bares)
         # the comparison, the soft-PLC scanning throughout: `seconds` of the paced load in
         # turns (half of it on each server), then 2 x saturate_s back to back in turns
         paced, stock = in_turns(seconds, rate, stock_port)
@@ -429,22 +440,25 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                          "bare_missed_cycles": sum(bare_missed),
                          "max_scan_ms": round(worst_scan / 1e6, 3),
                          "saturated_lateness_p99_ms": round(percentile(lat_sat, 99) / 1e6, 4),
-                         # the ratios: the median of the segments' p99s on both sides (the
-                         # bare loop reports one p99 a segment); lateness_p99_ms pools them
+                         # the ratios: each side's p99 over all its segments' cycles pooled
+                         # (lateness_p99_ms, bare_p99_ms); the medians of the segments' p99s
+                         # beside them, for the spread between segments
                          "segments_p99_ms": median(lat_segs),
+                         "bare_segments_p99_ms": median(bare_segs),
                          "bare_p99_ms": bare_loaded,
-                         "lateness_ratio": ratio(median(lat_segs), bare_loaded),
+                         "lateness_ratio": ratio(lat_p99, bare_loaded),
                          "idle": {"seconds": idle_s, "turns": turns,
                                   "lateness_p99_ms": idle_p99,
                                   "turns_p99_ms": median(idle_ours),
-                                  "bare_p99_ms": median(idle_bare),
+                                  "bare_turns_p99_ms": median(idle_bare_turns),
+                                  "bare_p99_ms": p99_or_none(idle_bare),
                                   "overruns": idle_overruns,
-                                  "control": {"a_p99_ms": median(ctl_a),
-                                              "b_p99_ms": median(ctl_b),
-                                              "ratio": ratio(median(ctl_a), median(ctl_b))},
+                                  "control": {"a_p99_ms": p99_or_none(ctl_a),
+                                              "b_p99_ms": p99_or_none(ctl_b),
+                                              "ratio": ratio(p99_or_none(ctl_a),
+                                                             p99_or_none(ctl_b))},
                                   "bare_missed_cycles": idle_missed,
-                                  "lateness_ratio": ratio(median(idle_ours),
-                                                          median(idle_bare))},
+                                  "lateness_ratio": ratio(idle_p99, p99_or_none(idle_bare))},
                          "flood": fl}}
 
 
@@ -596,7 +610,7 @@ def run_bench(only: list[str] | None = None, seconds: float | None = None) -> di
         print(f"bench: {n} ...", file=sys.stderr, flush=True)
         if n == "modbus" and seconds is not None:
             _merge(out, bench_modbus(seconds=seconds, saturate_s=min(10.0, seconds),
-                                     idle_s=min(30.0, seconds / 2.0)))
+                                     idle_s=min(60.0, seconds)))
         else:
             _merge(out, PARTS[n]())
     return out

@@ -52,10 +52,12 @@ def stock_server_main(host, port, ready, stop, errors, status):
     asyncio.run(main())
 
 
-def bare_loop(seconds: float, cycle_ms: int = 10, skip_s: float = 0.0) -> dict:
+def bare_loop(seconds: float, cycle_ms: int = 10, skip_s: float = 0.0,
+              samples: bool = False) -> dict:
     """A 10 ms loop that does nothing but wait for its deadlines, with the runtime's clock:
     its lateness is what the machine itself gives a 10 ms loop. The first ``skip_s`` seconds
-    are not counted (the soft-PLC's window beside it starts as late)."""
+    are not counted (the soft-PLC's window beside it starts as late). ``samples``: every
+    cycle's lateness (ns) as well, ``lateness_ns``, for a p99 pooled over several loops."""
     from host.runtime import RealClock, _raise_priority, percentile
     clock = RealClock()
     _raise_priority()        # the runtime's own scheduling (SCHED_FIFO 50 where permitted)
@@ -76,11 +78,15 @@ def bare_loop(seconds: float, cycle_ms: int = 10, skip_s: float = 0.0) -> dict:
     # (its scan ending after the next deadline), here with no scan at all: the machine's own
     # stall
     missed = sum(1 for x in lat if x >= cycle)
+    raw = list(lat) if samples else None
     lat.sort()
-    return {"seconds": seconds, "cycles": len(lat), "missed_cycles": missed,
-            "lateness_p50_ms": round(percentile(lat, 50) / 1e6, 4),
-            "lateness_p99_ms": round(percentile(lat, 99) / 1e6, 4),
-            "lateness_max_ms": round((lat[-1] if lat else 0) / 1e6, 4)}
+    out = {"seconds": seconds, "cycles": len(lat), "missed_cycles": missed,
+           "lateness_p50_ms": round(percentile(lat, 50) / 1e6, 4),
+           "lateness_p99_ms": round(percentile(lat, 99) / 1e6, 4),
+           "lateness_max_ms": round((lat[-1] if lat else 0) / 1e6, 4)}
+    if raw is not None:
+        out["lateness_ns"] = raw
+    return out
 
 
 def flood(host: str, port: int, n: int, hold_s: float) -> dict:
@@ -120,8 +126,11 @@ def main(argv=None) -> int:
     ap.add_argument("--bare-loop", type=float, metavar="SECONDS", required=True)
     ap.add_argument("--skip", type=float, metavar="SECONDS", default=0.0,
                     help="leave the first SECONDS out of the figures")
+    ap.add_argument("--samples", action="store_true",
+                    help="every cycle's lateness in ns as well (lateness_ns)")
     a = ap.parse_args(argv)
-    sys.stdout.write(json.dumps(bare_loop(a.bare_loop, skip_s=a.skip)) + "\n")
+    sys.stdout.write(json.dumps(bare_loop(a.bare_loop, skip_s=a.skip, samples=a.samples))
+                     + "\n")
     return 0
 
 

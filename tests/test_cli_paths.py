@@ -249,12 +249,14 @@ def test_bench_modbus_part_on_one_second():
     assert m["throughput_ratio"] == round(m["max_requests_per_s"]
                                           / m["stock"]["max_requests_per_s"], 3)
     assert rt["bare_p99_ms"] is not None and rt["lateness_ratio"] is not None
-    # like with like: the median of the segments' p99s over the bare loop's
-    assert rt["lateness_ratio"] == round(rt["segments_p99_ms"] / rt["bare_p99_ms"], 3)
+    # like with like: ours' p99 over all the segments' scans over the bare loop's over all
+    # its cycles of the same segments; the medians of the segments' p99s beside them
+    assert rt["lateness_ratio"] == round(rt["lateness_p99_ms"] / rt["bare_p99_ms"], 3)
+    assert rt["segments_p99_ms"] is not None and rt["bare_segments_p99_ms"] is not None
     idle = rt["idle"]
     assert idle["bare_p99_ms"] is not None and idle["lateness_p99_ms"] >= 0
-    assert idle["turns"] >= 1
-    assert idle["lateness_ratio"] == round(idle["turns_p99_ms"] / idle["bare_p99_ms"], 3)
+    assert idle["turns"] >= 1 and idle["bare_turns_p99_ms"] is not None
+    assert idle["lateness_ratio"] == round(idle["lateness_p99_ms"] / idle["bare_p99_ms"], 3)
     # the control: two bare loops side by side, the statistic's spread on this machine
     ctl = idle["control"]
     assert ctl["ratio"] == round(ctl["a_p99_ms"] / ctl["b_p99_ms"], 3)

@@ -106,3 +106,14 @@ def test_exception_answers_are_counted_with_their_code_and_port_and_the_load_goe
     port, res = asyncio.run(go())
     assert res["requests"] >= 5 and res["errors"] == res["requests"]
     assert res["error_kinds"] == {f"exception 06 from port {port}": res["requests"]}
+
+
+def test_the_bare_loop_gives_its_samples_for_a_pooled_p99():
+    # the bench pools every cycle of several bare-loop runs into one p99, as it pools ours
+    from host.bench_baselines import bare_loop
+    from host.runtime import percentile
+    r = bare_loop(0.5, skip_s=0.1, samples=True)
+    lat = r["lateness_ns"]
+    assert len(lat) == r["cycles"] >= 35 and all(x >= 0 for x in lat)
+    assert r["lateness_p99_ms"] == round(percentile(sorted(lat), 99) / 1e6, 4)
+    assert "lateness_ns" not in bare_loop(0.1)
