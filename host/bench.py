@@ -339,6 +339,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         idle_bare_turns.append(p99_or_none(got))
     idle_p99 = p99(idle_lat)
     idle_missed, idle_overruns = sum(bare_missed), rt.stats.overruns
+    idle_off_cpu, idle_detail = rt.stats.overruns_off_cpu, list(rt.stats.overrun_detail)
     # the control: two bare loops side by side in the same turns, the same code on both, the
     # soft-PLC idle beside them, pooled as above: how far this run's machine alone moves a
     # ratio of p99s
@@ -360,11 +361,12 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         rounds = max(1, min(6, int(seconds // 10)))
         seg = seconds / rounds
         ours_runs, bares, bare_segs, lat, lat_segs = [], [], [], [], []
-        overruns = 0
+        overruns = off_cpu = 0
         overrun_at: list = []
+        overrun_detail: list = []
         worst_scan = 0
         for _ in range(rounds):
-            overruns0 = rt.stats.overruns
+            overruns0, off0 = rt.stats.overruns, rt.stats.overruns_off_cpu
             # the loops' lateness from when the load generator runs, not while two
             # interpreters start beside them (ours and the bare loop leave the same first
             # seconds out)
@@ -377,6 +379,8 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
             lat += list(rt.stats.lateness_ns)
             overruns += rt.stats.overruns - overruns0
             overrun_at += list(rt.stats.overrun_at_ms[overruns0:])
+            overrun_detail += list(rt.stats.overrun_detail[overruns0:])
+            off_cpu += rt.stats.overruns_off_cpu - off0
             worst_scan = max(worst_scan, max(rt.stats.duration_ns, default=0))
         lat.sort()
         alone = _pooled(ours_runs)
@@ -434,6 +438,9 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                          "lateness_p50_ms": round(percentile(lat, 50) / 1e6, 4),
                          "lateness_p99_ms": lat_p99,
                          "overruns": overruns, "overrun_at_ms": overrun_at,
+                         # of them, the scans kept off the CPU (host.runtime.ScanStats), and
+                         # each one's [lateness, scan wall time, scan CPU time] in ms
+                         "overruns_off_cpu": off_cpu, "overrun_detail": overrun_detail,
                          # the bare loop's cycles woken after the next deadline in the same
                          # segments: the machine's own stalls (an overrun of ours with none
                          # here is ours)
@@ -453,6 +460,8 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                                   "bare_turns_p99_ms": median(idle_bare_turns),
                                   "bare_p99_ms": p99_or_none(idle_bare),
                                   "overruns": idle_overruns,
+                                  "overruns_off_cpu": idle_off_cpu,
+                                  "overrun_detail": idle_detail,
                                   "control": {"a_p99_ms": p99_or_none(ctl_a),
                                               "b_p99_ms": p99_or_none(ctl_b),
                                               "ratio": ratio(p99_or_none(ctl_a),

@@ -158,6 +158,12 @@ class ScanStats:
         self.duration_ns = RecentSamples("q")
         self.lateness_ns = RecentSamples("q")
         self.overrun_at_ms: list[int] = []   # logical times of the scans that overran (first 100)
+        # overruns in which the scan thread was on the CPU for less than half the time from its
+        # deadline to the end of its scan: kept off it (the host preempting the virtual CPU,
+        # another process or thread), not busy with a long scan
+        self.overruns_off_cpu = 0
+        # of the first 100 overruns: [lateness, scan wall time, the scan's CPU time] in ms
+        self.overrun_detail: list[list[float]] = []
 
     def add_duration(self, ns: int) -> None:
         self.duration.add(ns)
@@ -178,6 +184,7 @@ class ScanStats:
                             "p99": round(lat.percentile(99) / 1e6, 4),
                             "max": round(lat.max / 1e6, 4)},
             "overruns": self.overruns,
+            "overruns_off_cpu": self.overruns_off_cpu,
             "skipped_ticks": self.skipped_ticks,
         }
 
@@ -367,14 +374,21 @@ class Runtime:
                     late = clock.now_ns() - deadline
                     if self.keep_samples:
                         stats.add_lateness(late)
-                self._scan(self.now_ms)
+                    cpu0 = time.thread_time_ns()
+                dur = self._scan(self.now_ms)
                 self.tick += 1
                 if clock.realtime:
                     end = clock.now_ns()
                     if end > t0 + self.tick * cycle_ns:
                         stats.overruns += 1
+                        cpu = time.thread_time_ns() - cpu0
+                        if 2 * cpu < end - deadline:
+                            stats.overruns_off_cpu += 1
                         if len(stats.overrun_at_ms) < 100:
                             stats.overrun_at_ms.append((self.tick - 1) * self.cycle_ms)
+                            stats.overrun_detail.append([round(late / 1e6, 3),
+                                                         round(dur / 1e6, 3),
+                                                         round(cpu / 1e6, 3)])
                         next_tick = (end - t0) // cycle_ns + 1
                         if end_tick is not None:     # the run ends at its last tick
                             next_tick = min(next_tick, end_tick)

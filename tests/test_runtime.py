@@ -120,6 +120,30 @@ def test_overrun_is_counted_and_missed_ticks_are_skipped():
     assert prog.times == [0, 10, 40, 50]
     assert rt.stats.overruns == 1 and rt.stats.skipped_ticks == 2
     assert clock.waits == [0, 10 * ms, 40 * ms, 50 * ms]
+    # the 25 ms went by on the (fake) clock while the scan thread hardly ran: an overrun with
+    # the thread kept off the CPU, as when the host stops a virtual CPU
+    assert rt.stats.overruns_off_cpu == 1
+    (late, wall, cpu), = rt.stats.overrun_detail
+    assert late == 0.0 and cpu < 5.0 and rt.stats.summary()["overruns_off_cpu"] == 1
+
+
+def test_an_overrun_of_a_scan_busy_on_the_cpu_is_not_taken_for_the_machine():
+    class Busy:
+        def scan(self, image, now_ms):
+            if now_ms == 10:                 # one scan computes for 30 ms
+                t = time.thread_time_ns()
+                while time.thread_time_ns() - t < 30_000_000:
+                    pass
+
+    rt = Runtime(Busy(), clock=RealClock())
+    rt.realtime_priority = False
+    rt.run(scans=4)
+    assert rt.stats.overruns >= 1
+    late, wall, cpu = rt.stats.overrun_detail[rt.stats.overrun_at_ms.index(10)]
+    assert cpu >= 30.0 and wall >= cpu - 0.5     # (two clocks, read a few us apart)
+    # off the CPU only if the machine stopped this thread for 15 ms of those 30 (it counts
+    # the scans kept off, whatever else overran)
+    assert rt.stats.overruns_off_cpu <= rt.stats.overruns - 1 or wall > 2 * cpu
 
 
 @given(st.lists(st.integers(0, 35), min_size=1, max_size=60))
