@@ -439,7 +439,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                          "lateness_p99_ms": lat_p99,
                          "overruns": overruns, "overrun_at_ms": overrun_at,
                          # of them, the scans kept off the CPU (host.runtime.ScanStats), and
-                         # each one's [lateness, scan wall time, scan CPU time] in ms
+                         # each one's [lateness, scan wall, scan CPU, GC meanwhile] in ms
                          "overruns_off_cpu": off_cpu, "overrun_detail": overrun_detail,
                          # the bare loop's cycles woken after the next deadline in the same
                          # segments: the machine's own stalls (an overrun of ours with none

@@ -162,7 +162,8 @@ class ScanStats:
         # deadline to the end of its scan: kept off it (the host preempting the virtual CPU,
         # another process or thread), not busy with a long scan
         self.overruns_off_cpu = 0
-        # of the first 100 overruns: [lateness, scan wall time, the scan's CPU time] in ms
+        # of the first 100 overruns: [lateness, scan wall time, the scan's CPU time, the
+        # garbage collector's time meanwhile (any thread's)] in ms
         self.overrun_detail: list[list[float]] = []
 
     def add_duration(self, ns: int) -> None:
@@ -351,11 +352,14 @@ class Runtime:
         old_sched = None
         if clock.realtime and self.realtime_priority:
             old_sched = _raise_priority()
+        gc_timer = None
         if clock.realtime:
             # what exists now stays out of the collector's way: no multi-ms full collections
             # of the simulator's and the server's long-lived objects in the middle of a cycle
             gc.collect()
             gc.freeze()
+            gc_timer = _GcTimer()
+            gc.callbacks.append(gc_timer)
             # other threads (a Modbus server) hold the GIL for at most this long before the
             # scan thread gets it back: the default 5 ms would be half a cycle of lateness
             sys.setswitchinterval(self.switch_interval_s)
@@ -375,6 +379,7 @@ class Runtime:
                     if self.keep_samples:
                         stats.add_lateness(late)
                     cpu0 = time.thread_time_ns()
+                    gc0 = gc_timer.total_ns
                 dur = self._scan(self.now_ms)
                 self.tick += 1
                 if clock.realtime:
@@ -386,20 +391,39 @@ class Runtime:
                             stats.overruns_off_cpu += 1
                         if len(stats.overrun_at_ms) < 100:
                             stats.overrun_at_ms.append((self.tick - 1) * self.cycle_ms)
-                            stats.overrun_detail.append([round(late / 1e6, 3),
-                                                         round(dur / 1e6, 3),
-                                                         round(cpu / 1e6, 3)])
+                            stats.overrun_detail.append([
+                                round(late / 1e6, 3), round(dur / 1e6, 3), round(cpu / 1e6, 3),
+                                round((gc_timer.total_ns - gc0) / 1e6, 3)])
                         next_tick = (end - t0) // cycle_ns + 1
                         if end_tick is not None:     # the run ends at its last tick
                             next_tick = min(next_tick, end_tick)
                         stats.skipped_ticks += next_tick - self.tick
                         self.tick = next_tick
         finally:
+            if gc_timer is not None:
+                gc.callbacks.remove(gc_timer)
             sys.setswitchinterval(switch)
             if old_sched is not None:
                 _restore_priority(old_sched)
             self.close()
         return stats
+
+
+class _GcTimer:
+    """A ``gc.callbacks`` entry that adds up the collector's time (ns), whichever thread ran
+    it (a collection holds the interpreter: the scan thread waits or runs it)."""
+
+    __slots__ = ("total_ns", "_t")
+
+    def __init__(self) -> None:
+        self.total_ns = 0
+        self._t = 0
+
+    def __call__(self, phase: str, info: dict) -> None:
+        if phase == "start":
+            self._t = time.perf_counter_ns()
+        else:
+            self.total_ns += time.perf_counter_ns() - self._t
 
 
 def _raise_priority():

@@ -123,7 +123,7 @@ def test_overrun_is_counted_and_missed_ticks_are_skipped():
     # the 25 ms went by on the (fake) clock while the scan thread hardly ran: an overrun with
     # the thread kept off the CPU, as when the host stops a virtual CPU
     assert rt.stats.overruns_off_cpu == 1
-    (late, wall, cpu), = rt.stats.overrun_detail
+    (late, wall, cpu, gc_ms), = rt.stats.overrun_detail
     assert late == 0.0 and cpu < 5.0 and rt.stats.summary()["overruns_off_cpu"] == 1
 
 
@@ -139,7 +139,7 @@ def test_an_overrun_of_a_scan_busy_on_the_cpu_is_not_taken_for_the_machine():
     rt.realtime_priority = False
     rt.run(scans=4)
     assert rt.stats.overruns >= 1
-    late, wall, cpu = rt.stats.overrun_detail[rt.stats.overrun_at_ms.index(10)]
+    late, wall, cpu, gc_ms = rt.stats.overrun_detail[rt.stats.overrun_at_ms.index(10)]
     assert cpu >= 30.0 and wall >= cpu - 0.5     # (two clocks, read a few us apart)
     # off the CPU only if the machine stopped this thread for 15 ms of those 30 (it counts
     # the scans kept off, whatever else overran)
