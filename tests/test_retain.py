@@ -66,7 +66,9 @@ def test_the_block_and_the_counters_come_back_after_a_restart(tmp_path, engine):
     path = tmp_path / "r.json"
     prog, store, msgs, _ = _run(path, engine, n_mm=12)
     assert msgs == [f"retain: {path} does not exist yet: cold start"]
-    assert prog.pb.n_mm == 12 and prog.classifier.plants > 0 and store.saves >= 2
+    # (the writer thread coalesces the changes made while it writes: in virtual time 300 scans
+    # can all fall within one fsync, so one save is all a busy machine may take)
+    assert prog.pb.n_mm == 12 and prog.classifier.plants > 0 and store.saves >= 1
     kept = (prog.classifier.plants, prog.classifier.objects, prog.classifier.rejected)
     doc = json.loads(path.read_text())
     assert doc["params"][N_MM] == 12 and doc["counters"]["classifier.plants"] == kept[0]
