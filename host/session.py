@@ -72,7 +72,8 @@ def _run(program, drivers, seconds, realtime, on_start, log_prefix, taps=()):
 def _timing(rt, log_files) -> dict:
     s = rt.stats.summary()
     return {"scans": s["scans"], "scan_us": s["scan_us"], "lateness_ms": s["lateness_ms"],
-            "overruns": s["overruns"], "skipped_ticks": s["skipped_ticks"],
+            "overruns": s["overruns"], "overruns_off_cpu": s["overruns_off_cpu"],
+            "skipped_ticks": s["skipped_ticks"],
             "stopped_early": rt.stop_requested, "log": log_files}
 
 

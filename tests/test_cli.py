@@ -39,6 +39,8 @@ def test_run_soybean_session_json(capsys):
     obj = json.loads(capsys.readouterr().out)
     assert obj["scans"] == 800 and obj["plants"] >= 10
     assert obj["plants_safe"] >= 0.9 and 0.0 <= obj["weeds_as_plants"] <= 1.0
+    # virtual time has no overruns; the key is there for real-time runs
+    assert obj["overruns"] == obj["overruns_off_cpu"] == 0
 
 
 def test_run_refuses_bad_speed_and_model(capsys):
