@@ -11,7 +11,10 @@ scan only between scans:
 * a valid write is queued and applied to V memory before the next scan (``read_inputs``);
 * writes are validated in the server: a value out of range is refused with exception 03 and not
   applied; a write outside the parameter block (coils, status words, unmapped registers) with
-  exception 02; ``read_only`` refuses every write with exception 01; unmapped reads give 02.
+  exception 02; ``read_only`` refuses every write with exception 01; unmapped reads give 02;
+* a function the MBUS_SLAVE does not have gets exception 01 under its own code, a quantity out
+  of the protocol's range exception 03 (``limited_tcp_server``'s handler: pymodbus alone
+  answers both 0x80 01).
 """
 
 from __future__ import annotations
@@ -182,6 +185,28 @@ class _Server:
         return None
 
 
+# the function codes of the S7-200 SMART's MBUS_SLAVE (read coils, discrete inputs, holding and
+# input registers; write one coil, one register, many coils, many registers); any other is
+# answered exception 01 (illegal function) under its own code, as the CPU answers it
+MBUS_SLAVE_FUNCTIONS = (1, 2, 3, 4, 5, 6, 15, 16)
+
+
+def mbus_slave_refusal(data: bytes):
+    """For a complete Modbus TCP frame at the start of ``data`` whose function code is valid
+    (1-127) but not one of MBUS_SLAVE_FUNCTIONS: (function code, transaction id, unit id,
+    frame length); else None (a frame to serve, an incomplete one, or one that is no Modbus
+    TCP frame at all: pymodbus' framer deals with those)."""
+    if len(data) < 8:
+        return None
+    tid, pid, length = struct.unpack_from(">HHH", data)
+    if pid != 0 or not 2 <= length <= 254 or len(data) < 6 + length:
+        return None
+    fc = data[7]
+    if not 0 < fc < 0x80 or fc in MBUS_SLAVE_FUNCTIONS:
+        return None
+    return fc, tid, data[6], 6 + length
+
+
 def limited_tcp_server(device, address, max_clients: int, idle_s: float, counters):
     """A pymodbus Modbus TCP server that serves at most ``max_clients`` connections (one more
     is closed at once, not queued: ``counters.refused``) and disconnects a client silent for
@@ -191,6 +216,11 @@ def limited_tcp_server(device, address, max_clients: int, idle_s: float, counter
     from pymodbus.server import ModbusTcpServer
     from pymodbus.server.requesthandler import ServerRequestHandler
 
+    from pymodbus.constants import ExcCodes
+    from pymodbus.exceptions import ModbusIOException
+    from pymodbus.pdu import ExceptionResponse
+    from pymodbus.transaction import TransactionManager
+
     class _Handler(ServerRequestHandler):
         def __init__(self, *a):
             super().__init__(*a)
@@ -198,7 +228,34 @@ def limited_tcp_server(device, address, max_clients: int, idle_s: float, counter
 
         def callback_data(self, data, addr=None):
             self.last_rx = time.monotonic()
-            return super().callback_data(data, addr)
+            refusal = mbus_slave_refusal(data)
+            if refusal is not None:
+                # a function the MBUS_SLAVE does not have: exception 01 under its own code,
+                # before pymodbus serves it (it answers some, such as 8 and 43, itself)
+                fc, tid, dev, n = refusal
+                self.last_pdu = None
+                self.server_send(ExceptionResponse(fc, exception_code=ExcCodes.ILLEGAL_FUNCTION,
+                                                   device_id=dev, transaction=tid), addr)
+                return n
+            # ServerRequestHandler.callback_data, with the exception a CPU gives for a frame
+            # pymodbus cannot decode: pymodbus 3.16 answers every such frame 0x80 01 (function
+            # 0, illegal function), which no client matches to its request; a read of 0 or
+            # of 126 registers, a write whose byte count disagrees with its quantity, is 03
+            # (illegal data value) under the request's function code (fc | 0x80)
+            try:
+                used = TransactionManager.callback_data(self, data, addr)
+            except ModbusIOException as exc:
+                fc = data[7] if len(data) >= 8 else 0
+                code = ExcCodes.ILLEGAL_VALUE if fc in MBUS_SLAVE_FUNCTIONS else \
+                    ExcCodes.ILLEGAL_FUNCTION
+                if not 0 < fc < 0x80:
+                    fc = 0
+                self.server_send(ExceptionResponse(fc, exception_code=code, device_id=exc.dev_id,
+                                                   transaction=exc.transaction_id), addr)
+                return len(data)
+            if self.last_pdu:
+                self.loop.call_soon(self.handle_later)
+            return used
 
     class _Refuse(asyncio.Protocol):
         def connection_made(self, transport):

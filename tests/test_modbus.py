@@ -233,9 +233,9 @@ def _mbap(tid, pdu, unit=1):
 
 def test_illegal_function_code_and_broken_frames_keep_the_server_serving(bench):
     reply = _raw(bench, _mbap(7, bytes([0x41, 0, 0])))
-    # an exception response with code 01 (pymodbus 3.16 puts 0x80 in the function byte of a
-    # function it does not know, where the spec says 0x41 | 0x80)
-    assert len(reply) == 9 and reply[:2] == b"\x00\x07" and reply[7] & 0x80 and reply[8] == 1
+    # exception 01 under the function's own code, 0x41 | 0x80, as the spec and the CPU give it
+    # (pymodbus 3.16 alone answers 0x80 01, which no client matches to its request)
+    assert reply == _mbap(7, bytes([0xC1, 0x01]))
     _raw(bench, b"\x00\x01\x00", read=False)                      # truncated header
     _raw(bench, _mbap(8, bytes([3, 0, 0]))[:-1], read=False)       # truncated PDU, then gone
     _raw(bench, b"\xff" * 40, read=False)                          # garbage
@@ -247,6 +247,41 @@ def test_illegal_function_code_and_broken_frames_keep_the_server_serving(bench):
     c = bench.client()
     assert not c.read_holding_registers(0, count=2, device_id=1).isError()
     c.close()
+
+
+@pytest.mark.parametrize("pdu, reply", [
+    (bytes([3, 0, 0, 0, 0]), bytes([0x83, 3])),            # 0 registers: illegal data value
+    (bytes([3, 0, 0, 0, 126]), bytes([0x83, 3])),          # 126 registers (the most is 125)
+    (bytes([4, 0, 0, 0, 0]), bytes([0x84, 3])),
+    (bytes([1, 0, 0, 0, 0]), bytes([0x81, 3])),            # 0 coils
+    (bytes([2, 0, 0, 0x07, 0xD1]), bytes([0x82, 3])),      # 2001 inputs (the most is 2000)
+    (bytes([16, 0, 0, 0, 2, 7, 0, 1, 0]), bytes([0x90, 3])),   # byte count 7 for 2 registers
+    (bytes([23, 0, 0, 0, 1, 0, 0, 0, 1, 2, 0, 5]), bytes([0x97, 1])),  # read/write multiple
+    (bytes([8, 0, 0, 0x12, 0x34]), bytes([0x88, 1])),      # diagnostics: not the MBUS_SLAVE's
+    (bytes([0x2B, 14, 1, 0]), bytes([0xAB, 1])),           # device identification: neither
+    (bytes([0x63, 0, 0, 0, 1]), bytes([0xE3, 1])),         # 99: no such function
+])
+def test_a_request_outside_the_mbus_slave_gets_the_exception_a_cpu_gives(bench, pdu, reply):
+    assert _raw(bench, _mbap(21, pdu)) == _mbap(21, reply)
+    # and the connection's next request is served
+    s = socket.create_connection(("127.0.0.1", bench.port), timeout=2)
+    s.sendall(_mbap(22, pdu))
+    assert s.recv(260) == _mbap(22, reply)
+    s.sendall(_mbap(23, bytes([3, 0, 0, 0, 1])))
+    ok = s.recv(260)
+    s.close()
+    assert ok[:2] == b"\x00\x17" and ok[7] == 3 and ok[8] == 2
+
+
+def test_mbus_slave_refusal_reads_only_complete_frames():
+    from host.modbus_server import mbus_slave_refusal
+    frame = _mbap(5, bytes([0x41, 0, 0]))
+    assert mbus_slave_refusal(frame) == (0x41, 5, 1, len(frame))
+    assert mbus_slave_refusal(frame + b"\x00\x06") == (0x41, 5, 1, len(frame))
+    assert mbus_slave_refusal(frame[:-1]) is None                 # not all here yet
+    assert mbus_slave_refusal(_mbap(5, bytes([3, 0, 0, 0, 1]))) is None   # one of its own
+    assert mbus_slave_refusal(struct.pack(">HHHBB", 5, 1, 2, 1, 0x41)) is None  # protocol 1
+    assert mbus_slave_refusal(_mbap(5, bytes([0x80]))) is None    # no function at all
 
 
 @pytest.mark.skipif(shutil.which("mbpoll") is None, reason="mbpoll (Debian package) missing")
