@@ -175,7 +175,18 @@ def cmd_serve(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UsageError(str(exc)) from None
         extra.append(link)
-    state = {"rt": None, "prog": None, "last": 0.0, "servo_error": ""}
+    state = {"rt": None, "prog": None, "last": 0.0}
+    io = _remote_io(args)
+    watches = []
+    if link is not None:
+        watches.append(LinkWatch(f"servo link {link.url}",
+                                 lambda: link.error if link.fault else "",
+                                 "the drive answers again"))
+    if io is not None:
+        for name in io.last_error:
+            watches.append(LinkWatch(f"remote I/O module {name}",
+                                     lambda name=name: io.last_error[name],
+                                     "the module answers again"))
 
     class Status(Driver):
         name = "status-line"
@@ -187,14 +198,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
             state["last"] = t
             rt, prog = state["rt"], state["prog"]
             servo = ""
+            # the device links' state changes, each on a line of its own (a mistyped port,
+            # a drive or an I/O module that stopped answering must not pass unseen)
+            for w in watches:
+                said = w.check()
+                if said:
+                    sys.stderr.write(f"\n{said}\n")
             if link is not None:
-                # the servo link's state changes said on a line of their own (a mistyped
-                # port or a drive that stopped answering must not pass unseen)
-                err = link.error if link.fault else ""
-                if err != state["servo_error"]:
-                    sys.stderr.write(f"\nservo link {link.url}: "
-                                     f"{err or 'the drive answers again'}\n")
-                    state["servo_error"] = err
                 servo = f"  servo {'FAULT' if link.fault else 'ok   '}"
             lat = sorted(rt.stats.lateness_ns[-500:])
             p99 = lat[int(0.99 * (len(lat) - 1))] / 1e6 if lat else 0.0
@@ -214,7 +224,6 @@ def cmd_serve(args: argparse.Namespace) -> int:
         if retain is not None:
             retain.attach(prog)
 
-    io = _remote_io(args)
     bench = (f"remote I/O of {args.io}" if io is not None
              else f"the simulated bench at {args.speed:g} m/s")
     print(f"fieldplc serve: soybean program ({args.model}) on {bench}, "
@@ -256,6 +265,26 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if link is not None and not args.json:
         print(_servo_summary(res["servo"]))
     return 0
+
+
+class LinkWatch:
+    """A device link's error text as serve's console says it: a change is said once it has
+    held for two looks in a row (a link that flaps between two polls is not a line each
+    time), the error itself or ``recovered`` when it cleared."""
+
+    def __init__(self, label: str, error, recovered: str) -> None:
+        self.label, self.error, self.recovered = label, error, recovered
+        self.said = ""
+        self._seen = None
+
+    def check(self) -> str | None:
+        now = self.error() or ""
+        held = now == self._seen
+        self._seen = now
+        if not held or now == self.said:
+            return None
+        self.said = now
+        return f"{self.label}: {now or self.recovered}"
 
 
 def _servo_summary(sv: dict) -> str:
@@ -463,6 +492,8 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
         except ValueError as exc:
             raise UsageError(str(exc)) from None
     last = [0.0]
+    watches = [LinkWatch(f"remote I/O module {name}", lambda name=name: io.last_error[name],
+                         "the module answers again") for name in (io.last_error if io else ())]
 
     def started(rt, prog):
         if web is not None:
@@ -478,6 +509,10 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
             if t - last[0] < 0.5:
                 return
             last[0] = t
+            for w in watches:
+                said = w.check()
+                if said:
+                    sys.stderr.write(f"\n{said}\n")
             st = 1400
             sys.stderr.write(f"\r{now_ms / 1000:8.1f} s  boom {image.get_word('V', st) / 10:6.1f}"
                              f" mm  target {image.get_word('V', st + 2) / 10:6.1f} mm  state "

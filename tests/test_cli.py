@@ -101,3 +101,20 @@ def test_an_output_folder_is_made_when_missing(tmp_path, capsys):
     assert main(["run", "--seconds", "1", "--log", str(prefix), "--json"]) == 0
     logs = json.loads(capsys.readouterr().out)["log"]
     assert logs and all(p.startswith(str(prefix)) for p in logs)
+
+
+def test_a_link_state_is_said_once_it_holds_and_again_when_it_clears():
+    from host.cli import LinkWatch
+    err = [""]
+    w = LinkWatch("remote I/O module dout", lambda: err[0], "the module answers again")
+    assert [w.check(), w.check()] == [None, None]          # working from the start: nothing
+    err[0] = "tcp://127.0.0.1:1: cannot connect"
+    assert w.check() is None                               # one look: it may be a blip
+    assert w.check() == "remote I/O module dout: tcp://127.0.0.1:1: cannot connect"
+    assert w.check() is None                               # said once
+    err[0] = ""
+    assert w.check() is None
+    err[0] = "tcp://127.0.0.1:1: cannot connect"          # a link that flaps between looks
+    assert w.check() is None
+    err[0] = ""
+    assert [w.check(), w.check()] == [None, "remote I/O module dout: the module answers again"]

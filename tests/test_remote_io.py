@@ -232,6 +232,10 @@ def test_sim_io_and_serve_io_run_the_whole_chain(tmp_path):
     assert world["comb_commands"] >= 5 and world["requests"] > 1000 and world["refused"] == 0
 
 
+def cfg_modules(path):
+    return load_io_config(str(path)).modules
+
+
 def test_serve_io_without_modules_fails_safe(tmp_path):
     cfg = _config(tmp_path)
     p = subprocess.run([sys.executable, "-m", "host.cli", "serve", "--io", str(cfg), "--port",
@@ -242,6 +246,13 @@ def test_serve_io_without_modules_fails_safe(tmp_path):
     assert res["faults"] >= 1 and res["decided_plants"] == 0      # the sensor fault: comb open
     assert res["io"]["stale_inputs"] == 3 and res["io"]["polls"] == 0
     assert "cannot connect" in res["io"]["last_error"]["analog"]
+    # and without --json the console says it, a line for each module
+    p = subprocess.run([sys.executable, "-m", "host.cli", "serve", "--io", str(cfg), "--port",
+                        str(free_port()), "--seconds", "2"], capture_output=True, text=True,
+                       timeout=60)
+    said = [ln for ln in p.stderr.splitlines() if ln.startswith("remote I/O module ")]
+    assert p.returncode == 0 and len(said) == len(cfg_modules(cfg)), p.stderr
+    assert all("cannot connect" in ln for ln in said)
 
 
 @pytest.mark.parametrize("args, says", [
