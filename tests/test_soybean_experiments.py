@@ -79,10 +79,32 @@ def test_calibration_from_csv(tmp_path):
     assert res.dropped == 1
 
 
+@pytest.mark.parametrize("text", [
+    # what a spreadsheet writes: Excel's "CSV UTF-8" (a byte-order mark, CRLF), a semicolon
+    # and decimal commas (a European locale), tabs; comment and blank lines anywhere
+    "\ufeffraw,distance_cm\r\n{a},12.0\r\n{b},16.0\r\n{c},20.0\r\n",
+    "raw;distance_cm\n{a};12,0\n{b};16,0\n{c};20,0\n",
+    "# bench of 18 December\nraw\tdistance_mm\n{a}\t120\n\n# moved the target\n{b}\t160\n"
+    "{c}\t200\n",
+])
+def test_calibration_csv_as_spreadsheets_write_it(tmp_path, text):
+    raws = {k: f"{(cm - 8.0) / 0.000725:.1f}" for k, cm in (("a", 12), ("b", 16), ("c", 20))}
+    if ";" in text:
+        raws = {k: v.replace(".", ",") for k, v in raws.items()}
+    p = tmp_path / "m.csv"
+    p.write_bytes(text.format(**raws).encode("utf-8"))
+    res = fit(read_csv(str(p)), "laser")
+    assert len(res.points) == 3
+    assert res.slope_cm_per_count == pytest.approx(0.000725, rel=1e-4)
+    assert res.intercept_cm == pytest.approx(8.0, abs=1e-3)
+
+
 @pytest.mark.parametrize("content, words", [
     ("", "empty"),
+    ("# only a comment\n\n", "empty"),
     ("a,b\n1,2\n", "header must name"),
     ("raw,distance_mm\n1,x\n", "line 2"),
+    ("# a comment first\nraw,distance_mm\n1,x\n", "line 3"),
     ("raw,distance_cm\n100,12\n", "two distances"),
 ])
 def test_calibration_csv_errors(tmp_path, content, words):
@@ -90,6 +112,13 @@ def test_calibration_csv_errors(tmp_path, content, words):
     p.write_text(content)
     with pytest.raises(CalibrationError, match=words):
         fit(read_csv(str(p)))
+
+
+def test_a_binary_file_is_not_taken_for_a_csv(tmp_path):
+    p = tmp_path / "bad.csv"
+    p.write_bytes(b"\xff\xfe\x00\x01\x80")
+    with pytest.raises(CalibrationError, match="not a text file"):
+        read_csv(str(p))
 
 
 def test_calibrate_missing_file_is_a_clear_error():

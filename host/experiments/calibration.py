@@ -79,29 +79,44 @@ def simulate_readings(sensor: str, seed: int, repeats: int = 5, step_mm: int = 1
 
 def read_csv(path: str) -> list[tuple[float, float]]:
     """(raw, distance_mm) from a CSV with a header naming ``raw`` and ``distance_mm`` (or
-    ``distance_cm``)."""
+    ``distance_cm``), as a spreadsheet or a PLC export writes it: comma, semicolon or tab
+    between the fields (with a semicolon or a tab, a decimal comma is read as well), a UTF-8
+    byte-order mark, blank lines and ``#`` comment lines anywhere."""
     try:
-        with open(path, newline="") as f:
-            rows = list(csv.reader(f))
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            lines = [(n, ln) for n, ln in enumerate(f.read().splitlines(), start=1)
+                     if ln.strip() and not ln.lstrip().startswith("#")]
     except OSError as exc:
         raise CalibrationError(f"cannot read {path}: {exc.strerror}") from None
-    if not rows:
+    except UnicodeDecodeError:
+        raise CalibrationError(f"{path}: not a text file (CSV in UTF-8 or ASCII)") from None
+    if not lines:
         raise CalibrationError(f"{path}: empty file")
-    header = [h.strip().lower() for h in rows[0]]
+    first = lines[0][1]
+    # the delimiter that makes a field of the header 'raw'
+    delim = next((d for d in (",", ";", "\t") if "raw" in
+                  [h.strip().lower() for h in next(csv.reader([first], delimiter=d))]), ",")
+    rows = [(n, next(csv.reader([ln], delimiter=delim))) for n, ln in lines]
+    header = [h.strip().lower() for h in rows[0][1]]
     if "raw" not in header or not ({"distance_mm", "distance_cm"} & set(header)):
         raise CalibrationError(f"{path}: the header must name 'raw' and 'distance_mm' or "
-                               f"'distance_cm', got {rows[0]}")
+                               f"'distance_cm', got {rows[0][1]}")
     ir = header.index("raw")
     if "distance_mm" in header:
         idist, scale = header.index("distance_mm"), 1.0
     else:
         idist, scale = header.index("distance_cm"), 10.0
+
+    def number(text: str) -> float:
+        t = text.strip()
+        return float(t.replace(",", ".") if delim != "," else t)
+
     out = []
-    for n, row in enumerate(rows[1:], start=2):
-        if not row or all(not c.strip() for c in row):
+    for n, row in rows[1:]:
+        if all(not c.strip() for c in row):
             continue
         try:
-            raw, dist = float(row[ir]), float(row[idist]) * scale
+            raw, dist = number(row[ir]), number(row[idist]) * scale
         except (ValueError, IndexError):
             raise CalibrationError(f"{path} line {n}: expected numbers in columns raw and "
                                    f"distance, got {row}") from None
