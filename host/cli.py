@@ -1113,19 +1113,20 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"fieldplc {_command_name(args)}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        # the reader of stdout went away (``| head``): stop quietly, as a Unix tool does (an
+        # OSError too: it comes first)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
     except OSError as exc:
         # a file that could not be written after all (a full disk, a folder removed meanwhile)
         print(f"fieldplc {_command_name(args)}: error: {exc.filename or ''}"
               f"{': ' if exc.filename else ''}{exc.strerror or exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:
-        # the reader of stdout went away (``| head``): stop quietly, as a Unix tool does
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-        return 141
 
 
 if __name__ == "__main__":

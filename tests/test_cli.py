@@ -118,3 +118,13 @@ def test_a_link_state_is_said_once_it_holds_and_again_when_it_clears():
     assert w.check() is None
     err[0] = ""
     assert [w.check(), w.check()] == [None, "remote I/O module dout: the module answers again"]
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly():
+    # `fieldplc ... --json | head -c 1`: a broken pipe is no error to report (exit 141, as a
+    # Unix tool), though it is an OSError, which other commands' failures are reported as
+    p = subprocess.Popen([sys.executable, "-m", "host.cli", "run", "--seconds", "2", "--json",
+                          "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    assert p.wait(60) == 141 and "error" not in err and "Traceback" not in err
