@@ -170,7 +170,8 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
       segments (up to 6, of 10 s or more): the 10 ms loop's lateness and overruns meanwhile,
       beside a bare 10 ms loop in another process (``bare_p99_ms``, ``lateness_ratio`` = ours
       / bare at p99, each side's cycles of all segments pooled; ``lateness_p99_ms`` against
-      the 0.5 ms target), and ours' figures (``alone``);
+      the 0.5 ms target) and a second one (``realtime.control``: the second over the first,
+      what two copies of the same loop give under the load), and ours' figures (``alone``);
     * idle for ``idle_s`` (turns of 10 s or more, up to six, pooled in the same way: a p99
       over 1000 scans is its ten largest samples, and the ratio of two such, or the median of
       a few, is which of the machine's stalls each loop met); then the control, two bare
@@ -287,12 +288,14 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
 
     bare_missed = []        # the bare loop's cycles woken after the next deadline, by turn
 
-    def bare_samples(proc):
-        """The bare loop's lateness samples (ns), [] if it failed."""
+    def bare_samples(proc, count_missed=True):
+        """The bare loop's lateness samples (ns), [] if it failed; its missed cycles counted
+        in ``bare_missed`` (not a control's)."""
         out, _ = proc.communicate(timeout=120)
         try:
             res = json.loads(out)
-            bare_missed.append(res["missed_cycles"])
+            if count_missed:
+                bare_missed.append(res["missed_cycles"])
             return res["lateness_ns"]
         except (ValueError, KeyError):
             return []
@@ -360,7 +363,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         stock_srv, stock_port = stock_server()
         rounds = max(1, min(6, int(seconds // 10)))
         seg = seconds / rounds
-        ours_runs, bares, bare_segs, lat, lat_segs = [], [], [], [], []
+        ours_runs, bares, bares2, bare_segs, lat, lat_segs = [], [], [], [], [], []
         overruns = off_cpu = 0
         overrun_at: list = []
         overrun_detail: list = []
@@ -370,10 +373,11 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
             # the loops' lateness from when the load generator runs, not while two
             # interpreters start beside them (ours and the bare loop leave the same first
             # seconds out)
-            b = bare(seg, startup(seg))
+            b, b2 = bare(seg, startup(seg)), bare(seg, startup(seg))
             ours_runs.append(load(seg, rate, started=window))
             got = bare_samples(b)
             bares += got
+            bares2 += bare_samples(b2, count_missed=False)
             bare_segs.append(p99_or_none(got))
             lat_segs.append(p99(rt.stats.lateness_ns))
             lat += list(rt.stats.lateness_ns)
@@ -454,6 +458,11 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                          "bare_segments_p99_ms": median(bare_segs),
                          "bare_p99_ms": bare_loaded,
                          "lateness_ratio": ratio(lat_p99, bare_loaded),
+                         # a second bare loop in the same segments: the ratio two copies of
+                         # the same loop give under the load on this run's machine
+                         "control": {"a_p99_ms": bare_loaded,
+                                     "b_p99_ms": p99_or_none(bares2),
+                                     "ratio": ratio(p99_or_none(bares2), bare_loaded)},
                          "idle": {"seconds": idle_s, "turns": turns,
                                   "lateness_p99_ms": idle_p99,
                                   "turns_p99_ms": median(idle_ours),

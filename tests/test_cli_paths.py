@@ -253,6 +253,9 @@ def test_bench_modbus_part_on_one_second():
     # its cycles of the same segments; the medians of the segments' p99s beside them
     assert rt["lateness_ratio"] == round(rt["lateness_p99_ms"] / rt["bare_p99_ms"], 3)
     assert rt["segments_p99_ms"] is not None and rt["bare_segments_p99_ms"] is not None
+    # under the load too, a second bare loop beside the first: the statistic's spread
+    assert rt["control"]["a_p99_ms"] == rt["bare_p99_ms"]
+    assert rt["control"]["ratio"] == round(rt["control"]["b_p99_ms"] / rt["bare_p99_ms"], 3)
     idle = rt["idle"]
     assert idle["bare_p99_ms"] is not None and idle["lateness_p99_ms"] >= 0
     assert idle["turns"] >= 1 and idle["bare_turns_p99_ms"] is not None
