@@ -110,7 +110,11 @@ def test_serve_with_the_simulated_servo_drive():
     res = _finish(_fieldplc("serve", "--port", str(free_port()), "--sim-servo",
                             str(free_port()), "--seconds", "3", "--json"))
     s = res["servo"]
-    assert s["timeouts"] == 0 and s["exceptions"] == 0 and s["fault"] is False
+    # the drive never refuses and the link ends healthy; an answer later than the link's
+    # 0.1 s on a loaded machine (CI, two workers) is a timeout the link recovers from by
+    # sending again, not a failure (one in a fresh-clone run, session 16)
+    assert s["exceptions"] == 0 and s["fault"] is False
+    assert s["timeouts"] <= max(1, s["requests"] // 20), s
     assert s["sent"] >= 3                   # closed at start, then open / close for plants
     assert res["plants"] >= 2
 
