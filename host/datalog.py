@@ -152,30 +152,38 @@ def _start_params(path: str) -> list[int]:
 _INT_COLUMNS = ("t_ms", "HC0", "I0", "AIW16", "AIW18")
 
 
-def _check_row(where: str, row: dict) -> None:
-    """Every input of a row is what the logger writes, or a LogError naming the column."""
+def _inputs(where: str, row: dict) -> tuple:
+    """A row's inputs as the program reads them: (t_ms, HC0, I0, AIW16, AIW18, the interrupt
+    samples [(HC0, AIW16, AIW18), ...], the parameter block's bytes or None), or a LogError
+    naming the column that is not what the logger writes."""
+    ints = []
     for c in _INT_COLUMNS:
         try:
-            int(row[c])
+            ints.append(int(row[c]))
         except ValueError:
             raise LogError(f"{where}: column {c} = {row[c]!r} is not an integer") from None
+    isr = []
     for part in row["isr"].split(";"):
-        if part and (len(part.split("/")) != 3 or
-                     not all(x.lstrip("-").isdigit() for x in part.split("/"))):
+        if not part:
+            continue
+        xs = part.split("/")
+        if len(xs) != 3 or not all(x.lstrip("-").isdigit() for x in xs):
             raise LogError(f"{where}: column isr: {part!r} is not a sample HC0/AIW16/AIW18")
-    pv = row["params"]
-    if pv:
+        isr.append(tuple(int(x) for x in xs))
+    params = None
+    if row["params"]:
         try:
-            ok = len(bytes.fromhex(pv)) == _PBYTES
+            params = bytes.fromhex(row["params"])
         except ValueError:
-            ok = False
-        if not ok:
+            params = b""
+        if len(params) != _PBYTES:
             raise LogError(f"{where}: column params is not the parameter block as "
                            f"{2 * _PBYTES} hex digits")
+    return (*ints, isr, params)
 
 
 def _rows(paths: list[str], cut: list | None = None):
-    """(path, line number, row) of every data row. A row cut short is allowed only as the last
+    """(path, line number, row, its inputs: :func:`_inputs`) of every data row. A row cut short is allowed only as the last
     line of a file (a process killed mid-write), not replayed, and named in ``cut``; anywhere
     else, or a value that is not what the logger writes, is a LogError with the line."""
     for path in paths:
@@ -205,8 +213,7 @@ def _rows(paths: list[str], cut: list | None = None):
                     short = (no, len(row))
                     continue
                 r = dict(zip(COLUMNS, row))
-                _check_row(f"{path} line {no}", r)
-                yield path, no, r
+                yield path, no, r, _inputs(f"{path} line {no}", r)
             if header is None:
                 raise LogError(f"{path}: not a fieldplc data log (no header)")
             if short is not None and cut is not None:
@@ -217,7 +224,7 @@ class _Feed(Driver):
     name = "replay-feed"
 
     def __init__(self) -> None:
-        self.row: dict = {}
+        self.inputs: tuple = ()         # the row's, as _inputs gives them
         self.isr: list[tuple[int, int, int]] = []
         self.isr_used = 0
 
@@ -228,13 +235,9 @@ class _Feed(Driver):
         self.isr_used += 1
 
     def read_inputs(self, image, now_ms) -> None:
-        r = self.row
-        image.HC[0] = int(r["HC0"])
-        image.I[0] = int(r["I0"])
-        image.AIW[8] = int(r["AIW16"])
-        image.AIW[9] = int(r["AIW18"])
-        if r["params"]:
-            image.V[PARAM_BASE:PARAM_BASE + _PBYTES] = bytes.fromhex(r["params"])
+        _, image.HC[0], image.I[0], image.AIW[8], image.AIW[9], _, params = self.inputs
+        if params is not None:
+            image.V[PARAM_BASE:PARAM_BASE + _PBYTES] = params
 
 
 def replay(paths: list[str], engine: str = "python") -> ReplayReport:
@@ -258,12 +261,12 @@ def replay(paths: list[str], engine: str = "python") -> ReplayReport:
     scans = mismatches = 0
     first = None
     cut: list = []
-    for path, n, r in _rows(files, cut):
-        feed.row = r
-        feed.isr = [tuple(int(x) for x in s.split("/")) for s in r["isr"].split(";") if s]
+    for path, n, r, inputs in _rows(files, cut):
+        feed.inputs = inputs
+        feed.isr = inputs[5]
         feed.isr_used = 0
         try:
-            rt.scan_at(int(r["t_ms"]))
+            rt.scan_at(inputs[0])
         except ValueError as exc:
             raise LogError(f"{path} line {n}: {exc}") from None
         got = {"Q0": str(rt.image.Q[0]), "faults": str(program.faults),
@@ -277,7 +280,7 @@ def replay(paths: list[str], engine: str = "python") -> ReplayReport:
         if bad:
             mismatches += 1
             if first is None:
-                first = {"file": path, "line": n, "t_ms": int(r["t_ms"]),
+                first = {"file": path, "line": n, "t_ms": inputs[0],
                          "differs": {k: {"logged": a, "replayed": b} for k, (a, b) in bad.items()}}
     rt.close()
     if scans == 0:
