@@ -353,6 +353,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         a, b = bare(turn, skip), bare(turn, skip)
         ctl_a += bare_samples(a)
         ctl_b += bare_samples(b)
+    ctl_a_p99, ctl_b_p99 = p99_or_none(ctl_a), p99_or_none(ctl_b)
     bare_missed.clear()
     # the paced load on ours alone, in segments, a bare 10 ms loop beside it: the loop's
     # lateness and overruns under the load; then the paced load and the saturating one on ours
@@ -388,7 +389,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
             worst_scan = max(worst_scan, max(rt.stats.duration_ns, default=0))
         lat.sort()
         alone = _pooled(ours_runs)
-        bare_loaded = p99_or_none(bares)
+        bare_loaded, bare2_loaded = p99_or_none(bares), p99_or_none(bares2)
         # the comparison, the soft-PLC scanning throughout: `seconds` of the paced load in
         # turns (half of it on each server), then 2 x saturate_s back to back in turns
         paced, stock = in_turns(seconds, rate, stock_port)
@@ -460,9 +461,8 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                          "lateness_ratio": ratio(lat_p99, bare_loaded),
                          # a second bare loop in the same segments: the ratio two copies of
                          # the same loop give under the load on this run's machine
-                         "control": {"a_p99_ms": bare_loaded,
-                                     "b_p99_ms": p99_or_none(bares2),
-                                     "ratio": ratio(p99_or_none(bares2), bare_loaded)},
+                         "control": {"a_p99_ms": bare_loaded, "b_p99_ms": bare2_loaded,
+                                     "ratio": ratio(bare2_loaded, bare_loaded)},
                          "idle": {"seconds": idle_s, "turns": turns,
                                   "lateness_p99_ms": idle_p99,
                                   "turns_p99_ms": median(idle_ours),
@@ -471,10 +471,8 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                                   "overruns": idle_overruns,
                                   "overruns_off_cpu": idle_off_cpu,
                                   "overrun_detail": idle_detail,
-                                  "control": {"a_p99_ms": p99_or_none(ctl_a),
-                                              "b_p99_ms": p99_or_none(ctl_b),
-                                              "ratio": ratio(p99_or_none(ctl_a),
-                                                             p99_or_none(ctl_b))},
+                                  "control": {"a_p99_ms": ctl_a_p99, "b_p99_ms": ctl_b_p99,
+                                              "ratio": ratio(ctl_a_p99, ctl_b_p99)},
                                   "bare_missed_cycles": idle_missed,
                                   "lateness_ratio": ratio(idle_p99, p99_or_none(idle_bare))},
                          "flood": fl}}

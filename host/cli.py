@@ -200,10 +200,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             servo = ""
             # the device links' state changes, each on a line of its own (a mistyped port,
             # a drive or an I/O module that stopped answering must not pass unseen)
-            for w in watches:
-                said = w.check()
-                if said:
-                    sys.stderr.write(f"\n{said}\n")
+            LinkWatch.say(watches)
             if link is not None:
                 servo = f"  servo {'FAULT' if link.fault else 'ok   '}"
             lat = sorted(rt.stats.lateness_ns[-500:])
@@ -285,6 +282,14 @@ class LinkWatch:
             return None
         self.said = now
         return f"{self.label}: {now or self.recovered}"
+
+    @staticmethod
+    def say(watches) -> None:
+        """Each of ``watches``' changes on a line of its own, between status lines."""
+        for w in watches:
+            said = w.check()
+            if said:
+                sys.stderr.write(f"\n{said}\n")
 
 
 def _servo_summary(sv: dict) -> str:
@@ -509,10 +514,7 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
             if t - last[0] < 0.5:
                 return
             last[0] = t
-            for w in watches:
-                said = w.check()
-                if said:
-                    sys.stderr.write(f"\n{said}\n")
+            LinkWatch.say(watches)
             st = 1400
             sys.stderr.write(f"\r{now_ms / 1000:8.1f} s  boom {image.get_word('V', st) / 10:6.1f}"
                              f" mm  target {image.get_word('V', st + 2) / 10:6.1f} mm  state "
@@ -1069,8 +1071,6 @@ def _writable_folder(folder: str, what: str) -> None:
         os.makedirs(folder, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"cannot write to {what} {folder}: {exc.strerror or exc}") from None
-    if not os.path.isdir(folder):
-        raise UsageError(f"cannot write to {what} {folder}: not a folder")
     if not os.access(folder, os.W_OK | os.X_OK):
         raise UsageError(f"cannot write to {what} {folder}: permission denied")
 

@@ -198,11 +198,11 @@ def mbus_slave_refusal(data: bytes):
     TCP frame at all: pymodbus' framer deals with those)."""
     if len(data) < 8:
         return None
+    fc = data[7]                       # every request the server serves stops here
+    if not 0 < fc < 0x80 or fc in MBUS_SLAVE_FUNCTIONS:
+        return None
     tid, pid, length = struct.unpack_from(">HHH", data)
     if pid != 0 or not 2 <= length <= 254 or len(data) < 6 + length:
-        return None
-    fc = data[7]
-    if not 0 < fc < 0x80 or fc in MBUS_SLAVE_FUNCTIONS:
         return None
     return fc, tid, data[6], 6 + length
 
