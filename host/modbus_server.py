@@ -14,7 +14,13 @@ scan only between scans:
   exception 02; ``read_only`` refuses every write with exception 01; unmapped reads give 02;
 * a function the MBUS_SLAVE does not have gets exception 01 under its own code, a quantity out
   of the protocol's range exception 03 (``limited_tcp_server``'s handler: pymodbus alone
-  answers both 0x80 01).
+  answers both 0x80 01);
+* a read (functions 1-4) wholly inside a mapped block, once a scan has published, is answered
+  by :meth:`_Server.fast_read` straight from the shared block, the reply built as pymodbus
+  builds it, byte for byte; every other frame (writes, exceptions, other device ids) goes
+  through pymodbus as before. A read is what an HMI or SCADA sends all day, and pymodbus'
+  decode, datastore, action callback and encode cost several times the read itself
+  (``tests/test_modbus_fast.py`` holds the two paths to the same bytes).
 """
 
 from __future__ import annotations
@@ -31,6 +37,10 @@ from plc.image import ProcessImage
 from plc.params import ParameterError
 
 __all__ = ["ModbusTcpDriver"]
+
+# a read request's frame (MBAP header, function, address, quantity) and its reply's head
+_READ_REQ = struct.Struct(">HHHBBHH")
+_READ_REPLY = struct.Struct(">HHHBBB")
 
 # shared memory: seq, applied, requests, refused 01/02/03, connections refused (over the
 # limit), connections closed idle (u64 each), then the snapshot
@@ -157,6 +167,57 @@ class _Server:
             else:
                 self._count()
 
+    def fast_read(self, data: bytes, at: int = 0):
+        """The reply to the read at ``data[at:]`` without pymodbus: (reply bytes, frame length)
+        when it is one complete Modbus TCP frame of function 1-4 for this device, its quantity
+        within the protocol's range and its addresses wholly inside one mapped block, and a
+        scan has published the image; None for every other frame (pymodbus serves it: its
+        exceptions, the busy answer, writes, a device id not this server's)."""
+        if len(data) - at < 12:
+            return None
+        tid, pid, length, dev, fc, address, count = _READ_REQ.unpack_from(data, at)
+        if pid or length != 6 or not 1 <= fc <= 4 or \
+                (self.device_id and dev != self.device_id):
+            return None
+        sh = self.shared
+        if fc <= 2:
+            if not 1 <= count <= 2000 or \
+                    address + count > (COILS if fc == 1 else DISCRETE_INPUTS):
+                return None
+            first, last = address >> 3, (address + count - 1) >> 3
+            if not published(sh.buf):
+                return None
+            _, src = sh.read_bytes((sh.OFF_Q if fc == 1 else sh.OFF_I) + first,
+                                   last - first + 1)
+            # coil k = Q(k // 8).(k % 8): the bits from ``address`` on, packed from bit 0 of
+            # the first byte, the last byte's unused bits 0
+            n = (count + 7) >> 3
+            body = ((int.from_bytes(src, "little") >> (address & 7)) &
+                    ((1 << count) - 1)).to_bytes(n, "little")
+        else:
+            if not 1 <= count <= 125:
+                return None
+            if fc == 4:
+                if address + count > INPUT_REGISTERS:
+                    return None
+                off = sh.OFF_AIW
+            else:
+                p, s_ = self.params, self.hmap.status_regs
+                if not (address + count <= p.stop or
+                        (s_.start <= address and address + count <= s_.stop)):
+                    return None
+                off = sh.OFF_HR
+            if not published(sh.buf):
+                return None
+            _, raw = sh.read_bytes(off + 2 * address, 2 * count)
+            n = 2 * count
+            body = bytearray(n)          # the block's little-endian words, big-endian on the wire
+            body[0::2] = raw[1::2]
+            body[1::2] = raw[0::2]
+        self.requests += 1
+        sh.set_counter(2, self.requests)
+        return _READ_REPLY.pack(tid, 0, n + 3, dev, fc, n) + body, 12
+
     def check_write(self, fc, address, values):
         from pymodbus.constants import ExcCodes
 
@@ -207,10 +268,15 @@ def mbus_slave_refusal(data: bytes):
     return fc, tid, data[6], 6 + length
 
 
-def limited_tcp_server(device, address, max_clients: int, idle_s: float, counters):
+def limited_tcp_server(device, address, max_clients: int, idle_s: float, counters,
+                       fast_read=None):
     """A pymodbus Modbus TCP server that serves at most ``max_clients`` connections (one more
     is closed at once, not queued: ``counters.refused``) and disconnects a client silent for
-    ``idle_s`` seconds (``counters.idle``), as a CPU's server does."""
+    ``idle_s`` seconds (``counters.idle``), as a CPU's server does. ``fast_read(data, at)``,
+    when given, answers the frames it can (``_Server.fast_read``) before pymodbus sees them:
+    every complete one it answers at the head of the received bytes, in order, and never one
+    while a reply of pymodbus' is still to be sent on the connection (the replies keep the
+    requests' order)."""
     import time
 
     from pymodbus.server import ModbusTcpServer
@@ -225,9 +291,44 @@ def limited_tcp_server(device, address, max_clients: int, idle_s: float, counter
         def __init__(self, *a):
             super().__init__(*a)
             self.last_rx = time.monotonic()
+            self.pending = False         # a request handed to pymodbus, its reply not sent yet
+
+        def server_send(self, pdu, addr):
+            self.pending = False
+            super().server_send(pdu, addr)
+            if self.recv_buffer and self.transport is not None:
+                # frames that came behind the one pymodbus served (a client that pipelines):
+                # served now, not when the client sends again
+                self.loop.call_soon(self.drain)
+
+        def send(self, data, addr=None):
+            # ModbusProtocol.send without its ``recv_buffer = b""``: on a stream that drops
+            # whatever the client sent behind the request being answered
+            if self.transport is not None:
+                self.transport.write(data)
+
+        def drain(self):
+            if self.recv_buffer and not self.pending and self.transport is not None:
+                cut = self.callback_data(self.recv_buffer, None)
+                self.recv_buffer = self.recv_buffer[cut:]
 
         def callback_data(self, data, addr=None):
             self.last_rx = time.monotonic()
+            used = 0
+            if fast_read is not None and not self.pending and self.transport is not None:
+                while (got := fast_read(data, used)) is not None:
+                    self.transport.write(got[0])
+                    used += got[1]
+                if used:
+                    self.last_pdu = None
+                    if used == len(data):
+                        return used
+                    data = data[used:]
+            return used + self.served(data, addr)
+
+        def served(self, data, addr):
+            """How much of ``data`` the frame at its head took, served as pymodbus serves it
+            (with the two answers of a CPU below), or 0 while it is incomplete."""
             refusal = mbus_slave_refusal(data)
             if refusal is not None:
                 # a function the MBUS_SLAVE does not have: exception 01 under its own code,
@@ -254,6 +355,7 @@ def limited_tcp_server(device, address, max_clients: int, idle_s: float, counter
                                                    transaction=exc.transaction_id), addr)
                 return len(data)
             if self.last_pdu:
+                self.pending = True
                 self.loop.call_soon(self.handle_later)
             return used
 
@@ -289,7 +391,7 @@ class _Counters:
 
 
 def _server_main(shm_name, writes, host, port, read_only, device_id, program, max_clients,
-                 idle_s, ready, stop, errors, status):
+                 idle_s, fast_reads, ready, stop, errors, status):
     import logging
 
     from host.server_process import die_with_parent, serve_promptly
@@ -305,7 +407,7 @@ def _server_main(shm_name, writes, host, port, read_only, device_id, program, ma
 
         async def main():
             srv = limited_tcp_server(server.device(), (host, port), max_clients, idle_s,
-                                     counters)
+                                     counters, server.fast_read if fast_reads else None)
             if not await listen_and_report(srv.serve_forever(background=True), ready, status,
                                            errors):
                 return
@@ -336,7 +438,9 @@ class ModbusTcpDriver(SharedImageDriver):
 
     def __init__(self, host: str = "127.0.0.1", port: int = 5020, read_only: bool = False,
                  device_id: int = 0, program: str = "soybean", max_clients: int = MAX_CLIENTS,
-                 idle_timeout_s: float = IDLE_TIMEOUT_S) -> None:
+                 idle_timeout_s: float = IDLE_TIMEOUT_S, fast_reads: bool = True) -> None:
+        """``fast_reads=False`` serves every read through pymodbus as well (_Server.fast_read:
+        the same replies, slower; what tests compare the fast path with)."""
         if program not in MAPS:
             raise ValueError(f"no Modbus map for program {program!r}; known: {', '.join(MAPS)}")
         if not 1 <= max_clients <= 1024:
@@ -346,6 +450,7 @@ class ModbusTcpDriver(SharedImageDriver):
         self.host, self.port, self.read_only, self.device_id = host, port, read_only, device_id
         self.program = program
         self.max_clients, self.idle_timeout_s = max_clients, idle_timeout_s
+        self.fast_reads = bool(fast_reads)
         self.hmap = MAPS[program]
         self._size = _HDR.size + _snap_struct(self.hmap.n_hr).size
         self._applied = 0
@@ -372,7 +477,7 @@ class ModbusTcpDriver(SharedImageDriver):
                            lambda: self.write_outputs(image, 0), _server_main, "modbus-tcp",
                            f"Modbus TCP server on {self.host}:{self.port}",
                            (self.host, self.port, self.read_only, self.device_id, self.program,
-                            self.max_clients, self.idle_timeout_s))
+                            self.max_clients, self.idle_timeout_s, self.fast_reads))
 
     def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
         self._view.publish(self._applied, bytes(image.Q), bytes(image.I), image.AIW,
