@@ -44,6 +44,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(f"--seconds must be in (0, 86400], got {args.seconds}")
     if args.program == "example":
         return _run_example(args)
+    if not 0.1 <= args.speed <= 2.0:
+        raise UsageError(f"--speed {args.speed:g} m/s is outside the conveyor's 0.1-2 m/s")
     from host.console import progress, table
     from host.session import run_session
 
@@ -655,10 +657,58 @@ def _speeds_table(title: str, data: dict, paper: dict | None, fmt=lambda v: f"{v
     table(title, ["model", "speed / m/s", "ours", "paper"], rows)
 
 
+_SOY = ("soybean-points", "soybean-recognition")
+# the experiments each option of ``fieldplc experiment`` is read by, and its default: an option
+# given to another experiment would be ignored, so it is refused (option, default, users)
+_EXPERIMENT_OPTIONS = (
+    ("--repeats", "repeats", 3, ("soybean-points",)),
+    ("--ai", "ai", "instant", _SOY),
+    ("--models", "models", None, ("soybean-recognition",)),
+    ("--explain", "explain", False, ("soybean-recognition",)),
+    ("--passes", "passes", None, ("soybean-recognition", "boom-tracking", "spray-deposition",
+                                  "closed-loop")),
+    ("--field-passes", "field_passes", 6, ("boom-tracking",)),
+    ("--engine", "engine", "python", (*_SOY, "boom-tracking", "closed-loop")),
+    ("--plots", "plots", None, (*_SOY, "boom-tracking", "spray-deposition", "vision-kalman",
+                                "closed-loop")),
+    ("--frames", "frames", None, ("vision-accuracy", "vision-robustness", "vision-kalman")),
+    ("--pipeline", "pipeline", "ours", ("vision-kalman", "closed-loop")),
+    ("--size", "size", "640x360", ("closed-loop",)),
+    ("--wind", "wind", None, ("spray-deposition",)),
+    ("--nozzle-height", "nozzle_height", None, ("spray-deposition",)),
+    ("--jobs", "jobs", None, ()),           # --seeds only (below)
+)
+# what a --seeds sweep passes on to each seed's run (the rest draws one run: --seed)
+_SWEEP_OPTIONS = {"--repeats", "--ai", "--models", "--explain", "--passes", "--field-passes",
+                  "--engine", "--jobs"}
+
+
+def _check_experiment_options(args: argparse.Namespace) -> None:
+    """An option the chosen experiment does not read is an error that says which experiments
+    read it, never silently ignored (``--size`` on vision-accuracy, ``--wind`` on a sweep)."""
+    given = getattr(args, "given_flags", set())
+    for flag, dest, default, users in _EXPERIMENT_OPTIONS:
+        if getattr(args, dest, default) == default and flag not in given:
+            continue
+        if args.seeds is not None:
+            if flag not in _SWEEP_OPTIONS:
+                raise UsageError(f"{flag} is not passed on to the runs of --seeds: use it with "
+                                 f"--seed N")
+        elif flag == "--jobs":
+            raise UsageError("--jobs runs the seeds of --seeds in parallel: give --seeds A-B")
+        if users and args.name not in users:
+            raise UsageError(f"{flag} is not an option of {args.name} (it is read by "
+                             f"{', '.join(users)})")
+    if args.name == "soybean-recognition" and args.plots and not args.explain:
+        raise UsageError("soybean-recognition --plots draws the --explain records: give "
+                         "--explain too")
+
+
 def cmd_experiment(args: argparse.Namespace) -> int:
     from host.console import progress, table
     from host.experiments import soybean as S
 
+    _check_experiment_options(args)
     if args.seeds is not None:
         return _seed_sweep(args)
     if args.name == "soybean-points":
@@ -1100,9 +1150,17 @@ def _check_output_paths(args) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    # the options written out (an option given its default value is given all the same)
+    args.given_flags = {a.split("=", 1)[0] for a in (sys.argv[1:] if argv is None else argv)
+                        if a.startswith("--")}
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    seed = getattr(args, "seed", None)
+    if seed is not None and not 0 <= seed < 2 ** 63:
+        print(f"fieldplc {_command_name(args)}: error: --seed must be in 0..2^63-1, got {seed}",
+              file=sys.stderr)
+        return 2
     args.seed_default = getattr(args, "seed", 0) is None
     if args.seed_default:
         from host.experiments.soybean import DEFAULT_SEED

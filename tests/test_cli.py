@@ -128,3 +128,31 @@ def test_a_reader_that_goes_away_ends_the_command_quietly():
     p.stdout.close()
     err = p.stderr.read().decode()
     assert p.wait(60) == 141 and "error" not in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["experiment", "vision-accuracy", "--size", "640x360"],
+     "--size is not an option of vision-accuracy (it is read by closed-loop)"),
+    (["experiment", "soybean-recognition", "--frames", "3"],
+     "--frames is not an option of soybean-recognition"),
+    (["experiment", "vision-robustness", "--engine", "st"],
+     "--engine is not an option of vision-robustness"),
+    (["experiment", "boom-tracking", "--ai", "integrating"],
+     "--ai is not an option of boom-tracking"),
+    (["experiment", "spray-deposition", "--seeds", "1-2", "--wind", "2"],
+     "--wind is not passed on to the runs of --seeds"),
+    (["experiment", "soybean-points", "--jobs", "2"], "--jobs runs the seeds of --seeds"),
+    (["experiment", "soybean-recognition", "--plots", "{dir}"], "give --explain too"),
+    (["experiment", "soybean-points", "--seed", "-5"], "--seed must be in 0..2^63-1, got -5"),
+    (["vision", "detect", "--synthetic", "1", "--seed", "-1"], "--seed must be in 0..2^63-1"),
+    (["run", "--speed", "0"], "--speed 0 m/s is outside the conveyor's 0.1-2 m/s"),
+])
+def test_an_option_the_command_would_ignore_or_cannot_take_is_refused_at_once(argv, says,
+                                                                            tmp_path, capsys):
+    # (an experiment's option given to another one was silently ignored: --size on
+    # vision-accuracy rendered full-HD frames, --wind on a spray sweep ran the default wind;
+    # a negative seed ended in numpy's traceback)
+    assert main([a.format(dir=tmp_path) for a in argv]) == 2
+    cap = capsys.readouterr()
+    assert says in cap.err and "Traceback" not in cap.err, cap.err
+    assert cap.out == "" and "soybean bench:" not in cap.err    # before anything ran
