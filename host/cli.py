@@ -141,6 +141,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(f"--port must be in 1..65535, got {args.port}")
     if args.seconds is not None and not 0 < args.seconds <= 86400:
         raise UsageError(f"--seconds must be in (0, 86400], got {args.seconds}")
+    if args.program == "soybean" and not 0.1 <= args.speed <= 2.0:
+        raise UsageError(f"--speed {args.speed:g} m/s is outside the conveyor's 0.1-2 m/s")
+    if args.program == "boom" and not 0.05 <= args.speed <= 3.0:
+        raise UsageError(f"--speed {args.speed:g} m/s is outside the vehicle's 0.05-3 m/s")
     web = _web_monitor(args)
     if args.program == "boom":
         return _serve_boom(args, web)

@@ -59,7 +59,10 @@ class ServoLink(LoopThread):
         try:
             self.url = parse_link_url(url)
         except ValueError as exc:
-            raise ValueError(f"servo {exc} (expected {FORMS})") from None
+            # (the error names the forms itself when the scheme is none of them)
+            msg = str(exc)
+            raise ValueError(f"servo {msg}" + ("" if FORMS in msg else f" (expected {FORMS})")) \
+                from None
         self.host, self.port = self.url.host, self.url.port
         self.device_id = device_id
         self.timeout_s = timeout_s

@@ -156,3 +156,21 @@ def test_an_option_the_command_would_ignore_or_cannot_take_is_refused_at_once(ar
     cap = capsys.readouterr()
     assert says in cap.err and "Traceback" not in cap.err, cap.err
     assert cap.out == "" and "soybean bench:" not in cap.err    # before anything ran
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["serve", "--seconds", "1", "--speed", "5"], "--speed 5 m/s is outside the conveyor's"),
+    (["serve", "--program", "boom", "--seconds", "1", "--speed", "9"],
+     "--speed 9 m/s is outside the vehicle's 0.05-3 m/s"),
+])
+def test_serve_refuses_a_bad_speed_before_it_starts(argv, says, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert says in err and "Ctrl-C to stop" not in err
+
+
+def test_a_servo_link_error_names_the_forms_once():
+    from host.servo_link import ServoLink
+    with pytest.raises(ValueError) as e:
+        ServoLink("foo://x")
+    assert str(e.value).count("expected socket://HOST:PORT") == 1
