@@ -145,6 +145,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(f"--speed {args.speed:g} m/s is outside the conveyor's 0.1-2 m/s")
     if args.program == "boom" and not 0.05 <= args.speed <= 3.0:
         raise UsageError(f"--speed {args.speed:g} m/s is outside the vehicle's 0.05-3 m/s")
+    if args.program == "boom" and args.log:
+        # (it was silently ignored on the simulated field)
+        raise UsageError("--log writes the soybean program's data log (its inputs and record "
+                         "values, for replay); the boom program has none")
     web = _web_monitor(args)
     if args.program == "boom":
         return _serve_boom(args, web)
@@ -385,7 +389,7 @@ def _serve_boom_remote(args, io, bus, modbus, status, web, seconds, s7=None, ret
     drivers = [*([rx] if rx else []), modbus, status, *([s7] if s7 else []),
                *([web] if web else []), *([retain] if retain else [])]
     try:
-        res = remote_session(program, io, seconds, True, drivers, started, args.log,
+        res = remote_session(program, io, seconds, True, drivers, started, None,
                              {"program": "boom", "controller": args.controller,
                               "engine": args.engine})
     except (ValueError, RuntimeError) as exc:
@@ -1018,7 +1022,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=None, help="seed (default fixed)")
     s.add_argument("--read-only", action="store_true", help="refuse every Modbus write")
     s.add_argument("--seconds", type=float, default=None, help="stop after S seconds")
-    s.add_argument("--log", metavar="PREFIX", help="write the 10 ms data log to PREFIX-NNNN.csv")
+    s.add_argument("--log", metavar="PREFIX", help="soybean: write the 10 ms data log to "
+                   "PREFIX-NNNN.csv (for replay)")
     s.add_argument("--servo", metavar="URL",
                    help="send the comb command to a servo drive over Modbus RTU: "
                         "socket://HOST:PORT or serial:/dev/ttyUSB0[?baud=19200&parity=E"
