@@ -576,9 +576,12 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
         print(f"stopped: {m['can']['received']} guidance frames from {args.can_interface}:"
               f"{args.can_channel} ({m['can']['bad_frames']} refused), "
               f"{modbus.requests} Modbus requests")
+    elif m.get("mean_abs_cm") is None:
+        print(f"stopped before the nozzle reached the recorded rows (no deviation measured), "
+              f"{modbus.requests} Modbus requests")
     else:
-        print(f"stopped: mean deviation {m['mean_abs_cm']} cm, within 15 cm "
-              f"{m['within_15cm']}, {modbus.requests} Modbus requests")
+        print(f"stopped: mean deviation {m['mean_abs_cm']:.2f} cm, within 15 cm "
+              f"{m['within_15cm'] * 100:.1f} %, {modbus.requests} Modbus requests")
     return 0
 
 
