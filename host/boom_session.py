@@ -52,7 +52,8 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
                  l1_mm: int | None = None, extra_drivers=(), camera_off_ms: int | None = None,
                  params: dict | None = None, wrap=None, duration_ms: int | None = None,
                  engine: str = "python", camera_factory=None, on_start=None,
-                 guidance_bus=None) -> tuple[dict, BoomBench, BoomProgram]:
+                 guidance_bus=None, log_prefix: str | None = None
+                 ) -> tuple[dict, BoomBench, BoomProgram]:
     """One run of ``scenario`` (or a layout name with ``speed_m_s`` and ``length_m`` recorded)
     with ``controller``; ``camera_off_ms`` silences the camera from that time on (a broken
     camera: the guidance times out); ``wrap(program)`` may wrap the program for the runtime
@@ -60,7 +61,9 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
     ``camera_factory(rows, vehicle, rng, l1_mm, spec)`` builds the camera instead of the
     statistical GuidanceCamera (the closed loop's rendering camera; its ``poll`` may give None
     for heading and offset: a frame without guidance, sent with valid = 0); ``on_start(runtime,
-    program)`` is called once the runtime is built (the web monitor shows its statistics).
+    program)`` is called once the runtime is built (the web monitor shows its statistics);
+    ``log_prefix``: the data log (host.datalog.LocatedLog) in PREFIX-NNNN.csv, its files in
+    the metrics' ``log``.
     Returns the metrics, the bench and the program."""
     if isinstance(scenario, str):
         scenario = Scenario(layout=scenario)
@@ -105,7 +108,12 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
                       record_to_mm=rec1)
     program = make_program(BoomProgram(p), engine)
     # receiver first: the guidance that arrived before a scan is in V memory for it
-    rt = Runtime(wrap(program) if wrap else program, [receiver, bench, *extra_drivers],
+    log = None
+    if log_prefix:
+        from host.datalog import make_log
+        log = make_log(log_prefix, program)     # last: it sees every input and output
+    rt = Runtime(wrap(program) if wrap else program,
+                 [receiver, bench, *extra_drivers, *([log] if log else [])],
                  clock=RealClock() if realtime else VirtualClock(), keep_samples=realtime)
     if on_start is not None:
         on_start(rt, program)
@@ -124,4 +132,6 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
         m["can"] = receiver.summary()
     m["both_commanded"] = actuator.both_commanded
     m["simulated_s"] = rt.now_ms / 1000.0
+    if log is not None:
+        m["log"] = log.files
     return m, bench, program

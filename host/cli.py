@@ -145,10 +145,6 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(f"--speed {args.speed:g} m/s is outside the conveyor's 0.1-2 m/s")
     if args.program == "boom" and not 0.05 <= args.speed <= 3.0:
         raise UsageError(f"--speed {args.speed:g} m/s is outside the vehicle's 0.05-3 m/s")
-    if args.program == "boom" and args.log:
-        # (it was silently ignored on the simulated field)
-        raise UsageError("--log writes the soybean program's data log (its inputs and record "
-                         "values, for replay); the boom program has none")
     web = _web_monitor(args)
     if args.program == "boom":
         return _serve_boom(args, web)
@@ -389,7 +385,7 @@ def _serve_boom_remote(args, io, bus, modbus, status, web, seconds, s7=None, ret
     drivers = [*([rx] if rx else []), modbus, status, *([s7] if s7 else []),
                *([web] if web else []), *([retain] if retain else [])]
     try:
-        res = remote_session(program, io, seconds, True, drivers, started, None,
+        res = remote_session(program, io, seconds, True, drivers, started, args.log,
                              {"program": "boom", "controller": args.controller,
                               "engine": args.engine})
     except (ValueError, RuntimeError) as exc:
@@ -556,7 +552,7 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
                                                      *([web] if web else []),
                                                      *([retain] if retain else [])],
                                       engine=args.engine, on_start=started,
-                                      guidance_bus=bus)
+                                      guidance_bus=bus, log_prefix=args.log)
     except (ValueError, RuntimeError) as exc:
         raise UsageError(str(exc)) from None
     finally:
@@ -582,6 +578,9 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
     else:
         print(f"stopped: mean deviation {m['mean_abs_cm']:.2f} cm, within 15 cm "
               f"{m['within_15cm'] * 100:.1f} %, {modbus.requests} Modbus requests")
+    if not args.json:
+        for f in m.get("log", []):
+            print(f"data log: {f}")
     return 0
 
 
@@ -1025,7 +1024,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=None, help="seed (default fixed)")
     s.add_argument("--read-only", action="store_true", help="refuse every Modbus write")
     s.add_argument("--seconds", type=float, default=None, help="stop after S seconds")
-    s.add_argument("--log", metavar="PREFIX", help="soybean: write the 10 ms data log to "
+    s.add_argument("--log", metavar="PREFIX", help="write the 10 ms data log to "
                    "PREFIX-NNNN.csv (for replay)")
     s.add_argument("--servo", metavar="URL",
                    help="send the comb command to a servo drive over Modbus RTU: "

@@ -1,5 +1,10 @@
 """The 10 ms data log (the paper's PLC record, sec. 2.1.2) and its replay.
 
+:class:`LocatedLog` is the same for a PROGRAM by its declared I/O (the boom program): one column
+per located input and output, named by its S7-200 SMART address, the parameter block when it
+changed and the status words; replay feeds the inputs back by address and compares the
+outputs and the status words.
+
 :class:`DataLog` is a runtime driver that writes one CSV row per scan: every input the soybean
 program reads (HC0, I0, AIW16, AIW18, the timed-interrupt samples, the parameter block when it
 changed) and its outputs (Q0, faults, plants, record values, distances). Files start with
@@ -19,11 +24,12 @@ import os
 from dataclasses import dataclass, field
 
 from host.runtime import Driver, Runtime, VirtualClock
-from plc.image import ProcessImage
+from plc.image import ProcessImage, parse_address
 from plc.soybean_params import PARAM_BASE, PARAMS, ParameterError, SoybeanParams
 from plc.soybean_program import SoybeanProgram
 
-__all__ = ["DataLog", "replay", "ReplayReport", "LogError", "COLUMNS", "OUTPUTS"]
+__all__ = ["DataLog", "LocatedLog", "make_log", "replay", "ReplayReport", "LogError", "COLUMNS",
+           "OUTPUTS"]
 
 COLUMNS = ("t_ms", "HC0", "I0", "AIW16", "AIW18", "isr", "params",
            "Q0", "faults", "plants", "lower_c", "upper_c", "lower_d_mm", "upper_d_mm")
@@ -110,6 +116,103 @@ class DataLog(Driver):
         if self._f is not None:
             self._f.close()
             self._f = None
+
+
+class LocatedLog(Driver):
+    """The data log of a PROGRAM by its declared I/O (``LOCATED``): every scan's located
+    inputs (after every other driver has written them: put it last), the parameter block as
+    hex when it changed, the located outputs and the status words as hex. Files, parts and
+    flushing as :class:`DataLog`; the first line names the program (``replay`` reads it)."""
+
+    name = "data-log"
+
+    def __init__(self, prefix: str, program, max_bytes: int = 8 << 20) -> None:
+        if max_bytes < 4096:
+            raise ValueError(f"max_bytes must be at least 4096, got {max_bytes}")
+        cls = getattr(program, "_cls", type(program))     # the ST engine names its class
+        if cls.__name__ not in _LOCATED_PROGRAMS:
+            raise ValueError(f"no located data log for {cls.__name__}")
+        self.prefix, self.program, self.max_bytes = prefix, program, max_bytes
+        self.kind = _LOCATED_PROGRAMS[cls.__name__]
+        self.ins, self.outs = _located(cls)
+        # words as the program reads them (signed INT), bytes and bits as they are
+        self._signed = [(a, parse_address(a).width in ("W", "D")) for a in self.ins]
+        block = cls.PARAMS_BLOCK
+        self.p0, self.p1 = block.BASE, block.BASE + 2 * len(block.TABLE)
+        self.s0 = cls.STATUS_BASE
+        self.s1 = self.s0 + 2 * cls.VAR[cls.STATUS_VAR].size
+        self.columns = ("t_ms", *self.ins, "params", *self.outs, "status")
+        self.part = -1
+        self.files: list[str] = []
+        self.rows = 0
+        self._f = self._writer = None
+        self._params = b""
+        self._in: list = []
+
+    def _next_part(self) -> None:
+        if self._f is not None:
+            self._f.close()
+        self.part += 1
+        path = f"{self.prefix}-{self.part:04d}.csv"
+        d = os.path.dirname(path)
+        if d:
+            os.makedirs(d, exist_ok=True)
+        self._f = open(path, "w", newline="")
+        self._f.write(f"# fieldplc data log, {self.kind} program, 10 ms PLC record, part "
+                      f"{self.part}\n")
+        self._f.write("# units: t_ms: ms (logical scan time); every other column is the S7-200 "
+                      "SMART address it names, as the image holds it (HC: counts, VW: signed "
+                      "word, VB: byte, bits 0/1); params: the parameter block as hex when it "
+                      "changed; status: the status words as hex\n")
+        words = self.program.params.to_words()
+        self._f.write("# program parameters at start: "
+                      + b"".join((w & 0xFFFF).to_bytes(2, "big") for w in words).hex() + "\n")
+        self._writer = csv.writer(self._f)
+        self._writer.writerow(self.columns)
+        self._params = b""
+        self.files.append(path)
+
+    def open(self, image: ProcessImage) -> None:
+        if self._f is None:
+            self._next_part()
+
+    def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
+        block = bytes(image.V[self.p0:self.p1])
+        params = block.hex() if block != self._params else ""
+        self._params = block
+        self._in = [now_ms, *(int(image.read(a, signed=w)) for a, w in self._signed), params]
+
+    def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
+        row = self._in + [int(image.read(a)) for a in self.outs] + \
+            [bytes(image.V[self.s0:self.s1]).hex()]
+        self._writer.writerow(row)
+        self._f.flush()
+        self.rows += 1
+        if self._f.tell() >= self.max_bytes:
+            self._next_part()
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+
+
+_LOCATED_PROGRAMS = {"BoomProgram": "boom"}
+
+
+def _located(cls) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The S7 addresses of a PROGRAM's located inputs and outputs, in declaration order."""
+    ins = tuple(s7 for _iec, _t, s7, d in cls.LOCATED.values() if d == "in")
+    outs = tuple(s7 for _iec, _t, s7, d in cls.LOCATED.values() if d == "out")
+    return ins, outs
+
+
+def make_log(prefix: str, program):
+    """The data log for ``program`` (Python or ST engine): the soybean program's own, or the
+    located one."""
+    if getattr(program, "_cls", type(program)) is SoybeanProgram:
+        return DataLog(prefix, program)
+    return LocatedLog(prefix, program)
 
 
 # -- replay ----------------------------------------------------------------------------------------
@@ -241,14 +344,17 @@ class _Feed(Driver):
 
 
 def replay(paths: list[str], engine: str = "python") -> ReplayReport:
-    """Re-run the soybean program on the logged inputs and compare every logged output
-    (``engine="st"``: its generated ST)."""
+    """Re-run the program the log names (soybean or boom) on the logged inputs and compare
+    every logged output (``engine="st"``: its generated ST)."""
     files: list[str] = []
     for p in paths:
         found = sorted(glob.glob(p)) if any(c in p for c in "*?[") else [p]
         if not found:
             raise LogError(f"no log file matches {p}")
         files += found
+    kind = _program_of(files[0])
+    if kind != "soybean":
+        return _replay_located(files, kind, engine)
     feed = _Feed()
     words = _start_params(files[0])
     try:
@@ -286,3 +392,126 @@ def replay(paths: list[str], engine: str = "python") -> ReplayReport:
     if scans == 0:
         raise LogError("the log has no rows")
     return ReplayReport(files, scans, mismatches, first, cut)
+
+
+def _program_of(path: str) -> str:
+    """The program a log's first line names ("soybean" when it names none: the logs before
+    the boom had one)."""
+    try:
+        with open(path) as f:
+            first = f.readline()
+    except OSError as exc:
+        raise LogError(f"cannot read {path}: {exc.strerror}") from None
+    for kind in _LOCATED_PROGRAMS.values():
+        if first.startswith(f"# fieldplc data log, {kind} program"):
+            return kind
+    return "soybean"
+
+
+class _LocatedFeed(Driver):
+    name = "replay-feed"
+
+    def __init__(self, ins, p0: int) -> None:
+        self.ins, self.p0 = ins, p0
+        self.values: list[int] = []
+        self.params: bytes | None = None
+
+    def read_inputs(self, image, now_ms) -> None:
+        for a, v in zip(self.ins, self.values):
+            image.write(a, v)
+        if self.params is not None:
+            image.V[self.p0:self.p0 + len(self.params)] = self.params
+
+
+def _replay_located(files: list[str], kind: str, engine: str) -> ReplayReport:
+    from host.st.engine import make_program
+    from plc.boom_params import BoomParams
+    from plc.boom_program import BoomProgram
+
+    cls, block = {"boom": (BoomProgram, BoomParams)}[kind]
+    try:
+        params = block.from_words(_start_params(files[0]))
+    except ParameterError as exc:
+        raise LogError(f"{files[0]}: bad start parameters: {exc}") from None
+    program = make_program(cls(params), engine)
+    ins, outs = _located(cls)
+    columns = ("t_ms", *ins, "params", *outs, "status")
+    nbytes = 2 * len(block.TABLE)
+    s0 = cls.STATUS_BASE
+    s1 = s0 + 2 * cls.VAR[cls.STATUS_VAR].size
+    feed = _LocatedFeed(ins, block.BASE)
+    rt = Runtime(program, [feed], clock=VirtualClock(), keep_samples=False)
+    scans = mismatches = 0
+    first = None
+    cut: list = []
+    for path, n, r in _located_rows(files, columns, cut):
+        where = f"{path} line {n}"
+        try:
+            t = int(r["t_ms"])
+            feed.values = [int(r[a]) for a in ins]
+        except ValueError:
+            bad = next(c for c in ("t_ms", *ins) if not r[c].lstrip("-").isdigit())
+            raise LogError(f"{where}: column {bad} = {r[bad]!r} is not an integer") from None
+        feed.params = None
+        if r["params"]:
+            try:
+                feed.params = bytes.fromhex(r["params"])
+            except ValueError:
+                feed.params = b""
+            if len(feed.params) != nbytes:
+                raise LogError(f"{where}: column params is not the parameter block as "
+                               f"{2 * nbytes} hex digits")
+        try:
+            rt.scan_at(t)
+        except ValueError as exc:
+            raise LogError(f"{where}: {exc}") from None
+        got = {a: str(int(rt.image.read(a))) for a in outs}
+        got["status"] = bytes(rt.image.V[s0:s1]).hex()
+        bad = {k: (r[k], v) for k, v in got.items() if r[k] != v}
+        scans += 1
+        if bad:
+            mismatches += 1
+            if first is None:
+                first = {"file": path, "line": n, "t_ms": t,
+                         "differs": {k: {"logged": a, "replayed": b} for k, (a, b) in bad.items()}}
+    rt.close()
+    if scans == 0:
+        raise LogError("the log has no rows")
+    return ReplayReport(files, scans, mismatches, first, cut)
+
+
+def _located_rows(paths: list[str], columns: tuple, cut: list):
+    """(path, line number, row) of every data row of a located log; a row cut short only as
+    a file's last line (named in ``cut``), as :func:`_rows`."""
+    for path in paths:
+        try:
+            f = open(path, newline="")
+        except OSError as exc:
+            raise LogError(f"cannot read {path}: {exc.strerror}") from None
+        with f:
+            header = None
+            short = None
+            for no, ln in enumerate(f, start=1):
+                if ln.startswith("#"):
+                    continue
+                if header is None:
+                    header = next(csv.reader([ln]), [])
+                    if tuple(header) != columns:
+                        raise LogError(f"{path}: not a fieldplc data log of this program "
+                                       f"(header {header})")
+                    continue
+                if not ln.strip():
+                    continue
+                if short is not None:
+                    raise LogError(f"{path} line {short[0]}: a row cut short ({short[1]} of "
+                                   f"{len(columns)} fields) with rows after it: the log is "
+                                   f"damaged there")
+                row = next(csv.reader([ln]), [])
+                if len(row) != len(columns) or not ln.endswith("\n"):
+                    short = (no, len(row))
+                    continue
+                yield path, no, dict(zip(columns, row))
+            if header is None:
+                raise LogError(f"{path}: not a fieldplc data log (no header)")
+            if short is not None:
+                cut.append({"file": path, "line": short[0]})

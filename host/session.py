@@ -58,8 +58,8 @@ def _run(program, drivers, seconds, realtime, on_start, log_prefix, taps=()):
     drivers = [*drivers[:1], *taps, *drivers[1:]]
     log = None
     if log_prefix:
-        from host.datalog import DataLog
-        log = DataLog(log_prefix, program)
+        from host.datalog import make_log
+        log = make_log(log_prefix, program)
         drivers.append(log)
     rt = Runtime(program, drivers, clock=RealClock() if realtime else VirtualClock())
     if on_start is not None:

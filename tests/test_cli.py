@@ -174,11 +174,3 @@ def test_a_servo_link_error_names_the_forms_once():
     with pytest.raises(ValueError) as e:
         ServoLink("foo://x")
     assert str(e.value).count("expected socket://HOST:PORT") == 1
-
-
-def test_serve_boom_refuses_a_data_log_it_would_not_write(tmp_path, capsys):
-    # the data log is the soybean program's; on the boom it was silently not written
-    assert main(["serve", "--program", "boom", "--seconds", "1", "--log",
-                 str(tmp_path / "b")]) == 2
-    assert "the boom program has none" in capsys.readouterr().err
-    assert list(tmp_path.iterdir()) == []

@@ -149,3 +149,88 @@ def test_a_bad_value_names_its_line_and_column(tmp_path, column, value, says):
     path, head = _damaged(tmp_path, edit)
     with pytest.raises(LogError, match=rf"line {head + 11}: {says}"):
         replay([path])
+
+
+# -- the boom program's log: its located I/O by S7 address --------------------------------------
+
+def _boom_log(tmp_path, engine="python", seconds=3.0, layout="s-shape"):
+    from host.boom_session import run_tracking
+    m, _, _ = run_tracking(layout, "improved", 1.0, seconds * 1.0, seed=7,
+                           duration_ms=int(seconds * 1000), engine=engine,
+                           log_prefix=str(tmp_path / "boom"))
+    return m["log"]
+
+
+@pytest.mark.parametrize("engine", ["python", "st"])
+def test_a_boom_log_replays_bit_for_bit_on_either_engine(tmp_path, engine):
+    files = _boom_log(tmp_path, engine)
+    head = open(files[0]).read().splitlines()
+    assert head[0].startswith("# fieldplc data log, boom program")
+    assert "t_ms,HC1,HC2,I0.4,I0.5,VW1200,VW1202,VB1206,V1207.0,V1207.1,params,Q0.0,Q0.2," \
+           "Q0.3,status" in head
+    for replay_engine in ("python", "st"):
+        rep = replay(files, engine=replay_engine)
+        assert rep.scans == 300 and rep.mismatches == 0, rep.first_mismatch
+    # the boom moved: the log holds changing outputs, not 300 copies of one row
+    rows = [ln.split(",") for ln in head if ln[:1].isdigit()]
+    assert len({r[-1] for r in rows}) > 10 and len({tuple(r[11:14]) for r in rows}) > 1
+
+
+@pytest.mark.parametrize("column, change", [("Q0.2", lambda v: str(1 - int(v))),
+                                            ("status", lambda v: "ff" + v[2:])])
+def test_replay_finds_a_changed_boom_output(tmp_path, column, change):
+    path = _boom_log(tmp_path)[0]
+    lines = open(path).read().splitlines()
+    head = [i for i, ln in enumerate(lines) if ln.startswith("t_ms")][0]
+    names = lines[head].split(",")
+    cols = lines[head + 120].split(",")
+    was = cols[names.index(column)]
+    cols[names.index(column)] = change(was)
+    lines[head + 120] = ",".join(cols)
+    open(path, "w").write("\n".join(lines) + "\n")
+    rep = replay([path])
+    assert rep.mismatches == 1 and rep.first_mismatch["line"] == head + 121
+    assert rep.first_mismatch["differs"] == {column: {"logged": cols[names.index(column)],
+                                                      "replayed": was}}
+
+
+def test_a_changed_guidance_input_changes_what_the_boom_does(tmp_path):
+    # replay feeds the logged inputs: an offset forced to +80 cm from the second second on is
+    # a different run (the logged outputs no longer match)
+    path = _boom_log(tmp_path)[0]
+    lines = open(path).read().splitlines()
+    head = [i for i, ln in enumerate(lines) if ln.startswith("t_ms")][0]
+    k = lines[head].split(",").index("VW1202")
+    for i in range(head + 100, len(lines)):
+        cols = lines[i].split(",")
+        cols[k] = "800"
+        lines[i] = ",".join(cols)
+    open(path, "w").write("\n".join(lines) + "\n")
+    assert replay([path]).mismatches > 0
+
+
+def test_a_damaged_boom_log_is_named(tmp_path):
+    path = _boom_log(tmp_path)[0]
+    lines = open(path).read().splitlines()
+    head = [i for i, ln in enumerate(lines) if ln.startswith("t_ms")][0]
+    lines[head + 10] = lines[head + 10].replace(",", ",x", 1)         # t_ms no integer... HC1
+    open(path, "w").write("\n".join(lines) + "\n")
+    with pytest.raises(LogError, match=rf"line {head + 11}: column HC1 = 'x\d+' is not an "
+                                       r"integer"):
+        replay([path])
+    lines[head + 10] = lines[head + 10][:15]                          # cut short mid-log
+    open(path, "w").write("\n".join(lines) + "\n")
+    with pytest.raises(LogError, match=rf"line {head + 11}: a row cut short"):
+        replay([path])
+
+
+def test_serve_boom_writes_its_log(tmp_path):
+    from host.net import free_loopback_port
+    p = subprocess.run([sys.executable, "-m", "host.cli", "serve", "--program", "boom",
+                        "--seconds", "2", "--port", str(free_loopback_port()), "--no-retain",
+                        "--log", str(tmp_path / "b")], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert f"data log: {tmp_path / 'b'}-0000.csv" in p.stdout
+    rep = replay([str(tmp_path / "b-0000.csv")])
+    assert rep.mismatches == 0 and rep.scans >= 150
