@@ -3,7 +3,8 @@ mutation run of docs/testing.md showed no fast test pinned them down)."""
 
 import pytest
 
-from plc.soybean import (WHY_BORROWED, WHY_OFF_GRID, WHY_THINNER, spacing_fits, M_HEIGHT, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, AvoidanceScheduler,
+from plc.soybean import (WHY_BORROWED, WHY_HEIGHT, WHY_OFF_GRID, WHY_PLANT, WHY_RETRACT,
+                         WHY_THINNER, WHY_TOO_CLOSE, spacing_fits, M_HEIGHT, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, AvoidanceScheduler,
                          SoybeanClassifier)
 from tests.test_soybean_fbs import Feed
 
@@ -395,3 +396,73 @@ def test_adaptive_of_two_lower_runs_one_upper_run_vouches_for_the_one_nearer_in_
     assert f.run(lower, upper, 3000) == plants
     assert [r[1:] for r in f.retracted] == [(1, w) for w in withdrawn]
     assert bool(f.c.dec_why[2] & WHY_BORROWED)
+
+
+# -- the borrowed-upper-run rule in space, at its edges (the mutation run of session 17) -------
+
+def _borrowed(lower, upper, q=10, cpm=None):
+    f = AFeed(q=q)
+    f.c.dz_mm = 15.0
+    if cpm is not None:
+        f.c.counts_per_mm = cpm
+    plants = f.run(lower, upper, 3000)
+    return f, plants, [r[2] for r in f.retracted]
+
+
+def test_adaptive_with_the_newcomers_depth_unknown_along_the_row_decides():
+    """At 2 mm a sample a two-sample run's distance is not known (a settling record may be
+    in it): of the two lower runs under one upper run, the nearer along the row is the stem,
+    whatever depth the unknown distance reads; with it known (three samples), 12 mm deeper
+    is farther."""
+    upper = [(1040, 1080, 200.0)]
+    # (a short weed behind them, its distance known, waits in the queue meanwhile)
+    weed = (1110, 1170, 150.0)
+    f, plants, withdrawn = _borrowed([_stem(1000), (1060, 1080, 212.0), weed], upper, q=20)
+    assert plants == [1000, 1070] and withdrawn == [1000]
+    f, plants, withdrawn = _borrowed([_stem(1000), (1060, 1100, 212.0), weed], upper, q=20)
+    assert plants == [1000] and withdrawn == []
+
+
+def test_adaptive_two_lower_runs_as_near_in_space_keep_the_previous_plant():
+    """A tie (6 mm either side of the upper run, both at its depth) is no evidence against
+    the plant already decided: it stays, the newcomer is not a plant."""
+    f, plants, withdrawn = _borrowed([_stem(1000), (1100, 1140, 200.0)], [(1040, 1080, 200.0)])
+    assert plants == [1000] and withdrawn == []
+    assert f.c.dec_why[2] & WHY_BORROWED and not f.c.dec_why[2] & WHY_PLANT
+
+
+def test_adaptive_the_previous_plants_own_depth_counts_too():
+    """The previous plant's lower run 12 mm off the upper run in depth, 3 mm along the row;
+    the newcomer at the upper run's depth, 4 mm along: 4 mm is nearer in space than
+    sqrt(3^2 + 12^2) mm, so the newcomer is the stem and the previous one is withdrawn."""
+    f, plants, withdrawn = _borrowed([(980, 1020, 212.0), (1050, 1090, 200.0),
+                                      (1110, 1150, 150.0)],      # a short weed waits behind
+                                     [(1010, 1050, 200.0)])
+    assert plants == [1000, 1070] and withdrawn == [1000]
+
+
+def test_adaptive_without_the_encoder_scale_the_depth_rule_waits():
+    """counts_per_mm 0 (not known yet): no distance along the row in mm to weigh against
+    depth, so along the row decides (and nothing divides by zero)."""
+    f, plants, withdrawn = _borrowed([_stem(1000), (1060, 1100, 212.0)], [(1040, 1080, 200.0)],
+                                     cpm=0.0)
+    assert plants == [1000, 1080] and withdrawn == [1000]
+
+
+def test_adaptive_the_decision_word_names_every_condition_of_a_borrowed_stem():
+    f, plants, withdrawn = _borrowed([_stem(1000), (1060, 1100, 200.0)], [(1040, 1080, 200.0)])
+    why = f.c.dec_why[2]
+    assert 0 <= why < 2 * WHY_BORROWED                  # a word of the WHY_* bits, no more
+    for bit in (WHY_HEIGHT, WHY_TOO_CLOSE, WHY_BORROWED, WHY_PLANT, WHY_RETRACT):
+        assert why & bit, (bit, why)
+
+
+@pytest.mark.parametrize("gap, too_close", [(700, False), (690, True)])
+def test_adaptive_too_close_is_strictly_closer_than_a(gap, too_close):
+    """a = 70 mm is inside the spacing window: a plant exactly a after the previous one is in
+    the window, not too close; 1 mm less is too close."""
+    f = AFeed()
+    lower = [_stem(1000), _stem(1000 + gap)]
+    upper = [(980, 1020, 200.0), (980 + gap, 1020 + gap, 200.0)]
+    f.run(lower, upper, 4000)
+    assert bool(f.c.dec_why[2] & WHY_TOO_CLOSE) is too_close
