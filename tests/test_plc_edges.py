@@ -746,3 +746,66 @@ def test_a_queue_overflow_in_the_scan_a_wire_breaks_shows_both_bits():
     s = next(k for k, f in enumerate(dry) if f & FAULT_QUEUE)
     assert dry[s] == FAULT_QUEUE
     assert _adaptive_bench(s)[s] == FAULT_QUEUE | FAULT_UPPER_BROKEN
+
+
+# -- session 17's mutation run: the survivors that were behaviour ---------------------------------
+
+@pytest.mark.parametrize("program", ["soybean", "boom"])
+def test_a_block_that_breaks_a_relation_at_its_edge_is_refused_in_the_scan(program):
+    """In the PLC (plc.params.block_valid, what the program runs on a block written to V
+    memory) as in the host's ParameterError: '<' refuses equality, '<=' takes it, one more
+    is refused either way; a field out of its range is refused."""
+    from plc.params import block_valid
+    from plc.boom_program import BoomProgram
+    from plc.soybean_program import SoybeanProgram
+
+    vw = (SoybeanProgram() if program == "soybean" else BoomProgram()).vw
+    assert block_valid(vw)
+    for a, rel, b in vw.RELATIONS:
+        s = vw.copy()
+        setattr(s, a, getattr(s, b))
+        assert block_valid(s) is (rel == "<="), (a, rel, b)
+        s = vw.copy()
+        setattr(s, a, getattr(s, b) + 1)
+        assert block_valid(s) is False, (a, rel, b)
+    p = vw.TABLE[0]
+    s = vw.copy()
+    setattr(s, p.name, p.hi + 1)
+    assert block_valid(s) is False
+
+
+def test_the_scheduler_counts_every_plant_it_had_no_room_for():
+    from plc.soybean import AvoidanceScheduler
+    sch = AvoidanceScheduler()
+    for k in range(AvoidanceScheduler.SIZE):
+        sch(1, [1000 + 10 * k, 0], 1000 + 10 * k, 300.0)
+    assert not sch.overflow and sch.overflows == 0
+    sch(2, [2000, 2010], 2010, 300.0)
+    sch(1, [2020, 0], 2020, 300.0)
+    assert sch.overflow and sch.overflows == 3
+
+
+def test_the_scheduler_serves_a_plant_recognised_at_position_0():
+    """Position 0 is a position like any other (the encoder starts there): the scheduler
+    called without a withdrawal queues its window and opens the comb for it."""
+    from plc.soybean import AvoidanceScheduler
+    sch = AvoidanceScheduler()
+    sch(1, [0, 0], 0, 300.0)
+    assert sch(0, [0, 0], 100, 300.0) is False        # a scan before its window opens
+    assert sch.count == 1 and sch.cancelled == 0
+    assert sch(0, [0, 0], 1000 - 200, 300.0) is True
+
+
+def test_a_classifier_reset_forgets_every_upper_detection():
+    from plc.soybean import M_ADAPTIVE, SoybeanClassifier
+    c = SoybeanClassifier(model=M_ADAPTIVE)
+    c.up_valid[:] = [True, True, True, True]
+    c.pend_n = 2
+    c.reset()
+    assert c.up_valid == [False, False, False, False] and c.pend_n == 0
+
+
+def test_a_class_without_a_section_declares_nothing_there():
+    from plc.decl import INT, declared
+    only_var = type("OnlyVar", (), {"VAR": {"a": INT}})
+    assert declared(only_var) == {"a": ("VAR", INT)}
