@@ -463,3 +463,12 @@ def test_cancel_ids_name_each_cancelled_window_in_a_ring_of_four():
     assert not sch.cancel(102, 110)        # already an empty window: nothing left to cancel
     assert sch.cancelled == 5
     assert [sch.cancel_id[k & 3] for k in range(2, 6)] == [102, 103, 104, 105]
+
+
+def test_a_two_record_run_before_another_object_stays_a_run_of_its_own():
+    """Settling: a lone record before a jump is the next object's leading settling point,
+    but two records make a run of their own (session 17's mutation run: c > 1, not c > 2)."""
+    assert _runs(RecordCounter(settle=True), [200.0, 201.0, 230.0, 231.0, 232.0]) == [
+        (2, 0, 1, False), (3, 2, 4, True)]
+    assert _runs(RecordCounter(settle=True), [200.0, 230.0, 231.0, 232.0]) == [
+        (3, 0, 3, True)]
