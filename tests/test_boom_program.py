@@ -314,3 +314,17 @@ def test_every_boom_parameter_reaches_its_function_block():
     assert prog.params.as_dict() == p.as_dict() and prog.param_errors == 0
     check(prog)
     assert not BoomProgram().improved
+
+
+@pytest.mark.parametrize("tolerances, moves", [(1.5, False), (2.5, True)])
+def test_the_improved_controller_starts_only_beyond_twice_its_tolerance(tolerances, moves):
+    """Its hysteresis: at rest, a target within twice the tolerance is left alone (no hunting
+    about a target the boom already meets), one beyond it is driven to."""
+    f = BoomFeed("improved", boom_mm=250.0)
+    tol = f.prog.loop.tolerance_mm
+    moved = 0
+    for k in range(900):
+        f.scan(500.0, GuidanceFrame(0.0, tolerances * tol / 10.0, k // 3) if k % 3 == 0 else None)
+        moved += bool(k > 100 and f.img.Q[0] & 0x0C)
+    assert f.prog.target_mm == pytest.approx(250.0 + tolerances * tol, abs=0.01)
+    assert (moved > 0) is moves
