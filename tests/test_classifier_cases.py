@@ -466,3 +466,32 @@ def test_adaptive_too_close_is_strictly_closer_than_a(gap, too_close):
     upper = [(980, 1020, 200.0), (980 + gap, 1020 + gap, 200.0)]
     f.run(lower, upper, 4000)
     assert bool(f.c.dec_why[2] & WHY_TOO_CLOSE) is too_close
+
+
+def test_a_forced_decision_says_so_beside_what_held():
+    from plc.soybean import WHY_FORCED, WHY_HEIGHT
+    f = AFeed(model=M_HEIGHT)
+    lower = [(1000, 1000, 200.0), (1030, 1030, 200.0), (1060, 1060, 200.0),
+             (1090, 1090, 200.0), (1120, 1120, 200.0)]
+    f.run(lower, [(990, 1000, 200.0), (1020, 1500, 200.0)], 1140)
+    why = f.c.dec_why[1]
+    assert why & WHY_FORCED and why & WHY_HEIGHT and why & WHY_PLANT
+    assert 0 <= why < 2 * WHY_BORROWED
+
+
+def test_each_decision_records_its_own_runs_width():
+    """The decision ring's width is the judged run's (last - first), not its neighbour's in
+    the queue (two candidates wait together here)."""
+    f = AFeed()
+    f.run([(1000, 1040, 200.0), (1100, 1160, 200.0)], [(990, 1050, 200.0)], 3000)
+    assert f.c.objects == 2
+    assert f.c.dec_width[1] == 40 and f.c.dec_width[2] == 60
+
+
+def test_adaptive_a_previous_plant_of_unknown_depth_is_weighed_along_the_row():
+    """The previous plant's lower run held two samples (its distance not known): the depth
+    rule does not apply to it, along the row it is nearer to the one upper run, so the
+    newcomer (known, at the upper run's depth, farther along the row) is not the stem."""
+    f, plants, withdrawn = _borrowed([(980, 1000, 212.0), (1040, 1080, 200.0)],
+                                     [(990, 1030, 200.0)], q=20)
+    assert plants == [990] and withdrawn == []
