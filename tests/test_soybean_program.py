@@ -539,3 +539,17 @@ def test_a_negative_parameter_arrives_signed_and_every_refusal_is_counted():
         prog.scan(img, 20 + 10 * k)
         assert img.read(f"VW{m}") == 9
     assert prog.param_errors == 2
+
+
+def test_a_scan_with_one_int0_sample_records_that_sample():
+    """The adaptive model records what INT0 sampled, however few samples there are: with one
+    (a scan that came 2 ms after the last), it is that one, not the scan's own reading."""
+    f = RawFeed(model="adaptive")
+    f.scan(FAR, FAR, 0)
+    prog, img = f.prog, f.img
+    img.HC[0], img.AIW[8], img.AIW[9] = 100, NEAR, FAR
+    prog.interrupt(img, 12)                       # INT0 saw the stem at 200 mm
+    img.AIW[8] = raw_for_mm(250.0)                # the scan's own reading differs
+    img.update_system_bits(False, 20)
+    prog.scan(img, 20)
+    assert prog.lower.x and abs(prog.lower.d_prev - 200.0) < 1.0
