@@ -809,3 +809,67 @@ def test_a_class_without_a_section_declares_nothing_there():
     from plc.decl import INT, declared
     only_var = type("OnlyVar", (), {"VAR": {"a": INT}})
     assert declared(only_var) == {"a": ("VAR", INT)}
+
+
+# -- the target's integer arithmetic and types (plc.decl), as the S7-200 SMART computes ------
+
+def test_integer_division_truncates_toward_zero_as_the_cpu_does():
+    import math
+
+    from plc.decl import idiv, imod
+    for a in range(-23, 24):
+        for b in (-7, -3, -2, -1, 1, 2, 3, 7):
+            q = math.trunc(a / b)
+            assert idiv(a, b) == q, (a, b)
+            assert imod(a, b) == a - b * q, (a, b)          # the sign of the dividend
+    assert idiv(2 ** 31 - 1, 3) == 715827882 and imod(-(2 ** 31), 7) == -2
+
+
+@pytest.mark.parametrize("name, v, wrapped", [
+    ("INT", 32767, 32767), ("INT", 32768, -32768), ("INT", -32769, 32767), ("INT", 65536, 0),
+    ("DINT", 2 ** 31, -(2 ** 31)), ("DINT", -(2 ** 31) - 1, 2 ** 31 - 1),
+    ("SINT", 128, -128), ("UINT", -1, 65535), ("UINT", 65536, 0), ("WORD", 70000, 4464),
+    ("TIME", 2 ** 31, -(2 ** 31)),
+])
+def test_an_integer_type_wraps_as_its_width_and_sign_say(name, v, wrapped):
+    import plc.decl as d
+    assert getattr(d, name).wrap(v) == wrapped
+    assert d.wrap_dint(v) == d.DINT.wrap(v)
+
+
+def test_image_io_binds_a_memory_bit_and_names_an_address_it_cannot_bind():
+    from plc.decl import BOOL, INT, REAL
+    from plc.image import ProcessImage
+    from plc.program_io import ImageIO
+
+    class Prog:
+        LOCATED = {"flag": (None, BOOL, "M2.3", "in"), "out": (None, BOOL, "Q0.1", "out")}
+        VAR = {"flag": BOOL, "out": BOOL}
+
+    io = ImageIO(Prog)
+    assert io.inputs == [("flag", "M", 2, 3)] and io.outputs == [("out", "Q", 0, 1)]
+    img, p = ProcessImage(), Prog()
+    img.write("M2.3", True)
+    io.read(p, img, 0)
+    assert p.flag is True
+
+    class Bad:
+        LOCATED = {"x": (None, REAL, "VD100", "in")}
+        VAR = {"x": REAL}
+    with pytest.raises(ValueError, match=r"^Bad\.x: VD100 is not bound$"):
+        ImageIO(Bad)
+
+    class WordBit:
+        LOCATED = {"x": (None, INT, "V10.1", "in")}
+        VAR = {"x": INT}
+    with pytest.raises(ValueError, match=r"^WordBit\.x: V10\.1 is not bound$"):
+        ImageIO(WordBit)
+
+
+def test_encoder_speed_takes_a_window_of_one_scan_and_refuses_none():
+    from plc.soybean import EncoderSpeed
+    sp = EncoderSpeed(window=1)
+    sp(0, 0)
+    assert sp(100, 10) == pytest.approx(1000.0)        # 100 counts = 10 mm in 10 ms
+    with pytest.raises(ValueError, match=r"^window must be 1\.\.10 scans, got 0$"):
+        EncoderSpeed(window=0)
