@@ -454,6 +454,7 @@ def test_every_parameter_reaches_its_function_block():
         assert (s.L_cnt, s.zone_cnt, s.margin_cnt, s.open_ms, s.lag_ms) == (2400, 240, 160,
                                                                            70, 6)
         assert s.counts_per_mm == prog.speed.counts_per_mm == prog.counts_per_mm == 20.0
+        assert c.counts_per_mm == 20.0          # the depth rule weighs mm along the row
         assert (prog.stuck_cnt, prog.hold_cnt, prog.wire_break_raw, prog.sensor_ms) == (
             1000, 3200, 5000, 5)
         assert prog.slope == pytest.approx(0.0007 * 10) and prog.intercept == pytest.approx(81.0)
