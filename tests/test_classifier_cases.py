@@ -495,3 +495,24 @@ def test_adaptive_a_previous_plant_of_unknown_depth_is_weighed_along_the_row():
     f, plants, withdrawn = _borrowed([(980, 1000, 212.0), (1040, 1080, 200.0)],
                                      [(990, 1030, 200.0)], q=20)
     assert plants == [990] and withdrawn == []
+
+
+def test_the_run_pushed_after_a_forced_decision_keeps_its_distance():
+    """A full queue forces the oldest candidate out and takes the new run in its place, with
+    the run's nearest distance and whether it is known (the adaptive model matches depths)."""
+    f = AFeed(model=M_HEIGHT)
+    lower = [(1000, 1000, 200.0), (1030, 1030, 201.0), (1060, 1060, 202.0),
+             (1090, 1090, 203.0), (1120, 1120, 204.0)]
+    f.run(lower, [(990, 1000, 200.0), (1020, 1500, 200.0)], 1140)
+    c = f.c
+    assert c.pend_n == 4
+    assert c.pend_d[:4] == [201.0, 202.0, 203.0, 204.0] and c.pend_dok[:4] == [True] * 4
+
+
+def test_a_decision_without_an_upper_run_records_no_upper_width():
+    """The decision ring's upper width is -1 when no upper run vouched (what --explain shows
+    as none), the run's width otherwise."""
+    f = AFeed()
+    f.run([(1000, 1040, 200.0), (2000, 2040, 200.0)], [(1990, 2050, 200.0)], 4000)
+    assert f.c.objects == 2
+    assert f.c.dec_up_width[1] == -1 and f.c.dec_up_width[2] == 60
