@@ -873,3 +873,17 @@ def test_encoder_speed_takes_a_window_of_one_scan_and_refuses_none():
     assert sp(100, 10) == pytest.approx(1000.0)        # 100 counts = 10 mm in 10 ms
     with pytest.raises(ValueError, match=r"^window must be 1\.\.10 scans, got 0$"):
         EncoderSpeed(window=0)
+
+
+def test_image_io_writes_every_output_whatever_their_order():
+    from plc.decl import BOOL, INT
+    from plc.image import ProcessImage
+    from plc.program_io import ImageIO
+
+    class Prog:
+        LOCATED = {"count": (None, INT, "VW20", "out"), "lamp": (None, BOOL, "Q1.2", "out")}
+        VAR = {"count": INT, "lamp": BOOL}
+    p, img = Prog(), ProcessImage()
+    p.count, p.lamp = -2, True
+    ImageIO(Prog).write(p, img)
+    assert img.read("VW20", signed=True) == -2 and img.read("Q1.2") is True
