@@ -160,6 +160,26 @@ def _pooled(runs: list) -> dict:
 SLICE_S = 0.5      # the turns of the comparison with the stock server (host.modbus_load)
 
 
+def steal_ms(stat_text: str | None = None) -> float | None:
+    """The time the hypervisor has kept this machine's virtual CPUs from running, all CPUs
+    together, in ms since boot (``/proc/stat``'s ``steal``), or None where it is not counted:
+    the difference over a phase says how much of it the host took, beside that phase's
+    overruns."""
+    import os
+    try:
+        if stat_text is None:
+            with open("/proc/stat") as f:
+                stat_text = f.read()
+        fields = next(ln for ln in stat_text.splitlines() if ln.startswith("cpu ")).split()
+        return int(fields[8]) * 1000.0 / os.sysconf("SC_CLK_TCK")
+    except (OSError, StopIteration, IndexError, ValueError):
+        return None
+
+
+def _steal_between(a: float | None, b: float | None) -> float | None:
+    return round(b - a, 1) if a is not None and b is not None else None
+
+
 def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                  saturate_s: float = 10.0, idle_s: float = 60.0, flood_n: int = 1000) -> dict:
     """The soybean program in real time on the simulated bench with the Modbus server, loaded
@@ -328,6 +348,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
     # their 10 s turns' p99s 0.69, 1.23, 1.32; of single 10 s turns 0.41-2.01)
     turns = max(1, min(6, int(idle_s // 10)))
     idle_lat, idle_ours, idle_bare, idle_bare_turns = [], [], [], []
+    idle_steal0 = steal_ms()
     for _ in range(turns):
         turn = idle_s / turns
         skip = startup(turn)
@@ -341,6 +362,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         idle_bare += got
         idle_bare_turns.append(p99_or_none(got))
     idle_p99 = p99(idle_lat)
+    idle_steal = _steal_between(idle_steal0, steal_ms())
     idle_missed, idle_overruns = sum(bare_missed), rt.stats.overruns
     idle_off_cpu, idle_detail = rt.stats.overruns_off_cpu, list(rt.stats.overrun_detail)
     # the control: two bare loops side by side in the same turns, the same code on both, the
@@ -369,6 +391,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
         overrun_at: list = []
         overrun_detail: list = []
         worst_scan = 0
+        loaded_steal0 = steal_ms()
         for _ in range(rounds):
             overruns0, off0 = rt.stats.overruns, rt.stats.overruns_off_cpu
             # the loops' lateness from when the load generator runs, not while two
@@ -387,6 +410,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
             overrun_detail += list(rt.stats.overrun_detail[overruns0:])
             off_cpu += rt.stats.overruns_off_cpu - off0
             worst_scan = max(worst_scan, max(rt.stats.duration_ns, default=0))
+        loaded_steal = _steal_between(loaded_steal0, steal_ms())
         lat.sort()
         alone = _pooled(ours_runs)
         bare_loaded, bare2_loaded = p99_or_none(bares), p99_or_none(bares2)
@@ -450,6 +474,9 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                          # segments: the machine's own stalls (an overrun of ours with none
                          # here is ours)
                          "bare_missed_cycles": sum(bare_missed),
+                         # the time the hypervisor took from the virtual CPUs meanwhile
+                         # (/proc/stat steal, both CPUs, ms; null where not counted)
+                         "steal_ms": loaded_steal,
                          "max_scan_ms": round(worst_scan / 1e6, 3),
                          "saturated_lateness_p99_ms": round(percentile(lat_sat, 99) / 1e6, 4),
                          # the ratios: each side's p99 over all its segments' cycles pooled
@@ -474,6 +501,7 @@ def bench_modbus(seconds: float = 60.0, clients: int = 8, rate: float = 4000.0,
                                   "control": {"a_p99_ms": ctl_a_p99, "b_p99_ms": ctl_b_p99,
                                               "ratio": ratio(ctl_a_p99, ctl_b_p99)},
                                   "bare_missed_cycles": idle_missed,
+                                  "steal_ms": idle_steal,
                                   "lateness_ratio": ratio(idle_p99, p99_or_none(idle_bare))},
                          "flood": fl}}
 

@@ -174,3 +174,15 @@ def test_a_servo_link_error_names_the_forms_once():
     with pytest.raises(ValueError) as e:
         ServoLink("foo://x")
     assert str(e.value).count("expected socket://HOST:PORT") == 1
+
+
+def test_the_hypervisors_steal_is_read_from_proc_stat():
+    import os
+
+    from host.bench import steal_ms
+    stat = ("cpu  2083027 872 203835 2352611 2950 0 47958 6743 0 0\n"
+            "cpu0 979519 387 99165 1240213 603 0 23605 3374 0 0\n")
+    assert steal_ms(stat) == 6743 * 1000.0 / os.sysconf("SC_CLK_TCK")
+    assert steal_ms("intr 5\n") is None and steal_ms("cpu  1 2 3\n") is None
+    here = steal_ms()
+    assert here is None or here >= 0.0
