@@ -47,13 +47,18 @@ class LogError(ValueError):
     """A log that cannot be read or replayed (missing file, bad header, bad row)."""
 
 
-class DataLog(Driver):
-    """Writes ``<prefix>-0000.csv``, ``<prefix>-0001.csv``, ... ; ``program`` is the soybean
-    program whose state (c, distances, plants) is logged beside the image."""
+class _PartedLog(Driver):
+    """What both logs share: ``<prefix>-0000.csv``, ``<prefix>-0001.csv``, ... a part closed
+    and the next opened at ``max_bytes``, each part opening with its comment lines (the
+    program, the units, the parameter block at start) and the CSV header, every row flushed to
+    the OS. A subclass names ``kind``, ``units`` and ``columns`` and fills ``_in`` before the
+    scan; :meth:`_write` writes the row after it."""
 
     name = "data-log"
+    kind = units = ""
+    columns: tuple = ()
 
-    def __init__(self, prefix: str, program: SoybeanProgram, max_bytes: int = 8 << 20) -> None:
+    def __init__(self, prefix: str, program, max_bytes: int = 8 << 20) -> None:
         if max_bytes < 4096:
             raise ValueError(f"max_bytes must be at least 4096, got {max_bytes}")
         self.prefix = prefix
@@ -64,88 +69,6 @@ class DataLog(Driver):
         self.rows = 0
         self._f = None
         self._writer = None
-        self._isr: list[str] = []
-        self._params = b""
-        self._in: list = []
-
-    def _next_part(self) -> None:
-        if self._f is not None:
-            self._f.close()
-        self.part += 1
-        path = f"{self.prefix}-{self.part:04d}.csv"
-        d = os.path.dirname(path)
-        if d:
-            os.makedirs(d, exist_ok=True)
-        self._f = open(path, "w", newline="")
-        self._f.write(f"# fieldplc data log, soybean program, 10 ms PLC record, part {self.part}\n")
-        self._f.write(f"# units: {UNITS}\n")
-        words = self.program.params.to_words()
-        self._f.write("# program parameters at start: "
-                      + b"".join((w & 0xFFFF).to_bytes(2, "big") for w in words).hex() + "\n")
-        self._writer = csv.writer(self._f)
-        self._writer.writerow(COLUMNS)
-        self._params = b""  # every part starts with the parameter block
-        self.files.append(path)
-
-    def open(self, image: ProcessImage) -> None:
-        if self._f is None:
-            self._next_part()
-
-    def read_interrupt_inputs(self, image: ProcessImage, t_ms: int) -> None:
-        self._isr.append(f"{image.HC[0]}/{image.AIW[8]}/{image.AIW[9]}")
-
-    def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
-        block = bytes(image.V[PARAM_BASE:PARAM_BASE + _PBYTES])
-        params = block.hex() if block != self._params else ""
-        self._params = block
-        self._in = [now_ms, image.HC[0], image.I[0], image.AIW[8], image.AIW[9],
-                    ";".join(self._isr), params]
-        self._isr = []
-
-    def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
-        p = self.program
-        row = self._in + [image.Q[0], p.faults, p.classifier.plants, p.lower.c, p.upper.c,
-                          f"{p.lower.d_prev:.3f}", f"{p.upper.d_prev:.3f}"]
-        self._writer.writerow(row)
-        self._f.flush()
-        self.rows += 1
-        if self._f.tell() >= self.max_bytes:
-            self._next_part()
-
-    def close(self) -> None:
-        if self._f is not None:
-            self._f.close()
-            self._f = None
-
-
-class LocatedLog(Driver):
-    """The data log of a PROGRAM by its declared I/O (``LOCATED``): every scan's located
-    inputs (after every other driver has written them: put it last), the parameter block as
-    hex when it changed, the located outputs and the status words as hex. Files, parts and
-    flushing as :class:`DataLog`; the first line names the program (``replay`` reads it)."""
-
-    name = "data-log"
-
-    def __init__(self, prefix: str, program, max_bytes: int = 8 << 20) -> None:
-        if max_bytes < 4096:
-            raise ValueError(f"max_bytes must be at least 4096, got {max_bytes}")
-        cls = getattr(program, "_cls", type(program))     # the ST engine names its class
-        if cls.__name__ not in _LOCATED_PROGRAMS:
-            raise ValueError(f"no located data log for {cls.__name__}")
-        self.prefix, self.program, self.max_bytes = prefix, program, max_bytes
-        self.kind = _LOCATED_PROGRAMS[cls.__name__]
-        self.ins, self.outs = _located(cls)
-        # words as the program reads them (signed INT), bytes and bits as they are
-        self._signed = [(a, parse_address(a).width in ("W", "D")) for a in self.ins]
-        block = cls.PARAMS_BLOCK
-        self.p0, self.p1 = block.BASE, block.BASE + 2 * len(block.TABLE)
-        self.s0 = cls.STATUS_BASE
-        self.s1 = self.s0 + 2 * cls.VAR[cls.STATUS_VAR].size
-        self.columns = ("t_ms", *self.ins, "params", *self.outs, "status")
-        self.part = -1
-        self.files: list[str] = []
-        self.rows = 0
-        self._f = self._writer = None
         self._params = b""
         self._in: list = []
 
@@ -160,31 +83,20 @@ class LocatedLog(Driver):
         self._f = open(path, "w", newline="")
         self._f.write(f"# fieldplc data log, {self.kind} program, 10 ms PLC record, part "
                       f"{self.part}\n")
-        self._f.write("# units: t_ms: ms (logical scan time); every other column is the S7-200 "
-                      "SMART address it names, as the image holds it (HC: counts, VW: signed "
-                      "word, VB: byte, bits 0/1); params: the parameter block as hex when it "
-                      "changed; status: the status words as hex\n")
+        self._f.write(f"# units: {self.units}\n")
         words = self.program.params.to_words()
         self._f.write("# program parameters at start: "
                       + b"".join((w & 0xFFFF).to_bytes(2, "big") for w in words).hex() + "\n")
         self._writer = csv.writer(self._f)
         self._writer.writerow(self.columns)
-        self._params = b""
+        self._params = b""  # every part starts with the parameter block
         self.files.append(path)
 
     def open(self, image: ProcessImage) -> None:
         if self._f is None:
             self._next_part()
 
-    def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
-        block = bytes(image.V[self.p0:self.p1])
-        params = block.hex() if block != self._params else ""
-        self._params = block
-        self._in = [now_ms, *(int(image.read(a, signed=w)) for a, w in self._signed), params]
-
-    def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
-        row = self._in + [int(image.read(a)) for a in self.outs] + \
-            [bytes(image.V[self.s0:self.s1]).hex()]
+    def _write(self, row: list) -> None:
         self._writer.writerow(row)
         self._f.flush()
         self.rows += 1
@@ -195,6 +107,73 @@ class LocatedLog(Driver):
         if self._f is not None:
             self._f.close()
             self._f = None
+
+
+class DataLog(_PartedLog):
+    """Writes ``<prefix>-0000.csv``, ``<prefix>-0001.csv``, ... ; ``program`` is the soybean
+    program whose state (c, distances, plants) is logged beside the image."""
+
+    kind, units, columns = "soybean", UNITS, COLUMNS
+
+    def __init__(self, prefix: str, program: SoybeanProgram, max_bytes: int = 8 << 20) -> None:
+        super().__init__(prefix, program, max_bytes)
+        self._isr: list[str] = []
+
+    def read_interrupt_inputs(self, image: ProcessImage, t_ms: int) -> None:
+        self._isr.append(f"{image.HC[0]}/{image.AIW[8]}/{image.AIW[9]}")
+
+    def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
+        block = bytes(image.V[PARAM_BASE:PARAM_BASE + _PBYTES])
+        params = block.hex() if block != self._params else ""
+        self._params = block
+        self._in = [now_ms, image.HC[0], image.I[0], image.AIW[8], image.AIW[9],
+                    ";".join(self._isr), params]
+        self._isr = []
+
+    def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
+        p = self.program
+        self._write(self._in + [image.Q[0], p.faults, p.classifier.plants, p.lower.c,
+                                p.upper.c, f"{p.lower.d_prev:.3f}", f"{p.upper.d_prev:.3f}"])
+
+
+LOCATED_UNITS = ("t_ms: ms (logical scan time); every other column is the S7-200 SMART address "
+                 "it names, as the image holds it (HC: counts, VW: signed word, VB: byte, bits "
+                 "0/1); params: the parameter block as hex when it changed; status: the status "
+                 "words as hex")
+
+
+class LocatedLog(_PartedLog):
+    """The data log of a PROGRAM by its declared I/O (``LOCATED``): every scan's located
+    inputs (after every other driver has written them: put it last), the parameter block as
+    hex when it changed, the located outputs and the status words as hex. Files, parts and
+    flushing as :class:`DataLog`; the first line names the program (``replay`` reads it)."""
+
+    units = LOCATED_UNITS
+
+    def __init__(self, prefix: str, program, max_bytes: int = 8 << 20) -> None:
+        cls = getattr(program, "_cls", type(program))     # the ST engine names its class
+        if cls.__name__ not in _LOCATED_PROGRAMS:
+            raise ValueError(f"no located data log for {cls.__name__}")
+        super().__init__(prefix, program, max_bytes)
+        self.kind = _LOCATED_PROGRAMS[cls.__name__]
+        self.ins, self.outs = _located(cls)
+        # words as the program reads them (signed INT), bytes and bits as they are
+        self._signed = [(a, parse_address(a).width in ("W", "D")) for a in self.ins]
+        block = cls.PARAMS_BLOCK
+        self.p0, self.p1 = block.BASE, block.BASE + 2 * len(block.TABLE)
+        self.s0 = cls.STATUS_BASE
+        self.s1 = self.s0 + 2 * cls.VAR[cls.STATUS_VAR].size
+        self.columns = ("t_ms", *self.ins, "params", *self.outs, "status")
+
+    def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
+        block = bytes(image.V[self.p0:self.p1])
+        params = block.hex() if block != self._params else ""
+        self._params = block
+        self._in = [now_ms, *(int(image.read(a, signed=w)) for a, w in self._signed), params]
+
+    def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
+        self._write(self._in + [int(image.read(a)) for a in self.outs] +
+                    [bytes(image.V[self.s0:self.s1]).hex()])
 
 
 _LOCATED_PROGRAMS = {"BoomProgram": "boom"}
@@ -286,9 +265,17 @@ def _inputs(where: str, row: dict) -> tuple:
 
 
 def _rows(paths: list[str], cut: list | None = None):
-    """(path, line number, row, its inputs: :func:`_inputs`) of every data row. A row cut short is allowed only as the last
-    line of a file (a process killed mid-write), not replayed, and named in ``cut``; anywhere
-    else, or a value that is not what the logger writes, is a LogError with the line."""
+    """(path, line number, row, its inputs: :func:`_inputs`) of every data row of a soybean
+    log (:func:`_csv_rows`)."""
+    for path, no, r in _csv_rows(paths, COLUMNS, cut):
+        yield path, no, r, _inputs(f"{path} line {no}", r)
+
+
+def _csv_rows(paths: list[str], columns: tuple, cut: list | None = None):
+    """(path, line number, row as a dict) of every data row. A row cut short is allowed only
+    as the last line of a file (a process killed mid-write), not replayed, and named in
+    ``cut``; anywhere else it is a LogError with the line, as is a header that is not
+    ``columns``."""
     for path in paths:
         try:
             f = open(path, newline="")
@@ -302,21 +289,20 @@ def _rows(paths: list[str], cut: list | None = None):
                     continue
                 if header is None:
                     header = next(csv.reader([ln]), [])
-                    if tuple(header) != COLUMNS:
+                    if tuple(header) != columns:
                         raise LogError(f"{path}: not a fieldplc data log (header {header})")
                     continue
                 if not ln.strip():
                     continue
                 if short is not None:
                     raise LogError(f"{path} line {short[0]}: a row cut short ({short[1]} of "
-                                   f"{len(COLUMNS)} fields) with rows after it: the log is "
+                                   f"{len(columns)} fields) with rows after it: the log is "
                                    f"damaged there")
                 row = next(csv.reader([ln]), [])
-                if len(row) != len(COLUMNS) or not ln.endswith("\n"):
+                if len(row) != len(columns) or not ln.endswith("\n"):
                     short = (no, len(row))
                     continue
-                r = dict(zip(COLUMNS, row))
-                yield path, no, r, _inputs(f"{path} line {no}", r)
+                yield path, no, dict(zip(columns, row))
             if header is None:
                 raise LogError(f"{path}: not a fieldplc data log (no header)")
             if short is not None and cut is not None:
@@ -444,7 +430,7 @@ def _replay_located(files: list[str], kind: str, engine: str) -> ReplayReport:
     scans = mismatches = 0
     first = None
     cut: list = []
-    for path, n, r in _located_rows(files, columns, cut):
+    for path, n, r in _csv_rows(files, columns, cut):
         where = f"{path} line {n}"
         try:
             t = int(r["t_ms"])
@@ -478,40 +464,3 @@ def _replay_located(files: list[str], kind: str, engine: str) -> ReplayReport:
     if scans == 0:
         raise LogError("the log has no rows")
     return ReplayReport(files, scans, mismatches, first, cut)
-
-
-def _located_rows(paths: list[str], columns: tuple, cut: list):
-    """(path, line number, row) of every data row of a located log; a row cut short only as
-    a file's last line (named in ``cut``), as :func:`_rows`."""
-    for path in paths:
-        try:
-            f = open(path, newline="")
-        except OSError as exc:
-            raise LogError(f"cannot read {path}: {exc.strerror}") from None
-        with f:
-            header = None
-            short = None
-            for no, ln in enumerate(f, start=1):
-                if ln.startswith("#"):
-                    continue
-                if header is None:
-                    header = next(csv.reader([ln]), [])
-                    if tuple(header) != columns:
-                        raise LogError(f"{path}: not a fieldplc data log of this program "
-                                       f"(header {header})")
-                    continue
-                if not ln.strip():
-                    continue
-                if short is not None:
-                    raise LogError(f"{path} line {short[0]}: a row cut short ({short[1]} of "
-                                   f"{len(columns)} fields) with rows after it: the log is "
-                                   f"damaged there")
-                row = next(csv.reader([ln]), [])
-                if len(row) != len(columns) or not ln.endswith("\n"):
-                    short = (no, len(row))
-                    continue
-                yield path, no, dict(zip(columns, row))
-            if header is None:
-                raise LogError(f"{path}: not a fieldplc data log (no header)")
-            if short is not None:
-                cut.append({"file": path, "line": short[0]})
