@@ -489,11 +489,12 @@ def test_each_decision_records_its_own_runs_width():
 
 
 def test_adaptive_a_previous_plant_of_unknown_depth_is_weighed_along_the_row():
-    """The previous plant's lower run held two samples (its distance not known): the depth
-    rule does not apply to it, along the row it is nearer to the one upper run, so the
-    newcomer (known, at the upper run's depth, farther along the row) is not the stem."""
+    """The previous plant's lower run held two samples (its distance not known; the upper run
+    and the newcomer's are known): the depth rule does not apply to it, along the row it is
+    nearer to the one upper run, so the newcomer (at the upper run's depth, farther along the
+    row) is not the stem."""
     f, plants, withdrawn = _borrowed([(980, 1000, 212.0), (1040, 1080, 200.0)],
-                                     [(990, 1030, 200.0)], q=20)
+                                     [(990, 1050, 200.0)], q=20)
     assert plants == [990] and withdrawn == []
 
 
