@@ -181,14 +181,14 @@ def _entry(where: str, e, allowed: set) -> None:
 
 
 def _module(path: str, name: str, m) -> IoModule:
-    from host.link_url import FORMS, parse_link_url
+    from host.link_url import parse_link_url
     where = f"{path}: [modules.{name}]"
     _entry(where, m, {"url", "device_id", "poll_ms", "timeout_ms", "stale_ms"})
     url_s = _need(where, m, "url", str)
     try:
         url = parse_link_url(url_s)
     except ValueError as exc:
-        raise IoConfigError(f"{where}: {exc} (expected {FORMS})") from None
+        raise IoConfigError(f"{where}: {exc}") from None
     mod = IoModule(
         name, url,
         _need(where, m, "device_id", int, 1, lambda v: 0 <= v <= 247, "a unit id 0..247"),

@@ -32,7 +32,7 @@ import logging
 
 from pymodbus.exceptions import ModbusException
 
-from host.link_url import FORMS, cannot_open, modbus_client, parse_link_url
+from host.link_url import cannot_open, modbus_client, parse_link_url
 from host.loop_thread import LoopThread
 from plc.image import ProcessImage
 from sim.servo_drive import REG_COMMAND, REG_STATE
@@ -59,10 +59,9 @@ class ServoLink(LoopThread):
         try:
             self.url = parse_link_url(url)
         except ValueError as exc:
-            # (the error names the forms itself when the scheme is none of them)
-            msg = str(exc)
-            raise ValueError(f"servo {msg}" + ("" if FORMS in msg else f" (expected {FORMS})")) \
-                from None
+            # (parse_link_url's error says what the form should be, and names every form
+            # when the scheme is none of them)
+            raise ValueError(f"servo {exc}") from None
         self.host, self.port = self.url.host, self.url.port
         self.device_id = device_id
         self.timeout_s = timeout_s
