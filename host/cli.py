@@ -44,8 +44,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(f"--seconds must be in (0, 86400], got {args.seconds}")
     if args.program == "example":
         return _run_example(args)
-    if not 0.1 <= args.speed <= 2.0:
-        raise UsageError(f"--speed {args.speed:g} m/s is outside the conveyor's 0.1-2 m/s")
+    _check_speed("soybean", args.speed)      # before the banner: nothing has run yet
     from host.console import progress, table
     from host.session import run_session
 
@@ -130,6 +129,22 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0 if rep.mismatches == 0 else 1
 
 
+def _check_speed(program: str, speed: float) -> None:
+    """The belt's (soybean) or the vehicle's (boom) ``--speed``, checked before anything
+    starts (the session and the simulated vehicle check it again where they run)."""
+    if program == "boom":
+        from sim.boom_world import VEHICLE_SPEED_M_S
+        lo, hi = VEHICLE_SPEED_M_S
+        if not lo <= speed <= hi:
+            raise UsageError(f"--speed {speed:g} m/s is outside the vehicle's {lo:g}-{hi:g} m/s")
+        return
+    from host.session import check_belt_speed
+    try:
+        check_belt_speed(speed)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     """The real-time soft-PLC: soybean program, simulated bench, Modbus TCP server."""
     import time as _time
@@ -141,10 +156,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(f"--port must be in 1..65535, got {args.port}")
     if args.seconds is not None and not 0 < args.seconds <= 86400:
         raise UsageError(f"--seconds must be in (0, 86400], got {args.seconds}")
-    if args.program == "soybean" and not 0.1 <= args.speed <= 2.0:
-        raise UsageError(f"--speed {args.speed:g} m/s is outside the conveyor's 0.1-2 m/s")
-    if args.program == "boom" and not 0.05 <= args.speed <= 3.0:
-        raise UsageError(f"--speed {args.speed:g} m/s is outside the vehicle's 0.05-3 m/s")
+    _check_speed(args.program, args.speed)
     web = _web_monitor(args)
     if args.program == "boom":
         return _serve_boom(args, web)
@@ -668,25 +680,26 @@ def _speeds_table(title: str, data: dict, paper: dict | None, fmt=lambda v: f"{v
 
 
 _SOY = ("soybean-points", "soybean-recognition")
-# the experiments each option of ``fieldplc experiment`` is read by, and its default: an option
-# given to another experiment would be ignored, so it is refused (option, default, users)
+# the experiments each option of ``fieldplc experiment`` is read by: an option given to another
+# experiment would be ignored, so it is refused (option, dest, users; the defaults are the
+# parser's, ``option_defaults``)
 _EXPERIMENT_OPTIONS = (
-    ("--repeats", "repeats", 3, ("soybean-points",)),
-    ("--ai", "ai", "instant", _SOY),
-    ("--models", "models", None, ("soybean-recognition",)),
-    ("--explain", "explain", False, ("soybean-recognition",)),
-    ("--passes", "passes", None, ("soybean-recognition", "boom-tracking", "spray-deposition",
-                                  "closed-loop")),
-    ("--field-passes", "field_passes", 6, ("boom-tracking",)),
-    ("--engine", "engine", "python", (*_SOY, "boom-tracking", "closed-loop")),
-    ("--plots", "plots", None, (*_SOY, "boom-tracking", "spray-deposition", "vision-kalman",
-                                "closed-loop")),
-    ("--frames", "frames", None, ("vision-accuracy", "vision-robustness", "vision-kalman")),
-    ("--pipeline", "pipeline", "ours", ("vision-kalman", "closed-loop")),
-    ("--size", "size", "640x360", ("closed-loop",)),
-    ("--wind", "wind", None, ("spray-deposition",)),
-    ("--nozzle-height", "nozzle_height", None, ("spray-deposition",)),
-    ("--jobs", "jobs", None, ()),           # --seeds only (below)
+    ("--repeats", "repeats", ("soybean-points",)),
+    ("--ai", "ai", _SOY),
+    ("--models", "models", ("soybean-recognition",)),
+    ("--explain", "explain", ("soybean-recognition",)),
+    ("--passes", "passes", ("soybean-recognition", "boom-tracking", "spray-deposition",
+                            "closed-loop")),
+    ("--field-passes", "field_passes", ("boom-tracking",)),
+    ("--engine", "engine", (*_SOY, "boom-tracking", "closed-loop")),
+    ("--plots", "plots", (*_SOY, "boom-tracking", "spray-deposition", "vision-kalman",
+                          "closed-loop")),
+    ("--frames", "frames", ("vision-accuracy", "vision-robustness", "vision-kalman")),
+    ("--pipeline", "pipeline", ("vision-kalman", "closed-loop")),
+    ("--size", "size", ("closed-loop",)),
+    ("--wind", "wind", ("spray-deposition",)),
+    ("--nozzle-height", "nozzle_height", ("spray-deposition",)),
+    ("--jobs", "jobs", ()),             # --seeds only (below)
 )
 # what a --seeds sweep passes on to each seed's run (the rest draws one run: --seed)
 _SWEEP_OPTIONS = {"--repeats", "--ai", "--models", "--explain", "--passes", "--field-passes",
@@ -697,8 +710,9 @@ def _check_experiment_options(args: argparse.Namespace) -> None:
     """An option the chosen experiment does not read is an error that says which experiments
     read it, never silently ignored (``--size`` on vision-accuracy, ``--wind`` on a sweep)."""
     given = getattr(args, "given_flags", set())
-    for flag, dest, default, users in _EXPERIMENT_OPTIONS:
-        if getattr(args, dest, default) == default and flag not in given:
+    defaults = getattr(args, "option_defaults", {})
+    for flag, dest, users in _EXPERIMENT_OPTIONS:
+        if getattr(args, dest, None) == defaults.get(dest) and flag not in given:
             continue
         if args.seeds is not None:
             if flag not in _SWEEP_OPTIONS:
@@ -1102,7 +1116,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="soybean-recognition: only these classifier variants (default all)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--json", action="store_true", help="print one JSON object")
-    s.set_defaults(func=cmd_experiment)
+    s.set_defaults(func=cmd_experiment, option_defaults={
+        dest: s.get_default(dest) for _flag, dest, _users in _EXPERIMENT_OPTIONS})
 
     from host.st import command as st_command
     from host.st import compare as st_compare

@@ -14,7 +14,7 @@ from host.runtime import RealClock, Runtime, VirtualClock, stop_on_signals
 from plc.soybean_params import MODEL_CODES, SoybeanParams
 from host.st.engine import make_program
 from plc.soybean_program import SoybeanProgram
-from sim.conveyor import TachoEncoder
+from sim.conveyor import ConveyorSpec, TachoEncoder
 from sim.plants import WeedStats, draw_plant_population, lay_out_row
 from sim.soybean_bench import SoybeanBench
 
@@ -89,6 +89,15 @@ def remote_session(program, io, seconds, realtime, extra_drivers, on_start, log_
             **_timing(rt, files)}
 
 
+def check_belt_speed(speed_m_s: float) -> None:
+    """The belt speed a session may run at (the conveyor's range, sim.conveyor.ConveyorSpec);
+    a ValueError naming --speed and the range otherwise."""
+    spec = ConveyorSpec()
+    if not spec.speed_min_m_s <= speed_m_s <= spec.speed_max_m_s:
+        raise ValueError(f"--speed {speed_m_s:g} m/s is outside the conveyor's "
+                         f"{spec.speed_min_m_s:g}-{spec.speed_max_m_s:g} m/s")
+
+
 def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
                 realtime: bool, on_scan=None, extra_drivers=(), row_seconds: float | None = None,
                 on_start=None, log_prefix: str | None = None, engine: str = "python",
@@ -100,8 +109,7 @@ def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
     host.remote_io.RemoteIO driver in place of the simulated bench (the program's I/O on
     Modbus modules); the result then has the program's own counts and the I/O's, and no
     judged plants (the world that knows them is elsewhere: ``fieldplc sim-io``)."""
-    if not 0.1 <= speed_m_s <= 2.0:
-        raise ValueError(f"--speed {speed_m_s} m/s is outside the conveyor's 0.1-2 m/s")
+    check_belt_speed(speed_m_s)
     if model not in MODEL_CODES:
         raise ValueError(f"--model {model!r} is not one of {', '.join(MODEL_CODES)}")
     program = make_program(SoybeanProgram(SoybeanParams(model=MODEL_CODES[model])), engine)

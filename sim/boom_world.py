@@ -145,14 +145,19 @@ class WobbleSpec:
     damping: float = 0.7
 
 
+#: the speeds a vehicle can drive at, m/s
+VEHICLE_SPEED_M_S = (0.05, 3.0)
+
+
 class Vehicle:
     """Constant speed along x, lateral position ``y_mm`` and heading ``psi`` (rad, the slope of
     its path) from the steering wobble; a speed encoder of ``encoder_counts_per_mm``."""
 
     def __init__(self, speed_m_s: float, rng: np.random.Generator,
                  wobble: WobbleSpec = WobbleSpec(), encoder_counts_per_mm: float = 1.0) -> None:
-        if not 0.05 <= speed_m_s <= 3.0:
-            raise ValueError(f"vehicle speed {speed_m_s} m/s is outside 0.05..3 m/s")
+        lo, hi = VEHICLE_SPEED_M_S
+        if not lo <= speed_m_s <= hi:
+            raise ValueError(f"vehicle speed {speed_m_s} m/s is outside {lo:g}..{hi:g} m/s")
         if wobble.sd_mm < 0 or wobble.wavelength_mm <= 0 or wobble.damping <= 0:
             raise ValueError(f"wobble {wobble} needs sd >= 0, wavelength > 0, damping > 0")
         self.speed_m_s = speed_m_s
