@@ -156,34 +156,53 @@ class LocatedLog(_PartedLog):
             raise ValueError(f"no located data log for {cls.__name__}")
         super().__init__(prefix, program, max_bytes)
         self.kind = _LOCATED_PROGRAMS[cls.__name__]
-        self.ins, self.outs = _located(cls)
-        # words as the program reads them (signed INT), bytes and bits as they are
-        self._signed = [(a, parse_address(a).width in ("W", "D")) for a in self.ins]
-        block = cls.PARAMS_BLOCK
-        self.p0, self.p1 = block.BASE, block.BASE + 2 * len(block.TABLE)
-        self.s0 = cls.STATUS_BASE
-        self.s1 = self.s0 + 2 * cls.VAR[cls.STATUS_VAR].size
-        self.columns = ("t_ms", *self.ins, "params", *self.outs, "status")
+        self.layout = _layout(cls)
+        self.columns = self.layout.columns
 
     def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
-        block = bytes(image.V[self.p0:self.p1])
+        lay = self.layout
+        block = bytes(image.V[lay.p0:lay.p1])
         params = block.hex() if block != self._params else ""
         self._params = block
-        self._in = [now_ms, *(int(image.read(a, signed=w)) for a, w in self._signed), params]
+        self._in = [now_ms, *(int(image.read(a, signed=w)) for a, w in lay.signed), params]
 
     def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
-        self._write(self._in + [int(image.read(a)) for a in self.outs] +
-                    [bytes(image.V[self.s0:self.s1]).hex()])
+        self._write(self._in + [int(image.read(a)) for a in self.layout.outs] +
+                    [self.layout.status(image)])
 
 
 _LOCATED_PROGRAMS = {"BoomProgram": "boom"}
 
 
-def _located(cls) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """The S7 addresses of a PROGRAM's located inputs and outputs, in declaration order."""
+@dataclass(frozen=True)
+class _Layout:
+    """Where a PROGRAM's located log columns live: its inputs and outputs by S7 address (in
+    declaration order; words read signed, as the program reads them), its parameter block and
+    its status words in V memory."""
+    ins: tuple
+    outs: tuple
+    signed: tuple           # (address, read signed) of every input
+    p0: int
+    p1: int
+    s0: int
+    s1: int
+
+    @property
+    def columns(self) -> tuple:
+        return ("t_ms", *self.ins, "params", *self.outs, "status")
+
+    def status(self, image: ProcessImage) -> str:
+        return bytes(image.V[self.s0:self.s1]).hex()
+
+
+def _layout(cls) -> _Layout:
     ins = tuple(s7 for _iec, _t, s7, d in cls.LOCATED.values() if d == "in")
     outs = tuple(s7 for _iec, _t, s7, d in cls.LOCATED.values() if d == "out")
-    return ins, outs
+    block = cls.PARAMS_BLOCK
+    s0 = cls.STATUS_BASE
+    return _Layout(ins, outs, tuple((a, parse_address(a).width in ("W", "D")) for a in ins),
+                   block.BASE, block.BASE + 2 * len(block.TABLE),
+                   s0, s0 + 2 * cls.VAR[cls.STATUS_VAR].size)
 
 
 def make_log(prefix: str, program):
@@ -252,16 +271,22 @@ def _inputs(where: str, row: dict) -> tuple:
         if len(xs) != 3 or not all(x.lstrip("-").isdigit() for x in xs):
             raise LogError(f"{where}: column isr: {part!r} is not a sample HC0/AIW16/AIW18")
         isr.append(tuple(int(x) for x in xs))
-    params = None
-    if row["params"]:
-        try:
-            params = bytes.fromhex(row["params"])
-        except ValueError:
-            params = b""
-        if len(params) != _PBYTES:
-            raise LogError(f"{where}: column params is not the parameter block as "
-                           f"{2 * _PBYTES} hex digits")
-    return (*ints, isr, params)
+    return (*ints, isr, _block_bytes(where, row["params"], _PBYTES))
+
+
+def _block_bytes(where: str, text: str, nbytes: int) -> bytes | None:
+    """A row's ``params`` column: the block's ``nbytes`` bytes, None when empty (unchanged),
+    or a LogError naming it."""
+    if not text:
+        return None
+    try:
+        block = bytes.fromhex(text)
+    except ValueError:
+        block = b""
+    if len(block) != nbytes:
+        raise LogError(f"{where}: column params is not the parameter block as {2 * nbytes} hex "
+                       f"digits")
+    return block
 
 
 def _rows(paths: list[str], cut: list | None = None):
@@ -350,8 +375,7 @@ def replay(paths: list[str], engine: str = "python") -> ReplayReport:
     from host.st.engine import make_program
     program = make_program(SoybeanProgram(params), engine)
     rt = Runtime(program, [feed], clock=VirtualClock(), keep_samples=False)
-    scans = mismatches = 0
-    first = None
+    tally = _Tally()
     cut: list = []
     for path, n, r, inputs in _rows(files, cut):
         feed.inputs = inputs
@@ -368,16 +392,32 @@ def replay(paths: list[str], engine: str = "python") -> ReplayReport:
         bad = {k: (r[k], got[k]) for k in OUTPUTS if r[k] != got[k]}
         if feed.isr_used != len(feed.isr):
             bad["isr"] = (len(feed.isr), feed.isr_used)
-        scans += 1
-        if bad:
-            mismatches += 1
-            if first is None:
-                first = {"file": path, "line": n, "t_ms": inputs[0],
-                         "differs": {k: {"logged": a, "replayed": b} for k, (a, b) in bad.items()}}
+        tally.add(path, n, inputs[0], bad)
     rt.close()
-    if scans == 0:
-        raise LogError("the log has no rows")
-    return ReplayReport(files, scans, mismatches, first, cut)
+    return tally.report(files, cut)
+
+
+class _Tally:
+    """The scans replayed, those whose outputs differed, and the first difference."""
+
+    def __init__(self) -> None:
+        self.scans = self.mismatches = 0
+        self.first: dict | None = None
+
+    def add(self, path: str, line: int, t_ms: int, bad: dict) -> None:
+        """One scan; ``bad``: column -> (logged, replayed) of every output that differed."""
+        self.scans += 1
+        if bad:
+            self.mismatches += 1
+            if self.first is None:
+                self.first = {"file": path, "line": line, "t_ms": t_ms,
+                              "differs": {k: {"logged": a, "replayed": b}
+                                          for k, (a, b) in bad.items()}}
+
+    def report(self, files: list[str], cut: list) -> ReplayReport:
+        if self.scans == 0:
+            raise LogError("the log has no rows")
+        return ReplayReport(files, self.scans, self.mismatches, self.first, cut)
 
 
 def _program_of(path: str) -> str:
@@ -411,56 +451,34 @@ class _LocatedFeed(Driver):
 
 def _replay_located(files: list[str], kind: str, engine: str) -> ReplayReport:
     from host.st.engine import make_program
-    from plc.boom_params import BoomParams
     from plc.boom_program import BoomProgram
 
-    cls, block = {"boom": (BoomProgram, BoomParams)}[kind]
+    cls = {"boom": BoomProgram}[kind]
     try:
-        params = block.from_words(_start_params(files[0]))
+        params = cls.PARAMS_BLOCK.from_words(_start_params(files[0]))
     except ParameterError as exc:
         raise LogError(f"{files[0]}: bad start parameters: {exc}") from None
     program = make_program(cls(params), engine)
-    ins, outs = _located(cls)
-    columns = ("t_ms", *ins, "params", *outs, "status")
-    nbytes = 2 * len(block.TABLE)
-    s0 = cls.STATUS_BASE
-    s1 = s0 + 2 * cls.VAR[cls.STATUS_VAR].size
-    feed = _LocatedFeed(ins, block.BASE)
+    lay = _layout(cls)
+    feed = _LocatedFeed(lay.ins, lay.p0)
     rt = Runtime(program, [feed], clock=VirtualClock(), keep_samples=False)
-    scans = mismatches = 0
-    first = None
+    tally = _Tally()
     cut: list = []
-    for path, n, r in _csv_rows(files, columns, cut):
+    for path, n, r in _csv_rows(files, lay.columns, cut):
         where = f"{path} line {n}"
         try:
             t = int(r["t_ms"])
-            feed.values = [int(r[a]) for a in ins]
+            feed.values = [int(r[a]) for a in lay.ins]
         except ValueError:
-            bad = next(c for c in ("t_ms", *ins) if not r[c].lstrip("-").isdigit())
+            bad = next(c for c in ("t_ms", *lay.ins) if not r[c].lstrip("-").isdigit())
             raise LogError(f"{where}: column {bad} = {r[bad]!r} is not an integer") from None
-        feed.params = None
-        if r["params"]:
-            try:
-                feed.params = bytes.fromhex(r["params"])
-            except ValueError:
-                feed.params = b""
-            if len(feed.params) != nbytes:
-                raise LogError(f"{where}: column params is not the parameter block as "
-                               f"{2 * nbytes} hex digits")
+        feed.params = _block_bytes(where, r["params"], lay.p1 - lay.p0)
         try:
             rt.scan_at(t)
         except ValueError as exc:
             raise LogError(f"{where}: {exc}") from None
-        got = {a: str(int(rt.image.read(a))) for a in outs}
-        got["status"] = bytes(rt.image.V[s0:s1]).hex()
-        bad = {k: (r[k], v) for k, v in got.items() if r[k] != v}
-        scans += 1
-        if bad:
-            mismatches += 1
-            if first is None:
-                first = {"file": path, "line": n, "t_ms": t,
-                         "differs": {k: {"logged": a, "replayed": b} for k, (a, b) in bad.items()}}
+        got = {a: str(int(rt.image.read(a))) for a in lay.outs}
+        got["status"] = lay.status(rt.image)
+        tally.add(path, n, t, {k: (r[k], v) for k, v in got.items() if r[k] != v})
     rt.close()
-    if scans == 0:
-        raise LogError("the log has no rows")
-    return ReplayReport(files, scans, mismatches, first, cut)
+    return tally.report(files, cut)
