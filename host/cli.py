@@ -691,7 +691,6 @@ _EXPERIMENT_OPTIONS = (
     ("--passes", "passes", ("soybean-recognition", "boom-tracking", "spray-deposition",
                             "closed-loop")),
     ("--field-passes", "field_passes", ("boom-tracking",)),
-    ("--engine", "engine", (*_SOY, "boom-tracking", "closed-loop")),
     ("--plots", "plots", (*_SOY, "boom-tracking", "spray-deposition", "vision-kalman",
                           "closed-loop")),
     ("--frames", "frames", ("vision-accuracy", "vision-robustness", "vision-kalman")),
@@ -701,9 +700,11 @@ _EXPERIMENT_OPTIONS = (
     ("--nozzle-height", "nozzle_height", ("spray-deposition",)),
     ("--jobs", "jobs", ()),             # --seeds only (below)
 )
+# (--engine is not among them: DESIGN.md gives it to every experiment, and one without a PLC
+# program runs the same either way)
 # what a --seeds sweep passes on to each seed's run (the rest draws one run: --seed)
 _SWEEP_OPTIONS = {"--repeats", "--ai", "--models", "--explain", "--passes", "--field-passes",
-                  "--engine", "--jobs"}
+                  "--jobs"}
 
 
 def _check_experiment_options(args: argparse.Namespace) -> None:
