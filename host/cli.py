@@ -40,11 +40,21 @@ def cmd_version(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    if args.seconds <= 0 or args.seconds > 86400:
+    if not 0 < args.seconds <= 86400:       # (NaN fails it too)
         raise UsageError(f"--seconds must be in (0, 86400], got {args.seconds}")
     if args.program == "example":
+        soybean_only = [f for f in ("--speed", "--model", "--seed", "--modbus-port", "--log",
+                                    "--plots", "--explain", "--engine")
+                        if f in getattr(args, "given_flags", set())]
+        if soybean_only:
+            raise UsageError(f"{', '.join(soybean_only)}: not an option of --program example "
+                             f"(it takes --seconds, --realtime, --quiet and --json)")
         return _run_example(args)
-    _check_speed("soybean", args.speed)      # before the banner: nothing has run yet
+    # before the banner: nothing has run yet
+    _check_speed("soybean", args.speed)
+    _check_model(args.model)
+    if args.modbus_port and not 0 < args.modbus_port < 65536:
+        raise UsageError(f"--modbus-port must be in 1..65535, got {args.modbus_port}")
     from host.console import progress, table
     from host.session import run_session
 
@@ -56,8 +66,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     extra = []
     modbus = None
     if args.modbus_port:
-        if not 0 < args.modbus_port < 65536:
-            raise UsageError(f"--modbus-port must be in 1..65535, got {args.modbus_port}")
         if not args.realtime:
             raise UsageError("--modbus-port needs --realtime (clients see the wall clock)")
         from host.modbus_server import ModbusTcpDriver
@@ -145,6 +153,33 @@ def _check_speed(program: str, speed: float) -> None:
         raise UsageError(str(exc)) from None
 
 
+def _check_model(model: str) -> None:
+    """The soybean ``--model``, checked before anything starts."""
+    from host.session import check_model
+    try:
+        check_model(model)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+# serve's options that only one program reads: (flag, dest, program)
+_SERVE_OPTIONS = (("--model", "model", "soybean"), ("--servo", "servo", "soybean"),
+                  ("--controller", "controller", "boom"), ("--layout", "layout", "boom"))
+
+
+def _check_serve_options(args: argparse.Namespace) -> None:
+    """An option of the other program is an error naming the program that reads it, never
+    silently ignored (``--model`` on the boom, ``--layout`` on the soybean program)."""
+    given = getattr(args, "given_flags", set())
+    defaults = getattr(args, "option_defaults", {})
+    for flag, dest, program in _SERVE_OPTIONS:
+        if program == args.program:
+            continue
+        if flag in given or getattr(args, dest, None) != defaults.get(dest):
+            raise UsageError(f"{flag} is an option of --program {program}, not of "
+                             f"--program {args.program}")
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     """The real-time soft-PLC: soybean program, simulated bench, Modbus TCP server."""
     import time as _time
@@ -157,6 +192,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if args.seconds is not None and not 0 < args.seconds <= 86400:
         raise UsageError(f"--seconds must be in (0, 86400], got {args.seconds}")
     _check_speed(args.program, args.speed)
+    _check_serve_options(args)
+    if args.program == "soybean":
+        _check_model(args.model)
     web = _web_monitor(args)
     if args.program == "boom":
         return _serve_boom(args, web)
@@ -732,8 +770,11 @@ def _check_experiment_options(args: argparse.Namespace) -> None:
 def cmd_experiment(args: argparse.Namespace) -> int:
     from host.console import progress, table
     from host.experiments import soybean as S
+    from host.experiments.soybean import MAX_REPEATS
 
     _check_experiment_options(args)
+    if args.name == "soybean-points" and not 1 <= args.repeats <= MAX_REPEATS:
+        raise UsageError(f"--repeats must be in 1..{MAX_REPEATS}, got {args.repeats}")
     if args.seeds is not None:
         return _seed_sweep(args)
     if args.name == "soybean-points":
@@ -1073,7 +1114,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the program's inputs and outputs on Modbus I/O modules instead of the "
                         "simulated bench (docs/bench.md, examples/io/)")
     s.add_argument("--json", action="store_true", help="print one JSON object when stopped")
-    s.set_defaults(func=cmd_serve)
+    s.set_defaults(func=cmd_serve, option_defaults={
+        dest: s.get_default(dest) for _flag, dest, _program in _SERVE_OPTIONS})
 
     s = sub.add_parser("calibrate", help="calibrate a ranging sensor (sec. 2.2.1), simulated or "
                                          "from a CSV of real measurements")

@@ -98,6 +98,13 @@ def check_belt_speed(speed_m_s: float) -> None:
                          f"{spec.speed_min_m_s:g}-{spec.speed_max_m_s:g} m/s")
 
 
+def check_model(model: str) -> None:
+    """The soybean classifier variant a session may run (plc.soybean_params.MODELS); a
+    ValueError naming --model and the variants otherwise."""
+    if model not in MODEL_CODES:
+        raise ValueError(f"--model {model!r} is not one of {', '.join(MODEL_CODES)}")
+
+
 def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
                 realtime: bool, on_scan=None, extra_drivers=(), row_seconds: float | None = None,
                 on_start=None, log_prefix: str | None = None, engine: str = "python",
@@ -110,8 +117,7 @@ def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
     Modbus modules); the result then has the program's own counts and the I/O's, and no
     judged plants (the world that knows them is elsewhere: ``fieldplc sim-io``)."""
     check_belt_speed(speed_m_s)
-    if model not in MODEL_CODES:
-        raise ValueError(f"--model {model!r} is not one of {', '.join(MODEL_CODES)}")
+    check_model(model)
     program = make_program(SoybeanProgram(SoybeanParams(model=MODEL_CODES[model])), engine)
     if io is not None:
         return remote_session(program, io, seconds, realtime, extra_drivers, on_start,

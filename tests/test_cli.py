@@ -146,6 +146,27 @@ def test_a_reader_that_goes_away_ends_the_command_quietly():
     (["experiment", "soybean-points", "--seed", "-5"], "--seed must be in 0..2^63-1, got -5"),
     (["vision", "detect", "--synthetic", "1", "--seed", "-1"], "--seed must be in 0..2^63-1"),
     (["run", "--speed", "0"], "--speed 0 m/s is outside the conveyor's 0.1-2 m/s"),
+    # a NaN passed every range check written as two comparisons and ended in int()'s traceback
+    (["run", "--seconds", "nan"], "--seconds must be in (0, 86400], got nan"),
+    (["run", "--program", "example", "--seconds", "nan"], "--seconds must be in (0, 86400]"),
+    (["run", "--model", "foo"], "--model 'foo' is not one of height, diameter"),
+    (["run", "--realtime", "--modbus-port", "99999"], "--modbus-port must be in 1..65535"),
+    (["run", "--program", "example", "--model", "adaptive"],
+     "--model: not an option of --program example"),
+    (["experiment", "soybean-points", "--repeats", "0"], "--repeats must be in 1..100, got 0"),
+    (["experiment", "soybean-points", "--seeds", "1-2", "--repeats", "-1"],
+     "--repeats must be in 1..100, got -1"),
+    (["vision", "detect", "--synthetic", "0"], "--synthetic must be in 1..1000, got 0"),
+    (["vision", "video", "--synthetic", "0"], "--synthetic must be in 1..10000, got 0"),
+    (["vision", "video", "{dir}", "--synthetic", "2"], "not both"),
+    (["serve", "--program", "boom", "--model", "adaptive", "--seconds", "1"],
+     "--model is an option of --program soybean, not of --program boom"),
+    (["serve", "--program", "boom", "--servo", "socket://127.0.0.1:9", "--seconds", "1"],
+     "--servo is an option of --program soybean"),
+    (["serve", "--layout", "oblique", "--seconds", "1"],
+     "--layout is an option of --program boom, not of --program soybean"),
+    (["serve", "--controller", "paper", "--seconds", "1"], "--controller is an option of"),
+    (["serve", "--model", "foo", "--seconds", "1"], "--model 'foo' is not one of"),
 ])
 def test_an_option_the_command_would_ignore_or_cannot_take_is_refused_at_once(argv, says,
                                                                             tmp_path, capsys):
@@ -156,6 +177,7 @@ def test_an_option_the_command_would_ignore_or_cannot_take_is_refused_at_once(ar
     cap = capsys.readouterr()
     assert says in cap.err and "Traceback" not in cap.err, cap.err
     assert cap.out == "" and "soybean bench:" not in cap.err    # before anything ran
+    assert "Ctrl-C to stop" not in cap.err
 
 
 @pytest.mark.parametrize("argv, says", [

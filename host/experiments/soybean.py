@@ -138,10 +138,15 @@ def run_pass(objects, speed_m_s: float, model: str, seed: int,
 
 # -- Table 3 ---------------------------------------------------------------------------------------
 
+MAX_REPEATS = 100   # soybean-points: passes of each rod at each speed
+
+
 def points_experiment(seed: int = DEFAULT_SEED, repeats: int = 3,
                       speeds=(0.2, 0.3, 0.4, 0.5), diameters=(3, 5, 8, 10),
                       progress: Callable[[], None] | None = None,
                       ai_model: str = "instant", engine: str = "python") -> dict:
+    if not 1 <= repeats <= MAX_REPEATS:
+        raise ValueError(f"repeats must be in 1..{MAX_REPEATS}, got {repeats}")
     ss = np.random.SeedSequence(seed)
     out: dict = {}
     for v in speeds:

@@ -84,7 +84,7 @@ def _draw(folder: str, name: str, frame, det: Detection, truth=None) -> str:
 def cmd_detect(args) -> int:
     params = _params(args)
     results = []
-    if args.synthetic:
+    if args.synthetic is not None:
         if not 1 <= args.synthetic <= 1000:
             raise _Usage(f"--synthetic must be in 1..1000, got {args.synthetic}")
         if args.images:
@@ -193,9 +193,11 @@ def cmd_video(args) -> int:
         raise _Usage(f"--fps must be in 1..240, got {args.fps}")
     if not 0.0 <= args.aim_distance_cm <= 1000.0:
         raise _Usage(f"--aim-distance-cm must be in 0..1000, got {args.aim_distance_cm}")
-    if args.synthetic and not 1 <= args.synthetic <= 10000:
+    if args.synthetic is not None and not 1 <= args.synthetic <= 10000:
         raise _Usage(f"--synthetic must be in 1..10000, got {args.synthetic}")
-    if not args.synthetic and not args.source:
+    if args.synthetic is not None and args.source:
+        raise _Usage("give a video file or folder, or --synthetic N, not both")
+    if args.synthetic is None and not args.source:
         raise _Usage("give a video file or a folder of frames (or --synthetic N)")
     try:
         bus = bus_from_args(args)
@@ -323,7 +325,7 @@ def add_parser(sub) -> None:
                                      "of images (any size)")
     d.add_argument("images", nargs="*", metavar="IMAGE|DIR")
     d.add_argument("--draw", metavar="DIR", help="write each image with the lines drawn")
-    d.add_argument("--synthetic", type=int, default=0, metavar="N",
+    d.add_argument("--synthetic", type=int, default=None, metavar="N",
                    help="instead of images: N frames of the synthetic camera, with the truth")
     d.add_argument("--rows", choices=ROW_MODELS, default=None,
                    help="ours: the rows' centre straight (default for single images) or "
@@ -335,7 +337,7 @@ def add_parser(sub) -> None:
                                     "published on CAN (the DBC's GUIDANCE)")
     v.add_argument("source", nargs="?", metavar="FILE|DIR",
                    help="a video file or a folder of frames (sorted by name)")
-    v.add_argument("--synthetic", type=int, default=0, metavar="N",
+    v.add_argument("--synthetic", type=int, default=None, metavar="N",
                    help="instead: N frames of the synthetic camera driving along a row")
     v.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
     v.add_argument("--speed", type=float, default=0.5,
