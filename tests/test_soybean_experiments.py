@@ -106,6 +106,11 @@ def test_calibration_csv_as_spreadsheets_write_it(tmp_path, text):
     ("raw,distance_mm\n1,x\n", "line 2"),
     ("# a comment first\nraw,distance_mm\n1,x\n", "line 3"),
     ("raw,distance_cm\n100,12\n", "two distances"),
+    ("raw,distance_cm\n32767,12\n200,14\n", "1 of 2 readings dropped: overflow"),
+    ("raw,distance_mm\n6000,120\n1e30,150\n", "line 3: raw 1e30 is not a value the EM AE04"),
+    ("raw,distance_mm\n6000,120\n-40000,150\n", "line 3: raw -40000 is not"),
+    ("raw,distance_mm\n6000,120\n9000,-5\n", "line 3: distance -5 is not a distance"),
+    ("raw,distance_mm\n6000,0\n9000,150\n", "line 2: distance 0 is not"),
 ])
 def test_calibration_csv_errors(tmp_path, content, words):
     p = tmp_path / "bad.csv"

@@ -122,12 +122,19 @@ def read_csv(path: str) -> list[tuple[float, float]]:
                                    f"distance, got {row}") from None
         if not np.isfinite(raw) or not np.isfinite(dist):
             raise CalibrationError(f"{path} line {n}: not a finite number: {row}")
+        if not -32768 <= raw <= 32767:
+            raise CalibrationError(f"{path} line {n}: raw {row[ir].strip()} is not a value the "
+                                   f"EM AE04 reports (an INT, -32768..32767)")
+        if dist <= 0.0:
+            raise CalibrationError(f"{path} line {n}: distance {row[idist].strip()} is not a "
+                                   f"distance (it must be above 0)")
         out.append((raw, dist))
     return out
 
 
 def fit(readings: list[tuple[float, float]], sensor: str = "csv") -> CalibrationResult:
-    """Group by target distance, drop outliers (more than 3 robust deviations, at least three
+    """Group by target distance, drop the readings that carry no distance (overflow or a
+    broken wire, the sensor's out-of-range code), drop outliers (more than 3 robust deviations, at least three
     11-bit steps, from the group's median), fit the group means by least squares."""
     groups: dict[float, list[float]] = {}
     dropped = 0
@@ -145,7 +152,9 @@ def fit(readings: list[tuple[float, float]], sensor: str = "csv") -> Calibration
         dropped += len(v) - len(keep)
         pts.append((float(keep.mean()), dist / 10.0))
     if len(pts) < 2:
-        raise CalibrationError(f"need readings at two distances at least, got {len(pts)}")
+        why = (f" ({dropped} of {len(readings)} readings dropped: overflow or a broken wire, "
+               f"the sensor's out-of-range code, outliers)" if dropped else "")
+        raise CalibrationError(f"need readings at two distances at least, got {len(pts)}{why}")
     x = np.array([p[0] for p in pts])
     y = np.array([p[1] for p in pts])
     if np.ptp(x) == 0:
