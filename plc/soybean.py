@@ -231,7 +231,10 @@ class SoybeanClassifier:
     The lower and upper record counters come in as their outputs (``l_*`` and ``u_*``): ``done``
     and the finished run (``run_*``), and the run in progress (``c``, ``first``). The plants
     decided in one call (at most the PEND waiting and one forced out by a full queue) are
-    ``new_pos[0 .. n_new-1]``; plant k is also kept at ``recent_pos[k MOD 8]``.
+    ``new_pos[0 .. n_new-1]``; plant k is also kept at ``recent_pos[k MOD 8]``. A plant of an
+    earlier call that a decision withdraws is reported by ``n_retract`` = 1 with its position at
+    ``retract_pos[retracted MOD 4]`` (its comb window to be cancelled); a plant decided and
+    withdrawn in the same call is only taken off ``new_pos``, so ``n_retract`` is never above 1.
     """
 
     VAR_INPUT = {
@@ -553,7 +556,13 @@ class SoybeanClassifier:
         if plant:
             if model == M_ADAPTIVE:
                 self.ref_strong = strong
-            if retract:
+            if retract and self.n_new > 0:
+                # the plant withdrawn was decided in this same call (it is the last of
+                # new_pos): not queued yet, so it comes off the list (a cancel before the
+                # queueing would find nothing and its window would open for a weed). So a
+                # call reports at most one withdrawal: the one of a plant of an earlier call
+                self.n_new -= 1
+            elif retract:
                 self.retracted += 1
                 self.retract_pos[self.retracted & 3] = self.ref_pos
                 self.n_retract += 1

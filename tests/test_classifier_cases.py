@@ -223,6 +223,21 @@ def test_adaptive_every_withdrawal_is_counted_and_kept_in_its_slot():
     assert f.c.retracted == 2 and f.c.retract_pos[1] == 2700 and f.c.retract_pos[2] == 4700
 
 
+def test_adaptive_a_plant_decided_and_withdrawn_in_one_call_is_never_reported():
+    """A stem-like run at 1000 and, 8 mm behind it, another under one long upper run (1040 to
+    1260, centre 1150): both wait for the upper run to end and are decided in the same call;
+    the second is nearer to the upper run, so it withdraws the first. The first was never
+    queued: it comes off new_pos (reported with a withdrawal after it, the program queued it
+    after the cancel had found nothing, and its comb window opened for the weed)."""
+    f = AFeed(m_cnt=150)
+    lower = [_stem(1000), (1060, 1100, 200.0)]
+    upper = [(1040, 1260, 200.0)]
+    assert f.run(lower, upper, 3000) == [1080]
+    assert f.retracted == [] and f.c.n_retract == 0
+    assert [(p, n) for p, n, _ in f.calls if n] == [(1270, 1)]       # one call decided both
+    assert f.c.objects == 2 and f.c.plants == 2 and bool(f.c.dec_why[2] & WHY_RETRACT)
+
+
 def test_adaptive_called_without_q_takes_no_sensor_period_off():
     """q_cnt defaults to 0: a run of first-to-last 20 counts is then 20 wide, under 21."""
     f = AFeed(q_cnt="omit", stem_min_cnt=21)

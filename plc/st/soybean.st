@@ -562,7 +562,9 @@ END_VAR
             IF (decide_model = M_ADAPTIVE) THEN
                 ref_strong := decide_strong;
             END_IF;
-            IF decide_retract THEN
+            IF (decide_retract AND (n_new > 0)) THEN
+                n_new := (n_new - 1);
+            ELSIF decide_retract THEN
                 retracted := (retracted + 1);
                 retract_pos[WORD_TO_INT(INT_TO_WORD(retracted) AND 3)] := ref_pos;
                 n_retract := (n_retract + 1);
