@@ -134,8 +134,9 @@ def read_csv(path: str) -> list[tuple[float, float]]:
 
 def fit(readings: list[tuple[float, float]], sensor: str = "csv") -> CalibrationResult:
     """Group by target distance, drop the readings that carry no distance (overflow or a
-    broken wire, the sensor's out-of-range code), drop outliers (more than 3 robust deviations, at least three
-    11-bit steps, from the group's median), fit the group means by least squares."""
+    broken wire, the sensor's out-of-range code) and the outliers (more than 3 robust
+    deviations, at least three 11-bit steps, from the group's median), fit the group means by
+    least squares."""
     groups: dict[float, list[float]] = {}
     dropped = 0
     for raw, dist in readings:
