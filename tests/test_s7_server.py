@@ -30,6 +30,9 @@ def _serve(s7_port, *extra, seconds="60"):
 
 
 def _client(port):
+    """A client connected once the server's first scan has published the image (before it,
+    every read is refused with 0x03, as the server is built to: a loaded machine lets the
+    listener come up a scan before the program does)."""
     c = Client()
 
     def up():
@@ -39,6 +42,14 @@ def _client(port):
         except Exception:  # noqa: BLE001 - not listening yet
             return False
     assert until(up, 30.0)
+
+    def published():
+        try:
+            c.db_read(1, H0, 2)
+            return True
+        except Exception:  # noqa: BLE001 - 0x03 until the first scan has published
+            return False
+    assert until(published, 30.0)
     return c
 
 
