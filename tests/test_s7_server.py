@@ -29,10 +29,10 @@ def _serve(s7_port, *extra, seconds="60"):
                             text=True)
 
 
-def _client(port):
-    """A client connected once the server's first scan has published the image (before it,
-    every read is refused with 0x03, as the server is built to: a loaded machine lets the
-    listener come up a scan before the program does)."""
+def _client(port, published_first=True):
+    """A client connected, by default once the server's first scan has published the image
+    (before it, every read is refused with 0x03, as the server is built to: a loaded machine
+    lets the listener come up a scan before the program does)."""
     c = Client()
 
     def up():
@@ -42,6 +42,8 @@ def _client(port):
         except Exception:  # noqa: BLE001 - not listening yet
             return False
     assert until(up, 30.0)
+    if not published_first:
+        return c
 
     def published():
         try:
@@ -136,7 +138,7 @@ def test_a_read_before_the_first_scan_is_refused_not_zeros():
     drv = S7Driver("127.0.0.1", port)
     drv.open(img)
     try:
-        c = _client(port)
+        c = _client(port, published_first=False)
         with pytest.raises(Exception, match="0x03"):
             c.db_read(1, H0, 8)
         with pytest.raises(Exception, match="0x03"):
