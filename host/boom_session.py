@@ -13,10 +13,10 @@ from host.runtime import RealClock, Runtime, VirtualClock, stop_on_signals
 from plc.boom_params import BoomParams
 from host.st.engine import make_program
 from plc.boom_program import BoomProgram
-from sim.boom_world import (ActuatorSpec, BoomBench, CameraSpec, GuidanceCamera, LinearActuator,
-                            RowLayout, Vehicle, WobbleSpec)
+from sim.boom_world import (VEHICLE_SPEED_M_S, ActuatorSpec, BoomBench, CameraSpec,
+                            GuidanceCamera, LinearActuator, RowLayout, Vehicle, WobbleSpec)
 
-__all__ = ["Scenario", "run_tracking", "tracking_metrics"]
+__all__ = ["Scenario", "run_tracking", "tracking_metrics", "check_vehicle_speed"]
 
 _channels = itertools.count()
 
@@ -33,6 +33,14 @@ class Scenario:
     wobble: WobbleSpec = WobbleSpec()
     camera: CameraSpec = CameraSpec()
     rows: dict = field(default_factory=dict)
+
+
+def check_vehicle_speed(speed_m_s: float) -> None:
+    """The speed a vehicle may drive at (sim.boom_world.VEHICLE_SPEED_M_S); a ValueError naming
+    --speed and the range otherwise (the commands' check before anything starts)."""
+    lo, hi = VEHICLE_SPEED_M_S
+    if not lo <= speed_m_s <= hi:
+        raise ValueError(f"--speed {speed_m_s:g} m/s is outside the vehicle's {lo:g}-{hi:g} m/s")
 
 
 def tracking_metrics(deviation_mm: list[float]) -> dict:

@@ -39,13 +39,26 @@ def cmd_version(args: argparse.Namespace) -> int:
     return 0
 
 
+def _option_given(args: argparse.Namespace, flag: str, dest: str) -> bool:
+    """``flag`` was written out (even with its default value), or ``dest`` holds a value other
+    than its parser default (an abbreviation of the flag): the test behind every refusal of an
+    option the command would ignore. The defaults are the parser's (``option_defaults``)."""
+    defaults = getattr(args, "option_defaults", {})
+    return (flag in getattr(args, "given_flags", set()) or
+            (dest in defaults and getattr(args, dest, None) != defaults[dest]))
+
+
+# run's options that --program example does not read: (flag, dest)
+_SOYBEAN_RUN_OPTIONS = (("--speed", "speed"), ("--model", "model"), ("--seed", "seed"),
+                        ("--modbus-port", "modbus_port"), ("--log", "log"),
+                        ("--plots", "plots"), ("--explain", "explain"), ("--engine", "engine"))
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     if not 0 < args.seconds <= 86400:       # (NaN fails it too)
         raise UsageError(f"--seconds must be in (0, 86400], got {args.seconds}")
     if args.program == "example":
-        soybean_only = [f for f in ("--speed", "--model", "--seed", "--modbus-port", "--log",
-                                    "--plots", "--explain", "--engine")
-                        if f in getattr(args, "given_flags", set())]
+        soybean_only = [f for f, dest in _SOYBEAN_RUN_OPTIONS if _option_given(args, f, dest)]
         if soybean_only:
             raise UsageError(f"{', '.join(soybean_only)}: not an option of --program example "
                              f"(it takes --seconds, --realtime, --quiet and --json)")
@@ -141,14 +154,11 @@ def _check_speed(program: str, speed: float) -> None:
     """The belt's (soybean) or the vehicle's (boom) ``--speed``, checked before anything
     starts (the session and the simulated vehicle check it again where they run)."""
     if program == "boom":
-        from sim.boom_world import VEHICLE_SPEED_M_S
-        lo, hi = VEHICLE_SPEED_M_S
-        if not lo <= speed <= hi:
-            raise UsageError(f"--speed {speed:g} m/s is outside the vehicle's {lo:g}-{hi:g} m/s")
-        return
-    from host.session import check_belt_speed
+        from host.boom_session import check_vehicle_speed as check
+    else:
+        from host.session import check_belt_speed as check
     try:
-        check_belt_speed(speed)
+        check(speed)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 
@@ -170,12 +180,8 @@ _SERVE_OPTIONS = (("--model", "model", "soybean"), ("--servo", "servo", "soybean
 def _check_serve_options(args: argparse.Namespace) -> None:
     """An option of the other program is an error naming the program that reads it, never
     silently ignored (``--model`` on the boom, ``--layout`` on the soybean program)."""
-    given = getattr(args, "given_flags", set())
-    defaults = getattr(args, "option_defaults", {})
     for flag, dest, program in _SERVE_OPTIONS:
-        if program == args.program:
-            continue
-        if flag in given or getattr(args, dest, None) != defaults.get(dest):
+        if program != args.program and _option_given(args, flag, dest):
             raise UsageError(f"{flag} is an option of --program {program}, not of "
                              f"--program {args.program}")
 
@@ -748,10 +754,8 @@ _SWEEP_OPTIONS = {"--repeats", "--ai", "--models", "--explain", "--passes", "--f
 def _check_experiment_options(args: argparse.Namespace) -> None:
     """An option the chosen experiment does not read is an error that says which experiments
     read it, never silently ignored (``--size`` on vision-accuracy, ``--wind`` on a sweep)."""
-    given = getattr(args, "given_flags", set())
-    defaults = getattr(args, "option_defaults", {})
     for flag, dest, users in _EXPERIMENT_OPTIONS:
-        if getattr(args, dest, None) == defaults.get(dest) and flag not in given:
+        if not _option_given(args, flag, dest):
             continue
         if args.seeds is not None:
             if flag not in _SWEEP_OPTIONS:
@@ -770,11 +774,13 @@ def _check_experiment_options(args: argparse.Namespace) -> None:
 def cmd_experiment(args: argparse.Namespace) -> int:
     from host.console import progress, table
     from host.experiments import soybean as S
-    from host.experiments.soybean import MAX_REPEATS
 
     _check_experiment_options(args)
-    if args.name == "soybean-points" and not 1 <= args.repeats <= MAX_REPEATS:
-        raise UsageError(f"--repeats must be in 1..{MAX_REPEATS}, got {args.repeats}")
+    if args.name == "soybean-points":
+        try:
+            S.check_repeats(args.repeats)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     if args.seeds is not None:
         return _seed_sweep(args)
     if args.name == "soybean-points":
@@ -1047,7 +1053,10 @@ def build_parser() -> argparse.ArgumentParser:
     _engine_arg(s)
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.add_argument("--json", action="store_true", help="print one JSON object")
-    s.set_defaults(func=cmd_run)
+    # (not --seed's: main() puts the fixed seed in when none is given, so only a --seed
+    # written out counts)
+    s.set_defaults(func=cmd_run, option_defaults={
+        dest: s.get_default(dest) for _flag, dest in _SOYBEAN_RUN_OPTIONS if dest != "seed"})
 
     s = sub.add_parser("replay", help="re-run the program on a data log and compare every "
                                       "output scan by scan")

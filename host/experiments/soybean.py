@@ -26,7 +26,7 @@ from sim.soybean_bench import Outcome, SoybeanBench
 __all__ = ["run_pass", "points_experiment", "points_bars", "recognition_experiment",
            "recognition_bars", "rate_within", "points_within", "adaptive_bar", "RATE_TOLERANCE",
            "POINTS_TOLERANCE", "PAPER_TABLE3", "PAPER_TABLE4", "PAPER_TABLE5", "DEFAULT_SEED",
-           "DetectionTap"]
+           "DetectionTap", "check_repeats", "MAX_REPEATS"]
 
 DEFAULT_SEED = 20231101
 
@@ -141,12 +141,18 @@ def run_pass(objects, speed_m_s: float, model: str, seed: int,
 MAX_REPEATS = 100   # soybean-points: passes of each rod at each speed
 
 
+def check_repeats(repeats: int) -> None:
+    """soybean-points' passes of each rod at each speed: a ValueError naming --repeats and its
+    range outside 1..MAX_REPEATS (the command's check before a sweep starts its workers)."""
+    if not 1 <= repeats <= MAX_REPEATS:
+        raise ValueError(f"--repeats must be in 1..{MAX_REPEATS}, got {repeats}")
+
+
 def points_experiment(seed: int = DEFAULT_SEED, repeats: int = 3,
                       speeds=(0.2, 0.3, 0.4, 0.5), diameters=(3, 5, 8, 10),
                       progress: Callable[[], None] | None = None,
                       ai_model: str = "instant", engine: str = "python") -> dict:
-    if not 1 <= repeats <= MAX_REPEATS:
-        raise ValueError(f"repeats must be in 1..{MAX_REPEATS}, got {repeats}")
+    check_repeats(repeats)
     ss = np.random.SeedSequence(seed)
     out: dict = {}
     for v in speeds:

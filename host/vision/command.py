@@ -201,10 +201,11 @@ def cmd_video(args) -> int:
         raise _Usage("give a video file or a folder of frames (or --synthetic N)")
     if args.synthetic is None and "--speed" in getattr(args, "given_flags", set()):
         raise _Usage("--speed is the --synthetic vehicle's; a video has its own")
-    from sim.boom_world import VEHICLE_SPEED_M_S
-    lo, hi = VEHICLE_SPEED_M_S
-    if not lo <= args.speed <= hi:
-        raise _Usage(f"--speed {args.speed:g} m/s is outside the vehicle's {lo:g}-{hi:g} m/s")
+    from host.boom_session import check_vehicle_speed
+    try:
+        check_vehicle_speed(args.speed)
+    except ValueError as exc:
+        raise _Usage(str(exc)) from None
     try:
         bus = bus_from_args(args)
     except ValueError as exc:
