@@ -235,8 +235,8 @@ _START = "# program parameters at start: "
 
 def _start_params(path: str) -> list[int]:
     try:
-        with open(path) as f:
-            for ln in f:
+        with open(path, "rb") as f:
+            for _, ln in _text_lines(path, f):
                 if not ln.startswith("#"):
                     break
                 if ln.startswith(_START):
@@ -245,6 +245,8 @@ def _start_params(path: str) -> list[int]:
                             for i in range(len(raw) // 2)]
     except OSError as exc:
         raise LogError(f"cannot read {path}: {exc.strerror}") from None
+    except LogError:
+        raise
     except ValueError:
         raise LogError(f"{path}: the '{_START.strip('# ')}' line is not hex") from None
     raise LogError(f"{path}: not a fieldplc data log (no '{_START.strip('# ')}' line)")
@@ -303,13 +305,13 @@ def _csv_rows(paths: list[str], columns: tuple, cut: list | None = None):
     ``columns``."""
     for path in paths:
         try:
-            f = open(path, newline="")
+            f = open(path, "rb")
         except OSError as exc:
             raise LogError(f"cannot read {path}: {exc.strerror}") from None
         with f:
             header = None
             short = None                # (line number, fields) of a row cut short
-            for no, ln in enumerate(f, start=1):
+            for no, ln in _text_lines(path, f):
                 if ln.startswith("#"):
                     continue
                 if header is None:
@@ -332,6 +334,17 @@ def _csv_rows(paths: list[str], columns: tuple, cut: list | None = None):
                 raise LogError(f"{path}: not a fieldplc data log (no header)")
             if short is not None and cut is not None:
                 cut.append({"file": path, "line": short[0]})
+
+
+def _text_lines(path: str, f):
+    """(line number, line) of a file opened in binary, each line decoded as UTF-8 (line ends
+    kept, as ``newline=""`` keeps them); a line that is not UTF-8 is a LogError naming it."""
+    for no, raw in enumerate(f, start=1):
+        try:
+            yield no, raw.decode("utf-8")
+        except UnicodeDecodeError:
+            raise LogError(f"{path} line {no}: not UTF-8 text (a binary file, or the log is "
+                           f"damaged there)") from None
 
 
 class _Feed(Driver):
@@ -424,8 +437,8 @@ def _program_of(path: str) -> str:
     """The program a log's first line names ("soybean" when it names none: the logs before
     the boom had one)."""
     try:
-        with open(path) as f:
-            first = f.readline()
+        with open(path, "rb") as f:
+            first = next(_text_lines(path, f), (0, ""))[1]
     except OSError as exc:
         raise LogError(f"cannot read {path}: {exc.strerror}") from None
     for kind in _LOCATED_PROGRAMS.values():

@@ -123,6 +123,32 @@ def test_a_row_cut_short_in_the_middle_is_damage_not_the_end(tmp_path):
         replay([path])
 
 
+@pytest.mark.parametrize("where", ["comment", "row"])
+def test_a_byte_that_is_not_text_names_its_line(tmp_path, where):
+    # a binary file or a damaged byte ended in UnicodeDecodeError's traceback; in the
+    # parameter line's comments it was "not hex"
+    res = run_session(3.0, 0.3, "paper-optimized", 3, False, log_prefix=str(tmp_path / "d"))
+    path = res["log"][0]
+    data = open(path, "rb").read().split(b"\n")
+    head = [i for i, ln in enumerate(data) if ln.startswith(b"t_ms")][0]
+    i = 1 if where == "comment" else head + 30
+    data[i] = data[i][:3] + b"\xff\xfe" + data[i][3:]
+    open(path, "wb").write(b"\n".join(data))
+    with pytest.raises(LogError, match=rf"line {i + 1}: not UTF-8 text"):
+        replay([path])
+    p = subprocess.run([sys.executable, "-m", "host.cli", "replay", path],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and f"line {i + 1}: not UTF-8" in p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_a_binary_file_is_not_a_log(tmp_path):
+    p = tmp_path / "x.bin"
+    p.write_bytes(bytes(range(128, 256)) * 4)
+    with pytest.raises(LogError, match="line 1: not UTF-8 text"):
+        replay([str(p)])
+
+
 def test_a_last_row_cut_short_is_said_and_not_replayed(tmp_path):
     def edit(lines, head):
         return "".join(lines)[:-7]            # killed mid-write: no newline, a field short
