@@ -174,7 +174,11 @@ def _check_model(model: str) -> None:
 
 # serve's options that only one program reads: (flag, dest, program)
 _SERVE_OPTIONS = (("--model", "model", "soybean"), ("--servo", "servo", "soybean"),
-                  ("--controller", "controller", "boom"), ("--layout", "layout", "boom"))
+                  ("--sim-servo", "sim_servo", "soybean"),
+                  ("--controller", "controller", "boom"), ("--layout", "layout", "boom"),
+                  ("--can-interface", "can_interface", "boom"),
+                  ("--can-channel", "can_channel", "boom"),
+                  ("--can-bitrate", "can_bitrate", "boom"))
 
 
 def _check_serve_options(args: argparse.Namespace) -> None:
@@ -204,9 +208,6 @@ def cmd_serve(args: argparse.Namespace) -> int:
     web = _web_monitor(args)
     if args.program == "boom":
         return _serve_boom(args, web)
-    if args.can_interface != "virtual" or args.can_channel or args.can_bitrate:
-        raise UsageError("--can-interface, --can-channel and --can-bitrate are for --program boom"
-                         " (the soybean program has no CAN link)")
     modbus = _modbus_server(args, "soybean")
     s7 = _s7_server(args, "soybean")
     retain = _retain(args, "soybean")
@@ -239,7 +240,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         extra.append(link)
     state = {"rt": None, "prog": None, "last": 0.0}
     io = _remote_io(args)
-    watches = []
+    watches = _retain_watch(retain)
     if link is not None:
         watches.append(LinkWatch(f"servo link {link.url}",
                                  lambda: link.error if link.fault else "",
@@ -323,6 +324,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
               f"{res['overruns']} overruns")
     if link is not None and not args.json:
         print(_servo_summary(res["servo"]))
+    _say_retain_errors(retain)
     return 0
 
 
@@ -352,6 +354,21 @@ class LinkWatch:
             said = w.check()
             if said:
                 sys.stderr.write(f"\n{said}\n")
+
+
+def _retain_watch(retain) -> list:
+    """serve's watch on the RETAIN file: a save that fails is said at once (a full disk, a
+    file made read-only), and again when saving works again."""
+    if retain is None:
+        return []
+    return [LinkWatch("retain", lambda: retain.error, f"{retain.path} saved again")]
+
+
+def _say_retain_errors(retain) -> None:
+    """At the end of serve: the RETAIN saves that failed (on stderr, with --json too)."""
+    if retain is not None and retain.errors:
+        print(f"retain: {retain.errors} of {retain.errors + retain.saves} saves of "
+              f"{retain.path} failed; the last: {retain.last_error}", file=sys.stderr)
 
 
 def _servo_summary(sv: dict) -> str:
@@ -460,6 +477,7 @@ def _serve_boom_remote(args, io, bus, modbus, status, web, seconds, s7=None, ret
     else:
         print(f"stopped after {res['seconds']:.1f} s: remote I/O {res['io']['polls']} polls, "
               f"{res['io']['errors']} errors, {modbus.requests} Modbus requests")
+    _say_retain_errors(retain)
     return 0
 
 
@@ -561,6 +579,7 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
     last = [0.0]
     watches = [LinkWatch(f"remote I/O module {name}", lambda name=name: io.last_error[name],
                          "the module answers again") for name in (io.last_error if io else ())]
+    watches += _retain_watch(retain)
 
     def started(rt, prog):
         if web is not None:
@@ -637,6 +656,7 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
     if not args.json:
         for f in m.get("log", []):
             print(f"data log: {f}")
+    _say_retain_errors(retain)
     return 0
 
 
@@ -1201,6 +1221,18 @@ def _writable_folder(folder: str, what: str) -> None:
         raise UsageError(f"cannot write to {what} {folder}: {exc.strerror or exc}") from None
     if not os.access(folder, os.W_OK | os.X_OK):
         raise UsageError(f"cannot write to {what} {folder}: permission denied")
+    # permission bits do not say it all (root passes them; /proc, a read-only mount, a full
+    # disk refuse all the same): a file made there and removed again does
+    import tempfile
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".fieldplc-probe-")
+    except OSError as exc:
+        raise UsageError(f"cannot write to {what} {folder}: {exc.strerror or exc}") from None
+    os.close(fd)
+    try:
+        os.unlink(probe)
+    except OSError:
+        pass
 
 
 def _command_name(args) -> str:

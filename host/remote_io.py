@@ -257,6 +257,13 @@ def load_io_config(path: str) -> IoConfig:
             doc = tomllib.load(f)
     except FileNotFoundError:
         raise IoConfigError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise IoConfigError(f"{path}: a folder, not a remote-I/O file") from None
+    except OSError as exc:
+        raise IoConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise IoConfigError(f"{path}: not a remote-I/O file (TOML is UTF-8 text; this is "
+                            f"not)") from None
     except tomllib.TOMLDecodeError as exc:
         raise IoConfigError(f"{path}: not valid TOML: {exc}") from None
     unknown = set(doc) - {"modules", "inputs", "outputs"}

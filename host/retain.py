@@ -74,6 +74,7 @@ class RetainStore:
         self.saves = 0
         self.errors = 0
         self.last_error = ""
+        self.error = ""               # the last save's error, "" once a save succeeds again
         self._last = None
         self._pending = None
         self._cond = threading.Condition()
@@ -166,9 +167,11 @@ class RetainStore:
         doc = {"format": FORMAT, "program": cls.__name__,
                "layout": self.layout, **state}
         folder = os.path.dirname(os.path.abspath(self.path))
-        os.makedirs(folder, exist_ok=True)
         tmp = f"{self.path}.tmp{os.getpid()}"
         try:
+            # (inside the try: a folder that cannot be made is a failed save, not the end of
+            # the writer thread and of every save after it)
+            os.makedirs(folder, exist_ok=True)
             with open(tmp, "wb") as f:
                 f.write(json.dumps(doc).encode("utf-8"))
                 f.flush()
@@ -183,9 +186,10 @@ class RetainStore:
             except OSError:
                 pass
             self.saves += 1
+            self.error = ""
         except OSError as exc:
             self.errors += 1
-            self.last_error = f"retain: cannot write {self.path}: {exc}"
+            self.last_error = self.error = f"cannot write {self.path}: {exc.strerror or exc}"
             try:
                 os.unlink(tmp)
             except OSError:

@@ -175,7 +175,8 @@ def test_serve_boom_takes_its_guidance_from_the_adapter(rig):
     (["--program", "boom", "--can-bitrate", "123456"], "not a CAN bit rate"),
     (["--program", "boom", "--can-interface", "udp_multicast", "--can-channel", "x"],
      "udp_multicast is refused"),
-    (["--can-interface", "slcan", "--can-channel", "/dev/null"], "for --program boom"),
+    (["--can-interface", "slcan", "--can-channel", "/dev/null"],
+     "--can-interface is an option of --program boom"),
 ])
 def test_serve_refuses_bad_can_options(args, says):
     p = _serve(*args, "--seconds", "1")

@@ -170,6 +170,12 @@ def test_a_reader_that_goes_away_ends_the_command_quietly():
     (["serve", "--layout", "oblique", "--seconds", "1"],
      "--layout is an option of --program boom, not of --program soybean"),
     (["serve", "--controller", "paper", "--seconds", "1"], "--controller is an option of"),
+    # (the soybean program took --can-interface virtual, the default written out, silently)
+    (["serve", "--can-interface", "virtual", "--seconds", "1"],
+     "--can-interface is an option of --program boom"),
+    (["serve", "--can-channel", "1", "--seconds", "1"], "--can-channel is an option of"),
+    (["serve", "--program", "boom", "--sim-servo", "5999", "--seconds", "1"],
+     "--sim-servo is an option of --program soybean"),
     (["serve", "--model", "foo", "--seconds", "1"], "--model 'foo' is not one of"),
 ])
 def test_an_option_the_command_would_ignore_or_cannot_take_is_refused_at_once(argv, says,

@@ -107,6 +107,16 @@ def test_a_missing_file_is_named(tmp_path):
         load_io_config(str(tmp_path / "none.toml"))
 
 
+def test_a_binary_file_or_a_folder_is_named_not_a_traceback(tmp_path):
+    # serve --io on a binary file ended in UnicodeDecodeError's traceback
+    p = tmp_path / "x.toml"
+    p.write_bytes(b"\x88\xff[modules]")
+    with pytest.raises(IoConfigError, match="x.toml: not a remote-I/O file .*UTF-8"):
+        load_io_config(str(p))
+    with pytest.raises(IoConfigError, match="a folder, not a remote-I/O file"):
+        load_io_config(str(tmp_path))
+
+
 # -- the registers -------------------------------------------------------------------------------
 
 def _pt(typ, word_order="big", byte_swap=False, point="VD100", scale=1.0, offset=0.0):

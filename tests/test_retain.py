@@ -232,3 +232,42 @@ def test_cold_start_without_a_retain_file_is_refused():
     p = subprocess.run([sys.executable, "-m", "host.cli", "serve", "--no-retain", "--cold-start",
                         "--seconds", "1"], capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "--cold-start clears the retain file" in p.stderr
+
+
+def test_a_save_that_fails_is_counted_said_and_cleared_when_saving_works_again(tmp_path):
+    # a save that failed (a full disk, the folder gone) was only counted in the JSON: serve's
+    # console said nothing, and the file kept the old block without a word
+    folder = tmp_path / "d"
+    folder.mkdir()
+    path = folder / "r.json"
+    prog, store, _, rt = _run(path, scans=5)
+    folder.rename(tmp_path / "gone")
+    folder.write_text("a file where the folder was")          # every save now fails
+    from host.cli import _retain_watch
+    watch = _retain_watch(store)[0]
+    rt.image.set_word("V", SOY.hold_start + 2 * N_MM, 12)
+    rt.run(scans=3)
+    assert until(lambda: store.errors >= 1)
+    assert store.error.startswith(f"cannot write {path}: ") and store.last_error == store.error
+    assert watch.check() is None                               # said once it holds a check
+    assert watch.check() == f"retain: cannot write {path}: {store.error.split(': ', 1)[1]}"
+    folder.unlink()
+    folder.mkdir()
+    rt.image.set_word("V", SOY.hold_start + 2 * N_MM, 13)
+    rt.run(scans=3)
+    assert until(lambda: store.error == "")
+    watch.check()
+    assert watch.check() == f"retain: {path} saved again"
+    assert store.last_error and store.summary()["errors"] == store.errors
+    rt.close()
+    assert _stored(path) == 13
+
+
+def test_a_retain_file_that_cannot_be_written_is_refused_before_the_start(tmp_path):
+    # the permission bits let root through: /proc refuses a new file all the same, and serve
+    # used to run with every save failing
+    p = subprocess.run([sys.executable, "-m", "host.cli", "serve", "--retain", "/proc/r.json",
+                        "--seconds", "1", "--port", str(free_port())],
+                       capture_output=True, text=True, timeout=60, env=ENV)
+    assert p.returncode == 2 and "cannot write to --retain /proc" in p.stderr
+    assert "Traceback" not in p.stderr and "Modbus TCP on" not in p.stderr
