@@ -161,6 +161,23 @@ def test_crbd_scores_a_folder(capsys, tmp_path):
     assert code == 2 and "row model" in err
 
 
+@pytest.mark.parametrize("what, content, says", [
+    ("tmgem", b"\xe2\x28\xa1 not text", "not a CRBD TMGEM result file"),
+    ("tmgem", b"1 2 3\n", "detection must have one line per image row (240)"),
+    ("gt", b"0 50\n" * 300, "ground truth has 300 lines for an image 240 rows high"),
+])
+def test_a_crbd_file_that_does_not_fit_is_named(capsys, tmp_path, what, content, says):
+    # a TMGEM file that could not be read, or did not fit its image, ended in a traceback,
+    # as did a ground truth longer than the image
+    _crbd_like(tmp_path)
+    (tmp_path / "tmgem").mkdir(exist_ok=True)
+    name = "crop_row_001.tmg" if what == "tmgem" else "crop_row_001.crp"
+    path = tmp_path / what / name
+    path.write_bytes(content)
+    code, _, err = _run(capsys, "vision", "crbd", str(tmp_path))
+    assert code == 2 and str(path) in err and says in err and "Traceback" not in err
+
+
 def test_vision_experiments_print_their_json(capsys, tmp_path):
     code, out, _ = _run(capsys, "experiment", "vision-accuracy", "--frames", "2", "--json",
                         "--quiet", "--seed", "3")

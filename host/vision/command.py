@@ -284,13 +284,23 @@ def cmd_crbd(args) -> int:
             raise _Usage(str(exc)) from None
         h, w = frame.shape[:2]
         det = detect(frame, args.pipeline, **params)
-        score = crda(rows_u_from_polylines(det.row_polylines or
-                                           [[[r[0], r[1]], [r[2], r[3]]] for r in det.rows],
-                                           w, h), gt, w, h)
+        try:
+            score = crda(rows_u_from_polylines(det.row_polylines or
+                                               [[[r[0], r[1]], [r[2], r[3]]] for r in det.rows],
+                                               w, h), gt, w, h)
+        except ValueError as exc:           # a ground truth longer than the image is high
+            raise _Usage(f"{gt_path}: {exc}") from None
         rec = {"image": p.name, "crda": round(score, 4), "ms": round(det.ms, 2)}
         tmg = root / "tmgem" / (p.stem + ".tmg")
         if tmg.exists():
-            rec["tmgem"] = round(crda(read_tmg(tmg), gt, w, h), 4)
+            # a TMGEM file that cannot be read or does not fit its image: named, not a
+            # traceback (its message names the file; crda's is given the file's name)
+            try:
+                tmg_rows = read_tmg(tmg)
+                rec["tmgem"] = round(crda(tmg_rows, gt, w, h), 4)
+            except ValueError as exc:
+                msg = str(exc)
+                raise _Usage(msg if str(tmg) in msg else f"{tmg}: {msg}") from None
             tm.append(rec["tmgem"])
         per.append(rec)
         ours.append(score)
