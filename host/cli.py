@@ -1219,10 +1219,8 @@ def _writable_folder(folder: str, what: str) -> None:
         os.makedirs(folder, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"cannot write to {what} {folder}: {exc.strerror or exc}") from None
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise UsageError(f"cannot write to {what} {folder}: permission denied")
-    # permission bits do not say it all (root passes them; /proc, a read-only mount, a full
-    # disk refuse all the same): a file made there and removed again does
+    # not the permission bits (root passes them; /proc, a read-only mount, a full disk refuse
+    # all the same): a file made there and removed again
     import tempfile
     try:
         fd, probe = tempfile.mkstemp(dir=folder, prefix=".fieldplc-probe-")

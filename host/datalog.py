@@ -234,22 +234,25 @@ _START = "# program parameters at start: "
 
 
 def _start_params(path: str) -> list[int]:
+    text = None
     try:
         with open(path, "rb") as f:
             for _, ln in _text_lines(path, f):
                 if not ln.startswith("#"):
                     break
                 if ln.startswith(_START):
-                    raw = bytes.fromhex(ln[len(_START):].strip())
-                    return [int.from_bytes(raw[2 * i:2 * i + 2], "big", signed=True)
-                            for i in range(len(raw) // 2)]
+                    text = ln[len(_START):].strip()
+                    break
     except OSError as exc:
         raise LogError(f"cannot read {path}: {exc.strerror}") from None
-    except LogError:
-        raise
+    if text is None:
+        raise LogError(f"{path}: not a fieldplc data log (no '{_START.strip('# ')}' line)")
+    try:
+        raw = bytes.fromhex(text)
     except ValueError:
         raise LogError(f"{path}: the '{_START.strip('# ')}' line is not hex") from None
-    raise LogError(f"{path}: not a fieldplc data log (no '{_START.strip('# ')}' line)")
+    return [int.from_bytes(raw[2 * i:2 * i + 2], "big", signed=True)
+            for i in range(len(raw) // 2)]
 
 
 _INT_COLUMNS = ("t_ms", "HC0", "I0", "AIW16", "AIW18")

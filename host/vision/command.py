@@ -293,14 +293,16 @@ def cmd_crbd(args) -> int:
         rec = {"image": p.name, "crda": round(score, 4), "ms": round(det.ms, 2)}
         tmg = root / "tmgem" / (p.stem + ".tmg")
         if tmg.exists():
-            # a TMGEM file that cannot be read or does not fit its image: named, not a
-            # traceback (its message names the file; crda's is given the file's name)
+            # a TMGEM file that cannot be read (read_tmg's error names it) or does not fit
+            # its image: named, not a traceback
             try:
                 tmg_rows = read_tmg(tmg)
+            except ValueError as exc:
+                raise _Usage(str(exc)) from None
+            try:
                 rec["tmgem"] = round(crda(tmg_rows, gt, w, h), 4)
             except ValueError as exc:
-                msg = str(exc)
-                raise _Usage(msg if str(tmg) in msg else f"{tmg}: {msg}") from None
+                raise _Usage(f"{tmg}: {exc}") from None
             tm.append(rec["tmgem"])
         per.append(rec)
         ours.append(score)
