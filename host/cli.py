@@ -680,10 +680,14 @@ def _run_example(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from host.bench import run_bench
+    from host.bench import PARTS, run_bench
 
-    only = [p.strip() for p in args.only.split(",") if p.strip()] if args.only else None
+    only = [p.strip() for p in args.only.split(",") if p.strip()] \
+        if args.only is not None else None
     try:
+        if only == []:
+            raise ValueError(f"--only {args.only!r} names no part; give one or more of "
+                             f"{', '.join(PARTS)}, or leave --only out for all")
         if args.seconds is not None and not 1 <= args.seconds <= 3600:
             raise ValueError(f"--seconds must be in 1..3600, got {args.seconds}")
         result = run_bench(only, args.seconds)
@@ -1252,6 +1256,11 @@ def _check_output_paths(args) -> None:
     if retain and not getattr(args, "no_retain", False):
         if os.path.isdir(retain):
             raise UsageError(f"--retain {retain}: a folder, not a file")
+        from host.infile import not_a_file
+        why = not_a_file(retain)
+        if why:
+            # its saves rename a new file into its place: as root, over the device itself
+            raise UsageError(f"--retain {retain}: {why}")
         _writable_folder(os.path.dirname(retain), "--retain")
 
 

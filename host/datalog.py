@@ -23,6 +23,7 @@ import glob
 import os
 from dataclasses import dataclass, field
 
+from host.infile import limited_lines, not_a_file
 from host.runtime import Driver, Runtime, VirtualClock
 from plc.image import ProcessImage, parse_address
 from plc.soybean_params import PARAM_BASE, PARAMS, ParameterError, SoybeanParams
@@ -236,7 +237,7 @@ _START = "# program parameters at start: "
 def _start_params(path: str) -> list[int]:
     text = None
     try:
-        with open(path, "rb") as f:
+        with _open_log(path) as f:
             for _, ln in _text_lines(path, f):
                 if not ln.startswith("#"):
                     break
@@ -307,10 +308,7 @@ def _csv_rows(paths: list[str], columns: tuple, cut: list | None = None):
     ``cut``; anywhere else it is a LogError with the line, as is a header that is not
     ``columns``."""
     for path in paths:
-        try:
-            f = open(path, "rb")
-        except OSError as exc:
-            raise LogError(f"cannot read {path}: {exc.strerror}") from None
+        f = _open_log(path)
         with f:
             header = None
             short = None                # (line number, fields) of a row cut short
@@ -339,10 +337,28 @@ def _csv_rows(paths: list[str], columns: tuple, cut: list | None = None):
                 cut.append({"file": path, "line": short[0]})
 
 
+#: no line the logger writes comes near this (a row is some hundred bytes): a longer one is
+#: not a data log (/dev/zero, a binary file without line ends)
+MAX_LINE = 1 << 20
+
+
+def _open_log(path: str):
+    """``path`` opened in binary, or a LogError naming it (a device, a folder, the OS's
+    reason)."""
+    why = not_a_file(path)
+    if why:
+        raise LogError(f"{path}: {why}")
+    try:
+        return open(path, "rb")
+    except OSError as exc:
+        raise LogError(f"cannot read {path}: {exc.strerror}") from None
+
+
 def _text_lines(path: str, f):
     """(line number, line) of a file opened in binary, each line decoded as UTF-8 (line ends
-    kept, as ``newline=""`` keeps them); a line that is not UTF-8 is a LogError naming it."""
-    for no, raw in enumerate(f, start=1):
+    kept, as ``newline=""`` keeps them); a line that is not UTF-8, or longer than
+    ``MAX_LINE``, is a LogError naming it."""
+    for no, raw in limited_lines(f, path, MAX_LINE, "a fieldplc data log", LogError):
         try:
             yield no, raw.decode("utf-8")
         except UnicodeDecodeError:
@@ -440,7 +456,7 @@ def _program_of(path: str) -> str:
     """The program a log's first line names ("soybean" when it names none: the logs before
     the boom had one)."""
     try:
-        with open(path, "rb") as f:
+        with _open_log(path) as f:
             first = next(_text_lines(path, f), (0, ""))[1]
     except OSError as exc:
         raise LogError(f"cannot read {path}: {exc.strerror}") from None

@@ -42,12 +42,14 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import os
 import struct
 import threading
 import time
 import tomllib
 from dataclasses import dataclass, field
 
+from host.infile import MiB, read_limited
 from host.link_url import cannot_open, modbus_client
 from host.loop_thread import LoopThread
 from plc.image import AddressError, ProcessImage, parse_address
@@ -62,6 +64,10 @@ TABLES_IN = {"input": 4, "holding": 3, "discrete": 2, "coil": 1}
 TABLES_OUT = {"coil": 5, "holding": 6}
 TYPES = {"int16": (1, "h"), "uint16": (1, "H"), "int32": (2, "i"), "uint32": (2, "I"),
          "float32": (2, "f"), "bool": (1, "?")}
+
+
+#: a remote-I/O file is a page of TOML; one larger than this is refused, not read into memory
+MAX_IO_FILE_BYTES = 16 * MiB
 
 
 class IoConfigError(ValueError):
@@ -252,15 +258,11 @@ def _point(path: str, k: int, e, modules, output: bool) -> IoPoint:
 
 def load_io_config(path: str) -> IoConfig:
     """Read and check a remote-I/O file; IoConfigError naming the file, entry and key."""
+    if not os.path.lexists(path):
+        raise IoConfigError(f"{path}: no such file")
+    data = read_limited(path, MAX_IO_FILE_BYTES, "a remote-I/O file", IoConfigError)
     try:
-        with open(path, "rb") as f:
-            doc = tomllib.load(f)
-    except FileNotFoundError:
-        raise IoConfigError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise IoConfigError(f"{path}: a folder, not a remote-I/O file") from None
-    except OSError as exc:
-        raise IoConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+        doc = tomllib.loads(data.decode("utf-8"))
     except UnicodeDecodeError:
         raise IoConfigError(f"{path}: not a remote-I/O file (TOML is UTF-8 text; this is "
                             f"not)") from None

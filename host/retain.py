@@ -26,9 +26,13 @@ import json
 import os
 import threading
 
+from host.infile import MiB, not_a_file, read_limited
+
 __all__ = ["RetainStore", "retained_names"]
 
 FORMAT = 1
+#: a retain file is a parameter block and a few counters (some hundred bytes)
+MAX_RETAIN_BYTES = 16 * MiB
 
 
 def retained_names(program) -> list[str]:
@@ -108,11 +112,11 @@ class RetainStore:
     # -- restore -------------------------------------------------------------------------------
     def read(self) -> tuple[dict | None, str]:
         """(the stored state, or None, and what happened)."""
-        try:
-            with open(self.path, "rb") as f:
-                doc = json.loads(f.read().decode("utf-8"))
-        except FileNotFoundError:
+        if not os.path.exists(self.path):
             return None, f"retain: {self.path} does not exist yet: cold start"
+        try:
+            data = read_limited(self.path, MAX_RETAIN_BYTES, "a retain file", OSError)
+            doc = json.loads(data.decode("utf-8"))
         except (OSError, UnicodeDecodeError, ValueError) as exc:
             return None, f"retain: {self.path} is corrupt ({exc}): cold start"
         if not isinstance(doc, dict) or doc.get("format") != FORMAT:
@@ -172,6 +176,10 @@ class RetainStore:
             # (inside the try: a folder that cannot be made is a failed save, not the end of
             # the writer thread and of every save after it)
             os.makedirs(folder, exist_ok=True)
+            why = not_a_file(self.path)
+            if why:
+                # the rename would put the file in the device's place (as root: /dev/null)
+                raise OSError(f"{why}: not replaced")
             with open(tmp, "wb") as f:
                 f.write(json.dumps(doc).encode("utf-8"))
                 f.flush()

@@ -130,7 +130,8 @@ def test_calibrate_missing_file_is_a_clear_error():
     p = subprocess.run([sys.executable, "-m", "host.cli", "calibrate", "--sensor", "laser",
                         "--csv", "/nonexistent.csv"], capture_output=True, text=True)
     assert p.returncode == 2
-    assert "cannot read /nonexistent.csv" in p.stderr and "Traceback" not in p.stderr
+    assert "/nonexistent.csv: cannot be read (No such file" in p.stderr
+    assert "Traceback" not in p.stderr
 
 
 def test_cli_experiment_points_json(tmp_path):

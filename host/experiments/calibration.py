@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from host.infile import MiB, read_limited
 from plc.analog import RAW_OVERFLOW, RAW_STEP, ma_to_raw
 from sim.ranging import AnalogChannel, LaserSpec, RangingSensor, UltrasonicSpec
 
@@ -18,6 +19,10 @@ __all__ = ["SENSORS", "CalibrationResult", "simulate_readings", "fit", "read_csv
            "CalibrationError"]
 
 #: sensor -> (spec, first target mm, last target mm), sec. 2.2.1
+#: a calibration CSV is some lines a distance; one larger than this is refused, not read into
+#: memory (/dev/zero, an endless pipe)
+MAX_CSV_BYTES = 256 * MiB
+
 SENSORS = {"laser": (LaserSpec(), 120, 280), "ultrasonic": (UltrasonicSpec(), 30, 400)}
 
 
@@ -82,14 +87,13 @@ def read_csv(path: str) -> list[tuple[float, float]]:
     ``distance_cm``), as a spreadsheet or a PLC export writes it: comma, semicolon or tab
     between the fields (with a semicolon or a tab, a decimal comma is read as well), a UTF-8
     byte-order mark, blank lines and ``#`` comment lines anywhere."""
+    data = read_limited(path, MAX_CSV_BYTES, "a calibration CSV", CalibrationError)
     try:
-        with open(path, newline="", encoding="utf-8-sig") as f:
-            lines = [(n, ln) for n, ln in enumerate(f.read().splitlines(), start=1)
-                     if ln.strip() and not ln.lstrip().startswith("#")]
-    except OSError as exc:
-        raise CalibrationError(f"cannot read {path}: {exc.strerror}") from None
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError:
         raise CalibrationError(f"{path}: not a text file (CSV in UTF-8 or ASCII)") from None
+    lines = [(n, ln) for n, ln in enumerate(text.splitlines(), start=1)
+             if ln.strip() and not ln.lstrip().startswith("#")]
     if not lines:
         raise CalibrationError(f"{path}: empty file")
     first = lines[0][1]

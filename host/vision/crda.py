@@ -11,20 +11,26 @@ every placement of the ``m`` detected rows on ``m`` adjacent rows of the ground 
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
 
+from host.infile import MiB, read_limited
+
 __all__ = ["read_crp", "read_tmg", "crda", "GT_ROWS"]
 
+#: a ground-truth or TMGEM file is some kilobytes of numbers a row
+MAX_TEXT_BYTES = 64 * MiB
 GT_ROWS = 9          # the ground truth's rows i = -4 .. 4
 
 
 def read_crp(path: str | Path) -> np.ndarray:
     """The ground truth: an (n, 2) array of (c_v, d_v) for the last n image rows."""
     try:
-        a = np.loadtxt(path, dtype=float, ndmin=2)
-    except (OSError, ValueError) as exc:
+        a = np.loadtxt(io.BytesIO(read_limited(path, MAX_TEXT_BYTES, "a CRBD ground-truth "
+                                               "file")), dtype=float, ndmin=2)
+    except ValueError as exc:
         raise ValueError(f"{path}: not a CRBD ground-truth file ({exc})") from None
     if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] == 0:
         raise ValueError(f"{path}: expected lines of 'c_v d_v', got shape {a.shape}")
@@ -34,8 +40,9 @@ def read_crp(path: str | Path) -> np.ndarray:
 def read_tmg(path: str | Path) -> np.ndarray:
     """A TMGEM result: an (height, m) array of the detected rows' u in every image row."""
     try:
-        a = np.loadtxt(path, dtype=float, ndmin=2)
-    except (OSError, ValueError) as exc:
+        a = np.loadtxt(io.BytesIO(read_limited(path, MAX_TEXT_BYTES, "a CRBD TMGEM result "
+                                               "file")), dtype=float, ndmin=2)
+    except ValueError as exc:
         raise ValueError(f"{path}: not a CRBD TMGEM result file ({exc})") from None
     return a
 

@@ -9,12 +9,18 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from host.infile import MiB, read_limited
 from host.vision.ours import detect_ours
 from host.vision.paper import detect_paper
 from host.vision.result import Detection, VisionError
 from sim.camera import CameraGeometry
 
-__all__ = ["PIPELINES", "detect", "load_image", "IMAGE_SUFFIXES", "sequence_params"]
+__all__ = ["PIPELINES", "detect", "load_image", "IMAGE_SUFFIXES", "sequence_params",
+           "MAX_IMAGE_BYTES"]
+
+#: an image file larger than this is refused (a 16-bit colour TIFF of 8000x8000 is 384 MiB;
+#: OpenCV decodes at most 2^30 pixels): /dev/zero or an endless pipe must not fill the memory
+MAX_IMAGE_BYTES = 1024 * MiB
 
 PIPELINES = ("ours", "paper")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm")
@@ -39,12 +45,7 @@ def _truncated(data: bytes) -> str | None:
 def load_image(path: str | Path) -> np.ndarray:
     """The image at ``path`` as BGR uint8; VisionError names what is wrong with it."""
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except IsADirectoryError:
-        raise VisionError(f"{p}: is a folder, not an image") from None
-    except OSError as exc:
-        raise VisionError(f"{p}: cannot be read ({exc.strerror or exc})") from None
+    data = read_limited(p, MAX_IMAGE_BYTES, "an image", VisionError)
     if not data:
         raise VisionError(f"{p}: empty file")
     why = _truncated(data)
