@@ -63,7 +63,9 @@ class Driver:
     # which the runtime calls before each timed interrupt of the program (see Runtime).
 
     def close(self) -> None:
-        """Release resources; called once after the last scan, also after an error."""
+        """Release resources; called once after the last scan, also after an error and when a
+        driver after this one cannot open (a driver whose own open fails releases what it
+        took before it raises)."""
 
 
 def percentile(sorted_values, q: float) -> float:
@@ -273,8 +275,21 @@ class Runtime:
 
     def _open(self) -> None:
         if not self._opened:
+            opened = []
             for d in self.drivers:
-                d.open(self.image)
+                try:
+                    d.open(self.image)
+                except BaseException:
+                    # the drivers already open are closed again, last first (a server that
+                    # listens, its shared memory, a log file), as after any other error; the
+                    # one that failed has released what it took. Then the error goes on
+                    for o in reversed(opened):
+                        try:
+                            o.close()
+                        except Exception:
+                            pass
+                    raise
+                opened.append(d)
             self._opened = True
 
     def close(self) -> None:

@@ -218,3 +218,23 @@ def test_the_hypervisors_steal_is_read_from_proc_stat():
     assert steal_ms("intr 5\n") is None and steal_ms("cpu  1 2 3\n") is None
     here = steal_ms()
     assert here is None or here >= 0.0
+
+
+@pytest.mark.parametrize("taken", ["--s7-port", "--http"])
+def test_a_server_that_cannot_listen_leaves_nothing_behind(taken):
+    # the Modbus server opened first and was left running, its shared memory unreleased
+    # (Python's resource tracker warned of it at exit), when a later server's port was taken
+    import socket
+    from host.net import free_loopback_port
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    s.listen()
+    try:
+        port = s.getsockname()[1]
+        p = subprocess.run([sys.executable, "-m", "host.cli", "serve", "--port",
+                            str(free_loopback_port()), taken, str(port), "--seconds", "2",
+                            "--no-retain"], capture_output=True, text=True, timeout=60)
+    finally:
+        s.close()
+    assert p.returncode == 2 and "could not listen" in p.stderr
+    assert "leaked" not in p.stderr and "Traceback" not in p.stderr

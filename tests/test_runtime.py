@@ -243,3 +243,27 @@ def test_drivers_are_closed_even_when_the_program_fails():
     with pytest.raises(RuntimeError, match="program fault"):
         rt.run(scans=5)
     assert log[-1] == ("d", "close")
+
+
+def test_the_drivers_open_are_closed_when_a_later_one_cannot_open():
+    # serve with the Modbus server up and the S7 port taken: the Modbus server's process and
+    # its shared memory were left behind (the runtime closed nothing that had not all opened)
+    log = []
+
+    class Refuses(Driver):
+        name = "refuses"
+
+        def open(self, image):
+            log.append(("r", "open"))
+            raise RuntimeError("S7 server on 127.0.0.1:102 could not listen")
+
+        def close(self):
+            log.append(("r", "close"))
+
+    rt = Runtime(BlinkCounter(), [Recorder(log, "a"), Recorder(log, "b"), Refuses(),
+                                  Recorder(log, "c")])
+    with pytest.raises(RuntimeError, match="could not listen"):
+        rt.run(scans=5)
+    assert log == [("a", "open"), ("b", "open"), ("r", "open"), ("b", "close"), ("a", "close")]
+    rt.close()                                   # nothing is closed twice
+    assert len(log) == 5
