@@ -141,5 +141,5 @@ def run_tracking(scenario: Scenario | str, controller: str, speed_m_s: float | N
     m["both_commanded"] = actuator.both_commanded
     m["simulated_s"] = rt.now_ms / 1000.0
     if log is not None:
-        m["log"] = log.files
+        m.update(log.summary())
     return m, bench, program

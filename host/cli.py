@@ -98,12 +98,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     if modbus is not None:
         res["modbus_requests"] = modbus.requests
     if args.plots and res["log"]:
+        from host.plots_index import figures
         from host.session_plot import plot_log
-        res["plots"] = [plot_log(res["log"], os.path.join(args.plots, "session.png"))]
-        _record_plots("run", res["plots"])
+        figures("run", res, lambda: [plot_log(res["log"], os.path.join(args.plots,
+                                                                       "session.png"))])
     if args.explain:
         from host.experiments import explain
         explain.finish(res, args.plots)
+    _say_log_error(res)
     if args.json:
         _emit_json(res)
         return 0
@@ -279,6 +281,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     def started(rt, prog):
         state["rt"], state["prog"] = rt, prog
         rt.keep_samples = True
+        _log_watch(rt, watches)
         if web is not None:
             web.attach(rt)
         if retain is not None:
@@ -325,6 +328,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if link is not None and not args.json:
         print(_servo_summary(res["servo"]))
     _say_retain_errors(retain)
+    _say_log_error(res)
     return 0
 
 
@@ -369,6 +373,22 @@ def _say_retain_errors(retain) -> None:
     if retain is not None and retain.errors:
         print(f"retain: {retain.errors} of {retain.errors + retain.saves} saves of "
               f"{retain.path} failed; the last: {retain.last_error}", file=sys.stderr)
+
+
+def _log_watch(rt, watches: list) -> None:
+    """serve's watch on its data log (``--log``): a log that stopped (a full disk) is said at
+    once; the program runs on."""
+    log = next((d for d in rt.drivers if getattr(d, "name", "") == "data-log"), None)
+    if log is not None:
+        watches.append(LinkWatch("data log", lambda: log.error, ""))
+
+
+def _say_log_error(res: dict) -> None:
+    """At the end of run and serve: a data log that stopped, and the rows it did not log (on
+    stderr, with --json too)."""
+    if res.get("log_error"):
+        print(f"data log: {res['log_error']}; {res['log_rows_lost']} rows not logged",
+              file=sys.stderr)
 
 
 def _servo_summary(sv: dict) -> str:
@@ -478,6 +498,7 @@ def _serve_boom_remote(args, io, bus, modbus, status, web, seconds, s7=None, ret
         print(f"stopped after {res['seconds']:.1f} s: remote I/O {res['io']['polls']} polls, "
               f"{res['io']['errors']} errors, {modbus.requests} Modbus requests")
     _say_retain_errors(retain)
+    _say_log_error(res)
     return 0
 
 
@@ -582,6 +603,7 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
     watches += _retain_watch(retain)
 
     def started(rt, prog):
+        _log_watch(rt, watches)
         if web is not None:
             web.attach(rt)
         if retain is not None:
@@ -657,6 +679,7 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
         for f in m.get("log", []):
             print(f"data log: {f}")
     _say_retain_errors(retain)
+    _say_log_error(m)
     return 0
 
 
@@ -815,8 +838,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         res["bars_missed"] = S.points_bars(res)
         if args.plots:
             from host.experiments.soybean_plots import write_figures
-            res["plots"] = write_figures(args.plots, seed=args.seed)
-            _record_plots(args.name, res["plots"])
+            from host.plots_index import figures
+            figures(args.name, res, lambda: write_figures(args.plots, seed=args.seed))
         if args.json:
             _emit_json(res)
             return 0
@@ -1004,8 +1027,8 @@ def _boom_tracking(args: argparse.Namespace) -> int:
     res["bars_missed"] = B.tracking_bars(res)
     if args.plots:
         from host.experiments.boom_plots import write_tracks
-        res["plots"] = write_tracks(tracks, args.plots)
-        _record_plots(args.name, res["plots"])
+        from host.plots_index import figures
+        figures(args.name, res, lambda: write_tracks(tracks, args.plots))
     if args.json:
         _emit_json(res)
         return 0
@@ -1284,7 +1307,12 @@ def main(argv: list[str] | None = None) -> int:
         args.seed = DEFAULT_SEED
     try:
         _check_output_paths(args)
-        return args.func(args)
+        rc = args.func(args)
+        from host.plots_index import PLOT_ERRORS
+        for msg in PLOT_ERRORS:
+            # after the results, which are printed whole all the same
+            print(f"fieldplc {_command_name(args)}: error: {msg}", file=sys.stderr)
+        return max(rc, 1) if PLOT_ERRORS else rc
     except UsageError as exc:
         print(f"fieldplc {_command_name(args)}: error: {exc}", file=sys.stderr)
         return 2

@@ -53,7 +53,13 @@ class _PartedLog(Driver):
     and the next opened at ``max_bytes``, each part opening with its comment lines (the
     program, the units, the parameter block at start) and the CSV header, every row flushed to
     the OS. A subclass names ``kind``, ``units`` and ``columns`` and fills ``_in`` before the
-    scan; :meth:`_write` writes the row after it."""
+    scan; :meth:`_write` writes the row after it.
+
+    A log that cannot be written any more (a full disk, a removed drive) stops, and the program
+    runs on: a soft-PLC does not stop its machine for its log. ``error`` then says which file,
+    why and from which scan on, ``lost`` counts the rows not logged; the rows written before
+    stay as they are (a row the failure cut short is the last line, which replay leaves out
+    and names). Only a log that cannot start at all stops the start."""
 
     name = "data-log"
     kind = units = ""
@@ -72,10 +78,13 @@ class _PartedLog(Driver):
         self._writer = None
         self._params = b""
         self._in: list = []
+        self.error = ""             # why the log stopped, "" while it runs
+        self.lost = 0               # rows not logged since it stopped
 
     def _next_part(self) -> None:
         if self._f is not None:
             self._f.close()
+            self._f = None
         self.part += 1
         path = f"{self.prefix}-{self.part:04d}.csv"
         d = os.path.dirname(path)
@@ -94,20 +103,52 @@ class _PartedLog(Driver):
         self.files.append(path)
 
     def open(self, image: ProcessImage) -> None:
-        if self._f is None:
-            self._next_part()
+        if self._f is None and not self.error:
+            try:
+                self._next_part()
+            except OSError as exc:
+                raise RuntimeError(f"data log: cannot write {self.prefix}-{self.part:04d}.csv: "
+                                   f"{exc.strerror or exc}") from None
 
     def _write(self, row: list) -> None:
-        self._writer.writerow(row)
-        self._f.flush()
-        self.rows += 1
-        if self._f.tell() >= self.max_bytes:
-            self._next_part()
+        if self.error:
+            self.lost += 1
+            return
+        try:
+            self._writer.writerow(row)
+            self._f.flush()
+            self.rows += 1
+            if self._f.tell() >= self.max_bytes:
+                self._next_part()
+        except OSError as exc:
+            self._stop(exc, row[0])
+
+    def _stop(self, exc: OSError, t_ms) -> None:
+        """The log cannot be written: say so, release the file, log nothing more."""
+        path = f"{self.prefix}-{self.part:04d}.csv"
+        self.error = (f"cannot write {path}: {exc.strerror or exc}; the log stopped at "
+                      f"t = {t_ms} ms ({self.rows} rows logged)")
+        self.lost += 1
+        if self._f is not None:
+            try:
+                self._f.close()             # (flushes what it can: a row cut short at most)
+            except OSError:
+                pass
+            self._f = None
 
     def close(self) -> None:
         if self._f is not None:
-            self._f.close()
-            self._f = None
+            f, self._f = self._f, None
+            try:
+                f.close()
+            except OSError as exc:
+                self.error = self.error or f"cannot write {self.files[-1]}: " \
+                                           f"{exc.strerror or exc} (at the end)"
+
+    def summary(self) -> dict:
+        """The log's files and, once it stopped, why and how many rows it did not log."""
+        return {"log": list(self.files),
+                **({"log_error": self.error, "log_rows_lost": self.lost} if self.error else {})}
 
 
 class DataLog(_PartedLog):

@@ -9,7 +9,11 @@ import json
 import os
 import time
 
-__all__ = ["index_path", "record"]
+__all__ = ["index_path", "record", "figures", "PLOT_ERRORS"]
+
+#: figures a command could not write (a full disk): the command prints its results all the same,
+#: then the CLI says these and exits 1 (host.cli.main)
+PLOT_ERRORS: list[str] = []
 
 
 def index_path() -> str:
@@ -39,3 +43,23 @@ def record(name: str, paths: list[str]) -> None:
         os.replace(tmp, path)
     except OSError:
         pass
+
+
+def figures(name: str | None, res: dict, make, key: str = "plots") -> list[str]:
+    """``res[key] = make()`` (the paths of the figures it wrote) and the figures recorded as
+    ``name``'s (None: the caller records them). A figure that cannot be written (a full disk, a folder removed meanwhile) is not
+    the end of the results it draws: ``res[key]`` is then empty, ``res["plots_error"]`` says
+    why, and so does :data:`PLOT_ERRORS`, which the command line says after the results."""
+    try:
+        paths = list(make())
+    except OSError as exc:
+        why = f"{exc.filename}: " if exc.filename else ""
+        msg = f"figures not written: {why}{exc.strerror or exc}"
+        res[key] = []
+        res["plots_error"] = msg
+        PLOT_ERRORS.append(msg)
+        return []
+    res[key] = paths
+    if name:
+        record(name, paths)
+    return paths

@@ -54,7 +54,7 @@ def judged(bench: SoybeanBench, now_ms: float) -> dict:
 def _run(program, drivers, seconds, realtime, on_start, log_prefix, taps=()):
     """The session's runtime: ``drivers``, then ``taps`` (they see the drivers' inputs), then
     the data log (last: it sees every input and output of the scan); run for ``seconds``
-    (None: until stopped). Returns the runtime and the log's files."""
+    (None: until stopped). Returns the runtime and the log (None without one)."""
     drivers = [*drivers[:1], *taps, *drivers[1:]]
     log = None
     if log_prefix:
@@ -66,27 +66,28 @@ def _run(program, drivers, seconds, realtime, on_start, log_prefix, taps=()):
         on_start(rt, program)
     with stop_on_signals(rt):
         rt.run(duration_ms=None if seconds is None else int(seconds * 1000))
-    return rt, (log.files if log is not None else [])
+    return rt, log
 
 
-def _timing(rt, log_files) -> dict:
+def _timing(rt, log) -> dict:
     s = rt.stats.summary()
     return {"scans": s["scans"], "scan_us": s["scan_us"], "lateness_ms": s["lateness_ms"],
             "overruns": s["overruns"], "overruns_off_cpu": s["overruns_off_cpu"],
             "skipped_ticks": s["skipped_ticks"],
-            "stopped_early": rt.stop_requested, "log": log_files}
+            "stopped_early": rt.stop_requested,
+            **(log.summary() if log is not None else {"log": []})}
 
 
 def remote_session(program, io, seconds, realtime, extra_drivers, on_start, log_prefix,
                    meta) -> dict:
     """``program`` with its I/O on the remote modules of ``io`` (and ``extra_drivers``)."""
-    rt, files = _run(program, [io, *extra_drivers], seconds, realtime, on_start, log_prefix)
+    rt, log = _run(program, [io, *extra_drivers], seconds, realtime, on_start, log_prefix)
     c = getattr(program, "classifier", None)
     counts = ({"decided_plants": c.plants, "decided_rejected": c.rejected,
                "objects": c.objects} if c is not None else {})
     return {**meta, "seconds": rt.now_ms / 1000.0, "realtime": realtime, **counts,
             "faults": getattr(program, "fault_events", 0), "io": io.summary(),
-            **_timing(rt, files)}
+            **_timing(rt, log)}
 
 
 def check_belt_speed(speed_m_s: float) -> None:
@@ -129,7 +130,7 @@ def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
         from host.experiments.explain import ExplainTap
         tap = ExplainTap(program, bench)
         taps.insert(0, tap)
-    rt, files = _run(program, [bench, *extra_drivers], seconds, realtime, on_start, log_prefix,
+    rt, log = _run(program, [bench, *extra_drivers], seconds, realtime, on_start, log_prefix,
                      taps)
     counts, outs = judged(bench, rt.now_ms)
     extra = {}
@@ -141,5 +142,5 @@ def run_session(seconds: float | None, speed_m_s: float, model: str, seed: int,
     return {
         "model": model, "speed_m_s": speed_m_s, "seconds": rt.now_ms / 1000.0,
         "realtime": realtime, "seed": seed, "engine": engine, **counts,
-        "faults": program.fault_events, **_timing(rt, files), **extra,
+        "faults": program.fault_events, **_timing(rt, log), **extra,
     }

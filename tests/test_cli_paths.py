@@ -271,3 +271,26 @@ def test_bench_modbus_part_on_one_second():
     fl = rt["flood"]
     assert fl["connections"] == 1000 and fl["refused"] >= 500    # closed at once, not queued
     assert fl["closed_by_server"] + fl["not_closed"] + fl["failed"] == 1000
+
+
+@pytest.mark.parametrize("argv, figure", [
+    (["experiment", "vision-kalman", "--frames", "3"], "vision-kalman.png"),
+    (["run", "--seconds", "2", "--log", "LOG"], "session.png"),
+])
+def test_a_figure_that_cannot_be_written_does_not_cost_the_results(tmp_path, argv, figure):
+    # a full disk at the figures (/dev/full refuses every write with ENOSPC) ended the
+    # command with the error alone: the results of an hour's experiment were not printed
+    import os
+    plots = tmp_path / "plots"
+    plots.mkdir()
+    os.symlink("/dev/full", plots / figure)
+    argv = [str(tmp_path / "log") if a == "LOG" else a for a in argv]
+    p = subprocess.run([sys.executable, "-m", "host.cli", *argv, "--plots", str(plots),
+                        "--json", "--quiet"], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "FIELDPLC_PLOTS_INDEX": str(tmp_path / "i.json")})
+    assert p.returncode == 1, p.stderr[-800:]
+    res = json.loads(p.stdout)                      # the results, whole
+    assert res["plots"] == [] and res["plots_error"] == ("figures not written: No space left "
+                                                         "on device")
+    assert "error: figures not written: No space left on device" in p.stderr
+    assert "Traceback" not in p.stderr

@@ -260,3 +260,58 @@ def test_serve_boom_writes_its_log(tmp_path):
     assert f"data log: {tmp_path / 'b'}-0000.csv" in p.stdout
     rep = replay([str(tmp_path / "b-0000.csv")])
     assert rep.mismatches == 0 and rep.scans >= 150
+
+
+def test_a_log_that_cannot_be_written_stops_and_the_program_runs_on(tmp_path):
+    # a full disk ended the run (serve too): the runtime took the log's OSError for the
+    # program's, and the run's results were lost with it
+    import errno
+    from host.runtime import Runtime, VirtualClock
+    import numpy as np
+    from plc.soybean_program import SoybeanProgram
+    from sim.plants import draw_plant_population, lay_out_row
+    from sim.soybean_bench import SoybeanBench
+
+    class Full:
+        def write(self, text):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        def flush(self):
+            pass
+
+        def close(self):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    rng = np.random.default_rng(2)
+    objs = lay_out_row(rng, draw_plant_population(rng, 20))
+    prog = SoybeanProgram()
+    log = DataLog(str(tmp_path / "r"), prog)
+    rt = Runtime(prog, [SoybeanBench(objs, 0.3, rng), log], clock=VirtualClock())
+    for _ in range(50):
+        rt.step()
+    real, log._f = log._f, Full()                 # the disk is full from the 51st row on
+    log._writer = __import__("csv").writer(log._f)
+    for _ in range(30):
+        rt.step()                                 # no error: the program runs on
+    real.close()
+    rt.close()
+    assert rt.tick == 80 and log.rows == 50 and log.lost == 30
+    assert log.error == (f"cannot write {tmp_path / 'r'}-0000.csv: No space left on device; "
+                         f"the log stopped at t = 500 ms (50 rows logged)")
+    assert log.summary() == {"log": log.files, "log_error": log.error, "log_rows_lost": 30}
+    rep = replay(log.files)                       # what was logged is all there
+    assert rep.scans == 50 and rep.mismatches == 0
+
+
+def test_run_says_a_log_that_stopped_and_reports_its_results(tmp_path):
+    # /dev/full refuses every write with ENOSPC, as a full disk does
+    os.symlink("/dev/full", tmp_path / "s-0000.csv")
+    p = subprocess.run([sys.executable, "-m", "host.cli", "run", "--seconds", "2", "--log",
+                        str(tmp_path / "s"), "--json", "--quiet"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-800:]
+    res = json.loads(p.stdout)
+    assert res["scans"] == 200 and res["log_rows_lost"] == 200
+    assert "No space left on device" in res["log_error"]
+    assert f"data log: {res['log_error']}; 200 rows not logged" in p.stderr
+    assert "Traceback" not in p.stderr

@@ -345,12 +345,13 @@ def finish(res: dict, plots_dir: str | None) -> list[str]:
     paths: list[str] = []
     if plots_dir:
         from host.experiments.explain_plots import write_plots
-        paths = write_plots(records, plots_dir)
+        from host.plots_index import figures
+        # (a figure that cannot be written is said after the records, not their end)
+        paths = figures(None, res, lambda: write_plots(records, plots_dir),
+                        key="explain_plots")
     for r in records:
         r.pop("trace", None)
     res["explain_summary"] = summarise(records)
-    if plots_dir:
-        res["explain_plots"] = paths
     return paths
 
 

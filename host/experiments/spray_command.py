@@ -47,9 +47,8 @@ def _run(args) -> int:
     res["bars_missed"] = P.spray_bars(res)
     if args.plots:
         from host.experiments.spray_plots import write_figures
-        res["plots"] = write_figures(res, keep, args.plots)
-        from host.plots_index import record
-        record(args.name, res["plots"])
+        from host.plots_index import figures
+        figures(args.name, res, lambda: write_figures(res, keep, args.plots))
     if args.json:
         emit_json(res)
         return 0

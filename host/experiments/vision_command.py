@@ -43,7 +43,7 @@ def run(args) -> int:
 def _run(args) -> int:
     from host.console import emit_json, progress, table
     from host.experiments import vision as V
-    from host.plots_index import record
+    from host.plots_index import figures
 
     seed = V.DEFAULT_SEED if args.seed_default else args.seed
     if args.name == "vision-accuracy":
@@ -91,8 +91,8 @@ def _run(args) -> int:
             res = V.vision_kalman(seed=seed, frames=n, pipeline=args.pipeline, progress=step)
         if args.plots:
             from host.experiments.vision_plots import kalman_figure
-            res["plots"] = [kalman_figure(res, os.path.join(args.plots, "vision-kalman.png"))]
-            record(args.name, res["plots"])
+            figures(args.name, res, lambda: [kalman_figure(res, os.path.join(
+                args.plots, "vision-kalman.png"))])
         if args.json:
             emit_json(res)
             return 0
@@ -120,8 +120,7 @@ def _run(args) -> int:
         res["bars_missed"] = C.closed_loop_bars(res)
         if args.plots:
             from host.experiments.vision_plots import closed_loop_figures
-            res["plots"] = closed_loop_figures(tracks, args.plots)
-            record(args.name, res["plots"])
+            figures(args.name, res, lambda: closed_loop_figures(tracks, args.plots))
         if args.json:
             emit_json(res)
             return 0
