@@ -220,3 +220,26 @@ def test_the_closed_loop_drives_the_boom_onto_the_row():
         assert m["points"] >= 5 and m["within_15cm"] == 1.0 and m["mean_abs_cm"] < 6.0
         assert m["both_commanded"] == 0
     assert closed_loop(**kw) == a                     # same seed, same run
+
+
+def test_a_drawing_that_cannot_be_written_costs_only_itself(tmp_path):
+    # one drawing on a full disk (/dev/full refuses every write with ENOSPC) ended vision
+    # detect with a usage error and no results: a folder of a thousand images lost them all
+    import os
+    import subprocess
+    import sys
+    draw = tmp_path / "d"
+    draw.mkdir()
+    os.symlink("/dev/full", draw / "synthetic-000-guidance.png")
+    p = subprocess.run([sys.executable, "-m", "host.cli", "vision", "detect", "--synthetic", "2",
+                        "--draw", str(draw), "--json"], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 1, p.stderr[-800:]
+    first, second = json.loads(p.stdout)["results"]
+    assert first["draw_error"] == f"--draw: cannot write {draw}/synthetic-000-guidance.png"
+    assert "drawn" not in first and first["guidance"] is not None
+    assert second["drawn"] == f"{draw}/synthetic-001-guidance.png"
+    assert os.path.getsize(second["drawn"]) > 0
+    assert ("error: 1 of 2 drawings not written; the first: cannot write "
+            f"{draw}/synthetic-000-guidance.png") in p.stderr
+    assert "Traceback" not in p.stderr

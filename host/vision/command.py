@@ -69,16 +69,37 @@ def _synthetic(n: int, seed: int, size=(1920, 1080)):
         yield f"synthetic-{k:03d}", frame, truth, cam
 
 
-def _draw(folder: str, name: str, frame, det: Detection, truth=None) -> str:
+def _draw(r: dict, folder: str, name: str, frame, det: Detection, truth=None) -> None:
+    """The frame with its lines drawn, as ``r["drawn"]``; a drawing that cannot be written (a
+    full disk) is ``r["draw_error"]``, and the results of every image are kept."""
     import cv2
 
     from host.vision.draw import draw_detection
 
-    os.makedirs(folder, exist_ok=True)
     path = os.path.join(folder, Path(name).stem + "-guidance.png")
-    if not cv2.imwrite(path, draw_detection(frame, det, truth)):
-        raise _Usage(f"--draw: cannot write {path}")
-    return path
+    try:
+        os.makedirs(folder, exist_ok=True)
+        ok = cv2.imwrite(path, draw_detection(frame, det, truth))
+    except (OSError, cv2.error):
+        ok = False
+    if ok:
+        r["drawn"] = path
+        return
+    r["draw_error"] = f"--draw: cannot write {path}"
+    if os.path.isfile(path) and not os.path.islink(path):
+        try:
+            os.unlink(path)            # what a failed write left of it
+        except OSError:
+            pass
+
+
+def _say_draw_errors(results: list) -> None:
+    """Drawings that could not be written, said after the results (the CLI exits 1)."""
+    bad = [r["draw_error"] for r in results if r.get("draw_error")]
+    if bad:
+        from host.plots_index import PLOT_ERRORS
+        PLOT_ERRORS.append(f"{len(bad)} of {len(results)} drawings not written; the first: "
+                           f"{bad[0].split(': ', 1)[1]}")
 
 
 def cmd_detect(args) -> int:
@@ -95,7 +116,7 @@ def cmd_detect(args) -> int:
                  "truth": {"heading_deg": round(truth.heading_deg, 3),
                            "offset_cm": round(truth.offset_cm, 3)}}
             if args.draw:
-                r["drawn"] = _draw(args.draw, name, frame, det, truth.guidance_px)
+                _draw(r, args.draw, name, frame, det, truth.guidance_px)
             results.append(r)
     else:
         if not args.images:
@@ -112,10 +133,11 @@ def cmd_detect(args) -> int:
             det = detect(frame, args.pipeline, **params)
             r = {"image": str(p), **det.as_json()}
             if args.draw:
-                r["drawn"] = _draw(args.draw, p.name, frame, det)
+                _draw(r, args.draw, p.name, frame, det)
             results.append(r)
     single = len(results) == 1 and not args.synthetic and len(args.images) == 1 and \
         not Path(args.images[0]).is_dir()
+    _say_draw_errors(results)
     if args.json:
         _emit({k: v for k, v in results[0].items() if k != "image"} if single else
               {"results": results})
@@ -135,6 +157,8 @@ def cmd_detect(args) -> int:
                    else ""))
         if r.get("drawn"):
             print(f"  drawn: {r['drawn']}")
+        elif r.get("draw_error"):
+            print(f"  not drawn: {r['draw_error']}")
     return 0
 
 
