@@ -739,10 +739,12 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     except CalibrationError as exc:
         raise UsageError(str(exc)) from None
     plot = args.plot or os.path.join("out", f"calibrate-{args.sensor}.png")
-    os.makedirs(os.path.dirname(plot) or ".", exist_ok=True)
-    residual_plot(res, plot)
     obj = res.as_json()
-    obj["plot"] = plot
+    from host.plots_index import figures
+    # (a plot that cannot be written is said after the fit, which is printed all the same)
+    drawn = figures(None, obj, lambda: [residual_plot(res, plot)])
+    del obj["plots"]
+    obj["plot"] = plot if drawn else None
     obj["source"] = args.csv or "simulated"
     if args.json:
         _emit_json(obj)
@@ -756,7 +758,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     rows = [[f"{d * 10:.0f}", f"{raw:.1f}", f"{r * 10:+.3f}"]
             for (raw, d), r in zip(res.points, res.residuals_cm)]
     table("residuals", ["distance / mm", "mean raw", "residual / mm"], rows)
-    print(f"residual plot: {plot}")
+    if obj["plot"]:
+        print(f"residual plot: {plot}")
     return 0
 
 
@@ -1275,6 +1278,11 @@ def _check_output_paths(args) -> None:
     log = getattr(args, "log", None)
     if log:
         _writable_folder(os.path.dirname(log), "--log")
+    plot = getattr(args, "plot", None)
+    if plot:
+        if os.path.isdir(plot):
+            raise UsageError(f"--plot {plot}: a folder, not a file")
+        _writable_folder(os.path.dirname(plot), "--plot")
     retain = getattr(args, "retain", None)
     if retain and not getattr(args, "no_retain", False):
         if os.path.isdir(retain):

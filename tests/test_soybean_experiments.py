@@ -156,3 +156,24 @@ def test_the_weed_bar_ends_at_0_8_m_s():
     assert recognition_bars(res) == []
     res["weeds_as_plants"]["adaptive"]["0.8"] = 0.031
     assert recognition_bars(res) == ["adaptive takes 0.0310 of weeds for plants at 0.8 m/s"]
+
+
+def test_calibrate_prints_its_fit_when_the_plot_cannot_be_written(tmp_path):
+    # the fit (the PLC's slope and intercept) was lost to a plot on a full disk, and --plot in
+    # a folder that takes no file was found only after the fit
+    import os
+    os.symlink("/dev/full", tmp_path / "full.png")
+    p = subprocess.run([sys.executable, "-m", "host.cli", "calibrate", "--sensor", "laser",
+                        "--plot", str(tmp_path / "full.png"), "--json"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 1, p.stderr[-800:]
+    res = json.loads(p.stdout)
+    assert res["plot"] is None and res["plots_error"].endswith("No space left on device")
+    assert abs(res["slope_cm_per_count"] - 0.0007239) < 2e-5 and res["r2"] > 0.999
+    assert "error: figures not written" in p.stderr and "Traceback" not in p.stderr
+    for bad, says in ((tmp_path, "a folder, not a file"), ("/proc/x.png", "cannot write to "
+                                                                        "--plot /proc")):
+        p = subprocess.run([sys.executable, "-m", "host.cli", "calibrate", "--sensor", "laser",
+                            "--plot", str(bad), "--json"], capture_output=True, text=True,
+                           timeout=120)
+        assert p.returncode == 2 and says in p.stderr and p.stdout == ""
