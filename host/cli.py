@@ -426,6 +426,7 @@ def cmd_sim_io(args: argparse.Namespace) -> int:
 
     if args.seconds is not None and not 0 < args.seconds <= 86400:
         raise UsageError(f"--seconds must be in (0, 86400], got {args.seconds}")
+    _check_speed("soybean", args.speed)
     try:
         cfg = load_io_config(args.config)
         bench = soybean_world(args.seconds, args.speed, args.seed,

@@ -146,6 +146,9 @@ def test_a_reader_that_goes_away_ends_the_command_quietly():
     (["experiment", "soybean-points", "--seed", "-5"], "--seed must be in 0..2^63-1, got -5"),
     (["vision", "detect", "--synthetic", "1", "--seed", "-1"], "--seed must be in 0..2^63-1"),
     (["run", "--speed", "0"], "--speed 0 m/s is outside the conveyor's 0.1-2 m/s"),
+    (["sim-io", "--config", "examples/io/soybean.toml", "--speed", "inf", "--seconds", "1"],
+     "--speed inf m/s is outside the conveyor's 0.1-2 m/s"),
+    (["bench", "--only", ","], "--only ',' names no part"),
     # a NaN passed every range check written as two comparisons and ended in int()'s traceback
     (["run", "--seconds", "nan"], "--seconds must be in (0, 86400], got nan"),
     (["run", "--program", "example", "--seconds", "nan"], "--seconds must be in (0, 86400]"),
