@@ -384,8 +384,14 @@ def _log_watch(rt, watches: list) -> None:
 
 
 def _say_log_error(res: dict) -> None:
-    """At the end of run and serve: a data log that stopped, and the rows it did not log (on
-    stderr, with --json too)."""
+    """At the end of run and serve: the previous log of the prefix, moved aside, and a data log
+    that stopped, with the rows it did not log (on stderr, with --json too)."""
+    kept = res.get("log_previous_kept")
+    if kept:
+        where = kept[0][:-len("-0000.csv")] + "-*.csv" if kept[0].endswith("-0000.csv") \
+            else kept[0]
+        print(f"data log: the log already at this prefix was kept, as {where} "
+              f"({len(kept)} file{'s' if len(kept) > 1 else ''})", file=sys.stderr)
     if res.get("log_error"):
         print(f"data log: {res['log_error']}; {res['log_rows_lost']} rows not logged",
               file=sys.stderr)

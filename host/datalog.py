@@ -21,6 +21,8 @@ from __future__ import annotations
 import csv
 import glob
 import os
+import re
+import time
 from dataclasses import dataclass, field
 
 from host.infile import limited_lines, not_a_file
@@ -80,6 +82,8 @@ class _PartedLog(Driver):
         self._in: list = []
         self.error = ""             # why the log stopped, "" while it runs
         self.lost = 0               # rows not logged since it stopped
+        self.run_id = ""            # in every part's first line: the parts of one run
+        self.kept: list[str] = []   # a previous log of the prefix, moved aside (its new names)
 
     def _next_part(self) -> None:
         if self._f is not None:
@@ -92,7 +96,7 @@ class _PartedLog(Driver):
             os.makedirs(d, exist_ok=True)
         self._f = open(path, "w", newline="")
         self._f.write(f"# fieldplc data log, {self.kind} program, 10 ms PLC record, part "
-                      f"{self.part}\n")
+                      f"{self.part}, run {self.run_id}\n")
         self._f.write(f"# units: {self.units}\n")
         words = self.program.params.to_words()
         self._f.write("# program parameters at start: "
@@ -102,13 +106,43 @@ class _PartedLog(Driver):
         self._params = b""  # every part starts with the parameter block
         self.files.append(path)
 
+    def _keep_previous(self) -> None:
+        """A log already at the prefix (the last run's) is moved aside whole, to
+        ``PREFIX@YYYYmmdd-HHMMSS-NNNN.csv`` (its part 0's time), not overwritten: its part 0
+        replaced by this run's and its later parts left beside it made one "log" that replay
+        found different from the program in every scan after the first part."""
+        folder = os.path.dirname(self.prefix) or "."
+        base = os.path.basename(self.prefix)
+        pat = re.compile(re.escape(base) + r"-(\d{4,})\.csv$")
+        try:
+            # (files only: a part made a link to /dev/null, say, is written through as before)
+            names = sorted((int(m.group(1)), n) for n in os.listdir(folder)
+                           if (m := pat.match(n)) and os.path.isfile(os.path.join(folder, n)))
+        except OSError:
+            return                      # no folder yet: nothing to keep
+        if not names:
+            return
+        first = os.path.join(folder, names[0][1])
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(os.path.getmtime(first)))
+        aside, k = f"{self.prefix}@{stamp}", 1
+        while glob.glob(glob.escape(aside) + "-*.csv"):
+            k += 1
+            aside = f"{self.prefix}@{stamp}.{k}"
+        for n, name in names:
+            new = f"{aside}-{n:04d}.csv"
+            os.rename(os.path.join(folder, name), new)
+            self.kept.append(new)
+
     def open(self, image: ProcessImage) -> None:
         if self._f is None and not self.error:
             try:
+                self._keep_previous()
+                self.run_id = (time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()) + "/" +
+                               os.urandom(4).hex())
                 self._next_part()
             except OSError as exc:
-                raise RuntimeError(f"data log: cannot write {self.prefix}-{self.part:04d}.csv: "
-                                   f"{exc.strerror or exc}") from None
+                raise RuntimeError(f"data log: cannot write {self.prefix}-"
+                                   f"{max(self.part, 0):04d}.csv: {exc.strerror or exc}") from None
 
     def _write(self, row: list) -> None:
         if self.error:
@@ -146,8 +180,10 @@ class _PartedLog(Driver):
                                            f"{exc.strerror or exc} (at the end)"
 
     def summary(self) -> dict:
-        """The log's files and, once it stopped, why and how many rows it did not log."""
+        """The log's files and, once it stopped, why and how many rows it did not log; the
+        previous log of the prefix, moved aside at the start."""
         return {"log": list(self.files),
+                **({"log_previous_kept": list(self.kept)} if self.kept else {}),
                 **({"log_error": self.error, "log_rows_lost": self.lost} if self.error else {})}
 
 
@@ -436,6 +472,7 @@ def replay(paths: list[str], engine: str = "python") -> ReplayReport:
         if not found:
             raise LogError(f"no log file matches {p}")
         files += found
+    _one_log(files)
     kind = _program_of(files[0])
     if kind != "soybean":
         return _replay_located(files, kind, engine)
@@ -491,6 +528,37 @@ class _Tally:
         if self.scans == 0:
             raise LogError("the log has no rows")
         return ReplayReport(files, self.scans, self.mismatches, self.first, cut)
+
+
+_PART = re.compile(r"# fieldplc data log, .*, part (\d+)(?:, run (\S+))?\s*$")
+
+
+def _one_log(files: list[str]) -> None:
+    """The files are the parts of one run, from part 0 in order (their first lines say which
+    part of which run), or a LogError naming the file that is not: a log starts at part 0 (the
+    program's state before), and a part of another run replayed after this one's differs from
+    the program in every scan. Logs without part numbers (none are written now) pass."""
+    run0 = None
+    for k, path in enumerate(files):
+        try:
+            with _open_log(path) as f:
+                first = next(_text_lines(path, f), (0, ""))[1]
+        except OSError as exc:
+            raise LogError(f"cannot read {path}: {exc.strerror}") from None
+        m = _PART.match(first)
+        if m is None:
+            return
+        part, run = int(m.group(1)), m.group(2)
+        if k == 0:
+            run0 = run
+        if part != k:
+            raise LogError(f"{path} is part {part} of its log, where part {k} belongs: a "
+                           f"replay takes a log's parts from part 0, in order" if k else
+                           f"{path} is part {part} of its log: a replay starts at part 0 "
+                           f"(the program's state before part {part} is in the parts before)")
+        if run != run0 and run is not None and run0 is not None:
+            raise LogError(f"{path} is part {part} of run {run}, not of run {run0} like "
+                           f"{files[0]}: the files are not one log")
 
 
 def _program_of(path: str) -> str:

@@ -315,3 +315,42 @@ def test_run_says_a_log_that_stopped_and_reports_its_results(tmp_path):
     assert "No space left on device" in res["log_error"]
     assert f"data log: {res['log_error']}; 200 rows not logged" in p.stderr
     assert "Traceback" not in p.stderr
+
+
+def test_a_second_log_at_a_prefix_keeps_the_first_and_replay_takes_one_log(tmp_path):
+    # the second run overwrote part 0 and left the first run's later parts beside it:
+    # `replay PREFIX-*.csv` then found the program different in every scan after part 0
+    import glob
+    from host.runtime import Runtime, VirtualClock
+    import numpy as np
+    from plc.soybean_program import SoybeanProgram
+    from sim.plants import draw_plant_population, lay_out_row
+    from sim.soybean_bench import SoybeanBench
+
+    def logged(scans):
+        rng = np.random.default_rng(2)
+        objs = lay_out_row(rng, draw_plant_population(rng, 20))
+        prog = SoybeanProgram()
+        log = DataLog(str(tmp_path / "r"), prog, max_bytes=20_000)
+        Runtime(prog, [SoybeanBench(objs, 0.3, rng), log], clock=VirtualClock()).run(
+            scans=scans)
+        return log
+
+    first = logged(1500)
+    assert len(first.files) >= 3 and not first.kept
+    second = logged(100)
+    assert second.files == [str(tmp_path / "r-0000.csv")]
+    assert len(second.kept) == len(first.files)
+    assert all(k.startswith(str(tmp_path / "r@")) for k in second.kept)
+    assert sorted(glob.glob(str(tmp_path / "r-*.csv"))) == second.files
+    assert second.summary()["log_previous_kept"] == second.kept
+    assert replay([str(tmp_path / "r-*.csv")]).mismatches == 0
+    kept = replay(second.kept)
+    assert kept.scans == 1500 and kept.mismatches == 0         # the first run, whole
+    with pytest.raises(LogError, match=r"is part 1 of run .*, not of run .*: the files are "
+                                       r"not one log"):
+        replay([second.files[0], second.kept[1]])
+    with pytest.raises(LogError, match=r"is part 1 of its log: a replay starts at part 0"):
+        replay(second.kept[1:])
+    with pytest.raises(LogError, match=r"is part 2 of its log, where part 1 belongs"):
+        replay([second.kept[0], second.kept[2]])
