@@ -393,7 +393,7 @@ def _csv_rows(paths: list[str], columns: tuple, cut: list | None = None):
                 if ln.startswith("#"):
                     continue
                 if header is None:
-                    header = next(csv.reader([ln]), [])
+                    header = _fields(path, no, ln)
                     if tuple(header) != columns:
                         raise LogError(f"{path}: not a fieldplc data log (header {header})")
                     continue
@@ -403,7 +403,7 @@ def _csv_rows(paths: list[str], columns: tuple, cut: list | None = None):
                     raise LogError(f"{path} line {short[0]}: a row cut short ({short[1]} of "
                                    f"{len(columns)} fields) with rows after it: the log is "
                                    f"damaged there")
-                row = next(csv.reader([ln]), [])
+                row = _fields(path, no, ln)
                 if len(row) != len(columns) or not ln.endswith("\n"):
                     short = (no, len(row))
                     continue
@@ -412,6 +412,16 @@ def _csv_rows(paths: list[str], columns: tuple, cut: list | None = None):
                 raise LogError(f"{path}: not a fieldplc data log (no header)")
             if short is not None and cut is not None:
                 cut.append({"file": path, "line": short[0]})
+
+
+def _fields(path: str, no: int, line: str) -> list[str]:
+    """A line's CSV fields, or a LogError naming it (a carriage return or a NUL inside a
+    field: the log is damaged there)."""
+    try:
+        return next(csv.reader([line]), [])
+    except csv.Error as exc:
+        raise LogError(f"{path} line {no}: not a CSV row ({exc}): the log is damaged "
+                       f"there") from None
 
 
 #: no line the logger writes comes near this (a row is some hundred bytes): a longer one is

@@ -123,6 +123,17 @@ def test_a_row_cut_short_in_the_middle_is_damage_not_the_end(tmp_path):
         replay([path])
 
 
+def test_a_carriage_return_inside_a_row_is_damage_named_by_its_line(tmp_path):
+    # (found by flipping random bytes of a log: csv's own error ended replay in a traceback)
+    def edit(lines, head):
+        lines[head + 40] = lines[head + 40][:10] + "\r" + lines[head + 40][11:]
+        return "".join(lines)
+    path, head = _damaged(tmp_path, edit)
+    with pytest.raises(LogError, match=rf"line {head + 41}: not a CSV row \(new-line "
+                                       rf"character seen in unquoted field.*damaged there"):
+        replay([path])
+
+
 @pytest.mark.parametrize("where", ["comment", "row"])
 def test_a_byte_that_is_not_text_names_its_line(tmp_path, where):
     # a binary file or a damaged byte ended in UnicodeDecodeError's traceback; in the
