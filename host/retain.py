@@ -47,6 +47,20 @@ def retained_names(program) -> list[str]:
     return out
 
 
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _declared_type(program, path: str):
+    """The IEC type ``path`` (``classifier.plants``) is declared with in ``program``'s class
+    (an FB instance's by its declared FB class: the ST engine's instances are its own)."""
+    from plc import decl
+    t = getattr(program, "_cls", type(program))
+    for part in path.split("."):
+        t = decl.declared(t)[part][1]
+    return t
+
+
 def _get(obj, path: str):
     for part in path.split("."):
         obj = getattr(obj, part)
@@ -92,6 +106,7 @@ class RetainStore:
         self._v_block = (self.hmap.hold_start + 2 * self.hmap.param_regs.start,
                          2 * len(self.hmap.param_regs))
         self.names = retained_names(program)
+        self._types = {n: _declared_type(program, n) for n in self.names}
         self.layout = self._layout()
 
     def _layout(self) -> str:
@@ -129,8 +144,20 @@ class RetainStore:
         if not isinstance(params, list) or len(params) != len(self.hmap.param_regs) or \
                 not isinstance(counters, dict) or set(counters) != set(self.names):
             return None, f"retain: {self.path} is incomplete: cold start"
+        # every value an integer its variable can hold (a damaged file's "abc", 1e999, 1.5,
+        # null or 2**70 ended serve's start in a traceback, or put into an INT what it cannot
+        # hold)
+        for k, w in enumerate(params):
+            if not _is_int(w) or not -32768 <= w <= 32767:
+                return None, (f"retain: {self.path}: parameter word {k} = {w!r} is no value "
+                              f"of an INT: cold start")
+        for n, v in counters.items():
+            t = self._types[n]
+            if not _is_int(v) or not t.lo <= v <= t.hi:
+                return None, (f"retain: {self.path}: {n} = {v!r} is no value of its type "
+                              f"{t.name}: cold start")
         try:
-            self.hmap.block.from_words([int(w) for w in params])
+            self.hmap.block.from_words(params)
         except (ValueError, TypeError) as exc:
             return None, f"retain: {self.path} holds a parameter block the program refuses " \
                          f"({exc}): cold start"

@@ -271,3 +271,31 @@ def test_a_retain_file_that_cannot_be_written_is_refused_before_the_start(tmp_pa
                        capture_output=True, text=True, timeout=60, env=ENV)
     assert p.returncode == 2 and "cannot write to --retain /proc" in p.stderr
     assert "Traceback" not in p.stderr and "Modbus TCP on" not in p.stderr
+
+
+@pytest.mark.parametrize("where, value, says", [
+    ("counter", "abc", "= 'abc' is no value of its type INT"),
+    ("counter", 1.5, "= 1.5 is no value of its type INT"),
+    ("counter", None, "= None is no value of its type INT"),
+    ("counter", 2 ** 70, f"= {2 ** 70} is no value of its type INT"),
+    ("counter", True, "= True is no value of its type INT"),
+    ("param", float("inf"), "parameter word 3 = inf is no value of an INT"),
+    ("param", [], "parameter word 3 = [] is no value of an INT"),
+    ("param", 40000, "parameter word 3 = 40000 is no value of an INT"),
+])
+def test_a_retain_file_with_a_value_its_variable_cannot_hold_is_a_cold_start(tmp_path, where,
+                                                                             value, says):
+    # a damaged file's value ended serve's start in a traceback (int() of a list, of inf),
+    # or went into an INT counter that cannot hold it (2**70, 1.5 as 1)
+    path = tmp_path / "r.json"
+    _run(path, n_mm=12, scans=20)[3].close()
+    doc = json.loads(path.read_text())
+    if where == "counter":
+        doc["counters"]["classifier.plants"] = value
+    else:
+        doc["params"][N_MM] = value
+    path.write_text(json.dumps(doc))
+    prog, store, msgs, rt = _run(path, scans=3)
+    rt.close()
+    assert any(says in m and m.endswith("cold start") for m in msgs), msgs
+    assert prog.classifier.plants < 32768 and prog.pb.n_mm == 9      # the defaults
