@@ -165,6 +165,9 @@ def test_crbd_scores_a_folder(capsys, tmp_path):
     ("tmgem", b"\xe2\x28\xa1 not text", "not a CRBD TMGEM result file"),
     ("tmgem", b"1 2 3\n", "detection must have one line per image row (240)"),
     ("gt", b"0 50\n" * 300, "ground truth has 300 lines for an image 240 rows high"),
+    # a NaN or a spacing of 0 scored as rows not found: a lower CRDA, silently
+    ("gt", b"0 50\n" * 100 + b"nan 50\n" + b"0 50\n" * 19, "line 101: c_v nan, d_v 50.0"),
+    ("gt", b"0 50\n" * 10 + b"3 0\n" * 110, "line 11: c_v 3.0, d_v 0.0: the ground truth"),
 ])
 def test_a_crbd_file_that_does_not_fit_is_named(capsys, tmp_path, what, content, says):
     # a TMGEM file that could not be read, or did not fit its image, ended in a traceback,

@@ -34,6 +34,12 @@ def read_crp(path: str | Path) -> np.ndarray:
         raise ValueError(f"{path}: not a CRBD ground-truth file ({exc})") from None
     if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] == 0:
         raise ValueError(f"{path}: expected lines of 'c_v d_v', got shape {a.shape}")
+    bad = np.flatnonzero(~np.isfinite(a).all(axis=1) | ~(a[:, 1] > 0))
+    if bad.size:
+        # (a NaN or a spacing of 0 scored as a row not found: a silently lower CRDA)
+        raise ValueError(f"{path} line {bad[0] + 1}: c_v {float(a[bad[0], 0])!r}, d_v "
+                         f"{float(a[bad[0], 1])!r}: the ground truth needs a finite c_v and a "
+                         f"spacing d_v above 0")
     return a
 
 
