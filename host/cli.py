@@ -105,9 +105,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.explain:
         from host.experiments import explain
         explain.finish(res, args.plots)
-    _say_log_error(res)
     if args.json:
         _emit_json(res)
+        _say_log_error(res)
         return 0
     rows = [["plants", res["plants"]],
             ["plants passed safely", f"{res['plants_safe'] * 100:.1f} %"],
@@ -124,6 +124,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     table("soybean session", ["", "value"], rows)
     for f in res["log"]:
         print(f"data log: {f}")
+    sys.stdout.flush()
+    _say_log_error(res)
     for f in res.get("plots", []):
         print(f"plot: {f}")
     if args.explain:
