@@ -131,6 +131,80 @@ def test_a_valid_write_reaches_v_memory_and_a_bad_one_changes_nothing(bench):
         "adaptive")}
 
 
+def _raw(bench, method, path, body=None, headers=()):
+    """A request with the headers a browser on another site would send: (status, reply)."""
+    import http.client
+    c = http.client.HTTPConnection("127.0.0.1", bench.port, timeout=5)
+    try:
+        h = dict(headers)
+        c.putrequest(method, path, skip_host="Host" in h)
+        for k, v in h.items():
+            c.putheader(k, v)
+        if body is not None:
+            c.putheader("Content-Length", str(len(body)))
+        c.endheaders(body)
+        r = c.getresponse()
+        return r.status, json.loads(r.read() or b"null")
+    finally:
+        c.close()
+
+
+def test_a_page_of_another_site_can_neither_write_nor_read(bench):
+    # any page the operator had open could POST text/plain JSON to 127.0.0.1 (a "simple"
+    # cross-site request, no preflight) and change the parameter block; a rebound DNS name
+    # could read the process image
+    addr = SoybeanParams.address_of("c_leaf")
+    code, _ = bench.post("/api/params", b'{"c_leaf": 7}')
+    assert code == 200 and until(lambda: bench.rt.image.get_word("V", addr) == 7, 5)
+    own = f"127.0.0.1:{bench.port}"
+    for headers, status, says in (
+            ({"Content-Type": "text/plain"}, 415, "must be application/json, not text/plain"),
+            ({"Content-Type": "application/json", "Origin": "http://evil.example"}, 403,
+             "from another site (http://evil.example)"),
+            ({"Content-Type": "application/json", "Origin": "null"}, 403, "opaque origin"),
+            ({"Content-Type": "application/json", "Host": f"evil.example:{bench.port}"}, 403,
+             "is not this monitor's")):
+        code, reply = _raw(bench, "POST", "/api/params", b'{"c_leaf": 5}', headers)
+        assert (code, says in reply["error"]) == (status, True), (headers, reply)
+    code, reply = _raw(bench, "GET", "/api/state", headers={"Host": f"evil.example:{bench.port}"})
+    assert code == 403 and "is not this monitor's" in reply["error"]
+    time.sleep(0.1)
+    assert bench.rt.image.get_word("V", addr) == 7                   # nothing written
+    # the page's own requests, by address or by localhost
+    for host in (own, f"localhost:{bench.port}"):
+        code, reply = _raw(bench, "POST", "/api/params", b'{"c_leaf": 8}',
+                           {"Host": host, "Origin": f"http://{host}",
+                            "Content-Type": "application/json"})
+        assert code == 200, reply
+    assert until(lambda: bench.rt.image.get_word("V", addr) == 8, 5)
+
+
+def test_the_stream_refuses_a_page_of_another_site(bench):
+    import aiohttp
+
+    async def handshake(origin):
+        async with aiohttp.ClientSession() as s:
+            try:
+                async with s.ws_connect(bench.url.replace("http", "ws") + "/ws",
+                                        origin=origin) as ws:
+                    return (await ws.receive_json(timeout=5))["type"]
+            except aiohttp.WSServerHandshakeError as exc:
+                return exc.status
+    assert asyncio.run(handshake("http://evil.example")) == 403
+    assert asyncio.run(handshake(bench.url)) == "hello"
+
+
+def test_the_refusal_rule_itself():
+    from host.web.app import request_refusal as r
+    assert r("127.0.0.1:8080", None, "GET", "") is None
+    assert r("[::1]:8080", "http://[::1]:8080", "POST", "application/json") is None
+    assert r("10.0.0.5:8080", None, "GET", "", "0.0.0.0") is None     # an address: no rebinding
+    assert r("plc.local:8080", None, "GET", "", "plc.local") is None   # the name it was bound to
+    assert r("plc.local:8080", None, "GET", "")[0] == 403
+    assert r("127.0.0.1:8080", "http://127.0.0.1:8081", "GET", "")[0] == 403
+    assert r("127.0.0.1:8080", None, "POST", "")[0] == 415
+
+
 def test_read_only_refuses_every_write():
     b = Bench(seconds=20, read_only=True)
     try:

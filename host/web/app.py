@@ -144,8 +144,54 @@ class Monitor:
         return paths[k]
 
 
-def make_app(mon: Monitor):
+def request_refusal(host_header: str, origin: str | None, method: str, content_type: str,
+                    bound_host: str = "127.0.0.1") -> tuple[int, str] | None:
+    """Why the monitor refuses a request that a browser sent for another site, or None.
+
+    * DNS rebinding: a page of another site, its name turned to 127.0.0.1, reaches this server
+      under that name: a Host that is a name, neither ``localhost`` nor the name it was bound
+      to, is refused (an IP literal cannot be rebound);
+    * cross-site requests: any page the operator has open may send a POST or open a WebSocket
+      to 127.0.0.1; an ``Origin`` other than this server's own is refused, and a write must be
+      ``application/json``, which a page of another origin cannot send without the CORS
+      preflight this server never grants (a plain form's text/plain could have changed the
+      parameter block)."""
+    from urllib.parse import urlsplit
+    import ipaddress
+
+    name = host_header.rsplit(":", 1)[0] if not host_header.endswith("]") else host_header
+    name = name.strip("[]").lower()
+    try:
+        ipaddress.ip_address(name)
+        literal = True
+    except ValueError:
+        literal = False
+    if not literal and name not in ("localhost", bound_host.strip("[]").lower()):
+        return 403, (f"host {host_header!r} is not this monitor's (open it as "
+                     f"http://127.0.0.1:PORT/ or by its bound name)")
+    if origin is not None and origin != "null" and urlsplit(origin).netloc.lower() != \
+            host_header.lower():
+        return 403, f"a request from another site ({origin}) is refused"
+    if origin == "null":
+        return 403, "a request from an opaque origin (a sandboxed page, a file) is refused"
+    if method == "POST" and content_type != "application/json":
+        return 415, f"a write must be application/json, not {content_type or 'untyped'}"
+    return None
+
+
+def make_app(mon: Monitor, bound_host: str = "127.0.0.1"):
     from aiohttp import WSMsgType, web
+
+    @web.middleware
+    async def same_site(request, handler):
+        why = request_refusal(request.host, request.headers.get("Origin"), request.method,
+                              request.content_type if request.body_exists else "",
+                              bound_host)
+        if why is not None:
+            if request.method == "POST":
+                mon.refused += 1
+            return web.json_response({"error": why[1]}, status=why[0])
+        return await handler(request)
 
     async def index(request):
         return web.FileResponse(STATIC / "index.html")
@@ -207,7 +253,7 @@ def make_app(mon: Monitor):
             await sock.close()
         return sock
 
-    app = web.Application()
+    app = web.Application(middlewares=[same_site])
     app.router.add_get("/", index)
     app.router.add_get("/api/info", info)
     app.router.add_get("/api/state", state)
@@ -235,7 +281,7 @@ def serve_main(shm_name, writes, host, port, program, read_only, plots_index, re
         mon = Monitor(view, writes, program, read_only, plots_index)
 
         async def main():
-            runner = web.AppRunner(make_app(mon), access_log=None)
+            runner = web.AppRunner(make_app(mon, host), access_log=None)
             await runner.setup()
             async def listen():
                 await web.TCPSite(runner, host, port).start()
