@@ -267,3 +267,29 @@ def test_the_drivers_open_are_closed_when_a_later_one_cannot_open():
     assert log == [("a", "open"), ("b", "open"), ("r", "open"), ("b", "close"), ("a", "close")]
     rt.close()                                   # nothing is closed twice
     assert len(log) == 5
+
+
+@given(st.integers(1, 6), st.data())
+@settings(max_examples=60, deadline=None)
+def test_whichever_driver_cannot_open_the_ones_before_it_close_last_first(n, data):
+    fails = data.draw(st.integers(0, n - 1))
+    log = []
+
+    class D(Driver):
+        def __init__(self, k):
+            self.k = k
+
+        def open(self, image):
+            log.append(("open", self.k))
+            if self.k == fails:
+                raise OSError(f"driver {self.k} cannot open")
+
+        def close(self):
+            log.append(("close", self.k))
+
+    rt = Runtime(BlinkCounter(), [D(k) for k in range(n)], clock=VirtualClock())
+    with pytest.raises(OSError, match=f"driver {fails} cannot open"):
+        rt.run(scans=3)
+    assert log == ([("open", k) for k in range(fails + 1)] +
+                   [("close", k) for k in reversed(range(fails))])
+    assert rt.tick == 0                                 # no scan ran
