@@ -244,7 +244,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         extra.append(link)
     state = {"rt": None, "prog": None, "last": 0.0}
     io = _remote_io(args)
-    watches = _retain_watch(retain)
+    watches = _retain_watch(retain) + _server_watches(modbus, s7, web)
     if link is not None:
         watches.append(LinkWatch(f"servo link {link.url}",
                                  lambda: link.error if link.fault else "",
@@ -315,6 +315,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     res.update(_s7_counts(s7))
     if retain is not None:
         res["retain"] = retain.summary()
+    _say_server_errors(res, modbus, s7, web)
     if args.json:
         _emit_json(res)
     elif io is not None:
@@ -375,6 +376,22 @@ def _say_retain_errors(retain) -> None:
     if retain is not None and retain.errors:
         print(f"retain: {retain.errors} of {retain.errors + retain.saves} saves of "
               f"{retain.path} failed; the last: {retain.last_error}", file=sys.stderr)
+
+
+def _server_watches(*servers) -> list:
+    """serve's watch on its server processes (Modbus, S7, the web monitor): one that ended on
+    its own (killed, out of memory) is said at once; the program runs on."""
+    return [LinkWatch("server", lambda d=d: d.error, "") for d in servers if d is not None]
+
+
+def _say_server_errors(res: dict, *servers) -> None:
+    """At the end of serve: the servers that ended on their own, in the JSON
+    (``servers_stopped``) and on stderr."""
+    stopped = [d.error for d in servers if d is not None and d.error]
+    if stopped:
+        res["servers_stopped"] = stopped
+        for e in stopped:
+            print(f"server: {e}", file=sys.stderr)
 
 
 def _log_watch(rt, watches: list) -> None:
@@ -501,6 +518,7 @@ def _serve_boom_remote(args, io, bus, modbus, status, web, seconds, s7=None, ret
                       **rx.summary()}
     res.update(read_only=args.read_only, **_modbus_counts(modbus), **_s7_counts(s7),
                **({"retain": retain.summary()} if retain else {}))
+    _say_server_errors(res, modbus, s7, web)
     if args.json:
         _emit_json(res)
     else:
@@ -609,7 +627,7 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
     last = [0.0]
     watches = [LinkWatch(f"remote I/O module {name}", lambda name=name: io.last_error[name],
                          "the module answers again") for name in (io.last_error if io else ())]
-    watches += _retain_watch(retain)
+    watches += _retain_watch(retain) + _server_watches(modbus, s7, web)
 
     def started(rt, prog):
         _log_watch(rt, watches)
@@ -672,6 +690,7 @@ def _serve_boom(args: argparse.Namespace, web=None) -> int:
          **({"retain": retain.summary()} if retain else {})}
     if bus is not None:
         m["can"] = {"interface": args.can_interface, "channel": args.can_channel, **m["can"]}
+    _say_server_errors(m, modbus, s7, web)
     if args.json:
         _emit_json(m)
     elif bus is not None:

@@ -187,7 +187,11 @@ def _server_main(shm_name, writes, host, port, read_only, program, max_clients, 
             report(ready, status, errors, exc)
             return
         report(ready, status)
-        stop.wait()
+        import time
+        # polled, not stop.wait(): a process killed while it waits on the event's condition
+        # leaves the condition waiting for it, and the parent's stop.set() hung for ever
+        while not stop.is_set():
+            time.sleep(0.05)
         srv.stop()
     finally:
         shm.close()

@@ -212,8 +212,19 @@ class ServerProcess:
             n += 1
         return n
 
+    def exitcode(self) -> int | None:
+        """The server process's exit code once it has ended (by itself: a crash, a kill), else
+        None."""
+        p = self._proc
+        if p is None or p.is_alive():
+            return None
+        return p.exitcode
+
     def stop(self) -> None:
-        self._stop.set()
+        if self._proc is None or self._proc.is_alive():
+            # (a server that died, killed in the middle of the event's own bookkeeping, would
+            # leave set() waiting for it: a dead server needs no telling)
+            self._stop.set()
         if self._proc is not None:
             self._proc.join(10.0)
             if self._proc.is_alive():
@@ -232,6 +243,9 @@ class SharedImageDriver:
     hmap = None
     _shm = _view = _server = None
     _applied = 0          # writes applied to V memory so far
+    error = ""            # the server process's end, once it ended on its own
+    _scans = 0
+    CHECK_SCANS = 50      # how often the scan looks whether the server still runs (0.5 s)
 
     def _start_server(self, size: int, make_view, publish, target, name: str, what: str,
                       args: tuple) -> None:
@@ -268,6 +282,15 @@ class SharedImageDriver:
 
     def read_inputs(self, image, now_ms: int) -> None:
         self._applied += self._server.apply_writes(image.V, self.hmap.hold_start)
+        self._scans += 1
+        if self._scans % self.CHECK_SCANS == 0 and not self.error:
+            # a server process that ended on its own (killed, out of memory) serves no client
+            # from then on: said, not left to pass unseen (the program runs on)
+            code = self._server.exitcode()
+            if code is not None:
+                self.error = (f"{self._server.what} stopped (exit code {code}) at t = "
+                              f"{now_ms} ms: its clients are not served until serve is "
+                              f"started again")
 
     def _holding_registers(self, image) -> list[int]:
         """The parameter block in V memory as the holding registers (big-endian words)."""

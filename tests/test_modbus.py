@@ -466,3 +466,34 @@ def test_serve_boom_maps_the_boom_parameter_block(engine):
             p.kill()
     assert p.returncode == 0, err
     assert _json.loads(out)["modbus_requests"] >= 4
+
+
+@pytest.mark.parametrize("kind", ["modbus", "s7", "web"])
+def test_a_server_process_that_dies_is_said_and_the_program_runs_on(kind):
+    # a server process killed (SIGKILL, the OOM killer) left serve running without a word:
+    # its clients were no longer served and nothing said so
+    from host.net import free_loopback_port
+    from host.runtime import VirtualClock
+    from host.s7_server import S7Driver
+    from host.web.monitor import WebMonitorDriver
+    port = free_loopback_port()
+    drv = {"modbus": lambda: ModbusTcpDriver("127.0.0.1", port),
+           "s7": lambda: S7Driver("127.0.0.1", port),
+           "web": lambda: WebMonitorDriver("127.0.0.1", port)}[kind]()
+    rt = Runtime(SoybeanProgram(), [drv], clock=VirtualClock())
+    try:
+        for _ in range(60):
+            rt.step()
+        assert drv.error == ""
+        drv._server._proc.kill()
+        drv._server._proc.join(10)
+        for _ in range(60):
+            rt.step()                                       # no error: the scan runs on
+        assert drv.error.startswith(f"{drv._server.what} stopped (exit code -9) at t = ")
+        assert drv.error.endswith("its clients are not served until serve is started again")
+    finally:
+        # and serve stops: the S7 server's stop event waited for its dead process for ever
+        closing = threading.Thread(target=rt.close, daemon=True)
+        closing.start()
+        closing.join(30)
+        assert not closing.is_alive(), "closing the drivers hung"
