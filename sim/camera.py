@@ -72,8 +72,10 @@ class CameraGeometry:
             raise ValueError(f"image size {self.width}x{self.height} must be at least 1x1")
         if not 0.2 <= self.height_m <= 10.0:
             raise ValueError(f"camera height {self.height_m} m is outside 0.2..10 m")
-        if not 10.0 <= self.hfov_deg <= 150.0:
-            raise ValueError(f"horizontal field of view {self.hfov_deg} deg is outside 10..150")
+        if not 0.0 < self.hfov_deg <= 150.0:
+            # (a narrow portrait frame's view across is a degree or two: scaled())
+            raise ValueError(f"horizontal field of view {self.hfov_deg} deg is outside "
+                             f"(0, 150]")
         if self.depression_deg - self.vfov_deg / 2 <= 1.0 or self.depression_deg > 90.0:
             raise ValueError(f"a depression of {self.depression_deg} deg with a vertical view of "
                              f"{self.vfov_deg:.1f} deg does not keep the horizon out of the image")
@@ -87,8 +89,16 @@ class CameraGeometry:
         return math.degrees(2.0 * math.atan((self.height / 2.0) / self.focal_px))
 
     def scaled(self, width: int, height: int) -> "CameraGeometry":
-        """The same camera at another resolution (the field of view stays)."""
-        return replace(self, width=width, height=height)
+        """The same camera at another resolution: the field of view stays on the image's longer
+        side. For a landscape frame that is its width (``hfov_deg`` as given); a portrait frame
+        is the camera turned on its side, the view across its width then the narrower one (a
+        phone's 1080x1920 with 90 deg across its width would see 121 deg from top to bottom,
+        the horizon with it, and was refused)."""
+        if height <= width or self.height > self.width:
+            return replace(self, width=width, height=height)
+        long_half = math.tan(math.radians(self.hfov_deg) / 2.0)
+        hfov = math.degrees(2.0 * math.atan(long_half * width / height))
+        return replace(self, width=width, height=height, hfov_deg=hfov)
 
     def _basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         d = math.radians(self.depression_deg + self.pitch_deg)
@@ -259,8 +269,8 @@ class SyntheticCamera:
         self.scene = scene
         if geometry is None:
             # formula (5)'s H is the camera's height above the canopy: 1.2 m above the crop
-            geometry = CameraGeometry(width=size[0], height=size[1],
-                                      height_m=1.2 + scene.growth_cm / 100.0)
+            # (scaled: the view of 90 deg stays on the longer side, a portrait size too)
+            geometry = CameraGeometry(height_m=1.2 + scene.growth_cm / 100.0).scaled(*size)
         self.geometry = geometry
         self._cache: dict = {}
         self.seed = int(seed) & 0xFFFFFFFF

@@ -523,3 +523,20 @@ def test_the_curved_models_bend_is_the_cameras_image_of_a_ground_parabola():
     assert np.max(np.abs(bent)) < 0.05, np.max(np.abs(bent))
     assert np.max(np.abs(quad)) > 20 * np.max(np.abs(bent)), (np.max(np.abs(quad)),
                                                               np.max(np.abs(bent)))
+
+
+def test_a_portrait_frame_is_the_camera_on_its_side():
+    # a phone's 1080x1920 with 90 deg across its width would see 121 deg from top to bottom,
+    # the horizon with it: the geometry refused it and `vision detect` ended in a traceback
+    from sim.camera import CameraGeometry
+    g = CameraGeometry().scaled(1080, 1920)
+    assert abs(g.vfov_deg - 90.0) < 1e-9 and g.hfov_deg < 60.0
+    assert CameraGeometry().scaled(1280, 720).hfov_deg == 90.0        # landscape: as given
+    from host.experiments.vision import frame_errors
+    for offset_mm, heading in ((40.0, 1.5), (-60.0, -2.0)):
+        frame, truth, cam = _frame(offset_mm=offset_mm, heading_deg=heading, size=(540, 960))
+        e = frame_errors(frame, truth, cam, "ours")       # as the experiments judge a frame
+        assert e["accurate"] and e["angle_err"] < 1.0 and e["offset_err"] < 2.0, e
+    for shape in ((2000, 20), (3000, 1), (1, 3000)):      # no camera fits: no guidance, and why
+        d = detect(np.zeros((*shape, 3), np.uint8), "ours")
+        assert not d.valid and d.reason

@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 
 from host.infile import MiB, read_limited
+from host.vision.localize import camera_for
 from host.vision.ours import detect_ours
 from host.vision.paper import detect_paper
 from host.vision.result import Detection, VisionError
@@ -84,11 +85,18 @@ def detect(image: np.ndarray, pipeline: str = "ours", geometry: CameraGeometry |
         raise VisionError(f"accumulated threshold {params['thr']} is outside 1..10000")
     t0 = time.perf_counter()
     h, w = image.shape[:2]
-    if h < 8 or w < 8:
-        det = Detection(w, h, reason=f"image {w}x{h} is too small to find crop rows in")
-    elif pipeline == "paper":
-        det = detect_paper(image, geometry, 0.0 if plane_z_m is None else plane_z_m, **params)
+    try:
+        camera_for(geometry, w, h)
+    except ValueError as exc:
+        # (the camera's view cannot be fitted to this frame's shape: no guidance, and why)
+        det = Detection(w, h, reason=f"the camera cannot be fitted to a {w}x{h} frame: {exc}")
     else:
-        det = detect_ours(image, geometry, plane_z_m, **params)
+        if h < 8 or w < 8:
+            det = Detection(w, h, reason=f"image {w}x{h} is too small to find crop rows in")
+        elif pipeline == "paper":
+            det = detect_paper(image, geometry, 0.0 if plane_z_m is None else plane_z_m,
+                               **params)
+        else:
+            det = detect_ours(image, geometry, plane_z_m, **params)
     det.ms = (time.perf_counter() - t0) * 1000.0
     return det
