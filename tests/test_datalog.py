@@ -365,3 +365,47 @@ def test_a_second_log_at_a_prefix_keeps_the_first_and_replay_takes_one_log(tmp_p
         replay(second.kept[1:])
     with pytest.raises(LogError, match=r"is part 2 of its log, where part 1 belongs"):
         replay([second.kept[0], second.kept[2]])
+
+
+_GOOD_LOG: list = []
+
+
+def _good_log() -> bytes:
+    """A 1 s soybean log's bytes, made once."""
+    if not _GOOD_LOG:
+        import tempfile
+        with tempfile.TemporaryDirectory() as d:
+            res = run_session(1.0, 0.3, "paper-optimized", 3, False, log_prefix=f"{d}/g")
+            _GOOD_LOG.append(open(res["log"][0], "rb").read())
+    return _GOOD_LOG[0]
+
+
+from hypothesis import HealthCheck, given, settings                      # noqa: E402
+from hypothesis import strategies as st                                  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.tuples(st.sampled_from(["set", "del", "ins"]), st.floats(0, 1),
+                          st.one_of(st.binary(min_size=1, max_size=4),
+                                    st.sampled_from([b"\r", b"\n", b",", b'"', b"\x00", b"#",
+                                                     b"\xff", b"-", b"9" * 30]))),
+                min_size=1, max_size=6))
+def test_a_damaged_log_replays_or_is_named_never_a_traceback(tmp_path, edits):
+    # (the property behind the random byte flips that found csv's own error in session 20)
+    data = bytearray(_good_log())
+    for op, where, b in edits:
+        i = int(where * (len(data) - 1))
+        if op == "set":
+            data[i:i + len(b)] = b
+        elif op == "del":
+            del data[i:i + len(b)]
+        else:
+            data[i:i] = b
+    p = tmp_path / "x-0000.csv"
+    p.write_bytes(bytes(data))
+    try:
+        rep = replay([str(p)])
+    except LogError as exc:
+        assert str(exc)                                  # named
+    else:
+        assert rep.scans >= 0 and rep.mismatches <= rep.scans

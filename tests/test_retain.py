@@ -299,3 +299,44 @@ def test_a_retain_file_with_a_value_its_variable_cannot_hold_is_a_cold_start(tmp
     rt.close()
     assert any(says in m and m.endswith("cold start") for m in msgs), msgs
     assert prog.classifier.plants < 32768 and prog.pb.n_mm == 9      # the defaults
+
+
+from hypothesis import HealthCheck, given, settings                      # noqa: E402
+from hypothesis import strategies as st                                  # noqa: E402
+
+_JSONISH = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(),
+                        lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(), c,
+                                                                            max_size=3),
+                        max_leaves=5)
+
+
+@settings(max_examples=80, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.data())
+def test_any_damage_to_a_retain_file_is_a_cold_start_or_a_sound_restore(tmp_path, data):
+    # (the property behind the mutated files that ended serve's start in a traceback)
+    path = tmp_path / "r.json"
+    if not path.exists():
+        _run(path, n_mm=12, scans=20)[3].close()
+    doc = json.loads(path.read_text())
+    key = data.draw(st.sampled_from(["params", "counters", "format", "layout", "whole"]))
+    if key == "params":
+        doc["params"][data.draw(st.integers(0, len(doc["params"]) - 1))] = data.draw(_JSONISH)
+    elif key == "counters":
+        doc["counters"][data.draw(st.sampled_from(sorted(doc["counters"])))] = \
+            data.draw(_JSONISH)
+    elif key == "whole":
+        doc = data.draw(_JSONISH)
+    else:
+        doc[key] = data.draw(_JSONISH)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    prog = SoybeanProgram()
+    store = RetainStore(str(bad), SOY, program=prog)
+    got, why = store.read()
+    if got is None:
+        assert why.startswith("retain: ") and why.endswith("cold start")
+    else:
+        # restored: every value one its variable holds
+        assert all(-32768 <= w <= 32767 for w in got["params"])
+        assert all(-32768 <= v <= 32767 for v in got["counters"].values())

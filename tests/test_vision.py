@@ -540,3 +540,24 @@ def test_a_portrait_frame_is_the_camera_on_its_side():
     for shape in ((2000, 20), (3000, 1), (1, 3000)):      # no camera fits: no guidance, and why
         d = detect(np.zeros((*shape, 3), np.uint8), "ours")
         assert not d.valid and d.reason
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 72), st.integers(1, 72), st.sampled_from(["noise", "green", "black",
+                                                               "stripes"]),
+       st.sampled_from(["ours", "paper"]), st.integers(0, 2 ** 32 - 1))
+def test_any_small_frame_gives_a_result_never_a_traceback(h, w, kind, pipeline, seed):
+    # (the property behind the random small images that found the portrait traceback)
+    rng = np.random.default_rng(seed)
+    if kind == "noise":
+        img = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    else:
+        img = np.zeros((h, w, 3), np.uint8)
+        if kind == "green":
+            img[:] = (30, 200, 40)
+        elif kind == "stripes":
+            img[:, ::max(1, w // 5)] = (30, 200, 40)
+    det = detect(img, pipeline)
+    out = det.as_json()
+    assert out["width"] == w and out["height"] == h
+    assert det.valid or det.reason
