@@ -184,7 +184,9 @@ class GuidanceReceiver:
         self.threaded = threaded
         self.received = 0
         self.bad_frames = 0
+        self.other_frames = 0      # other ECUs' frames on a shared bus: not ours, not errors
         self.last_error = ""
+        self._gid = load_dbc().get_message_by_name("GUIDANCE").frame_id
         self.latest: Guidance | None = None
         self._reader: can.BufferedReader | None = None
         self._notifier: can.Notifier | None = None
@@ -192,7 +194,12 @@ class GuidanceReceiver:
     def open(self, image: ProcessImage) -> None:
         if self.threaded:
             # a real adapter: a thread of python-can's reads the bus (an SLCAN adapter's serial
-            # read waits for its timeout), the scan only takes what it has queued
+            # read waits for its timeout), the scan only takes what it has queued. A shared
+            # bus (a tractor's) carries other ECUs' traffic: only the GUIDANCE ID is let
+            # through, by the adapter where it filters, else by python-can in that thread, so
+            # the queue holds guidance alone and never falls behind it
+            self.bus.set_filters([{"can_id": self._gid, "can_mask": 0x7FF,
+                                   "extended": False}])
             self._reader = can.BufferedReader()
             self._notifier = can.Notifier(self.bus, [self._reader], timeout=0.05)
 
@@ -203,10 +210,19 @@ class GuidanceReceiver:
 
     def read_inputs(self, image: ProcessImage, now_ms: int) -> None:
         new = False
-        for _ in range(self.max_frames):
+        ours = 0
+        # (another ECU's frame costs an ID compare: many more of them may go by in a scan)
+        for _ in range(16 * self.max_frames):
+            if ours >= self.max_frames:
+                break
             frame = self._next()
             if frame is None:
                 break
+            if not frame.is_error_frame and (frame.arbitration_id != self._gid or
+                                             frame.is_extended_id):
+                self.other_frames += 1
+                continue
+            ours += 1
             if frame.is_error_frame or frame.is_remote_frame:
                 self.bad_frames += 1
                 self.last_error = "error or remote frame"
@@ -232,7 +248,7 @@ class GuidanceReceiver:
     def summary(self) -> dict:
         """Frames received and refused, and why the last one was refused."""
         return {"received": self.received, "bad_frames": self.bad_frames,
-                "last_error": self.last_error}
+                "other_frames": self.other_frames, "last_error": self.last_error}
 
     def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
         pass

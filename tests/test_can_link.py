@@ -54,14 +54,15 @@ def test_receiver_takes_the_newest_valid_frame_and_counts_bad_ones():
         r = GuidanceReceiver(rx)
         img = ProcessImage()
         r.read_inputs(img, 0)
-        assert r.received == 2 and r.bad_frames == 2
+        # (0x7FF is another ECU's frame: counted apart, not refused)
+        assert r.received == 2 and r.bad_frames == 1 and r.other_frames == 1
         assert img.read(f"VW{GUIDANCE_BASE}", signed=True) == -325
         assert img.read(f"VW{GUIDANCE_BASE + 2}", signed=True) == 1250
         assert img.read(f"VB{GUIDANCE_BASE + 6}") == 1
         assert img.read(f"VB{GUIDANCE_BASE + 7}") == 3        # valid, new
         r.read_inputs(img, 10)                                 # nothing new
         assert img.read(f"VB{GUIDANCE_BASE + 7}") == 1
-        assert img.read(f"VW{GUIDANCE_BASE + 10}") == 2
+        assert img.read(f"VW{GUIDANCE_BASE + 10}") == 1                # the refused frame
     finally:
         tx.shutdown()
         rx.shutdown()
@@ -96,3 +97,36 @@ def test_dbc_is_the_single_source_of_layouts():
     db = load_dbc()
     assert {m.name for m in db.messages} == {"GUIDANCE", "BOOM_STATUS"}
     assert db.get_message_by_name("GUIDANCE").frame_id == 0x101
+
+
+@pytest.mark.parametrize("threaded", [False, True])
+def test_other_ecus_traffic_on_a_shared_bus_is_neither_an_error_nor_a_delay(threaded):
+    # a tractor's bus carries other ECUs' frames: each was counted a refused frame (VW1210
+    # climbing, "unknown CAN ID" as the last error), and with 64 frames taken a scan a busy
+    # bus queued the guidance behind them, ever later
+    import time as _t
+    tx, other, rx = _bus("shared"), _bus("shared"), _bus("shared")
+    try:
+        s = GuidanceSender(tx)
+        r = GuidanceReceiver(rx, threaded=threaded)
+        img = ProcessImage()
+        r.open(img)
+        for k in range(1000):                   # 1000 frames of others, then our guidance
+            other.send(can.Message(arbitration_id=0x18FEF100 + (k & 7), data=bytes(8),
+                                   is_extended_id=True))
+            if k % 250 == 0:
+                other.send(can.Message(arbitration_id=0x0C0 + (k & 3), data=bytes(8),
+                                       is_extended_id=False))
+        s.send(2.5, -7.0, 150.0)
+        if threaded:
+            _t.sleep(0.3)                       # python-can's thread takes the bus
+        r.read_inputs(img, 0)
+        assert r.received == 1 and r.bad_frames == 0 and r.last_error == ""
+        assert img.read(f"VW{GUIDANCE_BASE}", signed=True) == 250     # this scan, not later
+        assert img.read(f"VW{GUIDANCE_BASE + 10}") == 0
+        if not threaded:
+            assert r.other_frames == 1004
+        r.close()
+    finally:
+        for b in (tx, other, rx):
+            b.shutdown()
