@@ -117,6 +117,41 @@ def test_video_publishes_guidance_on_can(capsys, frames, tmp_path):
     assert abs(got[3].offset_cm - res["sequence"][3]["offset_cm"]) < 0.01
 
 
+def test_video_goes_on_when_the_bus_refuses_a_frame(capsys, monkeypatch):
+    # a real bus refuses a frame at times (no node acknowledges it, a full queue, bus-off):
+    # can's error ended the whole run in a traceback, the frames after it never sent
+    import can
+    from host.can_link import open_bus as real_open
+
+    class Flaky:
+        def __init__(self, bus):
+            self.bus, self.n = bus, 0
+
+        def send(self, msg, timeout=None):
+            self.n += 1
+            if self.n in (2, 3):
+                raise can.CanOperationError("Transmit buffer full")
+            self.bus.send(msg)
+
+        def shutdown(self):
+            self.bus.shutdown()
+
+    monkeypatch.setattr("host.can_link.bus_from_args",
+                        lambda args: Flaky(real_open("virtual", "flaky-video-test")))
+    listener = open_bus("virtual", "flaky-video-test")
+    try:
+        code, out, err = _run(capsys, "vision", "video", "--synthetic", "5", "--json")
+        got = []
+        while (m := listener.recv(timeout=0.2)) is not None:
+            got.append(decode_guidance(m))
+    finally:
+        listener.shutdown()
+    res = json.loads(out)
+    assert code == 1 and res["frames"] == 5 and res["sent"] == 3 and len(got) == 3
+    assert res["send_errors"] == 2 and res["last_send_error"] == "Transmit buffer full"
+    assert "error: 2 of 5 GUIDANCE frames not sent; the last: Transmit buffer full" in err
+
+
 def test_video_refuses_the_multicast_interface(capsys, frames):
     d, _ = frames
     code, _, err = _run(capsys, "vision", "video", str(d), "--can-interface", "udp_multicast")

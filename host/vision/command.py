@@ -209,6 +209,8 @@ def _frames_of(args):
 
 
 def cmd_video(args) -> int:
+    import can
+
     from host.can_link import FrameError, GuidanceSender, bus_from_args
     from host.vision.kalman import GuidanceTracker
 
@@ -237,6 +239,7 @@ def cmd_video(args) -> int:
     tracker = GuidanceTracker()
     sender = GuidanceSender(bus)
     frames, valid, sent, errors = [], 0, 0, 0
+    send_errors, last_send_error = 0, ""
     try:
         for name, frame, truth, geo in _frames_of(args):
             if frame is None:
@@ -263,6 +266,11 @@ def cmd_video(args) -> int:
                 sent += 1
             except FrameError as exc:
                 raise _Usage(str(exc)) from None
+            except can.CanError as exc:
+                # a real bus refuses a frame at times (no node acknowledges it, the adapter's
+                # queue is full, bus-off): counted and said, the next frames still go out
+                send_errors += 1
+                last_send_error = str(exc) or type(exc).__name__
             valid += ok
             rec = {"frame": name, "valid": bool(ok),
                    "raw_heading_deg": None if not det or not det.valid else
@@ -278,13 +286,19 @@ def cmd_video(args) -> int:
         bus.shutdown()
     res = {"frames": len(frames), "valid": valid, "sent": sent, "unreadable": errors,
            "distorted": tracker.distorted, "interface": args.can_interface,
-           "channel": args.can_channel, "pipeline": args.pipeline, "sequence": frames}
+           "channel": args.can_channel, "pipeline": args.pipeline, "sequence": frames,
+           **({"send_errors": send_errors, "last_send_error": last_send_error}
+              if send_errors else {})}
     if args.json:
         _emit(res)
     else:
         print(f"{len(frames)} frames, {valid} with guidance, {sent} GUIDANCE frames sent on "
               f"{args.can_interface}:{args.can_channel} ({tracker.distorted} distorted, "
               f"{errors} unreadable)")
+    if send_errors:
+        print(f"fieldplc vision video: error: {send_errors} of {len(frames)} GUIDANCE frames "
+              f"not sent; the last: {last_send_error}", file=sys.stderr)
+        return 1
     return 0
 
 
