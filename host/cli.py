@@ -1324,6 +1324,16 @@ def _check_output_paths(args) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        # Ctrl-C before the command is under way (building the parser imports OpenCV, half a
+        # second): a word, not a traceback
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     # the options written out (an option given its default value is given all the same)

@@ -241,3 +241,21 @@ def test_a_server_that_cannot_listen_leaves_nothing_behind(taken):
         s.close()
     assert p.returncode == 2 and "could not listen" in p.stderr
     assert "leaked" not in p.stderr and "Traceback" not in p.stderr
+
+
+@pytest.mark.parametrize("delay", [0.1, 0.25, 0.4])
+def test_ctrl_c_while_the_command_starts_is_a_word_not_a_traceback(delay):
+    # Ctrl-C in the first half second (the parser imports OpenCV) ended in KeyboardInterrupt's
+    # traceback; after it serve's own handler stops it (exit 0 with its summary)
+    import signal
+    import time
+    from host.net import free_loopback_port
+    p = subprocess.Popen([sys.executable, "-m", "host.cli", "serve", "--port",
+                          str(free_loopback_port()), "--no-retain", "--seconds", "20"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(delay)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    assert "Traceback" not in err, err[-600:]
+    assert (p.returncode, err.strip().splitlines()[-1]) == (130, "interrupted") or \
+        (p.returncode == 0 and out.startswith("stopped after"))
