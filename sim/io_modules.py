@@ -138,6 +138,7 @@ class SimIoModules:
         from pymodbus.server import ModbusSerialServer, ModbusTcpServer
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
+        mod = None
         try:
             for mod in self.config.modules.values():
                 u = mod.url
@@ -153,7 +154,20 @@ class SimIoModules:
                 await srv.serve_forever(background=True)
                 self._servers.append(srv)
         except BaseException as exc:  # noqa: BLE001 - reported by start()
-            self._error = exc
+            # the module that could not listen, by name and URL (pymodbus says only "Could not
+            # start listen, please check address.")
+            why = str(exc) or type(exc).__name__
+            if mod is not None and isinstance(exc, (OSError, RuntimeError)) and \
+                    getattr(mod.url, "kind", "") != "serial":
+                import socket
+                probe = socket.socket()
+                try:
+                    probe.bind((mod.url.host, mod.url.port))
+                except OSError as e:
+                    why = e.strerror or why
+                finally:
+                    probe.close()
+            self._error = f"module {mod.name} on {mod.url}: {why}" if mod is not None else why
             self._ready.set()
             for srv in self._servers:
                 await srv.shutdown()

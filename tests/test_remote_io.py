@@ -294,3 +294,19 @@ def test_the_boom_example_file_and_serve_boom_io_failing_safe(tmp_path):
     res = json.loads(r.stdout)
     assert res["program"] == "boom" and res["io"]["stale_inputs"] == 4
     assert res["io"]["polls"] == 0 and "cannot connect" in res["io"]["last_error"]["counter"]
+
+
+def test_a_module_that_cannot_listen_is_named_with_its_port(tmp_path):
+    # pymodbus said only "Could not start listen, please check address." for any of them
+    import socket
+    ports = [free_port() for _ in range(3)]
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", ports[1]))
+    taken.listen()
+    try:
+        cfg = load_io_config(str(_config(tmp_path, ports)))
+        with pytest.raises(RuntimeError, match=rf"module counter on tcp://127.0.0.1:{ports[1]}: "
+                                               rf"Address already in use"):
+            SimIoModules(cfg, soybean_world(5, 0.3, 7)).start()
+    finally:
+        taken.close()
