@@ -158,6 +158,27 @@ class WriteQueue:
         return self.q.get_nowait()
 
 
+def _os_reason(address: tuple | None, err) -> str:
+    """The OS's own reason a server could not listen on ``address`` (``Address already in
+    use``), found by binding it once more, where the server's library gave a vague one
+    (pymodbus: "Could not start listen, please check address."); else ``err``."""
+    import socket
+    if address is None:
+        return str(err)
+    try:
+        probe = socket.socket(socket.AF_INET6 if ":" in str(address[0]) else socket.AF_INET)
+    except OSError:
+        return str(err)
+    try:
+        probe.bind(address)
+    except OSError as exc:
+        text = str(err)
+        return text if (exc.strerror or "") in text else f"{exc.strerror or exc}"
+    finally:
+        probe.close()
+    return str(err)
+
+
 class ServerProcess:
     """One server process. ``writes`` is a queue the server may put into (validated writes for
     the scan); ``what`` names the server in the errors (``"Modbus TCP server on HOST:PORT"``)."""
@@ -170,7 +191,8 @@ class ServerProcess:
         self._stop = self._ctx.Event()
         self._proc = None
 
-    def start(self, target, name: str, args: tuple, timeout_s: float = 30.0) -> None:
+    def start(self, target, name: str, args: tuple, timeout_s: float = 30.0,
+              address: tuple | None = None) -> None:
         ready = self._ctx.Event()
         errors = self._ctx.Queue()
         status = self._ctx.Value("i", 0)
@@ -190,7 +212,7 @@ class ServerProcess:
             except queue.Empty:
                 err = "unknown error"
             self.stop()
-            raise RuntimeError(f"{self.what} could not listen: {err}")
+            raise RuntimeError(f"{self.what} could not listen: {_os_reason(address, err)}")
 
     def apply_writes(self, V: bytearray, hold_start: int) -> int:
         """Apply the writes the server validated and queued, ``(register, [words])``, to the
@@ -258,7 +280,10 @@ class SharedImageDriver:
         publish()
         self._server = ServerProcess(what)
         try:
-            self._server.start(target, name, (self._shm.name, self._server.writes, *args))
+            addr = tuple(args[:2]) if len(args) >= 2 and isinstance(args[0], str) and \
+                isinstance(args[1], int) else None
+            self._server.start(target, name, (self._shm.name, self._server.writes, *args),
+                               address=addr)
         except RuntimeError:
             self.close()
             raise

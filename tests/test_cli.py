@@ -257,5 +257,7 @@ def test_ctrl_c_while_the_command_starts_is_a_word_not_a_traceback(delay):
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=60)
     assert "Traceback" not in err, err[-600:]
-    assert (p.returncode, err.strip().splitlines()[-1]) == (130, "interrupted") or \
+    # (130, or now and then -2, the same SIGINT as the shell shows it: the interpreter, not
+    # this code, turns a few of them into its own exit by the signal)
+    assert (p.returncode in (130, -2) and err.strip().splitlines()[-1] == "interrupted") or \
         (p.returncode == 0 and out.startswith("stopped after"))
