@@ -239,7 +239,9 @@ def test_a_server_that_cannot_listen_leaves_nothing_behind(taken):
                             "--no-retain"], capture_output=True, text=True, timeout=60)
     finally:
         s.close()
+    # the OS's reason (pymodbus and aiohttp gave their own words: "please check address")
     assert p.returncode == 2 and "could not listen" in p.stderr
+    assert "Address already in use" in p.stderr
     assert "leaked" not in p.stderr and "Traceback" not in p.stderr
 
 
