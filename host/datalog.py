@@ -151,18 +151,22 @@ class _PartedLog(Driver):
         try:
             self._writer.writerow(row)
             self._f.flush()
-            self.rows += 1
-            if self._f.tell() >= self.max_bytes:
-                self._next_part()
         except OSError as exc:
             self._stop(exc, row[0])
+            self.lost += 1
+            return
+        self.rows += 1
+        if self._f.tell() >= self.max_bytes:
+            try:
+                self._next_part()
+            except OSError as exc:
+                self._stop(exc, row[0])         # (this row is in the part before)
 
     def _stop(self, exc: OSError, t_ms) -> None:
         """The log cannot be written: say so, release the file, log nothing more."""
         path = f"{self.prefix}-{self.part:04d}.csv"
         self.error = (f"cannot write {path}: {exc.strerror or exc}; the log stopped at "
                       f"t = {t_ms} ms ({self.rows} rows logged)")
-        self.lost += 1
         if self._f is not None:
             try:
                 self._f.close()             # (flushes what it can: a row cut short at most)

@@ -409,3 +409,33 @@ def test_a_damaged_log_replays_or_is_named_never_a_traceback(tmp_path, edits):
         assert str(exc)                                  # named
     else:
         assert rep.scans >= 0 and rep.mismatches <= rep.scans
+
+
+def test_a_part_that_cannot_be_opened_stops_the_log_after_the_rows_it_holds(tmp_path,
+                                                                            monkeypatch):
+    import errno
+    from host.runtime import Runtime, VirtualClock
+    import numpy as np
+    from plc.soybean_program import SoybeanProgram
+    from sim.plants import draw_plant_population, lay_out_row
+    from sim.soybean_bench import SoybeanBench
+
+    rng = np.random.default_rng(2)
+    objs = lay_out_row(rng, draw_plant_population(rng, 20))
+    prog = SoybeanProgram()
+    log = DataLog(str(tmp_path / "r"), prog, max_bytes=20_000)
+    rt = Runtime(prog, [SoybeanBench(objs, 0.3, rng), log], clock=VirtualClock())
+    rt.step()                                          # part 0 open
+    real = log._next_part
+
+    def refused():
+        real()
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(log, "_next_part", refused)
+    for _ in range(1499):
+        rt.step()
+    rt.close()
+    assert log.error.startswith(f"cannot write {tmp_path / 'r'}-0001.csv: No space left")
+    assert log.rows + log.lost == 1500 and log.rows > 0
+    rep = replay(log.files[:1])                        # the rows of part 0, every one of them
+    assert rep.scans == log.rows and rep.mismatches == 0
