@@ -340,22 +340,29 @@ def _start_params(path: str) -> list[int]:
 _INT_COLUMNS = ("t_ms", "HC0", "I0", "AIW16", "AIW18")
 
 
+_INT = re.compile(r"-?[0-9]+")
+
+
+def _int(where: str, column: str, text: str) -> int:
+    """A column's integer as the logger writes it (ASCII digits, a minus at most), or a
+    LogError naming it: int() alone takes " 12", "1_000" and other digits, and a check by
+    isdigit() passed "--5" and "²" (an error that named no column)."""
+    if not _INT.fullmatch(text):
+        raise LogError(f"{where}: column {column} = {text!r} is not an integer")
+    return int(text)
+
+
 def _inputs(where: str, row: dict) -> tuple:
     """A row's inputs as the program reads them: (t_ms, HC0, I0, AIW16, AIW18, the interrupt
     samples [(HC0, AIW16, AIW18), ...], the parameter block's bytes or None), or a LogError
     naming the column that is not what the logger writes."""
-    ints = []
-    for c in _INT_COLUMNS:
-        try:
-            ints.append(int(row[c]))
-        except ValueError:
-            raise LogError(f"{where}: column {c} = {row[c]!r} is not an integer") from None
+    ints = [_int(where, c, row[c]) for c in _INT_COLUMNS]
     isr = []
     for part in row["isr"].split(";"):
         if not part:
             continue
         xs = part.split("/")
-        if len(xs) != 3 or not all(x.lstrip("-").isdigit() for x in xs):
+        if len(xs) != 3 or not all(_INT.fullmatch(x) for x in xs):
             raise LogError(f"{where}: column isr: {part!r} is not a sample HC0/AIW16/AIW18")
         isr.append(tuple(int(x) for x in xs))
     return (*ints, isr, _block_bytes(where, row["params"], _PBYTES))
@@ -621,12 +628,8 @@ def _replay_located(files: list[str], kind: str, engine: str) -> ReplayReport:
     cut: list = []
     for path, n, r in _csv_rows(files, lay.columns, cut):
         where = f"{path} line {n}"
-        try:
-            t = int(r["t_ms"])
-            feed.values = [int(r[a]) for a in lay.ins]
-        except ValueError:
-            bad = next(c for c in ("t_ms", *lay.ins) if not r[c].lstrip("-").isdigit())
-            raise LogError(f"{where}: column {bad} = {r[bad]!r} is not an integer") from None
+        t = _int(where, "t_ms", r["t_ms"])
+        feed.values = [_int(where, a, r[a]) for a in lay.ins]
         feed.params = _block_bytes(where, r["params"], lay.p1 - lay.p0)
         try:
             rt.scan_at(t)

@@ -174,6 +174,10 @@ def test_a_last_row_cut_short_is_said_and_not_replayed(tmp_path):
 
 @pytest.mark.parametrize("column, value, says", [
     ("AIW16", "12a", "column AIW16 = '12a' is not an integer"),
+    # int() took these, the logger never writes them
+    ("AIW16", " 12", "column AIW16 = ' 12' is not an integer"),
+    ("HC0", "1_000", "column HC0 = '1_000' is not an integer"),
+    ("isr", "1/--2/3", "column isr: '1/--2/3' is not a sample"),
     ("isr", "1/2", "column isr: '1/2' is not a sample"),
     ("params", "00ff", "column params is not the parameter block"),
 ])
@@ -255,6 +259,13 @@ def test_a_damaged_boom_log_is_named(tmp_path):
     with pytest.raises(LogError, match=rf"line {head + 11}: column HC1 = 'x\d+' is not an "
                                        r"integer"):
         replay([path])
+    for bad in ("--5", "\u00b2"):          # isdigit() passed these: a StopIteration, no column
+        lines[head + 10] = ",".join([lines[head + 10].split(",")[0], bad,
+                                     *lines[head + 10].split(",")[2:]])
+        open(path, "w").write("\n".join(lines) + "\n")
+        with pytest.raises(LogError, match=rf"line {head + 11}: column HC1 = '{bad}' is not an "
+                                           r"integer"):
+            replay([path])
     lines[head + 10] = lines[head + 10][:15]                          # cut short mid-log
     open(path, "w").write("\n".join(lines) + "\n")
     with pytest.raises(LogError, match=rf"line {head + 11}: a row cut short"):
@@ -367,32 +378,39 @@ def test_a_second_log_at_a_prefix_keeps_the_first_and_replay_takes_one_log(tmp_p
         replay([second.kept[0], second.kept[2]])
 
 
-_GOOD_LOG: list = []
+_GOOD_LOG: dict = {}
 
 
-def _good_log() -> bytes:
-    """A 1 s soybean log's bytes, made once."""
-    if not _GOOD_LOG:
+def _good_log(kind: str = "soybean") -> bytes:
+    """A 1 s log's bytes (the soybean program's or the boom's), made once."""
+    if kind not in _GOOD_LOG:
+        import pathlib
         import tempfile
         with tempfile.TemporaryDirectory() as d:
-            res = run_session(1.0, 0.3, "paper-optimized", 3, False, log_prefix=f"{d}/g")
-            _GOOD_LOG.append(open(res["log"][0], "rb").read())
-    return _GOOD_LOG[0]
+            if kind == "soybean":
+                f = run_session(1.0, 0.3, "paper-optimized", 3, False,
+                                log_prefix=f"{d}/g")["log"][0]
+            else:
+                f = _boom_log(pathlib.Path(d), seconds=1.0)[0]
+            _GOOD_LOG[kind] = open(f, "rb").read()
+    return _GOOD_LOG[kind]
 
 
 from hypothesis import HealthCheck, given, settings                      # noqa: E402
 from hypothesis import strategies as st                                  # noqa: E402
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=100, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.tuples(st.sampled_from(["set", "del", "ins"]), st.floats(0, 1),
                           st.one_of(st.binary(min_size=1, max_size=4),
                                     st.sampled_from([b"\r", b"\n", b",", b'"', b"\x00", b"#",
                                                      b"\xff", b"-", b"9" * 30]))),
-                min_size=1, max_size=6))
-def test_a_damaged_log_replays_or_is_named_never_a_traceback(tmp_path, edits):
-    # (the property behind the random byte flips that found csv's own error in session 20)
-    data = bytearray(_good_log())
+                min_size=1, max_size=6), st.sampled_from(["soybean", "boom"]))
+def test_a_damaged_log_replays_or_is_named_never_a_traceback(tmp_path, edits, kind):
+    # (the property behind the random byte flips that found csv's own error and, in a boom
+    # log, a StopIteration in session 20)
+    data = bytearray(_good_log(kind))
     for op, where, b in edits:
         i = int(where * (len(data) - 1))
         if op == "set":
