@@ -405,7 +405,8 @@ from hypothesis import strategies as st                                  # noqa:
 @given(st.lists(st.tuples(st.sampled_from(["set", "del", "ins"]), st.floats(0, 1),
                           st.one_of(st.binary(min_size=1, max_size=4),
                                     st.sampled_from([b"\r", b"\n", b",", b'"', b"\x00", b"#",
-                                                     b"\xff", b"-", b"9" * 30]))),
+                                                     b"\xff", b"-", b"--", b" ", b"_",
+                                                     "\u00b2".encode(), b"9" * 30]))),
                 min_size=1, max_size=6), st.sampled_from(["soybean", "boom"]))
 def test_a_damaged_log_replays_or_is_named_never_a_traceback(tmp_path, edits, kind):
     # (the property behind the random byte flips that found csv's own error and, in a boom
