@@ -1305,6 +1305,10 @@ def _check_output_paths(args) -> None:
             _writable_folder(v, f"--{opt}")
     log = getattr(args, "log", None)
     if log:
+        if log.endswith(os.sep) or os.path.isdir(log):
+            # (the parts would be named "-0000.csv" inside it)
+            raise UsageError(f"--log {log}: a folder; --log takes a prefix, such as "
+                             f"{os.path.join(log, 'soybean')}")
         _writable_folder(os.path.dirname(log), "--log")
     plot = getattr(args, "plot", None)
     if plot:

@@ -149,6 +149,8 @@ def test_a_reader_that_goes_away_ends_the_command_quietly():
     (["sim-io", "--config", "examples/io/soybean.toml", "--speed", "inf", "--seconds", "1"],
      "--speed inf m/s is outside the conveyor's 0.1-2 m/s"),
     (["bench", "--only", ","], "--only ',' names no part"),
+    (["run", "--seconds", "1", "--log", "{dir}"], "a folder; --log takes a prefix"),
+    (["run", "--seconds", "1", "--log", "out/"], "--log out/: a folder; --log takes a prefix"),
     # a NaN passed every range check written as two comparisons and ended in int()'s traceback
     (["run", "--seconds", "nan"], "--seconds must be in (0, 86400], got nan"),
     (["run", "--program", "example", "--seconds", "nan"], "--seconds must be in (0, 86400]"),
