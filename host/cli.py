@@ -770,8 +770,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     obj = res.as_json()
     from host.plots_index import figures
     # (a plot that cannot be written is said after the fit, which is printed all the same)
-    drawn = figures(None, obj, lambda: [residual_plot(res, plot)])
-    del obj["plots"]
+    drawn = figures(None, obj, lambda: [residual_plot(res, plot)], key="plot")
     obj["plot"] = plot if drawn else None
     obj["source"] = args.csv or "simulated"
     if args.json:
@@ -1355,10 +1354,11 @@ def _main(argv: list[str] | None = None) -> int:
     if args.seed_default:
         from host.experiments.soybean import DEFAULT_SEED
         args.seed = DEFAULT_SEED
+    from host.plots_index import PLOT_ERRORS
+    PLOT_ERRORS.clear()           # (one command's: main() may run several in one process)
     try:
         _check_output_paths(args)
         rc = args.func(args)
-        from host.plots_index import PLOT_ERRORS
         for msg in PLOT_ERRORS:
             # after the results, which are printed whole all the same
             print(f"fieldplc {_command_name(args)}: error: {msg}", file=sys.stderr)

@@ -561,12 +561,7 @@ def _one_log(files: list[str]) -> None:
     the program in every scan. Logs without part numbers (none are written now) pass."""
     run0 = None
     for k, path in enumerate(files):
-        try:
-            with _open_log(path) as f:
-                first = next(_text_lines(path, f), (0, ""))[1]
-        except OSError as exc:
-            raise LogError(f"cannot read {path}: {exc.strerror}") from None
-        m = _PART.match(first)
+        m = _PART.match(_first_line(path))
         if m is None:
             return
         part, run = int(m.group(1)), m.group(2)
@@ -582,14 +577,19 @@ def _one_log(files: list[str]) -> None:
                            f"{files[0]}: the files are not one log")
 
 
+def _first_line(path: str) -> str:
+    """A log's first line ("" for an empty file), or a LogError naming it."""
+    try:
+        with _open_log(path) as f:
+            return next(_text_lines(path, f), (0, ""))[1]
+    except OSError as exc:
+        raise LogError(f"cannot read {path}: {exc.strerror}") from None
+
+
 def _program_of(path: str) -> str:
     """The program a log's first line names ("soybean" when it names none: the logs before
     the boom had one)."""
-    try:
-        with _open_log(path) as f:
-            first = next(_text_lines(path, f), (0, ""))[1]
-    except OSError as exc:
-        raise LogError(f"cannot read {path}: {exc.strerror}") from None
+    first = _first_line(path)
     for kind in _LOCATED_PROGRAMS.values():
         if first.startswith(f"# fieldplc data log, {kind} program"):
             return kind

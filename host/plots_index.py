@@ -47,9 +47,10 @@ def record(name: str, paths: list[str]) -> None:
 
 def figures(name: str | None, res: dict, make, key: str = "plots") -> list[str]:
     """``res[key] = make()`` (the paths of the figures it wrote) and the figures recorded as
-    ``name``'s (None: the caller records them). A figure that cannot be written (a full disk, a folder removed meanwhile) is not
-    the end of the results it draws: ``res[key]`` is then empty, ``res["plots_error"]`` says
-    why, and so does :data:`PLOT_ERRORS`, which the command line says after the results."""
+    ``name``'s (None: the caller records them). A figure that cannot be written (a full disk,
+    a folder removed meanwhile) is not the end of the results it draws: ``res[key]`` is then
+    empty, ``res["plots_error"]`` says why, and so does :data:`PLOT_ERRORS`, which the command
+    line says after the results."""
     try:
         paths = list(make())
     except OSError as exc:

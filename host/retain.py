@@ -27,6 +27,7 @@ import os
 import threading
 
 from host.infile import MiB, not_a_file, read_limited
+from plc.decl import INT
 
 __all__ = ["RetainStore", "retained_names"]
 
@@ -148,7 +149,7 @@ class RetainStore:
         # null or 2**70 ended serve's start in a traceback, or put into an INT what it cannot
         # hold)
         for k, w in enumerate(params):
-            if not _is_int(w) or not -32768 <= w <= 32767:
+            if not _is_int(w) or not INT.lo <= w <= INT.hi:
                 return None, (f"retain: {self.path}: parameter word {k} = {w!r} is no value "
                               f"of an INT: cold start")
         for n, v in counters.items():

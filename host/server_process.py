@@ -159,24 +159,12 @@ class WriteQueue:
 
 
 def _os_reason(address: tuple | None, err) -> str:
-    """The OS's own reason a server could not listen on ``address`` (``Address already in
-    use``), found by binding it once more, where the server's library gave a vague one
-    (pymodbus: "Could not start listen, please check address."); else ``err``."""
-    import socket
-    if address is None:
-        return str(err)
-    try:
-        probe = socket.socket(socket.AF_INET6 if ":" in str(address[0]) else socket.AF_INET)
-    except OSError:
-        return str(err)
-    try:
-        probe.bind(address)
-    except OSError as exc:
-        text = str(err)
-        return text if (exc.strerror or "") in text else f"{exc.strerror or exc}"
-    finally:
-        probe.close()
-    return str(err)
+    """``err``, or where the server's library gave a vague one (pymodbus: "Could not start
+    listen, please check address.") the OS's own reason ``address`` cannot be bound."""
+    from host.net import bind_refusal
+    text = str(err)
+    why = bind_refusal(*address) if address is not None else None
+    return text if why is None or why in text else why
 
 
 class ServerProcess:
@@ -259,7 +247,7 @@ class SharedImageDriver:
     """The runtime side of such a server (a runtime driver): the scan publishes the image into a
     shared-memory view that the server process reads, and applies the writes the server queued
     before each scan. A subclass sets ``hmap`` (the program's Modbus map: ``hold_start``,
-    ``n_hr``), calls :meth:`_start_server` from ``open`` and :meth:`_stop_server` from
+    ``n_hr``) and the ``host`` and ``port`` its server listens on, calls :meth:`_start_server` from ``open`` and :meth:`_stop_server` from
     ``close``."""
 
     hmap = None
@@ -280,10 +268,9 @@ class SharedImageDriver:
         publish()
         self._server = ServerProcess(what)
         try:
-            addr = tuple(args[:2]) if len(args) >= 2 and isinstance(args[0], str) and \
-                isinstance(args[1], int) else None
+            # (every such driver serves on its host and port)
             self._server.start(target, name, (self._shm.name, self._server.writes, *args),
-                               address=addr)
+                               address=(self.host, self.port))
         except RuntimeError:
             self.close()
             raise

@@ -159,14 +159,8 @@ class SimIoModules:
             why = str(exc) or type(exc).__name__
             if mod is not None and isinstance(exc, (OSError, RuntimeError)) and \
                     getattr(mod.url, "kind", "") != "serial":
-                import socket
-                probe = socket.socket()
-                try:
-                    probe.bind((mod.url.host, mod.url.port))
-                except OSError as e:
-                    why = e.strerror or why
-                finally:
-                    probe.close()
+                from host.net import bind_refusal
+                why = bind_refusal(mod.url.host, mod.url.port) or why
             self._error = f"module {mod.name} on {mod.url}: {why}" if mod is not None else why
             self._ready.set()
             for srv in self._servers:

@@ -18,11 +18,11 @@ from sim.ranging import AnalogChannel, LaserSpec, RangingSensor, UltrasonicSpec
 __all__ = ["SENSORS", "CalibrationResult", "simulate_readings", "fit", "read_csv",
            "CalibrationError"]
 
-#: sensor -> (spec, first target mm, last target mm), sec. 2.2.1
 #: a calibration CSV is some lines a distance; one larger than this is refused, not read into
 #: memory (/dev/zero, an endless pipe)
 MAX_CSV_BYTES = 256 * MiB
 
+#: sensor -> (spec, first target mm, last target mm), sec. 2.2.1
 SENSORS = {"laser": (LaserSpec(), 120, 280), "ultrasonic": (UltrasonicSpec(), 30, 400)}
 
 

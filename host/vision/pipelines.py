@@ -86,17 +86,17 @@ def detect(image: np.ndarray, pipeline: str = "ours", geometry: CameraGeometry |
     t0 = time.perf_counter()
     h, w = image.shape[:2]
     try:
-        camera_for(geometry, w, h)
+        geo = camera_for(geometry, w, h)     # (the pipelines take it as it is: this size)
     except ValueError as exc:
         # (the camera's view cannot be fitted to this frame's shape: no guidance, and why)
-        det = Detection(w, h, reason=f"the camera cannot be fitted to a {w}x{h} frame: {exc}")
+        geo, why = None, f"the camera cannot be fitted to a {w}x{h} frame: {exc}"
+    if geo is None:
+        det = Detection(w, h, reason=why)
+    elif h < 8 or w < 8:
+        det = Detection(w, h, reason=f"image {w}x{h} is too small to find crop rows in")
+    elif pipeline == "paper":
+        det = detect_paper(image, geo, 0.0 if plane_z_m is None else plane_z_m, **params)
     else:
-        if h < 8 or w < 8:
-            det = Detection(w, h, reason=f"image {w}x{h} is too small to find crop rows in")
-        elif pipeline == "paper":
-            det = detect_paper(image, geometry, 0.0 if plane_z_m is None else plane_z_m,
-                               **params)
-        else:
-            det = detect_ours(image, geometry, plane_z_m, **params)
+        det = detect_ours(image, geo, plane_z_m, **params)
     det.ms = (time.perf_counter() - t0) * 1000.0
     return det

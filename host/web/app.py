@@ -19,10 +19,12 @@ HTTP API (JSON):
 from __future__ import annotations
 
 import asyncio
+import ipaddress
 import json
 import os
 from multiprocessing import shared_memory
 from pathlib import Path
+from urllib.parse import urlsplit
 
 from host.modbus_map import MAPS
 from host.web.monitor import CHANNELS, STREAM_HZ, SharedView
@@ -156,9 +158,6 @@ def request_refusal(host_header: str, origin: str | None, method: str, content_t
       ``application/json``, which a page of another origin cannot send without the CORS
       preflight this server never grants (a plain form's text/plain could have changed the
       parameter block)."""
-    from urllib.parse import urlsplit
-    import ipaddress
-
     name = host_header.rsplit(":", 1)[0] if not host_header.endswith("]") else host_header
     name = name.strip("[]").lower()
     try:
