@@ -306,6 +306,12 @@ class SyntheticCamera:
             seeds = rng.integers(2**31, size=n)
             out.append(np.stack([x, np.full(n, j), lat, seeds], 1)[keep])
         arr = np.concatenate(out) if out else np.zeros((0, 4))
+        # every plant draws its leaves from its own seed (so a plant looks the same in every
+        # frame): drawn once, with its tile, as the columns after the four above
+        m = 3 + 6 * self._n_leaves_max()
+        draws = np.stack([np.random.default_rng(int(sd)).random(m) for sd in arr[:, 3]]) \
+            if len(arr) else np.zeros((0, m))
+        arr = np.concatenate([arr, draws], 1)
         self._cache[key] = arr
         return arr
 
@@ -323,6 +329,10 @@ class SyntheticCamera:
         weeds = np.stack([tile * 1000.0 + rng.uniform(0, 1000.0, n_w),
                           rng.uniform(-half_width_mm, half_width_mm, n_w),
                           rng.integers(2**31, size=n_w).astype(float)], 1)
+        # each weed's shape from its own seed, drawn once: the columns after the three above
+        shape = np.stack([np.random.default_rng(int(sd)).random(12) for sd in weeds[:, 2]]) \
+            if n_w else np.zeros((0, 12))
+        weeds = np.concatenate([weeds, shape], 1)
         n_c = int(rng.poisson(s.clods_per_m2 * area))
         clods = np.stack([tile * 1000.0 + rng.uniform(0, 1000.0, n_c),
                           rng.uniform(-half_width_mm, half_width_mm, n_c),
@@ -393,7 +403,7 @@ class SyntheticCamera:
         if weeds.size:
             X, Y = to_cam(weeds[:, 0], self._line(weeds[:, 0]) + weeds[:, 1])
             sel = in_view(X, Y, 0.1)
-            Xs, Ys, Zs, col = self._weeds(X[sel], Y[sel], weeds[sel, 2])
+            Xs, Ys, Zs, col = self._weeds(X[sel], Y[sel], weeds[sel, 3:])
             u, v, zc = g.project(Xs, Ys, Zs)
             self._paint(img, None, u, v, zc, col)
         plants = np.concatenate([self._tile_plants(t) for t in tiles])
@@ -403,7 +413,7 @@ class SyntheticCamera:
                 + plants[:, 2]
             X, Y = to_cam(plants[:, 0], yw)
             sel = in_view(X, Y, 0.9)
-            Xs, Ys, Zs, col, depth = self._leaves(X[sel], Y[sel], plants[sel, 3], frng)
+            Xs, Ys, Zs, col, depth = self._leaves(X[sel], Y[sel], plants[sel, 4:], frng)
             order = np.argsort(-depth, kind="stable")     # far to near
             u, v, zc = g.project(Xs[order], Ys[order], Zs[order])
             self._paint(img, mask, u, v, zc, col[order])
@@ -452,15 +462,16 @@ class SyntheticCamera:
             if mask is not None:
                 cv2.fillPoly(mask, [pts[k]], 1)
 
-    def _leaves(self, X, Y, seeds, frng):
-        """The leaves of the maize plants standing at (X, Y): 3-D polygons of 14 vertices (see
-        the module docstring) with their colours and depths, in arrays."""
+    def _n_leaves_max(self) -> int:
+        return 4 + int(round(4 * min(1.0, max(0.0, (self.scene.growth_cm - 20) / 60.0)))) + 1
+
+    def _leaves(self, X, Y, draws, frng):
+        """The leaves of the maize plants standing at (X, Y), each with its row of ``draws``
+        (``_tile_plants``): 3-D polygons of 14 vertices (see the module docstring) with their
+        colours and depths, in arrays."""
         s = self.scene
-        n_max = 4 + int(round(4 * min(1.0, max(0.0, (s.growth_cm - 20) / 60.0)))) + 1
+        n_max = self._n_leaves_max()
         P = X.size
-        # every plant draws from its own seed, so a plant looks the same in every frame
-        draws = np.stack([np.random.default_rng(int(sd)).random(3 + 6 * n_max) for sd in seeds]) \
-            if P else np.zeros((0, 3 + 6 * n_max))
         h = s.growth_cm / 100.0 * (0.85 + 0.3 * draws[:, 0])
         n = np.where(draws[:, 1] < 0.5, n_max - 1, n_max)
         plane = draws[:, 2] * 2.0 * math.pi
@@ -491,11 +502,9 @@ class SyntheticCamera:
         depth = cy[..., 3]
         return (Xs[real], Ys[real], Zs[real], col[real], depth[real])
 
-    def _weeds(self, X, Y, seeds):
-        """Small rosettes of 5 leaves (4-vertex polygons) at (X, Y)."""
-        P = X.size
-        draws = np.stack([np.random.default_rng(int(sd)).random(12) for sd in seeds]) if P \
-            else np.zeros((0, 12))
+    def _weeds(self, X, Y, draws):
+        """Small rosettes of 5 leaves (4-vertex polygons) at (X, Y), each with its row of
+        ``draws`` (``_tile_ground``)."""
         k = np.arange(5)[None, :]
         az = 2 * math.pi * k / 5 + (draws[:, :5] - 0.5) * 0.6
         L = (0.02 + 0.04 * draws[:, 5:6]) * (0.6 + 0.4 * draws[:, 6:7])
