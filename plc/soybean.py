@@ -54,6 +54,8 @@ WHY_BITS = ((WHY_HEIGHT, "height"), (WHY_DIAMETER, "diameter"), (WHY_SPACING, "s
             (WHY_CHAIN2, "chain2"), (WHY_THINNER, "thinner"), (WHY_OFF_GRID, "off_grid"),
             (WHY_BORROWED, "borrowed"))
 DEC_RING = 16           # decisions kept (dec_*[objects MOD 16])
+# a call of AvoidanceScheduler from Python without spans (ST names every input)
+NO_SPAN = (0, 0, 0, 0, 0)
 
 
 @function
@@ -225,13 +227,20 @@ class SoybeanClassifier:
     with 1 <= c < c_leaf (the c = 1 rule and the leaf restriction); ``adaptive`` (ours, fed at
     the timed-interrupt rate): the run's travel length as diameter (D = v t, formula (4)),
     m widened by one sensor period of travel ``q_cnt``, a run wider than a leaf with the stem
-    seen by the upper beam placing the plant at the upper detection, no plant closer than a to
+    seen by the upper beam placing the plant at the upper detection (its comb window widened
+    over the run; two runs at one depth a record apart that together are wider than a leaf
+    count as one run, ``_push``), no plant closer than a to
     the previous one, and after the first plant the spacing condition or a proven stem width.
 
     The lower and upper record counters come in as their outputs (``l_*`` and ``u_*``): ``done``
     and the finished run (``run_*``), and the run in progress (``c``, ``first``). The plants
     decided in one call (at most the PEND waiting and one forced out by a full queue) are
-    ``new_pos[0 .. n_new-1]``; plant k is also kept at ``recent_pos[k MOD 8]``. A plant of an
+    ``new_pos[0 .. n_new-1]``, each with ``new_early`` and ``new_late``: how much farther
+    ahead of and behind its position the stem may stand (0, except for a plant the adaptive
+    model placed at its upper detection behind a leaf-wide lower run: there the stem crosses
+    the lower beam somewhere in that run, and a leaning stem's foot is not under its upper
+    detection, so its comb window covers the run as well). Plant k is also kept at
+    ``recent_pos[k MOD 8]``. A plant of an
     earlier call that a decision withdraws is reported by ``n_retract`` = 1 with its position at
     ``retract_pos[retracted MOD 4]`` (its comb window to be cancelled); a plant decided and
     withdrawn in the same call is only taken off ``new_pos``, so ``n_retract`` is never above 1.
@@ -250,7 +259,8 @@ class SoybeanClassifier:
     }
     # the counters an operator keeps across a restart (the rest starts afresh)
     RETAIN = ("plants", "objects", "rejected")
-    VAR_OUTPUT = {"n_new": INT, "new_pos": ARRAY(5, DINT), "objects": INT, "plants": INT,
+    VAR_OUTPUT = {"n_new": INT, "new_pos": ARRAY(5, DINT), "new_early": ARRAY(5, DINT),
+                  "new_late": ARRAY(5, DINT), "objects": INT, "plants": INT,
                   "rejected": INT, "recent_pos": ARRAY(8, DINT), "n_retract": INT,
                   "retracted": INT, "retract_pos": ARRAY(4, DINT),
                   # decision k (k = objects) at [k MOD 16]: WHY_* bits, the position the
@@ -269,7 +279,8 @@ class SoybeanClassifier:
 
     PEND = 4
     __slots__ = ("model", "m_cnt", "a_cnt", "b_cnt", "s_cnt", "skips", "c_min", "c_leaf",
-                 "stem_min_cnt", "leaf_max_cnt", "n_new", "new_pos", "objects", "plants",
+                 "stem_min_cnt", "leaf_max_cnt", "n_new", "new_pos", "new_early",
+                 "new_late", "objects", "plants",
                  "rejected", "pend_n", "pend_c", "pend_centre", "pend_first", "pend_last",
                  "pend_d", "pend_dok", "up_centre", "up_d", "up_dok", "up_width",
                  "upper_min_cnt", "dz_mm", "up_valid", "up_i", "has_ref", "ref_pos",
@@ -289,6 +300,8 @@ class SoybeanClassifier:
         self.stem_min_cnt, self.leaf_max_cnt = stem_min_cnt, leaf_max_cnt
         self.n_new = 0
         self.new_pos = [0] * (self.PEND + 1)
+        self.new_early = [0] * (self.PEND + 1)
+        self.new_late = [0] * (self.PEND + 1)
         self.objects = 0
         self.plants = 0
         self.rejected = 0
@@ -417,6 +430,8 @@ class SoybeanClassifier:
         plant: BOOL = False
         why: INT = 0
         up_w: DINT = -1
+        early: DINT = 0
+        late: DINT = 0
         spacing: BOOL = self._spacing_ok(centre)
         if model == M_HEIGHT:
             plant = height
@@ -434,6 +449,15 @@ class SoybeanClassifier:
             if leaf and height:
                 centre = self.up_centre[up_idx]   # the stem is where the upper beam saw it
                 spacing = self._spacing_ok(centre)
+                # ... and where it crosses the lower beam, somewhere in the leaf's run: a
+                # leaning stem's foot lies nearer that crossing than the upper detection (seed
+                # 720: 8.2 mm behind the foot, a lean of 2.8 deg, the comb 0.92-0.99 open)
+                early = dint_diff(centre, self.pend_first[0])
+                late = dint_diff(self.pend_last[0], centre)
+                if early < 0:
+                    early = 0
+                if late < 0:
+                    late = 0
             # D = v t (formula (4)): the run's travel; it is known to one sensor period of
             # travel q (a run of n samples spans n * q), so a run is surely thinner than a stem
             # only below stem_min - q
@@ -580,6 +604,8 @@ class SoybeanClassifier:
             self.plants += 1
             self.recent_pos[self.plants & 7] = centre
             self.new_pos[self.n_new] = centre
+            self.new_early[self.n_new] = early
+            self.new_late[self.n_new] = late
             self.n_new += 1
         else:
             self.rejected += 1
@@ -598,16 +624,34 @@ class SoybeanClassifier:
             k += 1
         self.pend_n = n
 
-    def _push(self, run_c: INT, first: DINT, last: DINT, d_mm: REAL, d_ok: BOOL) -> None:
-        """Queue the lower run that just finished as the newest candidate."""
+    def _push(self, run_c: INT, first: DINT, last: DINT, d_mm: REAL, d_ok: BOOL,
+              q_cnt: DINT) -> None:
+        """Queue the lower run that just finished as the newest candidate. Adaptive: a run at
+        the depth of the newest candidate, begun no more than a sensor period of travel q
+        after it ended (one record of something else between them, too short a crossing to
+        make a run of its own: two records make one) and together with it wider than a leaf,
+        is the rest of that candidate: one leaf seen either side of a stem in front of it
+        (seed 727 at 0.8 m/s: a 31 mm leaf 34 mm behind its stem, seen as two runs of 14.4 mm
+        1.6 mm apart, each narrower than a leaf, so neither was judged a leaf and neither
+        matched the stem's upper run at the stem's depth)."""
         n: INT = self.pend_n
-        self.pend_c[n] = run_c
-        self.pend_first[n] = first
-        self.pend_last[n] = last
-        self.pend_centre[n] = first + idiv(dint_diff(last, first), 2)
-        self.pend_d[n] = d_mm
-        self.pend_dok[n] = d_ok
-        self.pend_n = n + 1
+        k: INT = n - 1
+        if (self.model == M_ADAPTIVE and n > 0 and d_ok and self.pend_dok[k] and
+                dint_diff(first, self.pend_last[k]) <= q_cnt and
+                dint_diff(last, self.pend_first[k]) > self.leaf_max_cnt and
+                abs(f32(d_mm - self.pend_d[k])) <= self.dz_mm):
+            self.pend_c[k] = self.pend_c[k] + run_c
+            self.pend_last[k] = last
+            self.pend_centre[k] = self.pend_first[k] + idiv(dint_diff(last, self.pend_first[k]),
+                                                            2)
+        else:
+            self.pend_c[n] = run_c
+            self.pend_first[n] = first
+            self.pend_last[n] = last
+            self.pend_centre[n] = first + idiv(dint_diff(last, first), 2)
+            self.pend_d[n] = d_mm
+            self.pend_dok[n] = d_ok
+            self.pend_n = n + 1
 
     # -- body -----------------------------------------------------------------------------------
     @host
@@ -643,7 +687,7 @@ class SoybeanClassifier:
         # a full queue: the oldest candidate is decided now, whatever is still in progress
         force: BOOL = l_done and self.pend_n == self.PEND
         if l_done and not force:
-            self._push(l_run_c, l_run_first, l_run_last, l_run_d_mm, l_run_d_ok)
+            self._push(l_run_c, l_run_first, l_run_last, l_run_d_mm, l_run_d_ok, q_cnt)
         reach: DINT
         idx: INT
         while self.pend_n > 0:
@@ -661,7 +705,7 @@ class SoybeanClassifier:
             self._decide(idx >= 0, idx, q_cnt, force)
             if force:
                 force = False
-                self._push(l_run_c, l_run_first, l_run_last, l_run_d_mm, l_run_d_ok)
+                self._push(l_run_c, l_run_first, l_run_last, l_run_d_mm, l_run_d_ok, q_cnt)
         return self.n_new
 
 
@@ -713,12 +757,16 @@ class AvoidanceScheduler:
     once); the comb is open while any queued window covers the current position. A full queue
     sets ``overflow``, which the program treats as a fault (comb open).
 
+    ``new_early[k]`` and ``new_late[k]`` widen plant k's window by as much ahead and behind
+    (where the classifier knows the stem's position only to a span: SoybeanClassifier).
+
     ``cancel`` withdraws the plant queued as ``cancel_pos`` (see :meth:`cancel`).
     """
 
     SIZE = 16
     VAR_INPUT = {"n_new": INT, "new_pos": ARRAY(5, DINT), "pos": DINT, "speed_mm_s": REAL,
-                 "cancel_now": BOOL, "cancel_pos": DINT,
+                 "cancel_now": BOOL, "cancel_pos": DINT, "new_early": ARRAY(5, DINT),
+                 "new_late": ARRAY(5, DINT),
                  # parameters
                  "L_cnt": DINT, "zone_cnt": DINT, "margin_cnt": DINT, "open_ms": INT,
                  "lag_ms": INT, "scan_ms": INT, "counts_per_mm": REAL}
@@ -777,7 +825,8 @@ class AvoidanceScheduler:
         return found
 
     def __call__(self, n_new: int, new_pos: list[int], pos: int, speed_mm_s: float,
-                 cancel_now: bool = False, cancel_pos: int = 0) -> bool:
+                 cancel_now: bool = False, cancel_pos: int = 0,
+                 new_early: list[int] = NO_SPAN, new_late: list[int] = NO_SPAN) -> bool:
         found: BOOL
         if cancel_now:
             found = self._withdraw(cancel_pos, pos)
@@ -799,8 +848,9 @@ class AvoidanceScheduler:
                 tail = imod(self.head + self.count, self.SIZE)
                 self.q_plant[tail] = p
                 self.q_id[tail] = new_pos[k]
-                self.q_open[tail] = p + self.L_cnt - lead
-                self.q_close[tail] = p + self.L_cnt + self.zone_cnt + self.margin_cnt
+                self.q_open[tail] = p + self.L_cnt - lead - new_early[k]
+                self.q_close[tail] = p + self.L_cnt + self.zone_cnt + self.margin_cnt + \
+                    new_late[k]
                 self.count += 1
             k += 1
         # retire plants that have passed, oldest first
@@ -815,7 +865,9 @@ class AvoidanceScheduler:
             i = self.head + j                  # (head < SIZE and j < count <= SIZE)
             if i >= self.SIZE:
                 i -= self.SIZE
-            if dint_diff(pos, self.q_open[i]) >= 0:
+            # (a window is retired only from the head, so one that a longer window ahead of
+            # it outlasted is checked against its own close as well)
+            if dint_diff(pos, self.q_open[i]) >= 0 and dint_diff(pos, self.q_close[i]) < 0:
                 opened = True
             j += 1
         self.comb_open = opened

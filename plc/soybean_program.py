@@ -218,7 +218,8 @@ class SoybeanProgram(ScanProgram):
             # a withdrawn plant's window is cancelled, then the new plants are queued
             self.scheduler(self.classifier.n_new, self.classifier.new_pos, hc,
                            self.speed.mm_per_s, self.classifier.n_retract > 0,
-                           self.classifier.retract_pos[self.classifier.retracted & 3])
+                           self.classifier.retract_pos[self.classifier.retracted & 3],
+                           self.classifier.new_early, self.classifier.new_late)
 
     def body(self) -> None:
         n: INT = self.isr_n
@@ -268,7 +269,8 @@ class SoybeanProgram(ScanProgram):
         if self.hold_active and dint_diff(hc, self.hold_from) >= self.hold_cnt:
             self.hold_active = False
         # every input named: an FB input keeps its last value in ST (cancel_now above all)
-        sched: BOOL = self.scheduler(0, self.classifier.new_pos, hc, v, False, 0)
+        sched: BOOL = self.scheduler(0, self.classifier.new_pos, hc, v, False, 0,
+                                     self.classifier.new_early, self.classifier.new_late)
         self.comb_open = sched or self.faults != 0 or self.hold_active
         self.q_comb = self.comb_open
         self.q_fault = self.faults != 0

@@ -88,7 +88,7 @@ class AFeed:
         self.q_cnt = q if q_cnt is None else q_cnt
         settle = model == M_ADAPTIVE
         self.lo, self.up = RecordCounter(settle=settle), RecordCounter(settle=settle)
-        self.plants, self.retracted, self.calls = [], [], []
+        self.plants, self.retracted, self.calls, self.spans = [], [], [], []
 
     @staticmethod
     def _d(runs, pos):
@@ -103,16 +103,47 @@ class AFeed:
                  c(pos, self.lo, self.up, True, self.q_cnt))
             self.calls.append((pos, n, c.n_new))
             self.plants += c.new_pos[:c.n_new]
+            self.spans += list(zip(c.new_early[:c.n_new], c.new_late[:c.n_new]))
             if c.n_retract:
                 self.retracted.append((pos, c.n_retract, c.retract_pos[c.retracted & 3]))
         return self.plants
 
 
 def test_adaptive_a_leaf_wide_run_places_the_plant_where_the_upper_beam_saw_the_stem():
+    """... and its comb window covers the run as well: the stem crosses the lower beam
+    somewhere in it (new_early / new_late from the upper detection to the run's ends); a
+    stem-wide run's plant has no span."""
     f = AFeed()
     assert f.run([(1000, 1200, 200.0)], [(1130, 1170, 200.0)], 3000) == [1150]
+    assert f.spans == [(150, 50)]
+    f = AFeed()                                         # the stem ahead of the whole leaf
+    assert f.run([(1000, 1200, 200.0)], [(1200, 1240, 200.0)], 3000) == [1220]
+    assert f.spans == [(220, 0)]
     f = AFeed()                                         # a stem-wide run: its own centre
     assert f.run([(1000, 1040, 200.0)], [(1010, 1050, 200.0)], 3000) == [1020]
+    assert f.spans == [(0, 0)]
+
+
+@pytest.mark.parametrize("lower, plants, spans", [
+    # one record of the stem between two runs of its leaf 30 mm behind it: one leaf-wide run,
+    # the plant at the stem's upper run, its window over the whole leaf
+    ([(1000, 1070, 230.0), (1080, 1080, 200.0), (1090, 1170, 230.0)], [1090], [(90, 80)]),
+    # the second run 15 mm deeper than the first: two objects, neither a leaf, neither at the
+    # upper run's depth
+    ([(1000, 1070, 230.0), (1080, 1080, 200.0), (1090, 1170, 245.0)], [], []),
+    # a stem crossed by four records makes a run of its own: the stem is the plant
+    ([(1000, 1050, 230.0), (1060, 1090, 200.0), (1100, 1170, 230.0)], [1075], [(0, 0)]),
+    # one record apart but together no wider than a leaf: left as they are
+    ([(1000, 1040, 230.0), (1050, 1050, 200.0), (1060, 1100, 230.0)], [], []),
+])
+def test_adaptive_a_leaf_split_by_the_stem_in_front_of_it_is_one_leaf(lower, plants, spans):
+    """At speed a stem crossing the lower beam in front of its own leaf can leave one record
+    (too short for a run): the leaf is seen as two runs either side, each narrower than a
+    leaf, at the leaf's depth, not the stem's (seed 727 at 0.8 m/s). Two runs at one depth a
+    record apart and together wider than a leaf are one candidate, a leaf."""
+    f = AFeed()
+    assert f.run(lower, [(1070, 1110, 200.0)], 3000) == plants
+    assert f.spans == spans
 
 
 @pytest.mark.parametrize("stem_min, plant", [(40, True), (41, False)])

@@ -177,3 +177,44 @@ def test_calibrate_prints_its_fit_when_the_plot_cannot_be_written(tmp_path):
                             "--plot", str(bad), "--json"], capture_output=True, text=True,
                            timeout=120)
         assert p.returncode == 2 and says in p.stderr and p.stdout == ""
+
+
+# -- plants the adaptive model lost on seeds it was not developed on (701-740, session 21) -------
+
+def _plant(x, lean=0.0, leaves=(), ident=0, d=4.75, d_up=4.1, lateral=200.0, height=250.0):
+    from sim.plants import Stem
+    return Stem("plant", x, lateral, height, d, d_up, lean, leaves, ident, 0.0)
+
+
+def _passes_losing_a_plant(row, speed, seeds=range(1, 21)):
+    from host.experiments.soybean import run_pass
+    lost = 0
+    for seed in seeds:
+        outs, *_ = run_pass(row, speed, "adaptive", seed)
+        lost += any(o.kind == "plant" and not o.safe for o in outs)
+    return lost
+
+
+def test_a_leaning_stem_behind_its_low_leaf_passes_the_comb_open():
+    """Seed 720's plant 26: a low leaf hangs across the lower beam from 15 mm ahead of the stem
+    to 9 mm behind it, nearer the sensor than the stem, and the stem leans 2.8 deg forward.
+    The lower beam sees only the leaf, so the plant is placed where the upper beam saw the stem,
+    8.2 mm behind its foot: the comb stood 0.92-0.99 open at the foot on 8 of 20 passes. Its
+    window now covers the leaf's run as well."""
+    from sim.plants import Leaf
+    row = [_plant(550.0, ident=1), _plant(650.0, ident=2),
+           _plant(750.2, 0.0486, (Leaf(-15.1, 8.8, 69.4, 78.9, -20.0),), 3, 4.73, 4.22),
+           _plant(850.0, ident=4)]
+    assert _passes_losing_a_plant(row, 0.2) == 0
+
+
+def test_a_leaf_split_by_the_stem_in_front_of_it_is_seen_as_one_leaf_at_speed():
+    """Seed 727's plant 15 at 0.8 m/s: a 31 mm leaf 34 mm behind its stem. The stem's crossing
+    left one record, so the lower beam saw the leaf as two runs either side of it, each just
+    narrower than a leaf and at the leaf's depth, and neither matched the stem's upper run
+    (3 of 20 passes lost). The two runs are now one leaf, placed at the upper detection."""
+    from sim.plants import Leaf
+    row = [_plant(343.5, ident=1), _plant(443.5, ident=2),
+           _plant(543.5, 0.0127, (Leaf(-14.1, 17.3, 69.5, 81.4, 34.0),), 3, 4.72, 3.86),
+           _plant(643.5, ident=4)]
+    assert _passes_losing_a_plant(row, 0.8, range(1, 41)) == 0

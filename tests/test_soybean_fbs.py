@@ -377,6 +377,71 @@ def test_the_comb_opens_at_the_stems_true_position(lag_ms, speed_mm_s):
     assert len(opened) == opened[-1] - opened[0] + 1          # one unbroken window
 
 
+@given(st.lists(st.tuples(st.integers(50, 1500), st.integers(0, 600), st.integers(0, 600),
+                          st.booleans()), min_size=1, max_size=12),
+       encoder_origins(travel_counts=20000))
+@settings(max_examples=examples(150))
+def test_the_comb_is_open_exactly_where_a_window_with_its_span_covers_the_belt(
+        plants, origin):
+    """Plants queued one by one (gaps, spans ahead and behind, some withdrawn while their
+    window has not opened): at every position the comb is open exactly when a window that was
+    not withdrawn covers it, [p + L - lead - early, p + L + zone + margin + late)."""
+    L, zone, margin = 1000, 100, 50
+    sch = AvoidanceScheduler(L_cnt=L, zone_cnt=zone, margin_cnt=margin, open_ms=0, lag_ms=0,
+                             counts_per_mm=10.0, scan_ms=0)
+    windows = []
+    x = 0
+    pos = 0
+    for gap, early, late, withdraw in plants:
+        x += gap
+        while pos < x:                       # the belt runs to the plant's decision
+            want = any(a <= pos < b for a, b in windows)
+            assert sch(0, [0] * 5, wrap_dint(origin + pos), 0.0) == want, pos
+            pos += 5
+        sch(1, [wrap_dint(origin + x), 0, 0, 0, 0], wrap_dint(origin + pos), 0.0, False, 0,
+            [early, 0, 0, 0, 0], [late, 0, 0, 0, 0])
+        w = (x + L - zone - margin - early, x + L + zone + margin + late)
+        if withdraw and pos < w[0]:
+            assert sch.cancel(wrap_dint(origin + x), wrap_dint(origin + pos))
+        else:
+            windows.append(w)
+    for pos in range(pos, x + 3000, 5):
+        want = any(a <= pos < b for a, b in windows)
+        assert sch(0, [0] * 5, wrap_dint(origin + pos), 0.0) == want, pos
+    assert sch.count == 0
+
+
+@pytest.mark.parametrize("early, late", [(0, 0), (150, 0), (0, 40), (235, 5)])
+def test_a_plants_span_widens_its_window_by_as_much_ahead_and_behind(early, late):
+    """new_early / new_late: the window opens ``early`` counts sooner and closes ``late``
+    counts later than the stem's own, in one unbroken window."""
+    L, zone, margin, open_ms = 1000, 100, 80, 60
+    sch = AvoidanceScheduler(L_cnt=L, zone_cnt=zone, margin_cnt=margin, open_ms=open_ms,
+                             lag_ms=0, counts_per_mm=10.0, scan_ms=10)
+    lead = zone + margin + int(3.0 * (open_ms + 10))          # 300 mm/s: 3 counts a ms
+    sch(1, [5000, 0, 0, 0, 0], 5000, 300.0, False, 0, [early, 0, 0, 0, 0],
+        [late, 0, 0, 0, 0])
+    opened = [pos for pos in range(5000, 7000) if sch(0, [0] * 5, pos, 300.0)]
+    assert opened[0] == 5000 + L - lead - early
+    assert opened[-1] == 5000 + L + zone + margin + late - 1
+    assert len(opened) == opened[-1] - opened[0] + 1
+
+
+def test_a_window_outlasted_by_a_longer_one_ahead_of_it_still_closes_at_its_own_end():
+    """Windows retire from the head of the queue only: a plant with a long span behind it
+    (new_late) that is withdrawn before its window opens stays queued, empty, until its end,
+    and keeps the next plant's window queued after that one has ended; the comb follows each
+    window's own end, not the queue's."""
+    sch = AvoidanceScheduler(L_cnt=1000, zone_cnt=100, margin_cnt=0, open_ms=0, lag_ms=0,
+                             counts_per_mm=10.0, scan_ms=0)
+    # plant A at 0 with 700 counts of span behind it (its window 900..1800), plant B at 300
+    # (1200..1400) queued behind it; A withdrawn at 500
+    sch(2, [0, 300, 0, 0, 0], 0, 0.0, False, 0, [0] * 5, [700, 0, 0, 0, 0])
+    assert sch.cancel(0, 500)
+    assert [p for p in range(500, 2000) if sch(0, [0] * 5, p, 0.0)] == list(range(1200, 1400))
+    assert sch.count == 0 and sch.served == 2
+
+
 def test_scheduler_full_queue_sets_overflow():
     sch = AvoidanceScheduler()
     for k in range(9):

@@ -142,9 +142,11 @@ def test_the_avoidance_scheduler_runs_like_its_st(data):
             data.draw(st.integers(0, 5)))] if data.draw(st.booleans()) else []
         queued += new
         cancel = bool(queued) and data.draw(st.booleans())
+        spans = data.draw(st.lists(st.integers(0, 400), min_size=10, max_size=10))
         pair.step(n_new=len(new), new_pos=new + [0] * (5 - len(new)), pos=pos,
                   speed_mm_s=data.draw(st.floats(-50, 1200, **_F)), cancel_now=cancel,
-                  cancel_pos=data.draw(st.sampled_from(queued)) if cancel else 0)
+                  cancel_pos=data.draw(st.sampled_from(queued)) if cancel else 0,
+                  new_early=spans[:5], new_late=spans[5:])
         pair.check(f"after call {k}")
 
 

@@ -204,6 +204,8 @@ END_VAR
 VAR_OUTPUT
     n_new : INT;
     new_pos : ARRAY[0..4] OF DINT;
+    new_early : ARRAY[0..4] OF DINT;
+    new_late : ARRAY[0..4] OF DINT;
     recent_pos : ARRAY[0..7] OF DINT;
     n_retract : INT;
     retracted : INT;
@@ -255,7 +257,9 @@ VAR_TEMP
     push_last : DINT;
     push_d_mm : REAL;
     push_d_ok : BOOL;
+    push_q_cnt : DINT;
     push_n : INT;
+    push_k : INT;
     reach : DINT;
     idx : INT;
     height_match_m : DINT;
@@ -285,6 +289,8 @@ VAR_TEMP
     decide_plant : BOOL;
     decide_why : INT;
     decide_up_w : DINT;
+    decide_early : DINT;
+    decide_late : DINT;
     decide_spacing : BOOL;
     decide_width : DINT;
     decide_leaf : BOOL;
@@ -363,14 +369,22 @@ END_VAR
         push_last := l_run_last;
         push_d_mm := l_run_d_mm;
         push_d_ok := l_run_d_ok;
+        push_q_cnt := q_cnt;
         push_n := pend_n;
-        pend_c[push_n] := push_run_c;
-        pend_first[push_n] := push_first;
-        pend_last[push_n] := push_last;
-        pend_centre[push_n] := (push_first + (dint_diff(push_last, push_first) / 2));
-        pend_d[push_n] := push_d_mm;
-        pend_dok[push_n] := push_d_ok;
-        pend_n := (push_n + 1);
+        push_k := (push_n - 1);
+        IF ((model = M_ADAPTIVE) AND (push_n > 0) AND push_d_ok AND pend_dok[push_k] AND (dint_diff(push_first, pend_last[push_k]) <= push_q_cnt) AND (dint_diff(push_last, pend_first[push_k]) > leaf_max_cnt) AND (ABS((push_d_mm - pend_d[push_k])) <= dz_mm)) THEN
+            pend_c[push_k] := (pend_c[push_k] + push_run_c);
+            pend_last[push_k] := push_last;
+            pend_centre[push_k] := (pend_first[push_k] + (dint_diff(push_last, pend_first[push_k]) / 2));
+        ELSE
+            pend_c[push_n] := push_run_c;
+            pend_first[push_n] := push_first;
+            pend_last[push_n] := push_last;
+            pend_centre[push_n] := (push_first + (dint_diff(push_last, push_first) / 2));
+            pend_d[push_n] := push_d_mm;
+            pend_dok[push_n] := push_d_ok;
+            pend_n := (push_n + 1);
+        END_IF;
     END_IF;
     WHILE (pend_n > 0) DO
         idx := (-1);
@@ -439,6 +453,8 @@ END_VAR
         decide_plant := FALSE;
         decide_why := 0;
         decide_up_w := (-1);
+        decide_early := 0;
+        decide_late := 0;
         decide_spacing := (NOT has_ref OR spacing_fits(dint_diff(decide_centre, ref_pos), a_cnt, b_cnt, s_cnt, skips));
         IF (decide_model = M_HEIGHT) THEN
             decide_plant := decide_height;
@@ -456,6 +472,14 @@ END_VAR
             IF (decide_leaf AND decide_height) THEN
                 decide_centre := up_centre[decide_up_idx];
                 decide_spacing := (NOT has_ref OR spacing_fits(dint_diff(decide_centre, ref_pos), a_cnt, b_cnt, s_cnt, skips));
+                decide_early := dint_diff(decide_centre, pend_first[0]);
+                decide_late := dint_diff(pend_last[0], decide_centre);
+                IF (decide_early < 0) THEN
+                    decide_early := 0;
+                END_IF;
+                IF (decide_late < 0) THEN
+                    decide_late := 0;
+                END_IF;
             END_IF;
             decide_thin_lo := (NOT decide_leaf AND ((decide_width + decide_q_cnt) < stem_min_cnt));
             decide_thin_up := FALSE;
@@ -584,6 +608,8 @@ END_VAR
             plants := (plants + 1);
             recent_pos[WORD_TO_INT(INT_TO_WORD(plants) AND 7)] := decide_centre;
             new_pos[n_new] := decide_centre;
+            new_early[n_new] := decide_early;
+            new_late[n_new] := decide_late;
             n_new := (n_new + 1);
         ELSE
             rejected := (rejected + 1);
@@ -610,14 +636,22 @@ END_VAR
             push_last := l_run_last;
             push_d_mm := l_run_d_mm;
             push_d_ok := l_run_d_ok;
+            push_q_cnt := q_cnt;
             push_n := pend_n;
-            pend_c[push_n] := push_run_c;
-            pend_first[push_n] := push_first;
-            pend_last[push_n] := push_last;
-            pend_centre[push_n] := (push_first + (dint_diff(push_last, push_first) / 2));
-            pend_d[push_n] := push_d_mm;
-            pend_dok[push_n] := push_d_ok;
-            pend_n := (push_n + 1);
+            push_k := (push_n - 1);
+            IF ((model = M_ADAPTIVE) AND (push_n > 0) AND push_d_ok AND pend_dok[push_k] AND (dint_diff(push_first, pend_last[push_k]) <= push_q_cnt) AND (dint_diff(push_last, pend_first[push_k]) > leaf_max_cnt) AND (ABS((push_d_mm - pend_d[push_k])) <= dz_mm)) THEN
+                pend_c[push_k] := (pend_c[push_k] + push_run_c);
+                pend_last[push_k] := push_last;
+                pend_centre[push_k] := (pend_first[push_k] + (dint_diff(push_last, pend_first[push_k]) / 2));
+            ELSE
+                pend_c[push_n] := push_run_c;
+                pend_first[push_n] := push_first;
+                pend_last[push_n] := push_last;
+                pend_centre[push_n] := (push_first + (dint_diff(push_last, push_first) / 2));
+                pend_d[push_n] := push_d_mm;
+                pend_dok[push_n] := push_d_ok;
+                pend_n := (push_n + 1);
+            END_IF;
         END_IF;
     END_WHILE;
 END_FUNCTION_BLOCK
@@ -669,6 +703,8 @@ VAR_INPUT
     speed_mm_s : REAL;
     cancel_now : BOOL;
     cancel_pos : DINT;
+    new_early : ARRAY[0..4] OF DINT;
+    new_late : ARRAY[0..4] OF DINT;
     L_cnt : DINT := 1000;
     zone_cnt : DINT := 200;
     margin_cnt : DINT := 80;
@@ -743,8 +779,8 @@ END_VAR
             tail := ((head + count) MOD SIZE);
             q_plant[tail] := p;
             q_id[tail] := new_pos[k];
-            q_open[tail] := ((p + L_cnt) - lead);
-            q_close[tail] := (((p + L_cnt) + zone_cnt) + margin_cnt);
+            q_open[tail] := (((p + L_cnt) - lead) - new_early[k]);
+            q_close[tail] := ((((p + L_cnt) + zone_cnt) + margin_cnt) + new_late[k]);
             count := (count + 1);
         END_IF;
         k := (k + 1);
@@ -761,7 +797,7 @@ END_VAR
         IF (i >= SIZE) THEN
             i := (i - SIZE);
         END_IF;
-        IF (dint_diff(pos, q_open[i]) >= 0) THEN
+        IF ((dint_diff(pos, q_open[i]) >= 0) AND (dint_diff(pos, q_close[i]) < 0)) THEN
             opened := TRUE;
         END_IF;
         j := (j + 1);

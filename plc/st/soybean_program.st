@@ -344,7 +344,9 @@ END_VAR
                           pos := record_hc,
                           speed_mm_s := speed.mm_per_s,
                           cancel_now := (classifier.n_retract > 0),
-                          cancel_pos := classifier.retract_pos[WORD_TO_INT(INT_TO_WORD(classifier.retracted) AND 3)]);
+                          cancel_pos := classifier.retract_pos[WORD_TO_INT(INT_TO_WORD(classifier.retracted) AND 3)],
+                          new_early := classifier.new_early,
+                          new_late := classifier.new_late);
             END_IF;
             i := (i + 1);
         END_WHILE;
@@ -388,7 +390,9 @@ END_VAR
                       pos := record_hc,
                       speed_mm_s := speed.mm_per_s,
                       cancel_now := (classifier.n_retract > 0),
-                      cancel_pos := classifier.retract_pos[WORD_TO_INT(INT_TO_WORD(classifier.retracted) AND 3)]);
+                      cancel_pos := classifier.retract_pos[WORD_TO_INT(INT_TO_WORD(classifier.retracted) AND 3)],
+                      new_early := classifier.new_early,
+                      new_late := classifier.new_late);
         END_IF;
     END_IF;
     isr_n := 0;
@@ -425,7 +429,9 @@ END_VAR
               pos := hc,
               speed_mm_s := v,
               cancel_now := FALSE,
-              cancel_pos := 0);
+              cancel_pos := 0,
+              new_early := classifier.new_early,
+              new_late := classifier.new_late);
     sched := scheduler.comb_open;
     comb_open := (sched OR (faults <> 0) OR hold_active);
     q_comb := comb_open;
