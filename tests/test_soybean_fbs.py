@@ -442,6 +442,23 @@ def test_a_window_outlasted_by_a_longer_one_ahead_of_it_still_closes_at_its_own_
     assert sch.count == 0 and sch.served == 2
 
 
+def test_a_window_in_the_rings_wrapped_slot_opens_the_comb_before_the_one_ahead_of_it():
+    """The queue is a ring of 16: with its head in the last slot, the next plant's window sits
+    in slot 0. A long span ahead (new_early) opens that one first, while the head's window
+    has not opened yet: the comb is open on the wrapped slot's window alone."""
+    sch = AvoidanceScheduler(L_cnt=1000, zone_cnt=100, margin_cnt=0, open_ms=0, lag_ms=0,
+                             counts_per_mm=10.0, scan_ms=0)
+    for k in range(15):                         # 15 plants through: the head is at slot 15
+        sch(1, [k * 300, 0, 0, 0, 0], k * 300, 0.0)
+    sch(0, [0] * 5, 15000, 0.0)
+    assert sch.count == 0 and sch.head == 15
+    # A at 20000 (its window 20900..21100) in slot 15, B at 20100 with 600 counts ahead
+    # (20400..21200) in slot 0
+    sch(2, [20000, 20100, 0, 0, 0], 19000, 0.0, False, 0, [0, 600, 0, 0, 0], [0] * 5)
+    assert [p for p in range(19000, 21300, 100) if sch(0, [0] * 5, p, 0.0)] == \
+        list(range(20400, 21200, 100))
+
+
 def test_scheduler_full_queue_sets_overflow():
     sch = AvoidanceScheduler()
     for k in range(9):
