@@ -819,7 +819,7 @@ _EXPERIMENT_OPTIONS = (
     ("--size", "size", ("closed-loop",)),
     ("--wind", "wind", ("spray-deposition",)),
     ("--nozzle-height", "nozzle_height", ("spray-deposition",)),
-    ("--jobs", "jobs", ()),             # --seeds only (below)
+    ("--jobs", "jobs", ()),             # --seeds, and closed-loop's cells (below)
 )
 # (--engine is not among them: DESIGN.md gives it to every experiment, and one without a PLC
 # program runs the same either way)
@@ -838,8 +838,9 @@ def _check_experiment_options(args: argparse.Namespace) -> None:
             if flag not in _SWEEP_OPTIONS:
                 raise UsageError(f"{flag} is not passed on to the runs of --seeds: use it with "
                                  f"--seed N")
-        elif flag == "--jobs":
-            raise UsageError("--jobs runs the seeds of --seeds in parallel: give --seeds A-B")
+        elif flag == "--jobs" and args.name != "closed-loop":
+            raise UsageError("--jobs runs the seeds of --seeds in parallel (and closed-loop's "
+                             "cells): give --seeds A-B")
         if users and args.name not in users:
             raise UsageError(f"{flag} is not an option of {args.name} (it is read by "
                              f"{', '.join(users)})")
@@ -1221,7 +1222,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run once per seed (e.g. 1-24 or 1,5,9) and report every cell across "
                         "the seeds")
     s.add_argument("--jobs", type=int, default=None,
-                   help="--seeds: worker processes (default: the CPU count, at most 8)")
+                   help="--seeds, closed-loop: worker processes, one seed or one cell each "
+                        "(default: the CPU count, at most 8)")
     s.add_argument("--ai", choices=("instant", "integrating"), default="instant",
                    help="soybean experiments: the EM AE04 as an instant conversion every 2.5 ms "
                         "(default) or as its manual gives it (2.5 ms integration, 0.625 ms "
@@ -1230,7 +1232,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--passes", type=int, default=None,
                    help="soybean-recognition passes of the 8 plants (default 20); "
                         "boom-tracking runs a sand-track cell (default 12); spray-deposition "
-                        "runs a cell (default 12)")
+                        "runs a cell (default 12); closed-loop passes a cell (default 3)")
     _engine_arg(s)
     s.add_argument("--field-passes", type=int, default=6,
                    help="boom-tracking runs a field cell (default 6)")

@@ -142,6 +142,8 @@ def test_a_reader_that_goes_away_ends_the_command_quietly():
     (["experiment", "spray-deposition", "--seeds", "1-2", "--wind", "2"],
      "--wind is not passed on to the runs of --seeds"),
     (["experiment", "soybean-points", "--jobs", "2"], "--jobs runs the seeds of --seeds"),
+    (["experiment", "closed-loop", "--jobs", "0"], "jobs must be in 1..64, got 0"),
+    (["experiment", "closed-loop", "--passes", "51"], "passes must be in 1..50, got 51"),
     (["experiment", "soybean-recognition", "--plots", "{dir}"], "give --explain too"),
     (["experiment", "soybean-points", "--seed", "-5"], "--seed must be in 0..2^63-1, got -5"),
     (["vision", "detect", "--synthetic", "1", "--seed", "-1"], "--seed must be in 0..2^63-1"),

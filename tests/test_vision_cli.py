@@ -260,6 +260,26 @@ def test_the_closed_loop_drives_the_boom_onto_the_row():
     assert closed_loop(**kw) == a                     # same seed, same run
 
 
+def test_the_closed_loop_cells_in_worker_processes_give_the_same_run():
+    # each cell draws from its own seed: two workers, the same figures and the same tracks
+    from host.experiments.closed_loop import closed_loop
+
+    kw = dict(record_m=1.0, field_runs=False, layouts=("parallel", "oblique"), speeds=(1.5,),
+              size=(160, 90), passes=2)
+    t1: dict = {}
+    t2: dict = {}
+    calls = []
+    a = closed_loop(tracks=t1, **kw)
+    b = closed_loop(tracks=t2, jobs=2, progress=lambda: calls.append(1), **kw)
+    assert a == b and a["passes"] == 2
+    assert set(t1) == {(n, 1.5, c) for n in ("parallel", "oblique")
+                       for c in ("paper", "improved")}
+    assert t1 == t2 and all(len(t) > 10 for t in t1.values())
+    assert len(calls) == 2                            # once a cell
+    with pytest.raises(ValueError, match="jobs must be in 1..64, got 0"):
+        closed_loop(jobs=0, **kw)
+
+
 def test_a_drawing_that_cannot_be_written_costs_only_itself(tmp_path):
     # one drawing on a full disk (/dev/full refuses every write with ENOSPC) ended vision
     # detect with a usage error and no results: a folder of a thousand images lost them all

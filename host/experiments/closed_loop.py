@@ -34,10 +34,15 @@ from host.vision.pipelines import sequence_params
 from host.vision.kalman import GuidanceTracker
 from sim.camera import SceneSpec, SyntheticCamera
 
-__all__ = ["VisionCamera", "closed_loop", "closed_loop_bars", "CLOSED_SPEEDS"]
+__all__ = ["VisionCamera", "closed_loop", "closed_loop_bars", "CLOSED_SPEEDS", "DEFAULT_PASSES",
+           "check_run", "total_cells"]
 
 CLOSED_SPEEDS = (0.5, 1.0, 1.5)
 CONTROLLERS = ("paper", "improved")
+# passes a cell by default: one pass of one cell scatters by more than the 0.5 cm bar (seed 13's
+# S at 1 m/s: 1.60 cm in one pass, 0.95 over six, against 1.07 and 1.00 with the statistical
+# camera; docs/results.md, "Closed loop"), three judge it
+DEFAULT_PASSES = 3
 
 
 class VisionCamera:
@@ -111,53 +116,95 @@ def _cells(field_runs: bool, layouts=B.LAYOUTS, speeds=CLOSED_SPEEDS):
     return cells
 
 
-def closed_loop(seed: int = B.DEFAULT_SEED, passes: int = 1, pipeline: str = "ours",
-                size=(640, 360), record_m: float | None = None, field_runs: bool = True,
-                progress: Callable[[], None] | None = None, engine: str = "python",
-                tracks: dict | None = None, layouts=B.LAYOUTS, speeds=CLOSED_SPEEDS) -> dict:
+def check_run(passes: int, jobs: int) -> None:
+    """A ValueError naming the count when ``passes`` or ``jobs`` is out of its range."""
+    if not 1 <= passes <= 50:
+        raise ValueError(f"passes must be in 1..50, got {passes}")
+    if not 1 <= jobs <= 64:
+        raise ValueError(f"jobs must be in 1..64, got {jobs}")
+
+
+def _cell(name: str, v: float, scenario, seq: np.random.SeedSequence, passes: int,
+          pipeline: str, size, engine: str, want_track: bool) -> dict:
+    """One layout at one speed: every pass with both controllers, on the rendering camera and
+    on the statistical one; the first pass's nozzle track of each controller when asked. A
+    module-level function of picklable arguments, so that a worker process can run it."""
+    seeds = [int(s.generate_state(1)[0]) for s in seq.spawn(passes)]
+    # each pass's guidance, extracted once for both controllers
+    caches: dict = {s: {} for s in seeds}
+    out: dict = {"vision": {}, "statistical": {}, "tracks": {}}
+    for ctl in CONTROLLERS:
+        dev_v, dev_s, both = [], [], 0
+        for k, s in enumerate(seeds):
+            def factory(rows, vehicle, rng, l1, spec, cache=caches[s]):
+                return VisionCamera(rows, vehicle, rng, l1, spec, pipeline=pipeline,
+                                    size=size, cache=cache)
+
+            m, bench, _ = run_tracking(scenario, ctl, seed=s, engine=engine,
+                                       camera_factory=factory)
+            dev_v += bench.deviation_mm
+            both += m["both_commanded"]
+            if want_track and k == 0:
+                out["tracks"][ctl] = list(bench.track)
+            _, bench2, _ = run_tracking(scenario, ctl, seed=s, engine=engine)
+            dev_s += bench2.deviation_mm
+        cell_v = tracking_metrics(dev_v)
+        cell_v["both_commanded"] = both
+        out["vision"][ctl] = cell_v
+        out["statistical"][ctl] = tracking_metrics(dev_s)
+    return out
+
+
+def closed_loop(seed: int = B.DEFAULT_SEED, passes: int = DEFAULT_PASSES,
+                pipeline: str = "ours", size=(640, 360), record_m: float | None = None,
+                field_runs: bool = True, progress: Callable[[], None] | None = None,
+                engine: str = "python", tracks: dict | None = None, layouts=B.LAYOUTS,
+                speeds=CLOSED_SPEEDS, jobs: int = 1) -> dict:
     """Every sand-track layout at 0.5, 1.0 and 1.5 m/s and the field rows with navigation on,
     both controllers, on the rendering camera and on boom-tracking's statistical one, the same
     seeds. ``record_m`` shortens the recorded section, ``layouts`` and ``speeds`` choose the
-    sand-track cells (tests)."""
-    if not 1 <= passes <= 50:
-        raise ValueError(f"passes must be in 1..50, got {passes}")
+    sand-track cells (tests). ``jobs`` > 1 runs the cells in that many worker processes; each
+    cell draws from its own seed, so the result is the same bit for bit. ``tracks`` receives
+    each cell's first-pass nozzle track, ``(name, speed, controller) -> [(x, row y, nozzle y
+    mm), ...]``; ``progress()`` is called once a cell."""
+    check_run(passes, jobs)
     root = np.random.SeedSequence(seed)
-    out: dict = {"vision": {}, "statistical": {}}
+    work = []
     for (name, v, scenario), seq in zip(_cells(field_runs, layouts, speeds), root.spawn(64)):
         if record_m is not None:
             scenario = replace(scenario, record_m=record_m)
-        seeds = [int(s.generate_state(1)[0]) for s in seq.spawn(passes)]
-        # each pass's guidance, extracted once for both controllers
-        caches: dict = {s: {} for s in seeds}
-        for ctl in CONTROLLERS:
-            dev_v, dev_s, both = [], [], 0
-            for k, s in enumerate(seeds):
-                def factory(rows, vehicle, rng, l1, spec, cache=caches[s]):
-                    return VisionCamera(rows, vehicle, rng, l1, spec, pipeline=pipeline,
-                                        size=size, cache=cache)
-
-                m, bench, _ = run_tracking(scenario, ctl, seed=s, engine=engine,
-                                           camera_factory=factory)
-                dev_v += bench.deviation_mm
-                both += m["both_commanded"]
-                if tracks is not None and k == 0:
-                    tracks[(name, v, ctl)] = bench
-                _, bench2, _ = run_tracking(scenario, ctl, seed=s, engine=engine)
-                dev_s += bench2.deviation_mm
+        work.append((name, v, scenario, seq, passes, pipeline, size, engine,
+                     tracks is not None))
+    if jobs == 1 or len(work) == 1:
+        results = []
+        for w in work:
+            results.append(_cell(*w))
+            if progress:
+                progress()
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+        with ProcessPoolExecutor(max_workers=min(jobs, len(work))) as pool:
+            futures = [pool.submit(_cell, *w) for w in work]
+            results = []
+            for f in futures:
+                results.append(f.result())
                 if progress:
                     progress()
-            key = f"{v:g}"
-            cell_v = tracking_metrics(dev_v)
-            cell_v["both_commanded"] = both
-            out["vision"].setdefault(ctl, {}).setdefault(key, {})[name] = cell_v
+    out: dict = {"vision": {}, "statistical": {}}
+    for (name, v, *_), r in zip(work, results):
+        key = f"{v:g}"
+        for ctl in CONTROLLERS:
+            out["vision"].setdefault(ctl, {}).setdefault(key, {})[name] = r["vision"][ctl]
             out["statistical"].setdefault(ctl, {}).setdefault(key, {})[name] = \
-                tracking_metrics(dev_s)
+                r["statistical"][ctl]
+            if tracks is not None and ctl in r["tracks"]:
+                tracks[(name, v, ctl)] = r["tracks"][ctl]
     out.update(seed=seed, passes=passes, pipeline=pipeline, size=f"{size[0]}x{size[1]}")
     return out
 
 
-def total_runs(passes: int = 1, field_runs: bool = True) -> int:
-    return len(_cells(field_runs)) * len(CONTROLLERS) * passes
+def total_cells(field_runs: bool = True) -> int:
+    return len(_cells(field_runs))
 
 
 def closed_loop_bars(res: dict) -> list[str]:

@@ -111,12 +111,15 @@ def _run(args) -> int:
         from host.experiments import closed_loop as C
 
         size = _size(args.size)
-        passes = 1 if args.passes is None else args.passes
+        passes = C.DEFAULT_PASSES if args.passes is None else args.passes
+        from host.experiments.seeds import default_jobs
+        jobs = default_jobs() if args.jobs is None else args.jobs
+        C.check_run(passes, jobs)      # before the progress bar (a ValueError is refused)
         tracks: dict = {}
-        with progress(C.total_runs(passes), "closed-loop runs", not args.quiet) as step:
+        with progress(C.total_cells(), "closed-loop cells", not args.quiet) as step:
             res = C.closed_loop(seed=seed, passes=passes, pipeline=args.pipeline, size=size,
                                 progress=step, engine=args.engine,
-                                tracks=tracks if args.plots else None)
+                                tracks=tracks if args.plots else None, jobs=jobs)
         res["bars_missed"] = C.closed_loop_bars(res)
         if args.plots:
             from host.experiments.vision_plots import closed_loop_figures

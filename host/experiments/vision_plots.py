@@ -38,7 +38,8 @@ def kalman_figure(res: dict, path: str) -> str:
 
 
 def closed_loop_figures(tracks: dict, folder: str) -> list[str]:
-    """One figure per layout and speed: the row and both controllers' nozzle tracks."""
+    """One figure per layout and speed: the row and both controllers' nozzle tracks
+    (``tracks``: (layout, speed, controller) -> [(travel, row, nozzle mm), ...])."""
     os.makedirs(folder, exist_ok=True)
     out = []
     keys = sorted({(name, v) for name, v, _ in tracks})
@@ -46,14 +47,14 @@ def closed_loop_figures(tracks: dict, folder: str) -> list[str]:
         fig, ax = plt.subplots(figsize=(9, 3.5))
         first = True
         for ctl in ("paper", "improved"):
-            b = tracks.get((name, v, ctl))
-            if b is None or not b.track:
+            track = tracks.get((name, v, ctl))
+            if not track:
                 continue
-            x = [t[0] / 1000.0 for t in b.track]
+            x = [t[0] / 1000.0 for t in track]
             if first:
-                ax.plot(x, [t[1] / 10.0 for t in b.track], "k-", lw=1.5, label="row")
+                ax.plot(x, [t[1] / 10.0 for t in track], "k-", lw=1.5, label="row")
                 first = False
-            ax.plot(x, [t[2] / 10.0 for t in b.track], lw=1.0, label=f"nozzle, {ctl}")
+            ax.plot(x, [t[2] / 10.0 for t in track], lw=1.0, label=f"nozzle, {ctl}")
         ax.set_xlabel("travel / m")
         ax.set_ylabel("lateral / cm")
         ax.set_title(f"closed loop, {name} at {v:g} m/s")
