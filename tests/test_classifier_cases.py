@@ -563,3 +563,48 @@ def test_a_decision_without_an_upper_run_records_no_upper_width():
     f.run([(1000, 1040, 200.0), (2000, 2040, 200.0)], [(1990, 2050, 200.0)], 4000)
     assert f.c.objects == 2
     assert f.c.dec_up_width[1] == -1 and f.c.dec_up_width[2] == 60
+
+
+def test_adaptive_a_stem_seen_ahead_of_its_leaf_has_no_span_ahead():
+    """The upper detection ahead of the leaf-wide run (within m): the comb window reaches
+    back over the run behind it, and nothing ahead of the plant (the span ahead is clamped to
+    0, never negative)."""
+    f = AFeed()
+    assert f.run([(1000, 1200, 200.0)], [(930, 970, 200.0)], 3000) == [950]
+    assert f.spans == [(0, 250)]
+
+
+@pytest.mark.parametrize("second, merged", [
+    ((1080, 1140, 230.0), True),      # together 140 counts first to last: wider than a leaf
+    ((1080, 1130, 230.0), False),     # 130 = leaf_max_cnt: not wider
+    ((1080, 1140, 239.0), True),      # 9 mm deeper: dz, still one depth
+    ((1080, 1140, 239.5), False),     # beyond dz: another object
+])
+def test_adaptive_two_runs_are_one_leaf_only_beyond_a_leaf_and_within_dz(second, merged):
+    """The edges of joining two runs a record apart (SoybeanClassifier._push): their span
+    must exceed leaf_max_cnt, their depths may differ by dz_mm at most."""
+    f = AFeed()
+    f.run([(1000, 1060, 230.0), (1070, 1070, 200.0), second], [], 3000)
+    c = f.c
+    assert c.objects == (1 if merged else 2)
+    if merged:
+        # one candidate from the first run's first to the second's last, its records summed,
+        # its position half way
+        assert (c.dec_width[1], c.dec_c[1], c.dec_pos[1]) == (140, 14, 1070)
+
+
+def test_adaptive_a_leaf_split_by_its_stem_is_joined_after_a_forced_decision_too():
+    """A full queue forces the oldest candidate out before the new run is queued; the run is
+    then joined to the newest candidate like any other (the second place that queues a run)."""
+    runs = [(1000, 1030, 200.0), (1060, 1090, 201.0), (1120, 1150, 202.0), (1180, 1210, 203.0),
+            (1220, 1220, 250.0)]
+    for d, joined in ((203.0, True), (213.0, False)):
+        f = AFeed()
+        f.run(runs + [(1230, 1350, d)], [(990, 1000, 200.0), (1020, 1600, 200.0)], 1500)
+        c = f.c
+        assert c.objects == 1                               # the one forced out
+        if joined:
+            assert c.pend_n == 3 and c.pend_first[2] == 1180 and c.pend_last[2] == 1350
+            assert c.pend_c[2] == 17
+        else:
+            assert c.pend_n == 4 and c.pend_first[3] == 1230
