@@ -6,6 +6,13 @@ A mutant is caught when a test failed on it (killed) or it made the tests hang p
 time limit (timeout); it is missed when every test passed (survived) or no selected test ran
 the function (no tests). The survivors that docs/testing.md lists as equivalent (a change no
 behaviour can tell apart) are reported as such; any other survivor is named.
+
+mutmut numbers a function's mutants in the order it makes them, so a line added to a function
+renumbers every mutant after it. The table therefore gives each equivalent's change as well
+(the lines it takes out and puts in, ``-old`` / ``+new``), read from mutants/: a survivor is
+equivalent when the table lists the same change in the same function, whatever its number now.
+``--table`` prints a row for every survivor, its reason taken from the table where the change
+is listed, so that the table can be written again after a run.
 """
 
 from __future__ import annotations
@@ -22,13 +29,64 @@ MISSED = {0: "survived", 5: "no tests", 33: "no tests"}
 TARGET = 0.90
 
 
-def equivalents(doc: Path = Path("docs/testing.md")) -> dict[str, str]:
-    """Mutant name -> reason, from the table rows ``| `plc.x.y__mutmut_N` | reason |``."""
-    out: dict[str, str] = {}
+ROW = re.compile(r"^\| `(plc\.[\w.ǁ]+__mutmut_\d+)` \| `(.*?)` \| (.+?) \|$", re.M)
+
+
+def function_of(name: str) -> str:
+    """``plc.soybean.xǁCǁf__mutmut_12`` -> ``plc.soybean.xǁCǁf``."""
+    return name.rsplit("__mutmut_", 1)[0]
+
+
+def equivalents(doc: Path = Path("docs/testing.md")) -> dict[tuple[str, str], str]:
+    """(function, change) -> reason, from the table rows ``| `name` | `change` | reason |``
+    (a ``|`` inside the change is written ``\\|``)."""
+    out: dict[tuple[str, str], str] = {}
     if doc.exists():
-        for m in re.finditer(r"^\| `(plc\.[\w.ǁ]+__mutmut_\d+)` \| (.+?) \|$", doc.read_text(),
-                             re.M):
-            out[m.group(1)] = m.group(2)
+        for m in ROW.finditer(doc.read_text()):
+            out[(function_of(m.group(1)), m.group(2).replace("\\|", "|"))] = m.group(3)
+    return out
+
+
+def _functions(source: str) -> dict[str, str]:
+    """Every mutmut function of a mutated module (``…__mutmut_orig``, ``…__mutmut_N``) by its
+    name: its source from the ``def`` on, the name itself taken out of it."""
+    import ast
+    out: dict[str, str] = {}
+    lines = source.splitlines()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and "__mutmut_" in node.name:
+            text = "\n".join(lines[node.lineno - 1:node.end_lineno])
+            out[node.name] = text.replace(node.name, "F", 1)
+    return out
+
+
+def changes(names: list[str], mutants_dir: Path = Path("mutants")) -> dict[str, str]:
+    """Mutant name -> its change against the original (``-old / +new``, each side's lines
+    stripped and joined by `` ; ``), read from the mutated sources in ``mutants_dir``."""
+    import difflib
+    out: dict[str, str] = {}
+    by_module: dict[str, list[str]] = {}
+    for n in names:
+        module, _, _ = n.rpartition(".x")
+        by_module.setdefault(module, []).append(n)
+    for module, ns in by_module.items():
+        path = mutants_dir / (module.replace(".", "/") + ".py")
+        if not path.exists():
+            continue
+        funcs = _functions(path.read_text())
+        for n in ns:
+            local = n[len(module) + 1:]
+            orig = funcs.get(function_of(local) + "__mutmut_orig")
+            mutant = funcs.get(local)
+            if orig is None or mutant is None:
+                continue
+            minus, plus = [], []
+            for line in difflib.ndiff(orig.splitlines(), mutant.splitlines()):
+                if line.startswith("- "):
+                    minus.append(line[2:].strip())
+                elif line.startswith("+ "):
+                    plus.append(line[2:].strip())
+            out[n] = f"-{' ; '.join(minus)} / +{' ; '.join(plus)}"
     return out
 
 
@@ -47,7 +105,15 @@ def collect(mutants_dir: Path = Path("mutants")) -> dict[str, dict[str, str]]:
     return out
 
 
-def report(results: dict[str, dict[str, str]], equiv: dict[str, str]) -> dict:
+def report(results: dict[str, dict[str, str]], equiv: dict[tuple[str, str], str],
+           change: dict[str, str] | None = None) -> dict:
+    """Scores per module; ``change`` (mutant -> change, ``changes``) tells the survivors that
+    ``equiv`` lists from the rest."""
+    change = {} if change is None else change
+
+    def listed(n: str) -> bool:
+        return (function_of(n), change.get(n)) in equiv
+
     modules = {}
     for module, rows in results.items():
         caught = sum(1 for s in rows.values() if s in ("killed", "timeout"))
@@ -62,8 +128,8 @@ def report(results: dict[str, dict[str, str]], equiv: dict[str, str]) -> dict:
             "not_checked": sum(1 for s in rows.values() if s == "not checked"),
             "score": round(caught / checked, 4) if checked else None,
             "complete": checked == total,
-            "equivalent": [n for n in missed if n in equiv],
-            "unexplained": [n for n in missed if n not in equiv],
+            "equivalent": [n for n in missed if listed(n)],
+            "unexplained": [n for n in missed if not listed(n)],
         }
     total = sum(m["mutants"] for m in modules.values())
     checked = sum(m["mutants"] - m["not_checked"] for m in modules.values())
@@ -81,13 +147,26 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ap.add_argument("--survivors", action="store_true",
-                    help="name every survivor not listed as equivalent")
+                    help="name every survivor not listed as equivalent, with its change")
+    ap.add_argument("--table", action="store_true",
+                    help="print the equivalents table's rows for every survivor (the reason "
+                         "from the table where its change is listed, else TODO)")
     args = ap.parse_args(argv)
     results = collect()
     if not results:
         print("no mutation results in mutants/: run `make mutation` first", file=sys.stderr)
         return 2
-    r = report(results, equivalents())
+    missed = [n for rows in results.values() for n, st in rows.items()
+              if st in ("survived", "no tests")]
+    change = changes(missed)
+    equiv = equivalents()
+    if args.table:
+        for n in sorted(missed):
+            c = change.get(n, "?")
+            why = equiv.get((function_of(n), c), "TODO")
+            print(f"| `{n}` | `{c.replace('|', chr(92) + '|')}` | {why} |")
+        return 0
+    r = report(results, equiv, change)
     if args.json:
         print(json.dumps(r))
         return 0
@@ -109,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.survivors:
         for module, m in r["modules"].items():
             for name in m["unexplained"]:
-                print(f"survived: {name}")
+                print(f"survived: {name}  {change.get(name, '')}")
     if r["below_target"]:
         print(f"below {TARGET:.0%}: {', '.join(r['below_target'])}", file=sys.stderr)
     if r["unexplained"]:
