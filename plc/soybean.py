@@ -243,7 +243,9 @@ class SoybeanClassifier:
     ``recent_pos[k MOD 8]``. A plant of an
     earlier call that a decision withdraws is reported by ``n_retract`` = 1 with its position at
     ``retract_pos[retracted MOD 4]`` (its comb window to be cancelled); a plant decided and
-    withdrawn in the same call is only taken off ``new_pos``, so ``n_retract`` is never above 1.
+    withdrawn in the same call is taken off ``new_pos`` and counted among the rejected, not the
+    plants (``plants`` counts the plants reported in ``new_pos``), so ``n_retract`` is never
+    above 1.
     """
 
     VAR_INPUT = {
@@ -584,8 +586,13 @@ class SoybeanClassifier:
                 # the plant withdrawn was decided in this same call (it is the last of
                 # new_pos): not queued yet, so it comes off the list (a cancel before the
                 # queueing would find nothing and its window would open for a weed). So a
-                # call reports at most one withdrawal: the one of a plant of an earlier call
+                # call reports at most one withdrawal: the one of a plant of an earlier call.
+                # Nor is it counted a plant: it goes over to the rejected, and this plant takes
+                # its place in recent_pos (a host that follows plants through recent_pos would
+                # otherwise record a plant that was never queued and never withdrawn)
                 self.n_new -= 1
+                self.plants -= 1
+                self.rejected += 1
             elif retract:
                 self.retracted += 1
                 self.retract_pos[self.retracted & 3] = self.ref_pos

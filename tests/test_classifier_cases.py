@@ -259,14 +259,18 @@ def test_adaptive_a_plant_decided_and_withdrawn_in_one_call_is_never_reported():
     1260, centre 1150): both wait for the upper run to end and are decided in the same call;
     the second is nearer to the upper run, so it withdraws the first. The first was never
     queued: it comes off new_pos (reported with a withdrawal after it, the program queued it
-    after the cancel had found nothing, and its comb window opened for the weed)."""
+    after the cancel had found nothing, and its comb window opened for the weed), and it is
+    counted among the rejected, not the plants: the plant that withdrew it takes its place in
+    recent_pos (counted a plant, a host following recent_pos recorded a plant that no window
+    was queued for and no withdrawal named; hypothesis found it through the bench)."""
     f = AFeed(m_cnt=150)
     lower = [_stem(1000), (1060, 1100, 200.0)]
     upper = [(1040, 1260, 200.0)]
     assert f.run(lower, upper, 3000) == [1080]
     assert f.retracted == [] and f.c.n_retract == 0
     assert [(p, n) for p, n, _ in f.calls if n] == [(1270, 1)]       # one call decided both
-    assert f.c.objects == 2 and f.c.plants == 2 and bool(f.c.dec_why[2] & WHY_RETRACT)
+    assert f.c.objects == 2 and bool(f.c.dec_why[2] & WHY_RETRACT)
+    assert f.c.plants == 1 and f.c.rejected == 1 and f.c.recent_pos[1] == 1080
 
 
 def test_adaptive_called_without_q_takes_no_sensor_period_off():

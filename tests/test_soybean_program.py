@@ -3,7 +3,7 @@ validated, results do not depend on the encoder origin, runs repeat bit for bit.
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
@@ -15,8 +15,9 @@ from plc.soybean_params import (PARAM_BASE, PARAMS, STATUS_BASE, STATUS_WORDS, P
 from plc.soybean_program import (FAULT_LOWER_BROKEN, FAULT_LOWER_STUCK, FAULT_UPPER_BROKEN,
                                  SoybeanProgram)
 from sim.conveyor import wrap_dint
-from sim.plants import draw_plant_population, draw_plants, lay_out_row
-from sim.strategies import RAW_OUT_OF_RANGE, conveyor_scenarios, encoder_origins, raw_traces
+from sim.plants import Leaf, Stem, draw_plant_population, draw_plants, lay_out_row
+from sim.strategies import (RAW_OUT_OF_RANGE, ConveyorScenario, conveyor_scenarios,
+                            encoder_origins, raw_traces)
 from tests.budget import examples
 from tests.feeds import raw_for_mm
 
@@ -218,6 +219,12 @@ def _longest_run_mm(sensor) -> float:
                                                             "height"]),
        st.sampled_from(["instant", "integrating"]))
 @settings(max_examples=examples(25), deadline=None)
+# a leaf either side of the stem, nearer the sensor: its front half decided a plant and
+# withdrawn by the stem in the same call was counted a plant that was never queued
+@example(sc=ConveyorScenario(objects=[Stem(
+    kind="plant", x_mm=150.0, lateral_mm=185.0, height_mm=190.0, d_lower_mm=4.0, d_upper_mm=3.0,
+    lean=0.0, leaves=(Leaf(x_lo_mm=-9.5, x_hi_mm=9.5, h_lo_mm=60.0, h_hi_mm=80.0, lateral_mm=9.0),),
+    ident=0, lean_lateral=0.0)], speed_m_s=0.1, origin=0, seed=0), model="adaptive", ai="instant")
 def test_every_comb_opening_follows_a_recognised_plant(sc, model, ai):
     outs, bench, prog, tap = run_pass(sc.objects, sc.speed_m_s, model, sc.seed, origin=sc.origin,
                                       ai_model=ai)

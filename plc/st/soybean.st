@@ -588,6 +588,8 @@ END_VAR
             END_IF;
             IF (decide_retract AND (n_new > 0)) THEN
                 n_new := (n_new - 1);
+                plants := (plants - 1);
+                rejected := (rejected + 1);
             ELSIF decide_retract THEN
                 retracted := (retracted + 1);
                 retract_pos[WORD_TO_INT(INT_TO_WORD(retracted) AND 3)] := ref_pos;
