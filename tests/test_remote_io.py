@@ -27,18 +27,32 @@ from tests.waits import until
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "io" / "soybean.toml"
 
 
+def _with_ports(text: str, old: tuple, ports=None) -> str:
+    """``text`` with each loopback port of ``old`` replaced by one of ``ports`` (free ones when
+    not given), all in one pass: one after another, a free port such as 55037 given for 5502
+    was then taken for 5503's and became 384277 (a flaky failure of the full suite)."""
+    ports = ports or [free_port() for _ in old]
+    new = {str(o): str(p) for o, p in zip(old, ports)}
+    return re.sub(r"127\.0\.0\.1:(" + "|".join(new) + r")\b",
+                  lambda m: f"127.0.0.1:{new[m.group(1)]}", text)
+
+
 def _config(tmp_path, ports=None, patient=False):
     """The example file with free ports (the tests run side by side); ``patient``: answer times
     and staleness a loaded test machine keeps to (2 s), so that only a broken link counts."""
     text = EXAMPLE.read_text()
-    ports = ports or [free_port() for _ in range(3)]
-    for old, new in zip((5502, 5503, 5504), ports):
-        text = text.replace(f"127.0.0.1:{old}", f"127.0.0.1:{new}")
+    text = _with_ports(text, (5502, 5503, 5504), ports)
     if patient:
         text = re.sub(r"stale_ms = \d+", "stale_ms = 2000\ntimeout_ms = 2000", text)
     p = tmp_path / "io.toml"
     p.write_text(text)
     return p
+
+
+def test_the_test_files_ports_are_replaced_in_one_pass():
+    text = "a 127.0.0.1:5502 b 127.0.0.1:5503 c 127.0.0.1:5504 d 127.0.0.1:55021"
+    assert _with_ports(text, (5502, 5503, 5504), [55037, 38427, 5502]) == (
+        "a 127.0.0.1:55037 b 127.0.0.1:38427 c 127.0.0.1:5502 d 127.0.0.1:55021")
 
 
 # -- the file ------------------------------------------------------------------------------------
@@ -282,9 +296,7 @@ def test_the_boom_example_file_and_serve_boom_io_failing_safe(tmp_path):
     cfg = load_io_config(str(EXAMPLE.parent / "boom.toml"))
     assert [p.point for p in cfg.inputs] == ["HC1", "HC2", "I0.4", "I0.5"]
     assert [p.on_stale for p in cfg.inputs[2:]] == [True, True]
-    text = (EXAMPLE.parent / "boom.toml").read_text()
-    for old in (5512, 5513, 5514):
-        text = text.replace(f"127.0.0.1:{old}", f"127.0.0.1:{free_port()}")
+    text = _with_ports((EXAMPLE.parent / "boom.toml").read_text(), (5512, 5513, 5514))
     p = tmp_path / "boom.toml"
     p.write_text(text)
     r = subprocess.run([sys.executable, "-m", "host.cli", "serve", "--program", "boom", "--io",
