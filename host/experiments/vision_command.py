@@ -114,7 +114,10 @@ def _run(args) -> int:
         passes = C.DEFAULT_PASSES if args.passes is None else args.passes
         from host.experiments.seeds import default_jobs
         jobs = default_jobs() if args.jobs is None else args.jobs
-        C.check_run(passes, jobs)      # before the progress bar (a ValueError is refused)
+        try:                           # before the progress bar, in the options' names
+            C.check_run(passes, jobs)
+        except ValueError as exc:
+            raise _Usage(f"--{exc}") from None
         tracks: dict = {}
         with progress(C.total_cells(), "closed-loop cells", not args.quiet) as step:
             res = C.closed_loop(seed=seed, passes=passes, pipeline=args.pipeline, size=size,
