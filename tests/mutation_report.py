@@ -10,7 +10,9 @@ behaviour can tell apart) are reported as such; any other survivor is named.
 mutmut numbers a function's mutants in the order it makes them, so a line added to a function
 renumbers every mutant after it. The table therefore gives each equivalent's change as well
 (the lines it takes out and puts in, ``-old`` / ``+new``), read from mutants/: a survivor is
-equivalent when the table lists the same change in the same function, whatever its number now.
+equivalent when the table lists the same change in the same function, whatever its number now
+(two mutants making one change to two identical lines of a function share that row: the
+reason must hold for both).
 ``--table`` prints a row for every survivor, its reason taken from the table where the change
 is listed, so that the table can be written again after a run.
 """
