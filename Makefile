@@ -7,7 +7,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test bench clean venv mutation
+.PHONY: run test bench clean venv mutation soak
 
 venv: $(STAMP)
 
@@ -41,3 +41,12 @@ mutation: $(MUTATION_STAMP)
 	rm -rf mutants
 	HYPOTHESIS_PROFILE=mutation $(VENV)/bin/mutmut run --max-children 2
 	$(PY) -m tests.mutation_report
+
+# Hunting bugs in plc/ (docs/testing.md): the tests of plc/ and of its ST with ten times the
+# examples of their properties (HYPOTHESIS_PROFILE=soak); not part of `make test` or CI.
+SOAK_TESTS := tests/test_iec.py tests/test_analog.py tests/test_soybean_fbs.py \
+	tests/test_soybean_program.py tests/test_boom_fbs.py tests/test_boom_program.py \
+	tests/test_classifier_cases.py tests/test_plc_edges.py tests/test_st_fbs.py
+
+soak: $(STAMP)
+	HYPOTHESIS_PROFILE=soak $(PY) -m pytest -n 2 --dist loadfile $(SOAK_TESTS)

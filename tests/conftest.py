@@ -1,7 +1,9 @@
 """Hypothesis profiles: ``default`` for `make test`; ``mutation`` for `make mutation`, where a
 failing example only has to be found, not shrunk (shrinking a killed mutant's counterexample
 costs minutes and decides nothing), and every run draws the same examples so that the score
-repeats. Choose one with HYPOTHESIS_PROFILE."""
+repeats; ``soak`` for hunting bugs (`make soak`): a property without a budget of its own draws
+1000 examples (100 by default), a heavy one ten times its budget (tests/budget.py). Choose one
+with HYPOTHESIS_PROFILE."""
 
 import os
 
@@ -9,6 +11,7 @@ from hypothesis import Phase, settings
 
 settings.register_profile("mutation", phases=[Phase.explicit, Phase.generate], database=None,
                           derandomize=True, deadline=None)
+settings.register_profile("soak", max_examples=1000, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 
