@@ -218,7 +218,9 @@ def _longest_run_mm(sensor) -> float:
 @given(conveyor_scenarios(lo=0.1, hi=0.6), st.sampled_from(["paper-optimized", "adaptive",
                                                             "height"]),
        st.sampled_from(["instant", "integrating"]))
-@settings(max_examples=examples(25), deadline=None)
+# 200 examples (about 3 s): at 25 it found the case below once in many sessions' runs, at 250
+# (make soak) on each of three runs of the code before its fix
+@settings(max_examples=examples(200), deadline=None)
 # a leaf either side of the stem, nearer the sensor: its front half decided a plant and
 # withdrawn by the stem in the same call was counted a plant that was never queued
 @example(sc=ConveyorScenario(objects=[Stem(
