@@ -29,6 +29,7 @@ import numpy as np
 
 from host.boom_session import run_tracking, tracking_metrics
 from host.experiments import boom as B
+from host.experiments.seeds import run_seeds
 from host.vision import detect
 from host.vision.pipelines import sequence_params
 from host.vision.kalman import GuidanceTracker
@@ -155,6 +156,11 @@ def _cell(name: str, v: float, scenario, seq: np.random.SeedSequence, passes: in
     return out
 
 
+def _cell_job(work: tuple) -> dict:
+    """``_cell`` of one work item (a module-level function, for a worker process)."""
+    return _cell(*work)
+
+
 def closed_loop(seed: int = B.DEFAULT_SEED, passes: int = DEFAULT_PASSES,
                 pipeline: str = "ours", size=(640, 360), record_m: float | None = None,
                 field_runs: bool = True, progress: Callable[[], None] | None = None,
@@ -175,21 +181,8 @@ def closed_loop(seed: int = B.DEFAULT_SEED, passes: int = DEFAULT_PASSES,
             scenario = replace(scenario, record_m=record_m)
         work.append((name, v, scenario, seq, passes, pipeline, size, engine,
                      tracks is not None))
-    if jobs == 1 or len(work) == 1:
-        results = []
-        for w in work:
-            results.append(_cell(*w))
-            if progress:
-                progress()
-    else:
-        from concurrent.futures import ProcessPoolExecutor
-        with ProcessPoolExecutor(max_workers=min(jobs, len(work))) as pool:
-            futures = [pool.submit(_cell, *w) for w in work]
-            results = []
-            for f in futures:
-                results.append(f.result())
-                if progress:
-                    progress()
+    # in order, in this process or in ``jobs`` workers, as a --seeds sweep runs its seeds
+    results = run_seeds(_cell_job, work, jobs, progress)
     out: dict = {"vision": {}, "statistical": {}}
     for (name, v, *_), r in zip(work, results):
         key = f"{v:g}"
