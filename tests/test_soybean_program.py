@@ -196,9 +196,10 @@ def test_origin_just_below_the_wrap():
     assert got[0] == ref[0]
 
 
-def _longest_run_mm(sensor) -> float:
+def _longest_run_mm(sensor, gap_mm: float = 0.0) -> float:
     """The longest stretch of travel over which ``sensor`` sees something: its footprints
-    widened by the beam and its cone at their distance, overlapping ones merged."""
+    widened by the beam and its cone at their distance, overlapping ones merged, and those
+    less than ``gap_mm`` apart (a gap that no record falls in does not end a run)."""
     import math
     spec = sensor.spec
     half = spec.beam_mm / 2 + spec.fringe_mm
@@ -207,7 +208,7 @@ def _longest_run_mm(sensor) -> float:
                    for lo, hi, d, _, _ in sensor._fps)
     best, cur = 0.0, None
     for lo, hi in spans:
-        if cur is None or lo > cur[1]:
+        if cur is None or lo > cur[1] + gap_mm:
             cur = [lo, hi]
         else:
             cur[1] = max(cur[1], hi)
@@ -233,8 +234,11 @@ def test_every_comb_opening_follows_a_recognised_plant(sc, model, ai):
     # a row whose leaves merge on the lower beam into one run longer than stuck_mm is a
     # blocked sensor to the program (a fault, the comb held open: tested on its own); this
     # property is about rows without one (hypothesis found a plant's 31 mm leaf and a weed's
-    # 15 mm behind it: a 46 mm run)
-    assume(_longest_run_mm(bench.lower) < prog.pb.stuck_mm)
+    # 15 mm behind it: a 46 mm run). Two footprints closer than a record's travel plus a
+    # sensor sample's are one run to the program (hypothesis: a plant's leaf and a weed's
+    # 0.6 mm apart at 0.15 m/s, where the paper's model records every 1.5 mm: 57 mm)
+    gap = sc.speed_m_s * (prog.pb.sensor_sample_ms + 10)
+    assume(_longest_run_mm(bench.lower, gap) < prog.pb.stuck_mm)
     assert prog.faults == 0 and prog.fault_events == 0
     # every open command comes after (and because of) a plant decision
     assert bench.comb.commands <= len(bench.detections_mm)
