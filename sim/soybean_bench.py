@@ -50,6 +50,9 @@ class SoybeanBench:
         self.ch1 = AnalogChannel.for_model(ai_model, self.upper, rng)
         self.comb = ServoComb(comb)
         self.detections_mm: list[float] = []
+        # plants the PLC withdrew after their comb window had opened (the window ran: the comb
+        # opened for them all the same, see outcomes)
+        self.late_mm: list[float] = []
 
     # -- driver interface -----------------------------------------------------------------------
     def open(self, image) -> None:
@@ -83,13 +86,30 @@ class SoybeanBench:
     def record_detection(self, count: int, now_count: int, now_ms: float) -> None:
         self.detections_mm.append(self.belt_mm_of_count(count, now_count, now_ms))
 
-    def withdraw_detection(self, count: int, now_count: int, now_ms: float) -> None:
-        """The PLC withdrew the plant it recognised at ``count``: forget that detection."""
+    def withdraw_detection(self, count: int, now_count: int, now_ms: float,
+                           late: bool = False) -> None:
+        """The PLC withdrew the plant it recognised at ``count``: forget that detection, or with
+        ``late`` (its comb window had opened, so the comb opened for it) keep it among the
+        withdrawn-late ones, which outcomes() judges after the standing ones."""
         x = self.belt_mm_of_count(count, now_count, now_ms)
         if self.detections_mm:
             i = min(range(len(self.detections_mm)), key=lambda k: abs(self.detections_mm[k] - x))
             if abs(self.detections_mm[i] - x) < 1.0:
-                del self.detections_mm[i]
+                d = self.detections_mm.pop(i)
+                if late:
+                    self.late_mm.append(d)
+
+    @staticmethod
+    def _body_gap(o: Stem, x: float) -> float:
+        """How far belt position ``x`` lies from what ``o`` shows the lower beam: its stem
+        there, or a leaf crossing the beam (0 on it)."""
+        c = o.centre_at(LOWER_BEAM_MM)
+        gap = max(0.0, abs(x - c) - o.diameter_at(LOWER_BEAM_MM) / 2)
+        for lf in o.leaves:
+            if lf.h_lo_mm <= LOWER_BEAM_MM <= lf.h_hi_mm:
+                lo, hi = o.x_mm + lf.x_lo_mm, o.x_mm + lf.x_hi_mm
+                gap = min(gap, max(0.0, lo - x, x - hi))
+        return gap
 
     def end_ms(self, tail_mm: float = 150.0) -> int:
         last = self.objects[-1].x_mm if self.objects else 0.0
@@ -100,29 +120,42 @@ class SoybeanBench:
     def outcomes(self, match_mm: float = 15.0) -> list[Outcome]:
         spec = self.comb.spec
         conv = self.conveyor
-        # A detection is a plant's when it lies within match_mm of a plant not yet matched
-        # (it opened the comb for that plant); otherwise it is the nearest weed's within
-        # match_mm (it opened the comb for nothing). The rest are counted as spurious.
+        # Each plant takes the nearest detection within match_mm of it (nearest pairs first:
+        # the one that opened the comb for it). A detection left over is the nearest weed's
+        # within match_mm (it opened the comb for nothing), unless it lies nearer to a plant's
+        # own stem or leaf in the lower beam than to that weed's stalk: a second decision on a
+        # plant (its leaf, say) is not a weed taken for a plant (``duplicates``). The rest are
+        # counted as spurious. The detections are the PLC's standing decisions and those it
+        # withdrew too late to cancel their windows (``late_mm``): at speed a plant's leaf may
+        # be decided first and withdrawn by its stem's decision, and the leaf's decision must
+        # not take the plant's place and push the stem's onto a weed beside it (seed 21).
         centres = [o.centre_at(LOWER_BEAM_MM) for o in self.objects]
         hit = [False] * len(self.objects)
+        dets = self.detections_mm + self.late_mm
+        used = [False] * len(dets)
+        pairs = sorted((abs(c - d), j, i) for j, d in enumerate(dets)
+                       for i, c in enumerate(centres)
+                       if self.objects[i].kind != "weed" and abs(c - d) <= match_mm)
+        for _, j, i in pairs:
+            if not used[j] and not hit[i]:
+                used[j] = hit[i] = True
         self.spurious = 0
-        for d in self.detections_mm:
-            chosen = -1
-            for want_plant in (True, False):
-                best = match_mm
-                for i, c in enumerate(centres):
-                    o = self.objects[i]
-                    if (o.kind != "weed") != want_plant or (want_plant and hit[i]):
-                        continue
-                    e = abs(c - d)
-                    if e <= best:
-                        best, chosen = e, i
-                if chosen >= 0:
-                    break
-            if chosen >= 0:
-                hit[chosen] = True
-            else:
+        self.duplicates = 0
+        for j, d in enumerate(dets):
+            if used[j]:
+                continue
+            chosen, best = -1, match_mm
+            for i, c in enumerate(centres):
+                if self.objects[i].kind == "weed" and abs(c - d) <= best:
+                    best, chosen = abs(c - d), i
+            if chosen < 0:
                 self.spurious += 1
+                continue
+            gap = self._body_gap(self.objects[chosen], d)
+            if any(o.kind != "weed" and self._body_gap(o, d) < gap for o in self.objects):
+                self.duplicates += 1
+            else:
+                hit[chosen] = True
         out = []
         for i, o in enumerate(self.objects):
             x_comb = o.x_mm + spec.sensor_to_comb_mm

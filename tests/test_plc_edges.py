@@ -355,7 +355,10 @@ def test_a_weed_withdrawn_after_its_window_opened_counts_as_taken():
     assert c.retracted == 1 and s.cancelled == 0       # withdrawn, but too late to cancel
     weed = next(o for o in outs if o.kind == "weed")
     assert weed.recognised and not weed.weeded
-    assert bench.comb.commands == len(bench.detections_mm) == 4
+    # the weed's decision is kept among the withdrawn-late detections, not the standing ones
+    assert len(bench.detections_mm) == 3 and len(bench.late_mm) == 1
+    assert abs(bench.late_mm[0] - 200.5) < 5.0
+    assert bench.comb.commands == 4
 
 
 def test_a_standing_or_reversing_belt_adds_no_travel_to_the_window():
@@ -887,3 +890,81 @@ def test_image_io_writes_every_output_whatever_their_order():
     p.count, p.lamp = -2, True
     ImageIO(Prog).write(p, img)
     assert img.read("VW20", signed=True) == -2 and img.read("Q1.2") is True
+
+
+# -- the bench's matching of decisions to objects (sim.soybean_bench.SoybeanBench.outcomes) ----
+
+def _bench(objects):
+    import numpy as np
+    from sim.soybean_bench import SoybeanBench
+    return SoybeanBench(objects, 0.8, np.random.default_rng(0))
+
+
+def _obj(kind, x, ident, d=4.8, leaves=()):
+    from sim.plants import Stem
+    return Stem(kind=kind, x_mm=x, lateral_mm=200.0, height_mm=250.0 if kind == "plant" else 85.0,
+                d_lower_mm=d, d_upper_mm=d * 0.8, lean=0.0, leaves=leaves, ident=ident)
+
+
+def _taken(bench):
+    return sorted(o.ident for o in bench.outcomes() if o.recognised)
+
+
+def test_a_second_decision_on_a_plants_leaf_is_not_a_weed_taken():
+    """Seed 21 at 0.8 m/s: a plant's low leaf (232-254 mm) decided first, withdrawn too late by
+    its stem's decision (248.8), a weed 5 mm behind the stem. The stem's decision is the plant's
+    (the nearer of the two to it), and the leaf's lies on the plant's own leaf, nearer to it
+    than to the weed's stalk: a duplicate on the plant, not a weed taken for a plant."""
+    from sim.plants import Leaf
+    leaf = Leaf(x_lo_mm=-10.6, x_hi_mm=11.2, h_lo_mm=67.6, h_hi_mm=78.7, lateral_mm=16.3)
+    bench = _bench([_obj("plant", 244.9, 1, leaves=(leaf,)), _obj("weed", 250.3, 1001, d=1.9)])
+    bench.detections_mm, bench.late_mm = [248.8], [240.8]
+    assert _taken(bench) == [1] and bench.duplicates == 1 and bench.spurious == 0
+    # without the leaf in the beam the same decision at 240.8 lies on nothing of the plant's:
+    # 4.1 mm from its stem's axis, 1.7 mm beyond its edge, nearer than the weed (8.6 mm beyond
+    # its stalk), so still the plant's
+    bench = _bench([_obj("plant", 244.9, 1), _obj("weed", 250.3, 1001, d=1.9)])
+    bench.detections_mm, bench.late_mm = [248.8], [240.8]
+    assert _taken(bench) == [1] and bench.duplicates == 1
+
+
+def test_a_weeds_decision_ahead_of_a_plant_is_taken_whichever_came_first():
+    """A weed 11 mm ahead of a plant (seed 2, pass 7 at 0.8 m/s): the weed's decision (235.2)
+    came first and was withdrawn too late by the plant's (246.4). Each plant takes the decision
+    nearest to it, so the weed's decision is not credited to the plant ahead of the plant's
+    own (in time order it was, and the plant's own fell to nothing), and the weed is taken."""
+    objs = [_obj("weed", 231.4, 1001, d=1.6), _obj("plant", 242.4, 3, d=4.8)]
+    for standing, late in (([246.4], [235.2]), ([235.2, 246.4], [])):
+        bench = _bench(objs)
+        bench.detections_mm, bench.late_mm = standing, late
+        assert _taken(bench) == [3, 1001] and bench.duplicates == 0 and bench.spurious == 0
+
+
+def test_a_decision_on_nothing_near_is_spurious_and_ties_go_to_the_weed():
+    """Beyond match_mm of every object: spurious. Exactly as far from a plant's stem as from a
+    weed's stalk (a plant already served): the weed is taken (the bench does not flatter the
+    classifier)."""
+    bench = _bench([_obj("plant", 200.0, 1, d=4.0), _obj("weed", 214.0, 1001, d=2.0)])
+    bench.detections_mm = [200.0, 260.0]
+    assert _taken(bench) == [1] and bench.spurious == 1
+    bench.detections_mm = [200.0, 207.5]      # 5.5 mm beyond the stem, 5.5 mm beyond the stalk
+    assert _taken(bench) == [1, 1001] and bench.duplicates == 0
+    bench.detections_mm = [200.0, 207.4]      # 0.1 mm nearer the stem
+    assert _taken(bench) == [1] and bench.duplicates == 1
+
+
+def test_a_late_withdrawal_is_kept_and_a_cancelled_one_forgotten():
+    """withdraw_detection: a cancelled window forgets the detection; one withdrawn after its
+    window opened moves to late_mm (the comb opened for it); a withdrawal that matches no
+    detection (more than 1 mm off) changes nothing."""
+    bench = _bench([_obj("plant", 200.0, 1)])
+    cpm = bench.encoder.counts_per_mm
+    now = bench.encoder.count(bench.conveyor.travel_mm(500))
+    to_count = lambda x: now - int(round((bench.conveyor.travel_mm(500) - x) * cpm))
+    for x in (150.0, 200.0, 250.0):
+        bench.record_detection(to_count(x), now, 500)
+    bench.withdraw_detection(to_count(150.0), now, 500)
+    bench.withdraw_detection(to_count(250.0), now, 500, late=True)
+    bench.withdraw_detection(to_count(300.0), now, 500, late=True)
+    assert [round(d, 1) for d in bench.detections_mm] == [200.0]
+    assert [round(d, 1) for d in bench.late_mm] == [250.0]

@@ -59,6 +59,7 @@ class DetectionTap:
         self.keep_runs = keep_runs
         self.seen = 0
         self.withdrawn = 0
+        self.retracted = 0
         self.lower_runs: list[tuple[int, int]] = []   # (run_c, centre count)
 
     def open(self, image) -> None:
@@ -74,11 +75,21 @@ class DetectionTap:
             self.seen += 1
             self.bench.record_detection(c.recent_pos[self.seen & 7], hc, now_ms)
         # a withdrawn plant is forgotten only when its window was cancelled: a withdrawal that
-        # came after the window opened leaves the comb opening for it (it was taken for a plant)
+        # came after the window opened leaves the comb opening for it (it was taken for a
+        # plant: the bench keeps it among the withdrawn-late detections)
         s = self.program.scheduler
+        cancelled = []
         while self.withdrawn < s.cancelled:
             self.withdrawn += 1
-            self.bench.withdraw_detection(s.cancel_id[self.withdrawn & 3], hc, now_ms)
+            cancelled.append(s.cancel_id[self.withdrawn & 3])
+            self.bench.withdraw_detection(cancelled[-1], hc, now_ms)
+        while self.retracted < c.retracted:
+            self.retracted += 1
+            pos = c.retract_pos[self.retracted & 3]
+            if pos in cancelled:
+                cancelled.remove(pos)
+            else:
+                self.bench.withdraw_detection(pos, hc, now_ms, late=True)
         lo = self.program.lower
         if self.keep_runs and lo.done:
             self.lower_runs.append((lo.run_c, lo.run_first))
