@@ -420,10 +420,12 @@ class SoybeanClassifier:
                 j += 1
         return best
 
-    def _decide(self, height: BOOL, up_idx: INT, q_cnt: DINT, forced: BOOL) -> None:
+    def _decide(self, height: BOOL, up_idx: INT, q_cnt: DINT, forced: BOOL,
+                trial: BOOL) -> BOOL:
         """Judge the oldest candidate and drop it from the queue; what held is kept as the
         decision word ``dec_why[objects MOD 16]`` (WHY_* bits) beside the candidate's position,
-        c and widths."""
+        c and widths. ``trial``: judged early (see body); kept only if it withdraws the plant
+        decided before it, else left in the queue unchanged. TRUE when it was decided."""
         c: INT = self.pend_c[0]
         centre: DINT = self.pend_centre[0]
         model: INT = self.model
@@ -571,65 +573,70 @@ class SoybeanClassifier:
             why += WHY_PLANT
         if retract:
             why += WHY_RETRACT
-        self.objects += 1
-        k: INT = self.objects & 15
-        self.dec_why[k] = why
-        self.dec_pos[k] = centre
-        self.dec_c[k] = c
-        self.dec_width[k] = dint_diff(self.pend_last[0], self.pend_first[0])
-        self.dec_up_width[k] = up_w
-        self.last_why = why
-        if plant:
-            if model == M_ADAPTIVE:
-                self.ref_strong = strong
-            if retract and self.n_new > 0:
-                # the plant withdrawn was decided in this same call (it is the last of
-                # new_pos): not queued yet, so it comes off the list (a cancel before the
-                # queueing would find nothing and its window would open for a weed). So a
-                # call reports at most one withdrawal: the one of a plant of an earlier call.
-                # Nor is it counted a plant: it goes over to the rejected, and this plant takes
-                # its place in recent_pos (a host that follows plants through recent_pos would
-                # otherwise record a plant that was never queued and never withdrawn)
-                self.n_new -= 1
-                self.plants -= 1
-                self.rejected += 1
-            elif retract:
-                self.retracted += 1
-                self.retract_pos[self.retracted & 3] = self.ref_pos
-                self.n_retract += 1
+        # a trial (a candidate judged before m past it) is kept only as a withdrawal of the
+        # plant decided in this call; else nothing changes and it waits for its time
+        decided: BOOL = not trial or retract
+        if decided:
+            self.objects += 1
+            k: INT = self.objects & 15
+            self.dec_why[k] = why
+            self.dec_pos[k] = centre
+            self.dec_c[k] = c
+            self.dec_width[k] = dint_diff(self.pend_last[0], self.pend_first[0])
+            self.dec_up_width[k] = up_w
+            self.last_why = why
+            if plant:
+                if model == M_ADAPTIVE:
+                    self.ref_strong = strong
+                if retract and self.n_new > 0:
+                    # the plant withdrawn was decided in this same call (it is the last of
+                    # new_pos): not queued yet, so it comes off the list (a cancel before the
+                    # queueing would find nothing and its window would open for a weed). So a
+                    # call reports at most one withdrawal: the one of a plant of an earlier call.
+                    # Nor is it counted a plant: it goes over to the rejected, and this plant takes
+                    # its place in recent_pos (a host that follows plants through recent_pos would
+                    # otherwise record a plant that was never queued and never withdrawn)
+                    self.n_new -= 1
+                    self.plants -= 1
+                    self.rejected += 1
+                elif retract:
+                    self.retracted += 1
+                    self.retract_pos[self.retracted & 3] = self.ref_pos
+                    self.n_retract += 1
+                else:
+                    self.has_ref2 = self.has_ref
+                    self.ref2_pos = self.ref_pos
+                self.has_ref = True
+                self.ref_pos = centre
+                self.ref_up_w = up_w
+                self.ref_lo_c = self.pend_centre[0]
+                self.ref_lo_d = self.pend_d[0]
+                self.ref_lo_dok = self.pend_dok[0]
+                if up_idx >= 0:
+                    self.ref_up_c = self.up_centre[up_idx]
+                self.plants += 1
+                self.recent_pos[self.plants & 7] = centre
+                self.new_pos[self.n_new] = centre
+                self.new_early[self.n_new] = early
+                self.new_late[self.n_new] = late
+                self.n_new += 1
             else:
-                self.has_ref2 = self.has_ref
-                self.ref2_pos = self.ref_pos
-            self.has_ref = True
-            self.ref_pos = centre
-            self.ref_up_w = up_w
-            self.ref_lo_c = self.pend_centre[0]
-            self.ref_lo_d = self.pend_d[0]
-            self.ref_lo_dok = self.pend_dok[0]
-            if up_idx >= 0:
-                self.ref_up_c = self.up_centre[up_idx]
-            self.plants += 1
-            self.recent_pos[self.plants & 7] = centre
-            self.new_pos[self.n_new] = centre
-            self.new_early[self.n_new] = early
-            self.new_late[self.n_new] = late
-            self.n_new += 1
-        else:
-            self.rejected += 1
-        if up_idx >= 0 and model != M_ADAPTIVE:
-            self.up_valid[up_idx] = False  # an upper detection belongs to one object
-        # drop the oldest candidate
-        n: INT = self.pend_n - 1
-        k: INT = 0
-        while k < n:
-            self.pend_c[k] = self.pend_c[k + 1]
-            self.pend_centre[k] = self.pend_centre[k + 1]
-            self.pend_first[k] = self.pend_first[k + 1]
-            self.pend_last[k] = self.pend_last[k + 1]
-            self.pend_d[k] = self.pend_d[k + 1]
-            self.pend_dok[k] = self.pend_dok[k + 1]
-            k += 1
-        self.pend_n = n
+                self.rejected += 1
+            if up_idx >= 0 and model != M_ADAPTIVE:
+                self.up_valid[up_idx] = False  # an upper detection belongs to one object
+            # drop the oldest candidate
+            n: INT = self.pend_n - 1
+            k: INT = 0
+            while k < n:
+                self.pend_c[k] = self.pend_c[k + 1]
+                self.pend_centre[k] = self.pend_centre[k + 1]
+                self.pend_first[k] = self.pend_first[k + 1]
+                self.pend_last[k] = self.pend_last[k + 1]
+                self.pend_d[k] = self.pend_d[k + 1]
+                self.pend_dok[k] = self.pend_dok[k + 1]
+                k += 1
+            self.pend_n = n
+        return decided
 
     def _push(self, run_c: INT, first: DINT, last: DINT, d_mm: REAL, d_ok: BOOL,
               q_cnt: DINT) -> None:
@@ -697,19 +704,39 @@ class SoybeanClassifier:
             self._push(l_run_c, l_run_first, l_run_last, l_run_d_mm, l_run_d_ok, q_cnt)
         reach: DINT
         idx: INT
+        early: BOOL
+        trial: BOOL
         while self.pend_n > 0:
             idx = -1
+            trial = False
             if force or not (self.model == M_DIAMETER or self._too_thin(0)):
+                early = False
                 if not force:
                     reach = self.pend_last[0] if self._is_leaf(0) else self.pend_centre[0]
-                    if (dint_diff(pos, reach) <= m or
-                            # an upper run that may still match is in progress
-                            u_c > 0 and dint_diff(u_first, reach) <= m or
-                            # a lower run that may be nearer to the same upper run is in progress
+                    if (u_c > 0 and dint_diff(u_first, reach) <= m or
+                            # (above: an upper run that may still match is in progress;
+                            # below: a lower run that may be nearer to the same upper run)
                             l_c > 0 and dint_diff(l_first, reach) <= 2 * m):
                         break
+                    # adaptive: a candidate behind the plant decided in this call, vouched for
+                    # by the same upper run, is judged now, before m past it (a trial): if it
+                    # is the stem of the two (closer than a and nearer to that upper run), the
+                    # plant is withdrawn before its window is ever queued (at 0.8 m/s the front
+                    # one's window opens about 12 mm after its centre, before the one behind
+                    # has travelled m past its own: a withdrawal then came too late, and the
+                    # comb opened for a weed just ahead of a stem). Any other verdict is not
+                    # kept: it waits for its time, as an upper run of its own may still come
+                    early = dint_diff(pos, reach) <= m
+                    if early and not (self.model == M_ADAPTIVE and self.n_new > 0):
+                        break
                 idx = self._height_match(m)
-            self._decide(idx >= 0, idx, q_cnt, force)
+                if early:
+                    if not (idx >= 0 and self.up_centre[idx] == self.ref_up_c):
+                        break
+                    trial = True
+            decided: BOOL = self._decide(idx >= 0, idx, q_cnt, force, trial)
+            if not decided:
+                break
             if force:
                 force = False
                 self._push(l_run_c, l_run_first, l_run_last, l_run_d_mm, l_run_d_ok, q_cnt)

@@ -383,20 +383,76 @@ def test_adaptive_off_the_grid_a_stem_as_wide_above_as_the_last_plant_is_a_plant
     assert bool(f.c.dec_why[2] & WHY_THINNER) is (not kept)
 
 
+def _withdrawn_in_its_call(f):
+    """The first two decisions: a plant, then one that withdrew it in the same call (so the
+    first was never reported in new_pos nor counted a plant: it went over to the rejected)."""
+    return (bool(f.c.dec_why[1] & WHY_PLANT) and bool(f.c.dec_why[2] & WHY_RETRACT) and
+            not f.retracted and f.c.rejected >= 1)
+
+
 @pytest.mark.parametrize("upper_at, plants, withdrawn", [
-    (1010, [1000], []),             # the stem first, a short weed 8 mm after it
-    (1075, [1000, 1080], [1000]),   # a short weed 8 mm before the stem: the stem takes over
+    (1010, [1000], False),          # the stem first, a short weed 8 mm after it
+    (1075, [1080], True),           # a short weed 8 mm before the stem: the stem takes over
 ])
 def test_adaptive_one_upper_run_vouches_for_one_stem(upper_at, plants, withdrawn):
     """Two lower runs 8 mm apart and one upper run (a short weed beside a stem has none of
     its own): the upper run that vouched for the first plant cannot make a second one; the
-    lower run nearer to it is the stem, and if that is the newcomer the first is withdrawn."""
+    lower run nearer to it is the stem, and if that is the newcomer the first is withdrawn.
+    The newcomer's run has ended when the first is decided, and it shares the first one's
+    upper run: it is judged in the same call (before m of travel past its centre), so the
+    first is withdrawn before its comb window is ever queued."""
     f = AFeed()
     lower = [_stem(1000), (1060, 1100, 200.0)]
     upper = [(upper_at - 20, upper_at + 20, 200.0)]
     assert f.run(lower, upper, 3000) == plants
-    assert [r[1:] for r in f.retracted] == [(1, w) for w in withdrawn]
+    assert _withdrawn_in_its_call(f) is withdrawn
+    assert f.retracted == []
     assert bool(f.c.dec_why[2] & WHY_BORROWED)
+    # both in the call that decided the first: the first call past m beyond its centre
+    assert f.c.objects == 2
+    assert [p for p, n, _ in f.calls if n] == [1110]
+
+
+def test_adaptive_a_borrowing_newcomer_seen_after_the_plant_was_decided_withdraws_it_later():
+    """The newcomer's run begins after the first plant was decided (m past its centre, the
+    upper run ended, nothing in progress): it is judged m past its own centre, borrows the
+    upper run (70 counts from it against the plant's 80) and withdraws the plant of the earlier
+    call through n_retract (its window, if not open yet, is then cancelled)."""
+    f = AFeed()
+    lower = [_stem(1000), (1130, 1170, 200.0)]
+    upper = [(1060, 1100, 200.0)]
+    assert f.run(lower, upper, 3000) == [1000, 1150]
+    assert f.retracted == [(1260, 1, 1000)]
+    assert f.c.dec_why[2] & WHY_BORROWED and f.c.dec_why[2] & WHY_RETRACT
+    assert f.c.plants == 2 and f.c.retracted == 1
+
+
+def test_adaptive_a_newcomer_judged_early_is_kept_only_as_a_withdrawal():
+    """The newcomer (8 mm behind the plant at 1000) under the plant's upper run but farther
+    from it: judged early it would be rejected, and that verdict is not kept. It waits for m
+    past its centre, meanwhile its own upper run comes (1150..1190, a sample wider than the
+    plant's): then it is a plant too close to the previous one and wider above, and withdraws
+    it in a later call."""
+    f = AFeed()
+    lower = [_stem(1000), (1060, 1100, 200.0)]
+    upper = [(990, 1010, 200.0), (1150, 1190, 200.0)]
+    assert f.run(lower, upper, 3000) == [1000, 1080]
+    assert [r[1:] for r in f.retracted] == [(1, 1000)]
+    assert f.c.objects == 2 and not f.c.dec_why[2] & WHY_BORROWED
+
+
+def test_adaptive_a_newcomer_under_an_upper_run_of_its_own_is_not_judged_early():
+    """Only the upper run that vouched for the plant decided in this call lets a newcomer be
+    judged early: the plant at 1000 is decided when the upper run 1090..1130 (out of its reach
+    m, the newcomer's own, two samples wider) has ended; the newcomer waits for m past its
+    centre, so the plant is reported alone first, and then the newcomer, wider above and too
+    close, is a plant and withdraws it in a later call."""
+    f = AFeed()
+    lower = [_stem(1000), (1060, 1100, 200.0)]
+    upper = [(990, 1010, 200.0), (1090, 1130, 200.0)]
+    assert f.run(lower, upper, 3000) == [1000, 1080]
+    assert [r[1:] for r in f.retracted] == [(1, 1000)]
+    assert [p for p, n, _ in f.calls if n] == [1140, 1190]
 
 
 @pytest.mark.parametrize("real_upper, plants, withdrawn", [
@@ -423,14 +479,14 @@ def test_adaptive_the_stem_behind_its_leaf_takes_over_from_the_leaf_decision():
     f = AFeed()
     lower = [(700, 1000, 200.0), (1030, 1070, 200.0)]
     upper = [(1050, 1090, 200.0)]
-    assert f.run(lower, upper, 3000) == [1070, 1050]
-    assert [r[1:] for r in f.retracted] == [(1, 1070)]
+    assert f.run(lower, upper, 3000) == [1050]
+    assert f.c.dec_pos[1] == 1070 and _withdrawn_in_its_call(f)
     assert bool(f.c.dec_why[2] & WHY_BORROWED)
 
 
 @pytest.mark.parametrize("depth, plants, withdrawn", [
-    (200.0, [1000, 1080], [1000]),   # at the stem's depth: the lower run nearer along the row
-    (212.0, [1000], []),             # 12 mm deeper (a leaf hanging behind the stem): not it
+    (200.0, [1080], True),    # at the stem's depth: the lower run nearer along the row
+    (212.0, [1000], False),   # 12 mm deeper (a leaf hanging behind the stem): not it
 ])
 def test_adaptive_of_two_lower_runs_one_upper_run_vouches_for_the_one_nearer_in_space(
         depth, plants, withdrawn):
@@ -444,7 +500,7 @@ def test_adaptive_of_two_lower_runs_one_upper_run_vouches_for_the_one_nearer_in_
     lower = [_stem(1000), (1060, 1100, depth)]
     upper = [(1040, 1080, 200.0)]
     assert f.run(lower, upper, 3000) == plants
-    assert [r[1:] for r in f.retracted] == [(1, w) for w in withdrawn]
+    assert _withdrawn_in_its_call(f) is withdrawn
     assert bool(f.c.dec_why[2] & WHY_BORROWED)
 
 
@@ -468,7 +524,7 @@ def test_adaptive_with_the_newcomers_depth_unknown_along_the_row_decides():
     # (a short weed behind them, its distance known, waits in the queue meanwhile)
     weed = (1110, 1170, 150.0)
     f, plants, withdrawn = _borrowed([_stem(1000), (1060, 1080, 212.0), weed], upper, q=20)
-    assert plants == [1000, 1070] and withdrawn == [1000]
+    assert plants == [1070] and _withdrawn_in_its_call(f)
     f, plants, withdrawn = _borrowed([_stem(1000), (1060, 1100, 212.0), weed], upper, q=20)
     assert plants == [1000] and withdrawn == []
 
@@ -488,7 +544,7 @@ def test_adaptive_the_previous_plants_own_depth_counts_too():
     f, plants, withdrawn = _borrowed([(980, 1020, 212.0), (1050, 1090, 200.0),
                                       (1110, 1150, 150.0)],      # a short weed waits behind
                                      [(1010, 1050, 200.0)])
-    assert plants == [1000, 1070] and withdrawn == [1000]
+    assert plants == [1070] and _withdrawn_in_its_call(f)
 
 
 def test_adaptive_without_the_encoder_scale_the_depth_rule_waits():
@@ -496,7 +552,7 @@ def test_adaptive_without_the_encoder_scale_the_depth_rule_waits():
     depth, so along the row decides (and nothing divides by zero)."""
     f, plants, withdrawn = _borrowed([_stem(1000), (1060, 1100, 212.0)], [(1040, 1080, 200.0)],
                                      cpm=0.0)
-    assert plants == [1000, 1080] and withdrawn == [1000]
+    assert plants == [1080] and _withdrawn_in_its_call(f)
 
 
 def test_adaptive_the_decision_word_names_every_condition_of_a_borrowed_stem():

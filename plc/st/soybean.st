@@ -262,6 +262,8 @@ VAR_TEMP
     push_k : INT;
     reach : DINT;
     idx : INT;
+    early : BOOL;
+    trial : BOOL;
     height_match_m : DINT;
     height_match_leaf : BOOL;
     height_match_adaptive : BOOL;
@@ -277,10 +279,12 @@ VAR_TEMP
     height_match_u : DINT;
     height_match_j : INT;
     height_match_result : INT;
+    decided : BOOL;
     decide_height : BOOL;
     decide_up_idx : INT;
     decide_q_cnt : DINT;
     decide_forced : BOOL;
+    decide_trial : BOOL;
     decide_c : INT;
     decide_centre : DINT;
     decide_model : INT;
@@ -311,8 +315,10 @@ VAR_TEMP
     decide_ez_new : REAL;
     decide_ex_old : REAL;
     decide_ez_old : REAL;
+    decide_decided : BOOL;
     decide_k : INT;
     decide_n : INT;
+    decide_result : BOOL;
 END_VAR
 VAR CONSTANT
     M_ADAPTIVE : INT := 5;
@@ -388,10 +394,16 @@ END_VAR
     END_IF;
     WHILE (pend_n > 0) DO
         idx := (-1);
+        trial := FALSE;
         IF (force OR NOT ((model = M_DIAMETER) OR (((model = M_DIAMETER) OR (model = M_HEIGHT_DIAMETER) OR (model = M_UNOPTIMIZED)) AND (pend_c[(0)] < c_min)))) THEN
+            early := FALSE;
             IF NOT force THEN
                 reach := SEL(((model = M_ADAPTIVE) AND (dint_diff(pend_last[(0)], pend_first[(0)]) > leaf_max_cnt)), pend_centre[0], pend_last[0]);
-                IF ((dint_diff(pos, reach) <= m) OR ((u_c > 0) AND (dint_diff(u_first, reach) <= m)) OR ((l_c > 0) AND (dint_diff(l_first, reach) <= (2 * m)))) THEN
+                IF (((u_c > 0) AND (dint_diff(u_first, reach) <= m)) OR ((l_c > 0) AND (dint_diff(l_first, reach) <= (2 * m)))) THEN
+                    EXIT;
+                END_IF;
+                early := (dint_diff(pos, reach) <= m);
+                IF (early AND NOT ((model = M_ADAPTIVE) AND (n_new > 0))) THEN
                     EXIT;
                 END_IF;
             END_IF;
@@ -440,11 +452,18 @@ END_VAR
             END_IF;
             height_match_result := height_match_best;
             idx := height_match_result;
+            IF early THEN
+                IF NOT ((idx >= 0) AND (up_centre[idx] = ref_up_c)) THEN
+                    EXIT;
+                END_IF;
+                trial := TRUE;
+            END_IF;
         END_IF;
         decide_height := (idx >= 0);
         decide_up_idx := idx;
         decide_q_cnt := q_cnt;
         decide_forced := force;
+        decide_trial := trial;
         decide_c := pend_c[0];
         decide_centre := pend_centre[0];
         decide_model := model;
@@ -574,63 +593,71 @@ END_VAR
         IF decide_retract THEN
             decide_why := (decide_why + WHY_RETRACT);
         END_IF;
-        objects := (objects + 1);
-        decide_k := WORD_TO_INT(INT_TO_WORD(objects) AND 15);
-        dec_why[decide_k] := decide_why;
-        dec_pos[decide_k] := decide_centre;
-        dec_c[decide_k] := decide_c;
-        dec_width[decide_k] := dint_diff(pend_last[0], pend_first[0]);
-        dec_up_width[decide_k] := decide_up_w;
-        last_why := decide_why;
-        IF decide_plant THEN
-            IF (decide_model = M_ADAPTIVE) THEN
-                ref_strong := decide_strong;
-            END_IF;
-            IF (decide_retract AND (n_new > 0)) THEN
-                n_new := (n_new - 1);
-                plants := (plants - 1);
-                rejected := (rejected + 1);
-            ELSIF decide_retract THEN
-                retracted := (retracted + 1);
-                retract_pos[WORD_TO_INT(INT_TO_WORD(retracted) AND 3)] := ref_pos;
-                n_retract := (n_retract + 1);
+        decide_decided := (NOT decide_trial OR decide_retract);
+        IF decide_decided THEN
+            objects := (objects + 1);
+            decide_k := WORD_TO_INT(INT_TO_WORD(objects) AND 15);
+            dec_why[decide_k] := decide_why;
+            dec_pos[decide_k] := decide_centre;
+            dec_c[decide_k] := decide_c;
+            dec_width[decide_k] := dint_diff(pend_last[0], pend_first[0]);
+            dec_up_width[decide_k] := decide_up_w;
+            last_why := decide_why;
+            IF decide_plant THEN
+                IF (decide_model = M_ADAPTIVE) THEN
+                    ref_strong := decide_strong;
+                END_IF;
+                IF (decide_retract AND (n_new > 0)) THEN
+                    n_new := (n_new - 1);
+                    plants := (plants - 1);
+                    rejected := (rejected + 1);
+                ELSIF decide_retract THEN
+                    retracted := (retracted + 1);
+                    retract_pos[WORD_TO_INT(INT_TO_WORD(retracted) AND 3)] := ref_pos;
+                    n_retract := (n_retract + 1);
+                ELSE
+                    has_ref2 := has_ref;
+                    ref2_pos := ref_pos;
+                END_IF;
+                has_ref := TRUE;
+                ref_pos := decide_centre;
+                ref_up_w := decide_up_w;
+                ref_lo_c := pend_centre[0];
+                ref_lo_d := pend_d[0];
+                ref_lo_dok := pend_dok[0];
+                IF (decide_up_idx >= 0) THEN
+                    ref_up_c := up_centre[decide_up_idx];
+                END_IF;
+                plants := (plants + 1);
+                recent_pos[WORD_TO_INT(INT_TO_WORD(plants) AND 7)] := decide_centre;
+                new_pos[n_new] := decide_centre;
+                new_early[n_new] := decide_early;
+                new_late[n_new] := decide_late;
+                n_new := (n_new + 1);
             ELSE
-                has_ref2 := has_ref;
-                ref2_pos := ref_pos;
+                rejected := (rejected + 1);
             END_IF;
-            has_ref := TRUE;
-            ref_pos := decide_centre;
-            ref_up_w := decide_up_w;
-            ref_lo_c := pend_centre[0];
-            ref_lo_d := pend_d[0];
-            ref_lo_dok := pend_dok[0];
-            IF (decide_up_idx >= 0) THEN
-                ref_up_c := up_centre[decide_up_idx];
+            IF ((decide_up_idx >= 0) AND (decide_model <> M_ADAPTIVE)) THEN
+                up_valid[decide_up_idx] := FALSE;
             END_IF;
-            plants := (plants + 1);
-            recent_pos[WORD_TO_INT(INT_TO_WORD(plants) AND 7)] := decide_centre;
-            new_pos[n_new] := decide_centre;
-            new_early[n_new] := decide_early;
-            new_late[n_new] := decide_late;
-            n_new := (n_new + 1);
-        ELSE
-            rejected := (rejected + 1);
+            decide_n := (pend_n - 1);
+            decide_k := 0;
+            WHILE (decide_k < decide_n) DO
+                pend_c[decide_k] := pend_c[(decide_k + 1)];
+                pend_centre[decide_k] := pend_centre[(decide_k + 1)];
+                pend_first[decide_k] := pend_first[(decide_k + 1)];
+                pend_last[decide_k] := pend_last[(decide_k + 1)];
+                pend_d[decide_k] := pend_d[(decide_k + 1)];
+                pend_dok[decide_k] := pend_dok[(decide_k + 1)];
+                decide_k := (decide_k + 1);
+            END_WHILE;
+            pend_n := decide_n;
         END_IF;
-        IF ((decide_up_idx >= 0) AND (decide_model <> M_ADAPTIVE)) THEN
-            up_valid[decide_up_idx] := FALSE;
+        decide_result := decide_decided;
+        decided := decide_result;
+        IF NOT decided THEN
+            EXIT;
         END_IF;
-        decide_n := (pend_n - 1);
-        decide_k := 0;
-        WHILE (decide_k < decide_n) DO
-            pend_c[decide_k] := pend_c[(decide_k + 1)];
-            pend_centre[decide_k] := pend_centre[(decide_k + 1)];
-            pend_first[decide_k] := pend_first[(decide_k + 1)];
-            pend_last[decide_k] := pend_last[(decide_k + 1)];
-            pend_d[decide_k] := pend_d[(decide_k + 1)];
-            pend_dok[decide_k] := pend_dok[(decide_k + 1)];
-            decide_k := (decide_k + 1);
-        END_WHILE;
-        pend_n := decide_n;
         IF force THEN
             force := FALSE;
             push_run_c := l_run_c;
