@@ -668,3 +668,28 @@ def test_adaptive_a_leaf_split_by_its_stem_is_joined_after_a_forced_decision_too
             assert c.pend_c[2] == 17
         else:
             assert c.pend_n == 4 and c.pend_first[3] == 1230
+
+
+def test_adaptive_an_upper_run_just_begun_holds_back_the_newcomers_trial():
+    """The plant at 1000 is decided at 1110, where an upper run begins (its first sample,
+    c = 1, 30 counts past the newcomer at 1080): that run may be the newcomer's own, so the
+    newcomer is not judged early under the plant's upper run. When the run has ended
+    (1110..1170, wider than the plant's) the newcomer is judged with it, a plant too close and
+    wider above, and withdraws the plant in that later call."""
+    f = AFeed()
+    lower = [_stem(1000), (1060, 1100, 200.0)]
+    upper = [(1040, 1080, 200.0), (1110, 1170, 200.0)]
+    assert f.run(lower, upper, 3000) == [1000, 1080]
+    assert [r[1:] for r in f.retracted] == [(1, 1000)]
+    assert [p for p, n, _ in f.calls if n][0] == 1110
+
+
+def test_adaptive_a_withdrawal_in_its_call_adds_to_the_rejected():
+    """A short weed far ahead (rejected: no upper run), then the borrowed pair of the stem and
+    the weed just ahead of it: the withdrawn plant goes over to the rejected, which counts on
+    from the weed's (2, not 1), and is not counted a plant."""
+    f = AFeed()
+    lower = [(500, 540, 200.0), _stem(1000), (1060, 1100, 200.0)]
+    upper = [(1055, 1095, 200.0)]
+    assert f.run(lower, upper, 3000) == [1080]
+    assert f.c.rejected == 2 and f.c.plants == 1 and f.c.objects == 3
