@@ -249,21 +249,48 @@ def test_a_server_that_cannot_listen_leaves_nothing_behind(taken):
     assert "leaked" not in p.stderr and "Traceback" not in p.stderr
 
 
+def _interrupted_in_startup(err: str) -> bool:
+    """A SIGINT that came while the interpreter itself was starting (site, runpy compiling
+    the module: slow under load), before any of our code ran: Python's own traceback, every
+    frame of it frozen or a .pth line, none in our files."""
+    import re
+    frames = re.findall(r'File "([^"]+)"', err)
+    return "KeyboardInterrupt" in err and bool(frames) and all(f.startswith("<") for f in frames)
+
+
 @pytest.mark.parametrize("delay", [0.1, 0.25, 0.4])
 def test_ctrl_c_while_the_command_starts_is_a_word_not_a_traceback(delay):
     # Ctrl-C in the first half second (the parser imports OpenCV) ended in KeyboardInterrupt's
-    # traceback; after it serve's own handler stops it (exit 0 with its summary)
+    # traceback; after it serve's own handler stops it (exit 0 with its summary). A signal
+    # that lands while the interpreter is still starting (under load, 0.1 s can be before it
+    # has compiled host/cli.py) is the interpreter's, not ours: that attempt is made again
     import signal
     import time
     from host.net import free_loopback_port
-    p = subprocess.Popen([sys.executable, "-m", "host.cli", "serve", "--port",
-                          str(free_loopback_port()), "--no-retain", "--seconds", "20"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(delay)
-    p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=60)
+    for attempt in range(6):
+        p = subprocess.Popen([sys.executable, "-m", "host.cli", "serve", "--port",
+                              str(free_loopback_port()), "--no-retain", "--seconds", "20"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(delay)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+        if not _interrupted_in_startup(err):
+            break
+    else:
+        pytest.skip(f"six SIGINTs after {delay} s all came before the interpreter had started")
     assert "Traceback" not in err, err[-600:]
     # (130, or now and then -2, the same SIGINT as the shell shows it: the interpreter, not
     # this code, turns a few of them into its own exit by the signal)
     assert (p.returncode in (130, -2) and err.strip().splitlines()[-1] == "interrupted") or \
         (p.returncode == 0 and out.startswith("stopped after"))
+
+
+def test_a_traceback_in_our_code_is_not_taken_for_the_interpreters_start():
+    startup = ('Traceback (most recent call last):\n  File "<frozen runpy>", line 189, in '
+               '_run_module_as_main\n  File "<frozen importlib._bootstrap_external>", line '
+               '1004, in source_to_code\nKeyboardInterrupt\n')
+    assert _interrupted_in_startup(startup)
+    ours = startup.replace('KeyboardInterrupt', '  File "/x/host/cli.py", line 9, in '
+                           '<module>\nKeyboardInterrupt')
+    assert not _interrupted_in_startup(ours)
+    assert not _interrupted_in_startup("interrupted\n")
