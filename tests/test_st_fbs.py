@@ -235,3 +235,32 @@ def test_the_boom_functions_compute_like_their_st(a, b, c, d):
     assert prog.function("speed_boundary_mm_s", a, b) == bm.speed_boundary_mm_s(a, b)
 
 
+
+
+@pytest.mark.parametrize("lower, upper, plants, kept", [
+    # the stem 8 mm behind a weed under one upper run: the trial withdraws the weed's plant
+    ([(980, 1020, 200.0), (1060, 1100, 200.0)], [(1055, 1095, 200.0)], 1, True),
+    # the newcomer under the plant's upper run but farther from it: the trial is not kept, its
+    # own wider upper run comes later and it withdraws the plant in a later call
+    ([(980, 1020, 200.0), (1060, 1100, 200.0)], [(990, 1010, 200.0), (1150, 1190, 200.0)], 2,
+     False),
+])
+def test_the_classifiers_trial_runs_like_its_st(lower, upper, plants, kept):
+    """The adaptive classifier's trial decision (a candidate judged early under the upper run
+    of the plant decided in the same call), kept and not kept, call by call in both."""
+    c = sb.SoybeanClassifier(model=sb.M_ADAPTIVE)
+    lo, up = sb.RecordCounter(settle=True), sb.RecordCounter(settle=True)
+    pair = Pair(sb.SoybeanClassifier, c)
+
+    def d(runs, pos):
+        return next((dd for a, b, dd in runs if a <= pos <= b), 300.0)
+    for pos in range(0, 3001, 10):
+        lo(d(lower, pos), True, pos)
+        up(d(upper, pos), True, pos)
+        pair.step(pos=pos, enable=True, q_cnt=10, l_done=lo.done, l_c=lo.c, l_first=lo.first,
+                  l_run_c=lo.run_c, l_run_first=lo.run_first, l_run_last=lo.run_last,
+                  l_run_d_mm=lo.run_d_mm, l_run_d_ok=lo.run_d_ok, u_done=up.done, u_c=up.c,
+                  u_first=up.first, u_run_first=up.run_first, u_run_last=up.run_last,
+                  u_run_d_mm=up.run_d_mm, u_run_d_ok=up.run_d_ok)
+        pair.check(f"at {pos}")
+    assert c.plants == plants and (c.retracted == 0) is kept
