@@ -727,6 +727,17 @@ class SoybeanClassifier:
                     # comb opened for a weed just ahead of a stem). Any other verdict is not
                     # kept: it waits for its time, as an upper run of its own may still come
                     early = dint_diff(pos, reach) <= m
+                    if early and self._is_leaf(0):
+                        # adaptive: a leaf-wide run with an upper run within it is judged as
+                        # soon as it has ended: the stem stands behind the leaf, where that
+                        # upper run saw it, and the window spans the run (at 0.8 m/s, m past
+                        # the end of a long leaf in front of its stem is too late for the comb
+                        # to open fully before the stem: seed 927); a stem beyond the leaf's
+                        # end shows the lower beam a run of its own
+                        idx = self._height_match(m)
+                        if (idx >= 0 and dint_diff(self.up_centre[idx], self.pend_first[0]) >= 0
+                                and dint_diff(self.pend_last[0], self.up_centre[idx]) >= 0):
+                            early = False
                     if early and not (self.model == M_ADAPTIVE and self.n_new > 0):
                         break
                 idx = self._height_match(m)

@@ -693,3 +693,58 @@ def test_adaptive_a_withdrawal_in_its_call_adds_to_the_rejected():
     upper = [(1055, 1095, 200.0)]
     assert f.run(lower, upper, 3000) == [1080]
     assert f.c.rejected == 2 and f.c.plants == 1 and f.c.objects == 3
+
+
+def _decided_at(f):
+    return [p for p, n, _ in f.calls if n]
+
+
+@pytest.mark.parametrize("upper, at", [
+    ((840, 880), 1010),    # within the leaf's run (700..1000): judged as soon as the run ended
+    ((690, 710), 1010),    # exactly at its first record
+    ((990, 1010), 1020),   # exactly at its last (the upper run ends a record later)
+    ((1030, 1050), 1110),  # beyond its end: m past the end, as before (a stem behind the leaf's
+                           # end may still show its own upper run)
+    ((650, 670), 1110),    # ahead of its first record (within m): m past the end, as before
+])
+def test_adaptive_a_leaf_wide_run_with_its_upper_run_within_it_is_judged_at_its_end(upper, at):
+    """A leaf in front of its stem (lower run 700..1000, wider than a leaf): the plant is
+    placed where the upper run saw the stem and its window spans the run. With that upper run
+    within the run the stem stands behind the leaf, and the plant is decided when the run has
+    ended; waiting m more cost the comb its opening time at 0.8 m/s (seed 927)."""
+    f = AFeed()
+    centre = (upper[0] + upper[1]) // 2
+    assert f.run([(700, 1000, 200.0)], [(*upper, 200.0)], 3000) == [centre]
+    assert _decided_at(f) == [at]
+    assert f.spans == [(max(centre - 700, 0), max(1000 - centre, 0))]
+
+
+def test_adaptive_a_leaf_judged_at_its_end_leaves_a_stem_behind_it_its_own_decision():
+    """The leaf's plant decided at its end under an upper run within it; a stem 20 mm behind
+    the leaf's end with its own upper run is a plant of its own (too close, but the leaf's
+    plant was no strong one), so the comb opens for both."""
+    f = AFeed()
+    lower = [(700, 1000, 200.0), (1180, 1220, 200.0)]
+    upper = [(840, 880, 200.0), (1190, 1230, 200.0)]
+    assert f.run(lower, upper, 3000) == [860, 1200]
+    assert _decided_at(f)[0] == 1010
+
+
+def test_adaptive_a_leaf_without_a_valid_upper_run_waits_m_past_its_end():
+    """No upper run vouches for the leaf-wide run: the one within it (ring slot 3) was
+    forgotten by a reset (the classifier disabled for a call, as on a sensor fault, while the
+    leaf was passing). The run is then judged m past its end, as before, not at its end: the
+    last slot of the ring (index -1 in Python, out of bounds in ST) must not stand in for no
+    match."""
+    from plc.soybean import M_ADAPTIVE, RecordCounter
+    c = SoybeanClassifier(model=M_ADAPTIVE)
+    lo, up = RecordCounter(settle=True), RecordCounter(settle=True)
+    upper = [(100, 120), (200, 220), (300, 320), (840, 880)]
+    objects_at = {}
+    for pos in range(0, 1201, 10):
+        lo(200.0 if 700 <= pos <= 1000 else 300.0, True, pos)
+        up(200.0 if any(a <= pos <= b for a, b in upper) else 300.0, True, pos)
+        c(pos, lo, up, pos != 900, 10)
+        objects_at[pos] = c.objects
+    assert c.up_centre[3] == 860 and not any(c.up_valid)
+    assert objects_at[1050] == 0 and objects_at[1200] == 1 and c.plants == 0

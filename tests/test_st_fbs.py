@@ -244,10 +244,15 @@ def test_the_boom_functions_compute_like_their_st(a, b, c, d):
     # own wider upper run comes later and it withdraws the plant in a later call
     ([(980, 1020, 200.0), (1060, 1100, 200.0)], [(990, 1010, 200.0), (1150, 1190, 200.0)], 2,
      False),
+    # a leaf-wide run with its upper run within it, judged as soon as it has ended, and one
+    # with its upper run beyond its end, judged m past it
+    ([(700, 1000, 200.0)], [(840, 880, 200.0)], 1, True),
+    ([(700, 1000, 200.0)], [(1030, 1050, 200.0)], 1, True),
 ])
 def test_the_classifiers_trial_runs_like_its_st(lower, upper, plants, kept):
-    """The adaptive classifier's trial decision (a candidate judged early under the upper run
-    of the plant decided in the same call), kept and not kept, call by call in both."""
+    """The adaptive classifier's early decisions (a candidate judged under the upper run of the
+    plant decided in the same call, kept and not kept; a leaf-wide run at its end), call by
+    call in both."""
     c = sb.SoybeanClassifier(model=sb.M_ADAPTIVE)
     lo, up = sb.RecordCounter(settle=True), sb.RecordCounter(settle=True)
     pair = Pair(sb.SoybeanClassifier, c)
