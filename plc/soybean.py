@@ -705,14 +705,16 @@ class SoybeanClassifier:
         reach: DINT
         idx: INT
         early: BOOL
+        leaf: BOOL
         trial: BOOL
         while self.pend_n > 0:
             idx = -1
             trial = False
             if force or not (self.model == M_DIAMETER or self._too_thin(0)):
                 early = False
+                leaf = self._is_leaf(0)
                 if not force:
-                    reach = self.pend_last[0] if self._is_leaf(0) else self.pend_centre[0]
+                    reach = self.pend_last[0] if leaf else self.pend_centre[0]
                     if (u_c > 0 and dint_diff(u_first, reach) <= m or
                             # (above: an upper run that may still match is in progress;
                             # below: a lower run that may be nearer to the same upper run)
@@ -727,20 +729,21 @@ class SoybeanClassifier:
                     # comb opened for a weed just ahead of a stem). Any other verdict is not
                     # kept: it waits for its time, as an upper run of its own may still come
                     early = dint_diff(pos, reach) <= m
-                    if early and self._is_leaf(0):
-                        # adaptive: a leaf-wide run with an upper run within it is judged as
-                        # soon as it has ended: the stem stands behind the leaf, where that
-                        # upper run saw it, and the window spans the run (at 0.8 m/s, m past
-                        # the end of a long leaf in front of its stem is too late for the comb
-                        # to open fully before the stem: seed 927); a stem beyond the leaf's
-                        # end shows the lower beam a run of its own
-                        idx = self._height_match(m)
-                        if (idx >= 0 and dint_diff(self.up_centre[idx], self.pend_first[0]) >= 0
-                                and dint_diff(self.pend_last[0], self.up_centre[idx]) >= 0):
-                            early = False
-                    if early and not (self.model == M_ADAPTIVE and self.n_new > 0):
+                    if early and not leaf and not (self.model == M_ADAPTIVE and self.n_new > 0):
                         break
                 idx = self._height_match(m)
+                if early and leaf:
+                    # adaptive: a leaf-wide run with an upper run within it is judged as soon
+                    # as it has ended: the stem stands behind the leaf, where that upper run
+                    # saw it, and the window spans the run (at 0.8 m/s, m past the end of a
+                    # long leaf in front of its stem is too late for the comb to open fully
+                    # before the stem: seed 927); a stem beyond the leaf's end shows the lower
+                    # beam a run of its own. Else it waits (a leaf withdraws no plant: never a
+                    # trial)
+                    if not (idx >= 0 and dint_diff(self.up_centre[idx], self.pend_first[0]) >= 0
+                            and dint_diff(self.pend_last[0], self.up_centre[idx]) >= 0):
+                        break
+                    early = False
                 if early:
                     if not (idx >= 0 and self.up_centre[idx] == self.ref_up_c):
                         break

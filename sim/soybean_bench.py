@@ -90,7 +90,7 @@ class SoybeanBench:
                            late: bool = False) -> None:
         """The PLC withdrew the plant it recognised at ``count``: forget that detection, or with
         ``late`` (its comb window had opened, so the comb opened for it) keep it among the
-        withdrawn-late ones, which outcomes() judges after the standing ones."""
+        withdrawn-late ones (``late_mm``), which outcomes() matches with the standing ones."""
         x = self.belt_mm_of_count(count, now_count, now_ms)
         if self.detections_mm:
             i = min(range(len(self.detections_mm)), key=lambda k: abs(self.detections_mm[k] - x))

@@ -263,6 +263,7 @@ VAR_TEMP
     reach : DINT;
     idx : INT;
     early : BOOL;
+    leaf : BOOL;
     trial : BOOL;
     height_match_m : DINT;
     height_match_leaf : BOOL;
@@ -397,63 +398,14 @@ END_VAR
         trial := FALSE;
         IF (force OR NOT ((model = M_DIAMETER) OR (((model = M_DIAMETER) OR (model = M_HEIGHT_DIAMETER) OR (model = M_UNOPTIMIZED)) AND (pend_c[(0)] < c_min)))) THEN
             early := FALSE;
+            leaf := ((model = M_ADAPTIVE) AND (dint_diff(pend_last[(0)], pend_first[(0)]) > leaf_max_cnt));
             IF NOT force THEN
-                reach := SEL(((model = M_ADAPTIVE) AND (dint_diff(pend_last[(0)], pend_first[(0)]) > leaf_max_cnt)), pend_centre[0], pend_last[0]);
+                reach := SEL(leaf, pend_centre[0], pend_last[0]);
                 IF (((u_c > 0) AND (dint_diff(u_first, reach) <= m)) OR ((l_c > 0) AND (dint_diff(l_first, reach) <= (2 * m)))) THEN
                     EXIT;
                 END_IF;
                 early := (dint_diff(pos, reach) <= m);
-                IF (early AND ((model = M_ADAPTIVE) AND (dint_diff(pend_last[(0)], pend_first[(0)]) > leaf_max_cnt))) THEN
-                    height_match_m := m;
-                    height_match_leaf := ((model = M_ADAPTIVE) AND (dint_diff(pend_last[(0)], pend_first[(0)]) > leaf_max_cnt));
-                    height_match_adaptive := (model = M_ADAPTIVE);
-                    height_match_best := (-1);
-                    height_match_best_d := (height_match_m + 1);
-                    height_match_i := 0;
-                    WHILE (height_match_i < 4) DO
-                        IF (up_valid[height_match_i] AND (NOT height_match_adaptive OR height_match_leaf OR NOT (up_dok[height_match_i] AND pend_dok[0]) OR (ABS((up_d[height_match_i] - pend_d[0])) <= dz_mm))) THEN
-                            distance_to_i := 0;
-                            distance_to_u := up_centre[height_match_i];
-                            distance_to_leaf := height_match_leaf;
-                            distance_to_d := 0;
-                            IF NOT distance_to_leaf THEN
-                                distance_to_d := ABS(dint_diff(distance_to_u, pend_centre[distance_to_i]));
-                            ELSIF (dint_diff(distance_to_u, pend_first[distance_to_i]) < 0) THEN
-                                distance_to_d := dint_diff(pend_first[distance_to_i], distance_to_u);
-                            ELSIF (dint_diff(distance_to_u, pend_last[distance_to_i]) > 0) THEN
-                                distance_to_d := dint_diff(distance_to_u, pend_last[distance_to_i]);
-                            END_IF;
-                            distance_to_result := distance_to_d;
-                            height_match_d := distance_to_result;
-                            IF height_match_adaptive THEN
-                                IF ((height_match_d <= height_match_m) AND ((height_match_best < 0) OR (up_width[height_match_i] > up_width[height_match_best]))) THEN
-                                    height_match_best := height_match_i;
-                                END_IF;
-                            ELSIF (height_match_d < height_match_best_d) THEN
-                                height_match_best := height_match_i;
-                                height_match_best_d := height_match_d;
-                            END_IF;
-                        END_IF;
-                        height_match_i := (height_match_i + 1);
-                    END_WHILE;
-                    IF ((height_match_best >= 0) AND NOT height_match_adaptive) THEN
-                        height_match_u := up_centre[height_match_best];
-                        height_match_j := 1;
-                        WHILE (height_match_j < pend_n) DO
-                            IF (NOT (((model = M_DIAMETER) OR (model = M_HEIGHT_DIAMETER) OR (model = M_UNOPTIMIZED)) AND (pend_c[height_match_j] < c_min)) AND (ABS(dint_diff(height_match_u, pend_centre[height_match_j])) < height_match_best_d)) THEN
-                                height_match_best := (-1);
-                                EXIT;
-                            END_IF;
-                            height_match_j := (height_match_j + 1);
-                        END_WHILE;
-                    END_IF;
-                    height_match_result := height_match_best;
-                    idx := height_match_result;
-                    IF ((idx >= 0) AND (dint_diff(up_centre[idx], pend_first[0]) >= 0) AND (dint_diff(pend_last[0], up_centre[idx]) >= 0)) THEN
-                        early := FALSE;
-                    END_IF;
-                END_IF;
-                IF (early AND NOT ((model = M_ADAPTIVE) AND (n_new > 0))) THEN
+                IF (early AND NOT leaf AND NOT ((model = M_ADAPTIVE) AND (n_new > 0))) THEN
                     EXIT;
                 END_IF;
             END_IF;
@@ -502,6 +454,12 @@ END_VAR
             END_IF;
             height_match_result := height_match_best;
             idx := height_match_result;
+            IF (early AND leaf) THEN
+                IF NOT ((idx >= 0) AND (dint_diff(up_centre[idx], pend_first[0]) >= 0) AND (dint_diff(pend_last[0], up_centre[idx]) >= 0)) THEN
+                    EXIT;
+                END_IF;
+                early := FALSE;
+            END_IF;
             IF early THEN
                 IF NOT ((idx >= 0) AND (up_centre[idx] = ref_up_c)) THEN
                     EXIT;
