@@ -305,7 +305,10 @@ def _drawn_rows(offset_mm, heading_deg):
 def test_the_paper_pipeline_finds_clean_rows(offset_mm, heading_deg):
     img, truth, cam = _drawn_rows(offset_mm, heading_deg)
     det, dh, do = _errors("paper", img, truth, cam, thr=35)
-    assert abs(dh) < 1.5 and abs(do) < 3.0
+    # within the paper's criterion for an accurate frame (5 cm) and two of the Hough
+    # transform's 1 deg bins: Algorithm 1 (T = 0.2 on dy/dx) keeps the lines of one bin, and
+    # a line can cross all eight neighbourhoods of a clean row at two or three
+    assert abs(dh) < 2.0 and abs(do) < 5.0
     assert det.left[2] < 960 < det.right[2]
     # ours on the same frame
     _, dh, do = _errors("ours", img, truth, cam)

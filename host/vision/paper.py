@@ -7,9 +7,8 @@
    projection, its independent segments, the centroid of each (sec. 2.2.3 and the abstract's
    "vertical projection method").
 5. Hough transform of the feature points' neighbourhoods (every pixel within ``radius_px`` of a
-   feature point votes, 6 px: the paper gives no radius; of 5, 6, 7 and 9 px, 6 gave
-   threshold 35 its highest accuracy on 30 development frames; d rho = 1 px, d theta = 1 deg) with the accumulated threshold
-   ``thr`` (35 best of 25 / 35 / 45, Table 2).
+   feature point votes, 5 px at the working resolution below; d rho = 1 px, d theta = 1 deg)
+   with the accumulated threshold ``thr`` (35 best of 25 / 35 / 45, Table 2).
 6. Lines that run through the ROI (over the middle four fifths of the height) split into the left and right sets by the sign of their
    slope, Algorithm 1 on each (T = 0.2: the element farthest from the set's mean is dropped
    while it is farther than T) on the slopes as the image's dy/dx, the slope's usual sense and
@@ -23,8 +22,16 @@
    it runs through their intersection.
 8. Heading and offset at the aiming point by formulas (5) and (6).
 
-The pipeline works at the paper's resolution: any frame is resampled to 1080 rows first, so the
-accumulated threshold keeps its meaning; the points and lines it reports are the input's.
+The pipeline works on the frame at half the camera's resolution (``WORK_ROWS`` = 540 rows:
+960x540 for the paper's 1920x1080; any frame is resampled to it, so the accumulated threshold
+means the same on every size); the points and lines it reports are the input's. The paper
+names neither the working resolution nor the neighbourhood radius, and the two go together:
+the threshold counts the votes of about (2R + 1) pixels per neighbourhood a line runs through,
+so 35 asks a line to pass three neighbourhoods of R = 5 px (33 votes), and the neighbourhood
+must cover how far the feature points lie off their row (sd some 12-35 px on the full frame,
+docs/vision.md). At 1080 rows a radius that covers that gives a single neighbourhood the
+threshold's votes; at 540 rows 5 px covers 10 px of the full frame. Chosen on the
+development frames of seeds 98 and 99, which no table uses (docs/vision.md has the figures).
 Slopes are dx/dy (pixels across per pixel down): near-vertical rows, a left row negative.
 """
 
@@ -42,7 +49,7 @@ from sim.camera import CameraGeometry
 __all__ = ["detect_paper", "coupled_grey", "feature_points", "slope_outlier_filter",
            "image_slope", "tangent_bisector"]
 
-WORK_ROWS = 1080
+WORK_ROWS = 540
 
 
 def coupled_grey(bgr: np.ndarray) -> np.ndarray:
@@ -132,7 +139,7 @@ def _line_x(rho: float, theta: float, y: float) -> float:
 def detect_paper(bgr: np.ndarray, geometry: CameraGeometry | None = None,
                  plane_z_m: float = 0.0, thr: int = 35, strips: int = 8,
                  outlier_t: float = 0.2, roi_width: float = 0.4,
-                 radius_px: int = 6) -> Detection:
+                 radius_px: int = 5) -> Detection:
     h0, w0 = bgr.shape[:2]
     s = WORK_ROWS / h0
     work = cv2.resize(bgr, (max(1, int(round(w0 * s))), WORK_ROWS),
