@@ -748,3 +748,21 @@ def test_adaptive_a_leaf_without_a_valid_upper_run_waits_m_past_its_end():
         objects_at[pos] = c.objects
     assert c.up_centre[3] == 860 and not any(c.up_valid)
     assert objects_at[1050] == 0 and objects_at[1200] == 1 and c.plants == 0
+
+
+def test_adaptive_a_call_that_decides_a_plant_and_then_waits_on_a_leaf_returns_the_plant():
+    """The stem (500..540) is decided in the call that finds the leaf-wide run behind it
+    (560..720) finished; the leaf's matched upper run (the stem's) lies ahead of the leaf, so
+    the leaf waits m past its end. That call still reports its plant: the FB's value is n_new,
+    whatever candidate the call stopped at."""
+    f = AFeed()
+    lower = [(500, 540, 200.0), (560, 720, 200.0)]
+    upper = [(505, 545, 200.0)]
+    assert f.run(lower, upper, 2000) == [520]
+    (at, n, n_new), = [call for call in f.calls if call[2]]
+    assert n == n_new == 1
+    assert all(n == n_new for _, n, n_new in f.calls)
+    g = AFeed()
+    g.run(lower, upper, at)
+    assert g.c.objects == 1 and g.c.pend_n == 1     # in that call the leaf waited
+    assert f.c.objects == 2                         # and was judged later
