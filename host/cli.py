@@ -812,8 +812,8 @@ _EXPERIMENT_OPTIONS = (
     ("--passes", "passes", ("soybean-recognition", "boom-tracking", "spray-deposition",
                             "closed-loop")),
     ("--field-passes", "field_passes", ("boom-tracking",)),
-    ("--plots", "plots", (*_SOY, "boom-tracking", "spray-deposition", "vision-kalman",
-                          "closed-loop")),
+    ("--plots", "plots", (*_SOY, "boom-tracking", "spray-deposition", "vision-accuracy",
+                          "vision-kalman", "closed-loop")),
     ("--frames", "frames", ("vision-accuracy", "vision-robustness", "vision-kalman")),
     ("--pipeline", "pipeline", ("vision-kalman", "closed-loop")),
     ("--size", "size", ("closed-loop",)),
@@ -1239,6 +1239,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plots", metavar="DIR", help="soybean-points: write Figures 18, 19, 23, "
                                                   "24; boom-tracking, closed-loop: boom tracks "
                                                   "(Figure 19); vision-kalman: Figure 18; "
+                                                  "vision-accuracy: both pipelines drawn on "
+                                                  "its first two frames; "
                                                   "spray-deposition: Figure 20 and more")
     vision_command.add_arguments(s)
     spray_command.add_arguments(s)

@@ -218,9 +218,12 @@ def test_a_crbd_file_that_does_not_fit_is_named(capsys, tmp_path, what, content,
 
 def test_vision_experiments_print_their_json(capsys, tmp_path):
     code, out, _ = _run(capsys, "experiment", "vision-accuracy", "--frames", "2", "--json",
-                        "--quiet", "--seed", "3")
+                        "--quiet", "--seed", "3", "--plots", str(tmp_path))
     assert code == 0
     r = json.loads(out)
+    # both pipelines drawn on the two frames: a 2 x 2 grid of 640x360 tiles
+    fig = cv2.imread(str(tmp_path / "vision-detect.jpg"))
+    assert r["plots"] == [str(tmp_path / "vision-detect.jpg")] and fig.shape == (720, 1280, 3)
     assert set(r["paper"]["thresholds"]) == {"25", "35", "45"}
     for e in [r["ours"], *r["paper"]["thresholds"].values()]:
         assert {"accuracy", "angle_err_deg_mean", "angle_err_deg_std", "offset_err_cm_mean",

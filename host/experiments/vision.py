@@ -133,9 +133,11 @@ def _summary(rows: list) -> dict:
 
 
 def vision_accuracy(seed: int = DEFAULT_SEED, frames: int = 60, thresholds=THRESHOLDS,
-                    progress: Callable[[], None] | None = None) -> dict:
+                    progress: Callable[[], None] | None = None,
+                    keep: list | None = None) -> dict:
     """Table 2: the same ``frames`` frames through the paper's pipeline at each accumulated
-    threshold and through ours."""
+    threshold and through ours. ``keep``: a list the first two frames are appended to, as
+    (frame, truth, camera), for a figure."""
     if not 1 <= frames <= 2000:
         raise ValueError(f"frames must be in 1..2000, got {frames}")
     rng = np.random.default_rng(seed)
@@ -143,6 +145,8 @@ def vision_accuracy(seed: int = DEFAULT_SEED, frames: int = 60, thresholds=THRES
     ours = []
     for _ in range(frames):
         frame, truth, cam = draw_frame(rng)
+        if keep is not None and len(keep) < 2:
+            keep.append((frame, truth, cam))
         for t in thresholds:
             paper[t].append(frame_errors(frame, truth, cam, "paper", thr=t))
         ours.append(frame_errors(frame, truth, cam, "ours"))

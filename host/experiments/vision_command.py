@@ -48,9 +48,15 @@ def _run(args) -> int:
     seed = V.DEFAULT_SEED if args.seed_default else args.seed
     if args.name == "vision-accuracy":
         n = 60 if args.frames is None else args.frames
+        kept: list = []
         with progress(n, "frames", not args.quiet) as step:
-            res = V.vision_accuracy(seed=seed, frames=n, progress=step)
+            res = V.vision_accuracy(seed=seed, frames=n, progress=step,
+                                    keep=kept if args.plots else None)
         res["bars_missed"] = V.accuracy_bars(res)
+        if args.plots:
+            from host.experiments.vision_plots import detect_figure
+            figures(args.name, res, lambda: [detect_figure(kept, os.path.join(
+                args.plots, "vision-detect.jpg"))])
         if args.json:
             emit_json(res)
             return 0
@@ -63,6 +69,8 @@ def _run(args) -> int:
               "(mean, sd)", "offset err cm (mean, sd)", "found", "ms", "paper (angle / offset "
               "/ accuracy %)"], rows)
         _bars(res)
+        for p in res.get("plots", []):
+            print(f"plot: {p}")
         return 0
     if args.name == "vision-robustness":
         n = 20 if args.frames is None else args.frames

@@ -1,5 +1,5 @@
-"""Figures of the vision experiments: the Kalman test like the paper's Figure 18 and the closed
-loop's boom tracks."""
+"""Figures of the vision experiments: both pipelines on the accuracy experiment's first frames,
+the Kalman test like the paper's Figure 18 and the closed loop's boom tracks."""
 
 from __future__ import annotations
 
@@ -10,7 +10,32 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-__all__ = ["kalman_figure", "closed_loop_figures"]
+__all__ = ["detect_figure", "kalman_figure", "closed_loop_figures"]
+
+
+def detect_figure(frames: list, path: str, thr: int = 35, tile=(640, 360)) -> str:
+    """Each of ``frames`` (the accuracy experiment's (frame, truth, camera)) once through ours
+    (left) and once through the paper's pipeline at threshold ``thr`` (right), drawn as
+    ``vision detect --draw`` draws them with the true guidance line in white, one row of tiles
+    a frame, written as a JPEG."""
+    import cv2
+    import numpy as np
+
+    from host.vision.draw import draw_detection
+    from host.vision.pipelines import detect
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    rows = []
+    for frame, truth, cam in frames:
+        tiles = []
+        for pipeline, params in (("ours", {}), ("paper", {"thr": thr})):
+            det = detect(frame, pipeline, geometry=cam.geometry,
+                         plane_z_m=truth.plane_z_m if pipeline == "paper" else None, **params)
+            img = draw_detection(frame, det, truth.guidance_px)
+            tiles.append(cv2.resize(img, tile, interpolation=cv2.INTER_AREA))
+        rows.append(np.hstack(tiles))
+    if not cv2.imwrite(path, np.vstack(rows), [cv2.IMWRITE_JPEG_QUALITY, 85]):
+        raise OSError(0, "OpenCV could not write the image", path)
+    return path
 
 
 def kalman_figure(res: dict, path: str) -> str:
