@@ -179,6 +179,7 @@ def _check_model(model: str) -> None:
 # serve's options that only one program reads: (flag, dest, program)
 _SERVE_OPTIONS = (("--model", "model", "soybean"), ("--servo", "servo", "soybean"),
                   ("--sim-servo", "sim_servo", "soybean"),
+                  ("--servo-timeout", "servo_timeout", "soybean"),
                   ("--controller", "controller", "boom"), ("--layout", "layout", "boom"),
                   ("--can-interface", "can_interface", "boom"),
                   ("--can-channel", "can_channel", "boom"),
@@ -237,8 +238,11 @@ def cmd_serve(args: argparse.Namespace) -> int:
             raise UsageError(str(exc)) from None
     if args.servo:
         from host.servo_link import ServoLink
+        wait = 0.1 if args.servo_timeout is None else args.servo_timeout
+        if not 0.001 <= wait <= 60.0:
+            raise UsageError(f"--servo-timeout {wait:g} s is outside 0.001..60 s")
         try:
-            link = ServoLink(args.servo)
+            link = ServoLink(args.servo, timeout_s=wait / 2.0)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
         extra.append(link)
@@ -1173,6 +1177,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="send the comb command to a servo drive over Modbus RTU: "
                         "socket://HOST:PORT or serial:/dev/ttyUSB0[?baud=19200&parity=E"
                         "&stopbits=1&bytesize=8] (docs/bench.md)")
+    s.add_argument("--servo-timeout", type=float, metavar="S", default=None,
+                   help="how long the servo link waits for the drive's answer before it counts "
+                        "a timeout (default 0.1 s; a slow line or a loaded PC may need more)")
     _engine_arg(s)
     s.add_argument("--sim-servo", metavar="PORT|serial:DEVICE", default="",
                    help="also run the simulated servo drive: on 127.0.0.1:PORT (and link to it), "

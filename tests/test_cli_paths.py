@@ -157,13 +157,23 @@ def test_serve_says_a_servo_link_that_cannot_open_and_its_summary():
 
 
 def test_serve_summary_of_a_working_servo_link():
+    # (a wait the drive's thread keeps on a loaded machine: with the default 0.1 s, one
+    # answer in a CI run with both test workers busy came late, and the link ended in FAULT)
     p = subprocess.run([sys.executable, "-m", "host.cli", "serve", "--port", str(free_port()),
-                        "--sim-servo", str(free_port()), "--seconds", "3", "--no-retain"],
-                       capture_output=True, text=True, timeout=60)
+                        "--sim-servo", str(free_port()), "--servo-timeout", "2", "--seconds",
+                        "3", "--no-retain"], capture_output=True, text=True, timeout=60)
     assert p.returncode == 0
     line = [ln for ln in p.stdout.splitlines() if ln.startswith("servo link socket://")]
     assert len(line) == 1 and "FAULT" not in line[0] and "0 refusals" in line[0]
     assert int(line[0].split(": ")[1].split()[0]) >= 3      # commands delivered
+
+
+def test_serve_refuses_a_servo_timeout_out_of_range(capsys):
+    assert main(["serve", "--servo", "socket://127.0.0.1:1", "--servo-timeout", "0",
+                 "--seconds", "1"]) == 2
+    assert "--servo-timeout 0 s is outside 0.001..60 s" in capsys.readouterr().err
+    assert main(["serve", "--program", "boom", "--servo-timeout", "1", "--seconds", "1"]) == 2
+    assert "--servo-timeout is an option of --program soybean" in capsys.readouterr().err
 
 
 def test_serve_boom_with_layout_and_controller():
