@@ -315,6 +315,25 @@ def test_the_paper_pipeline_finds_clean_rows(offset_mm, heading_deg):
     assert abs(dh) < 0.5 and abs(do) < 1.0
 
 
+def test_the_paper_pipeline_works_on_the_frame_at_540_rows_whatever_its_size():
+    """Any frame is resampled to 540 rows first (host.vision.paper.WORK_ROWS), so the
+    accumulated threshold means the same on every size: a 1920x1080 frame gives exactly the
+    guidance of its own 960x540 copy, in its own pixels (twice the copy's coordinates)."""
+    from host.vision import paper
+    assert paper.WORK_ROWS == 540
+    img, truth, cam = _drawn_rows(40.0, 1.0)
+    small = cv2.resize(img, (960, 540), interpolation=cv2.INTER_AREA)
+    big = detect(img, "paper", geometry=cam.geometry, plane_z_m=truth.plane_z_m, thr=35)
+    half = detect(small, "paper", geometry=cam.geometry.scaled(960, 540),
+                  plane_z_m=truth.plane_z_m, thr=35)
+    assert big.valid and half.valid
+    assert (big.width, big.height, half.width, half.height) == (1920, 1080, 960, 540)
+    assert big.guidance == pytest.approx([2.0 * v for v in half.guidance], abs=1e-6)
+    assert big.left == pytest.approx([2.0 * v for v in half.left], abs=1e-6)
+    assert big.heading_deg == pytest.approx(half.heading_deg, abs=1e-6)
+    assert big.offset_cm == pytest.approx(half.offset_cm, abs=1e-6)
+
+
 def test_a_threshold_nothing_reaches_gives_no_guidance():
     frame, truth, cam = _frame(size=(960, 540))
     det = detect(frame, "paper", geometry=cam.geometry, thr=5000)
