@@ -228,6 +228,15 @@ def _longest_run_mm(sensor, gap_mm: float = 0.0) -> float:
     kind="plant", x_mm=150.0, lateral_mm=185.0, height_mm=190.0, d_lower_mm=4.0, d_upper_mm=3.0,
     lean=0.0, leaves=(Leaf(x_lo_mm=-9.5, x_hi_mm=9.5, h_lo_mm=60.0, h_hi_mm=80.0, lateral_mm=9.0),),
     ident=0, lean_lateral=0.0)], speed_m_s=0.1, origin=0, seed=0), model="adaptive", ai="instant")
+# two stems 70 mm apart (found by a CI run, session 24): the second, closer than a and wider at
+# the upper beam, withdraws the first after its window has opened, so the comb opens for both;
+# the bench keeps the first among the withdrawn-late decisions (late_mm, since session 23)
+@example(sc=ConveyorScenario(objects=[
+    Stem(kind="plant", x_mm=164.0, lateral_mm=185.0, height_mm=190.0, d_lower_mm=4.0,
+         d_upper_mm=3.0, lean=0.0, leaves=(), ident=0, lean_lateral=0.0),
+    Stem(kind="plant", x_mm=234.0, lateral_mm=185.0, height_mm=190.0, d_lower_mm=5.0,
+         d_upper_mm=3.75, lean=0.0, leaves=(), ident=1, lean_lateral=0.0)],
+    speed_m_s=0.1, origin=0, seed=0), model="adaptive", ai="instant")
 def test_every_comb_opening_follows_a_recognised_plant(sc, model, ai):
     outs, bench, prog, tap = run_pass(sc.objects, sc.speed_m_s, model, sc.seed, origin=sc.origin,
                                       ai_model=ai)
@@ -240,9 +249,11 @@ def test_every_comb_opening_follows_a_recognised_plant(sc, model, ai):
     gap = sc.speed_m_s * (prog.pb.sensor_sample_ms + 10)
     assume(_longest_run_mm(bench.lower, gap) < prog.pb.stuck_mm)
     assert prog.faults == 0 and prog.fault_events == 0
-    # every open command comes after (and because of) a plant decision
-    assert bench.comb.commands <= len(bench.detections_mm)
-    if not bench.detections_mm:
+    # every open command comes after (and because of) a plant decision: one that stands, or
+    # one withdrawn after its window had opened (the comb never closes on an opened window)
+    decisions = len(bench.detections_mm) + len(bench.late_mm)
+    assert bench.comb.commands <= decisions
+    if not decisions:
         assert bench.comb.commands == 0
     # the scheduler served every plant it was given, in order
     assert prog.scheduler.served + prog.scheduler.count == prog.classifier.plants
