@@ -238,7 +238,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             raise UsageError(str(exc)) from None
     if args.servo:
         from host.servo_link import ServoLink
-        wait = 0.1 if args.servo_timeout is None else args.servo_timeout
+        wait = args.servo_timeout
         if not 0.001 <= wait <= 60.0:
             raise UsageError(f"--servo-timeout {wait:g} s is outside 0.001..60 s")
         try:
@@ -1177,7 +1177,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="send the comb command to a servo drive over Modbus RTU: "
                         "socket://HOST:PORT or serial:/dev/ttyUSB0[?baud=19200&parity=E"
                         "&stopbits=1&bytesize=8] (docs/bench.md)")
-    s.add_argument("--servo-timeout", type=float, metavar="S", default=None,
+    s.add_argument("--servo-timeout", type=float, metavar="S", default=0.1,
                    help="how long the servo link waits for the drive's answer before it counts "
                         "a timeout (default 0.1 s; a slow line or a loaded PC may need more)")
     _engine_arg(s)

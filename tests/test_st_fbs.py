@@ -235,8 +235,6 @@ def test_the_boom_functions_compute_like_their_st(a, b, c, d):
     assert prog.function("speed_boundary_mm_s", a, b) == bm.speed_boundary_mm_s(a, b)
 
 
-
-
 @pytest.mark.parametrize("lower, upper, plants, kept", [
     # the stem 8 mm behind a weed under one upper run: the trial withdraws the weed's plant
     ([(980, 1020, 200.0), (1060, 1100, 200.0)], [(1055, 1095, 200.0)], 1, True),

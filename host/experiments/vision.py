@@ -37,7 +37,7 @@ from sim.camera import (GROWTH_HEIGHTS_CM, LIGHT_BANDS, SceneSpec, SyntheticCame
                         curved_rows, straight_rows)
 
 __all__ = ["DEFAULT_SEED", "THRESHOLDS", "PAPER_TABLE1", "PAPER_TABLE2", "draw_frame",
-           "frame_errors", "vision_accuracy", "vision_robustness", "vision_kalman",
+           "detect_frame", "frame_errors", "vision_accuracy", "vision_robustness", "vision_kalman",
            "accuracy_bars", "robustness_bars"]
 
 DEFAULT_SEED = 20230691
@@ -89,14 +89,19 @@ def draw_frame(rng: np.random.Generator, growth_cm: float | None = None,
     return frame, truth, cam
 
 
+def detect_frame(frame, truth, cam, pipeline: str, **params):
+    """One drawn frame through ``pipeline`` as the experiments run it: the Detection. The
+    paper's localizes on the canopy's middle, which its operator knows (formula (5)'s H is
+    measured from the canopy); ours finds the rows' plane from their known spacing."""
+    return detect(frame, pipeline, geometry=cam.geometry,
+                  plane_z_m=truth.plane_z_m if pipeline == "paper" else None, **params)
+
+
 def frame_errors(frame, truth, cam, pipeline: str, **params) -> dict:
     """One frame through ``pipeline``: its result against the reference (module docstring)."""
     method = "paper" if pipeline == "paper" else "exact"
     geo = cam.geometry
-    # the paper's localizes on the canopy's middle, which its operator knows (formula (5)'s H
-    # is measured from the canopy); ours finds the rows' plane from their known spacing
-    det = detect(frame, pipeline, geometry=geo,
-                 plane_z_m=truth.plane_z_m if pipeline == "paper" else None, **params)
+    det = detect_frame(frame, truth, cam, pipeline, **params)
     g = np.asarray(truth.guidance_px, dtype=float)
     ref_h, ref_o, ref_aim = heading_offset(replace(geo, pitch_deg=0.0, roll_deg=0.0), g[:, 0],
                                            g[:, 1], method, truth.plane_z_m)

@@ -21,15 +21,14 @@ def detect_figure(frames: list, path: str, thr: int = 35, tile=(640, 360)) -> st
     import cv2
     import numpy as np
 
+    from host.experiments.vision import detect_frame
     from host.vision.draw import draw_detection
-    from host.vision.pipelines import detect
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     rows = []
     for frame, truth, cam in frames:
         tiles = []
         for pipeline, params in (("ours", {}), ("paper", {"thr": thr})):
-            det = detect(frame, pipeline, geometry=cam.geometry,
-                         plane_z_m=truth.plane_z_m if pipeline == "paper" else None, **params)
+            det = detect_frame(frame, truth, cam, pipeline, **params)
             img = draw_detection(frame, det, truth.guidance_px)
             tiles.append(cv2.resize(img, tile, interpolation=cv2.INTER_AREA))
         rows.append(np.hstack(tiles))
