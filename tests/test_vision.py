@@ -254,6 +254,68 @@ def test_ours_works_at_any_size():
         assert abs(det.offset_cm - ref.offset_cm) < 3.0
 
 
+
+def _verge_frame(seed: int) -> np.ndarray:
+    """320x240: faint seedlings (excess green 60) in rows u = w/2 + d/2 + i d(v), d(v) = 30 +
+    (v - 60) / 2 from image row 60 down, on soil (excess green about 5), and a dense, bright
+    grass verge beyond the field in the top left corner (excess green 255), as in CRBD's
+    crop_row_275."""
+    rng = np.random.default_rng(seed)
+    h, w = 240, 320
+    img = np.empty((h, w, 3), np.float32)
+    img[:] = (100, 120, 135)
+    img += rng.normal(0.0, 4.0, (h, w, 1))
+    for v in range(60, h, 3):
+        d = 30 + 0.5 * (v - 60)
+        for i in range(-5, 6):
+            u = w / 2 + 0.5 * d + i * d + rng.normal(0.0, 1.0)
+            if 0 <= u < w and rng.random() < 0.8:
+                cv2.circle(img, (int(u), v), max(1, int(round(1 + v / 120))), (100, 140, 120), -1)
+    cv2.fillPoly(img, [np.array([[0, 0], [200, 0], [120, 45], [0, 70]], np.int32)], (40, 200, 90))
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_ours_finds_faint_rows_beside_a_bright_verge(seed):
+    """Otsu's two classes split the verge from everything else and leave the seedlings out of
+    the mask (the rows too faint to guide by); Otsu again within the lower class gives them
+    back, and the guidance lies between the two rows beside the path."""
+    import host.vision.ours as O
+    frame = _verge_frame(seed)
+    exg = O.excess_green(frame)
+    t_otsu, _ = cv2.threshold(exg, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    alone = O._detect_on_mask(Detection(320, 240), O.vegetation_mask(frame, exg, t_otsu),
+                              O.camera_for(None, 320, 240), 24, 0.6, 1, None)
+    assert alone.confidence < O._MIN_CONFIDENCE          # the premise: Otsu's mask fails
+    det = detect(frame, "ours")
+    assert det.valid, det.reason
+    d_top, d_bot = 30 + 0.5 * (55.5 - 60), 30 + 0.5 * (239.5 - 60)
+    for line, i in ((det.left, -1), (det.right, 0)):
+        assert line[1] == pytest.approx(55.5) and line[3] == pytest.approx(239.5)
+        assert line[0] == pytest.approx(160 + (i + 0.5) * d_top, abs=2.0)
+        assert line[2] == pytest.approx(160 + (i + 0.5) * d_bot, abs=2.0)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 80), st.integers(20, 100), st.integers(20, 120), st.integers(50, 2000),
+       st.integers(20, 600), st.integers(50, 3000))
+def test_otsu_within_the_lower_class_splits_soil_from_crop(soil, gap1, gap2, n_soil, n_crop,
+                                                             n_verge):
+    """Three populations, soil < crop < verge: where Otsu's two classes split the verge from
+    the rest, Otsu again within the lower class splits the crop from the soil; where they
+    split the soil from the rest, the lower class is one value and has no split."""
+    from host.vision.ours import lower_class_threshold
+    crop = soil + gap1
+    verge = min(255, crop + gap2)
+    img = np.concatenate([np.full(n_soil, soil), np.full(n_crop, crop),
+                          np.full(n_verge, verge)]).astype(np.uint8).reshape(1, -1)
+    t, _ = cv2.threshold(img, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    t_low = lower_class_threshold(img, t)
+    if crop <= t < verge:
+        assert t_low is not None and soil <= t_low < crop
+    else:
+        assert soil <= t < crop and t_low is None
+
 # -- the paper's pipeline -------------------------------------------------------------------
 
 def test_algorithm_1_drops_the_farthest_slope_until_all_are_within_t():

@@ -196,6 +196,58 @@ def test_crbd_scores_a_folder(capsys, tmp_path):
     assert code == 2 and "row model" in err
 
 
+def test_crbd_perturbations_mirror_the_truth_with_the_photograph(capsys, tmp_path):
+    """--mirror mirrors the photograph, its ground truth and TMGEM's rows alike: a TMGEM file
+    that is the truth scores 1 either way; --jpeg-quality and --gain change the photograph
+    only."""
+    from host.vision.crda import read_crp
+    _crbd_like(tmp_path)
+    (tmp_path / "tmgem").mkdir()
+    for gt_path in (tmp_path / "gt").glob("*.crp"):
+        gt = read_crp(gt_path)
+        full = np.full((240 - len(gt), 3), np.nan)
+        rows = gt[:, :1] + np.array([-1.0, 0.0, 1.0])[None, :] * gt[:, 1:] + 160.0
+        np.savetxt(tmp_path / "tmgem" / (gt_path.stem + ".tmg"), np.vstack([full, rows]))
+    code, out, _ = _run(capsys, "vision", "crbd", str(tmp_path), "--json")
+    plain = json.loads(out)
+    assert code == 0 and plain["tmgem_mean"] == 1.0
+    assert plain["perturbation"] == {"mirror": False, "jpeg_quality": None, "gain": None}
+    code, out, _ = _run(capsys, "vision", "crbd", str(tmp_path), "--mirror", "--json")
+    mirrored = json.loads(out)
+    assert code == 0 and mirrored["tmgem_mean"] == 1.0 and mirrored["perturbation"]["mirror"]
+    assert abs(mirrored["crda_mean"] - plain["crda_mean"]) < 0.05
+    code, out, _ = _run(capsys, "vision", "crbd", str(tmp_path), "--jpeg-quality", "60",
+                        "--gain", "0.8", "--json")
+    res = json.loads(out)
+    assert code == 0 and res["tmgem_mean"] == 1.0 and res["crda_mean"] > 0.8
+    assert res["perturbation"] == {"mirror": False, "jpeg_quality": 60, "gain": 0.8}
+    for bad, says in ((["--jpeg-quality", "0"], "JPEG quality 0 is outside 1..100"),
+                      (["--jpeg-quality", "x"], "JPEG quality 'x' is not a whole number"),
+                      (["--gain", "nan"], "gain nan is outside 0.1..10"),
+                      (["--gain", "20"], "gain 20.0 is outside 0.1..10")):
+        with pytest.raises(SystemExit) as e:
+            _run(capsys, "vision", "crbd", str(tmp_path), *bad)
+        assert e.value.code == 2 and says in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("k", [0, 37, 160, 319])
+def test_a_mirrored_row_lies_where_the_mirrored_photograph_shows_it(k):
+    """Pixel k spans [k, k + 1): a row through its middle (u = k + 0.5, c_v = u - w/2) lies,
+    mirrored, through the middle of pixel w - 1 - k, at u = w - (k + 0.5): c_v becomes -c_v
+    (a mirror about w - 1, c_v to -c_v - 1, is a pixel off)."""
+    import argparse
+    from host.vision.command import _perturb
+    frame = np.zeros((4, 320, 3), np.uint8)
+    frame[:, k] = 255
+    gt = np.array([[k + 0.5 - 160.0, 50.0]] * 4)
+    args = argparse.Namespace(mirror=True, jpeg_quality=None, gain=None)
+    img, mgt = _perturb(frame, gt, args)
+    col = int(np.flatnonzero(img[0, :, 0])[0])
+    assert col == 319 - k
+    assert mgt[:, 0] + 160.0 == pytest.approx([col + 0.5] * 4)
+    assert mgt[:, 1] == pytest.approx([50.0] * 4)
+
+
 @pytest.mark.parametrize("what, content, says", [
     ("tmgem", b"\xe2\x28\xa1 not text", "not a CRBD TMGEM result file"),
     ("tmgem", b"1 2 3\n", "detection must have one line per image row (240)"),

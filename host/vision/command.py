@@ -3,11 +3,13 @@ published on CAN, and the CRDA on a Crop Row Benchmark Dataset folder."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from host.vision.localize import camera_for
@@ -302,6 +304,22 @@ def cmd_video(args) -> int:
     return 0
 
 
+def _perturb(frame: np.ndarray, gt: np.ndarray, args) -> tuple[np.ndarray, np.ndarray]:
+    """The photograph and its ground truth as ``vision crbd``'s perturbations change them:
+    mirrored left to right (a row at u moves to w - u: c_v to -c_v, pixel i spanning
+    [i, i + 1)), recompressed as JPEG at a quality, its brightness times a gain (the ground
+    truth unchanged by the last two)."""
+    if args.mirror:
+        frame = np.ascontiguousarray(frame[:, ::-1])
+        gt = np.column_stack([-gt[:, 0], gt[:, 1]])
+    if args.jpeg_quality is not None:
+        ok, buf = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, args.jpeg_quality])
+        frame = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    if args.gain is not None:
+        frame = cv2.convertScaleAbs(frame, alpha=args.gain)
+    return frame, gt
+
+
 def cmd_crbd(args) -> int:
     from host.vision.crda import crda, read_crp, read_tmg, rows_u_from_polylines
 
@@ -321,6 +339,7 @@ def cmd_crbd(args) -> int:
         except (VisionError, ValueError) as exc:
             raise _Usage(str(exc)) from None
         h, w = frame.shape[:2]
+        frame, gt = _perturb(frame, gt, args)
         det = detect(frame, args.pipeline, **params)
         try:
             score = crda(rows_u_from_polylines(det.row_polylines or
@@ -337,6 +356,8 @@ def cmd_crbd(args) -> int:
                 tmg_rows = read_tmg(tmg)
             except ValueError as exc:
                 raise _Usage(str(exc)) from None
+            if args.mirror:
+                tmg_rows = w - tmg_rows[:, ::-1]
             try:
                 rec["tmgem"] = round(crda(tmg_rows, gt, w, h), 4)
             except ValueError as exc:
@@ -348,6 +369,8 @@ def cmd_crbd(args) -> int:
     if not per:
         raise _Usage(f"{root}: no image with ground truth")
     res = {"images": len(per), "pipeline": args.pipeline,
+           "perturbation": {"mirror": bool(args.mirror), "jpeg_quality": args.jpeg_quality,
+                            "gain": args.gain},
            "crda_mean": round(float(np.mean(ours)), 4),
            "crda_median": round(float(np.median(ours)), 4),
            "tmgem_mean": round(float(np.mean(tm)), 4) if tm else None,
@@ -360,6 +383,26 @@ def cmd_crbd(args) -> int:
               f"{res['crda_median']:.4f}" + (f"; TMGEM mean {res['tmgem_mean']:.4f}, median "
                                              f"{res['tmgem_median']:.4f}" if tm else ""))
     return 0
+
+
+def _quality(text: str) -> int:
+    try:
+        q = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"JPEG quality {text!r} is not a whole number") from None
+    if not 1 <= q <= 100:
+        raise argparse.ArgumentTypeError(f"JPEG quality {q} is outside 1..100")
+    return q
+
+
+def _gain(text: str) -> float:
+    try:
+        g = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"gain {text!r} is not a number") from None
+    if not 0.1 <= g <= 10.0:        # (NaN fails this too)
+        raise argparse.ArgumentTypeError(f"gain {g} is outside 0.1..10")
+    return g
 
 
 def add_parser(sub) -> None:
@@ -414,6 +457,13 @@ def add_parser(sub) -> None:
     c.add_argument("--rows", choices=ROW_MODELS, default=None,
                    help="ours: the rows' centre straight (default, as for single images) or "
                         "curved")
+    c.add_argument("--mirror", action="store_true",
+                   help="mirror every photograph left to right (and its ground truth and "
+                        "TMGEM's rows)")
+    c.add_argument("--jpeg-quality", type=_quality, default=None, metavar="Q",
+                   help="recompress every photograph as JPEG at quality Q (1-100) first")
+    c.add_argument("--gain", type=_gain, default=None, metavar="G",
+                   help="multiply every photograph's brightness by G (0.1-10, saturating)")
     common(c)
     c.set_defaults(func=run, vision_func=cmd_crbd)
 

@@ -7,6 +7,11 @@ perspective of a plane) and the centre c(v) linear for straight rows, curved for
 
 1. Excess green ``2G - R - B`` on a copy at most ``work_width`` pixels wide (a bilinear
    reduction), an Otsu threshold with a floor (no threshold to tune): the vegetation mask.
+   Where the rows come out too faint to guide by (confidence below ``_MIN_CONFIDENCE``),
+   Otsu's threshold within the mask's lower class (``lower_class_threshold``) is tried as
+   well and its rows kept if they are the more certain: dense green beyond the field (a
+   verge) is a class of its own, and two classes then split it from the crop and the soil
+   together.
 2. The mask's column profile in ``bands`` horizontal bands; in each band the row period d and
    phase c from the profile's strongest spatial frequency (a Hann-windowed, zero-padded DFT),
    and the share of the profile that is periodic (the band's strength).
@@ -49,7 +54,8 @@ from host.vision.localize import camera_for, localize_guidance
 from host.vision.result import Detection, VisionError
 from sim.camera import CameraGeometry
 
-__all__ = ["detect_ours", "vegetation_mask", "band_periods", "ROW_MODELS"]
+__all__ = ["detect_ours", "vegetation_mask", "excess_green", "lower_class_threshold", "band_periods",
+           "ROW_MODELS"]
 
 _MIN_STRENGTH = 0.12
 _BEND_GAIN = 0.5      # a bent row model must leave at most this share of a straight one's
@@ -62,13 +68,33 @@ _FAR_POWER = 2.0       # the joint fit's weight grows with the distance to this 
 _FLOOR = 12            # excess green below this is never vegetation (8-bit units)
 
 
-def vegetation_mask(bgr: np.ndarray) -> np.ndarray:
-    """Excess green (2G - R - B) above Otsu's threshold, never below a floor: float32 0 / 1."""
+def excess_green(bgr: np.ndarray) -> np.ndarray:
+    """Excess green 2G - R - B, clipped to 0..255: uint8."""
     f = bgr.astype(np.int16)
-    exg = np.clip(2 * f[..., 1] - f[..., 0] - f[..., 2], 0, 255).astype(np.uint8)
-    t, _ = cv2.threshold(exg, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    _, mask = cv2.threshold(exg, max(t, _FLOOR), 1.0, cv2.THRESH_BINARY)
+    return np.clip(2 * f[..., 1] - f[..., 0] - f[..., 2], 0, 255).astype(np.uint8)
+
+
+def vegetation_mask(bgr: np.ndarray, exg: np.ndarray | None = None,
+                    threshold: int | None = None) -> np.ndarray:
+    """Excess green (2G - R - B) above Otsu's threshold (or ``threshold``), never below a
+    floor: float32 0 / 1."""
+    if exg is None:
+        exg = excess_green(bgr)
+    if threshold is None:
+        threshold, _ = cv2.threshold(exg, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    _, mask = cv2.threshold(exg, max(int(threshold), _FLOOR), 1.0, cv2.THRESH_BINARY)
     return mask.astype(np.float32)
+
+
+def lower_class_threshold(grey: np.ndarray, t: float) -> int | None:
+    """Otsu's threshold among the pixels of ``grey`` (uint8) at or below ``t``: the split of
+    the lower class that a split at ``t`` left; None when those pixels hold fewer than two
+    values."""
+    lower = grey[grey <= t]
+    if lower.size == 0 or int(lower.min()) == int(lower.max()):
+        return None
+    t_low, _ = cv2.threshold(lower.reshape(1, -1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    return int(t_low)
 
 
 class _Spectra:
@@ -333,7 +359,32 @@ def detect_ours(bgr: np.ndarray, geometry: CameraGeometry | None = None,
         det.reason = f"image {w0}x{h0} is too small to find crop rows in"
         return det
     geo = camera_for(geometry, w0, h0)
-    mask = vegetation_mask(small)
+    exg = excess_green(small)
+    t_otsu, _ = cv2.threshold(exg, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    det = _detect_on_mask(det, vegetation_mask(small, exg, t_otsu), geo, bands, row_spacing_m,
+                          c_deg, plane_z_m)
+    if det.confidence < _MIN_CONFIDENCE:
+        # rows too faint on Otsu's mask: it may have split the wrong classes. Dense green
+        # beyond the field (a grass verge, a hedge) is a class of its own, and Otsu's two
+        # classes then split it from the crop and the soil together, leaving the crop's
+        # seedlings a few pixels each (CRBD's crop_row_275, 005, 006). Otsu again within the
+        # lower class splits the crop from the soil; its mask is kept only if its rows are
+        # the more certain.
+        t_low = lower_class_threshold(exg, t_otsu)
+        if t_low is not None and max(t_low, _FLOOR) < max(int(t_otsu), _FLOOR):
+            low = _detect_on_mask(Detection(w0, h0), vegetation_mask(small, exg, t_low), geo,
+                                  bands, row_spacing_m, c_deg, plane_z_m)
+            if low.confidence > det.confidence:
+                det = low
+    return det
+
+
+def _detect_on_mask(det: Detection, mask: np.ndarray, geo: CameraGeometry, bands: int,
+                    row_spacing_m: float, c_deg: int, plane_z_m: float | None) -> Detection:
+    """Steps 2-5 of the module docstring on the vegetation ``mask`` (the work copy's size)
+    into ``det`` (the frame's size)."""
+    h0, w0 = det.height, det.width
+    h, w = mask.shape
     if mask.mean() < 0.002:
         det.reason = "no vegetation in the image"
         return det
