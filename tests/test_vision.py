@@ -316,6 +316,28 @@ def test_otsu_within_the_lower_class_splits_soil_from_crop(soil, gap1, gap2, n_s
     else:
         assert soil <= t < crop and t_low is None
 
+
+@pytest.mark.parametrize("u0", [-20.0, 0.0, 13.0, 30.0])
+def test_a_row_that_fills_its_columns_is_placed_at_its_middle(u0):
+    """Rows 20 px wide that the vegetation fills (the band's profile at 1 across them) fold to
+    a flat top; its phase is the middle of the top, not the top's first bin (which left the
+    row some 7 px off, and a mirrored photograph's rows as far the other way)."""
+    from host.vision.ours import _fold_phase
+    w, d = 320, 64.0
+    u = np.arange(w) - w / 2.0
+    dist = np.abs((u - u0 + d / 2.0) % d - d / 2.0)
+    prof = np.clip(10.5 - dist, 0.0, 1.0)[None, :]      # 1 over 20 px, ramps of a pixel
+    phase, _ = _fold_phase(prof, np.array([d]))
+    assert abs(((phase[0] - u0) + d / 2.0) % d - d / 2.0) < 1.5
+
+
+@pytest.mark.parametrize("on, middle", [
+    ([0, 1, 1, 1, 0, 0], 2.0), ([1, 0, 0, 0, 1, 1], 5.0), ([1, 1, 0, 1, 0, 1], 0.0),
+    ([0, 1, 1, 0, 1, 1, 1, 1], 5.5), ([1, 1, 1, 1], 1.5), ([0, 0, 1, 0], 2.0)])
+def test_the_middle_of_the_longest_circular_run(on, middle):
+    from host.vision.ours import _middle_of_longest_run
+    assert _middle_of_longest_run(np.array(on, dtype=bool)) == pytest.approx(middle)
+
 # -- the paper's pipeline -------------------------------------------------------------------
 
 def test_algorithm_1_drops_the_farthest_slope_until_all_are_within_t():

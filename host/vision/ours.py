@@ -16,7 +16,8 @@ perspective of a plane) and the centre c(v) linear for straight rows, curved for
    phase c from the profile's strongest spatial frequency (a Hann-windowed, zero-padded DFT),
    and the share of the profile that is periodic (the band's strength).
 3. d(v) as the line most bands agree with (consensus over pairs of bands), refined to the line
-   under which the bands' folded profiles are sharpest; c(v) from each band's folded peak,
+   under which the bands' folded profiles are sharpest; c(v) from each band's folded peak
+   (a flat top at the middle of its longest run),
    unwrapped from the bottom band up next to the bands below it (``_unwrap_reference``),
    straight unless bending (up to cubic) halves the residuals.
 4. The lattice refined on every row at once: each row's centroid in every band (a mean shift
@@ -274,12 +275,42 @@ def _fold_peak(prof: np.ndarray, d: np.ndarray, origin: np.ndarray | None = None
     y0, y1, y2 = f[r, (j - 1) % _NBINS], f[r, j], f[r, (j + 1) % _NBINS]
     den = y0 - 2 * y1 + y2
     dj = np.where(den < 0, 0.5 * (y0 - y2) / np.where(den < 0, den, -1.0), 0.0)
-    phase = ((j + 0.5 + np.clip(dj, -0.5, 0.5)) / _NBINS) * d
+    jj = j + np.clip(dj, -0.5, 0.5)
+    # a flat top (columns the vegetation fills, the profile at 1 over several bins): the middle
+    # of its longest run of equal bins, not its first bin, which a mirror would move to the
+    # run's other end
+    flat = f >= y1[:, None] - 1e-12
+    for b in np.flatnonzero(flat.sum(axis=1) > 1):
+        jj[b] = _middle_of_longest_run(flat[b])
+    phase = ((jj + 0.5) / _NBINS) * d
     return phase % d, y1 - f.mean(axis=1)
 
 
+def _middle_of_longest_run(on: np.ndarray) -> float:
+    """The middle (in bins, possibly half-way) of the longest circular run of True in ``on``;
+    of equally long runs, the first from bin 0."""
+    n = on.size
+    if on.all():
+        return (n - 1) / 2.0
+    start = int(np.flatnonzero(~on)[0]) + 1          # scan from just after a False
+    best_len, best_mid, run = 0, 0.0, 0
+    for k in range(n):
+        i = (start + k) % n
+        if on[i]:
+            run += 1
+            if run > best_len:
+                best_len, best_mid = run, (start + k - (run - 1) / 2.0) % n
+        else:
+            run = 0
+    return best_mid
+
+
 def _fold_phase(prof: np.ndarray, d: np.ndarray):
-    """Centre phase (-d/2..d/2 from the image centre) and contrast of each band at period d."""
+    """Centre phase (-d/2..d/2 from the image centre) and contrast of each band at period d.
+    Folded about the middle of the pixel grid, (w - 1) / 2 in pixel indices, which a mirror
+    maps onto itself (a row at index u mirrors to w - 1 - u), so that the bins of a mirrored
+    profile are the mirrored bins; the phase then returned from w / 2, the lattice's origin."""
+    nb, w = prof.shape
     phase, contrast = _fold_peak(prof, d)
     return (phase + d / 2.0) % d - d / 2.0, contrast
 
