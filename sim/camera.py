@@ -26,7 +26,12 @@ What a frame holds (every number with its source or ``ours``):
   texture and clods.
 - Light: the three bands of Table 1 (4.57-6.09, 7.43-8.54, 10.27-11.36 wLux) as exposure gains
   proportional to the band's illuminance at a fixed exposure; the top band over-exposes (clipping
-  and glare, sec. 3.1); cast shadows of the vehicle.
+  and glare, sec. 3.1): the camera's fixed exposure (``EXPOSURE``) is the one at which the
+  maize leaf's green channel reaches full scale at the top band's lower bound, so the top band
+  clips the leaves (their green stops at 255 while red and blue still grow: a paler leaf) and
+  the two lower bands do not (until session 25 the exposure put that leaf at 192-213 in the top
+  band, nothing clipped but the glare's far field, and the top band cost the paper's pipeline
+  one point where Table 1 shows five to ten); cast shadows of the vehicle.
 - Vibration: pitch and roll of the camera each frame (``vibration_deg`` sd, ours); wind moves
   the leaves (``wind_m_s``: 2.89 m/s in the Kalman test, sec. 2.4.3).
 
@@ -230,11 +235,15 @@ class FrameTruth:
                 round(self.target_pixel_ratio, 5), "lux_w": round(self.lux_w, 3)}
 
 
-# colours, BGR, at the mid band's exposure (sec. 2.2.2, Figure 4a: soil B > R, G; maize G >> R, B)
+# the scene's colours, BGR, at _MID_LUX before the camera's exposure (sec. 2.2.2, Figure 4a:
+# soil B > R, G; maize G >> R, B)
 _SOIL_BGR = np.array([128.0, 122.0, 121.0], dtype=np.float32)
 _LEAF_BGR = np.array([58.0, 150.0, 92.0], dtype=np.float32)
 _WEED_BGR = np.array([62.0, 128.0, 104.0], dtype=np.float32)
 _MID_LUX = 8.0
+#: the camera's fixed exposure: the leaf's green at full scale (255) at the top band's lower
+#: bound, 10.27 wLux (module docstring, "Light"); 1.324
+EXPOSURE = 255.0 / (float(_LEAF_BGR[1]) * LIGHT_BANDS["high"][0] / _MID_LUX)
 
 # Leaf size against growth height: (growth cm, factor on the leaves' length, factor on their
 # width), linear in between, constant outside. Without it (factors 1: leaves 0.7 of the plant's
@@ -356,7 +365,7 @@ class SyntheticCamera:
         g = replace(self.geometry, pitch_deg=pitch, roll_deg=roll)
         lo, hi = LIGHT_BANDS[s.light]
         lux = s.lux_w if s.lux_w is not None else float(frng.uniform(lo, hi))
-        gain = lux / _MID_LUX
+        gain = lux / _MID_LUX * EXPOSURE
         cos_h, sin_h = math.cos(heading_rad), math.sin(heading_rad)
         W, H = g.width, g.height
         # the field drawn around the view of the camera at rest (the tiles must not depend on

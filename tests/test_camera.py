@@ -140,3 +140,29 @@ def test_the_top_light_band_overexposes():
                               size=SMALL).render(5000.0, frame_seed=1)
     assert (high == 255).mean() > 10 * max((mid == 255).mean(), 1e-4)
     assert high.mean() > mid.mean() * 1.2
+
+
+@pytest.mark.parametrize("lux_w, clips", [(10.27, True), (11.36, True), (8.54, False),
+                                          (4.57, False)])
+def test_the_exposure_clips_the_leaves_in_the_top_band_only(lux_w, clips):
+    """The camera's fixed exposure puts the maize leaf's green at full scale at the top band's
+    lower bound (sim.camera.EXPOSURE): from 10.27 wLux the brighter leaves' green stops at 255
+    while their red and blue stay below it (a paler leaf); at the mid band's top, 8.54 wLux, no
+    leaf pixel clips (the near field, where the top band's glare does not reach)."""
+    from sim.camera import EXPOSURE, LIGHT_BANDS
+    band = next(b for b, (lo, hi) in LIGHT_BANDS.items() if lo <= lux_w <= hi)
+    frame, _ = SyntheticCamera(straight_rows(), SceneSpec(light=band, lux_w=lux_w, shadow=False,
+                                                          weeds_per_m2=0.0), seed=3,
+                               size=SMALL).render(5000.0, frame_seed=2)
+    # the bottom third of the frame, below the top band's glare over the far field
+    near = frame[2 * frame.shape[0] // 3:]
+    b, g, r = (near[..., k].astype(int) for k in range(3))
+    leaf = (g > r + 25) & (g > b + 25)
+    assert leaf.mean() > 0.03
+    clipped = leaf & (g == 255)
+    if clips:
+        assert clipped.mean() > 0.05 * leaf.mean()
+        assert (r[clipped] < 250).all() and (b[clipped] < 250).all()
+    else:
+        assert not clipped.any()
+    assert EXPOSURE == pytest.approx(255.0 / (150.0 * 10.27 / 8.0))
