@@ -221,6 +221,8 @@ def test_crbd_perturbations_mirror_the_truth_with_the_photograph(capsys, tmp_pat
     res = json.loads(out)
     assert code == 0 and res["tmgem_mean"] == 1.0 and res["crda_mean"] > 0.8
     assert res["perturbation"] == {"mirror": False, "jpeg_quality": 60, "gain": 0.8}
+    code, out, _ = _run(capsys, "vision", "crbd", str(tmp_path), "--mirror", "--gain", "0.8")
+    assert code == 0 and out.startswith("2 images (mirrored, gain 0.8): CRDA (m = 3) mean")
     for bad, says in ((["--jpeg-quality", "0"], "JPEG quality 0 is outside 1..100"),
                       (["--jpeg-quality", "x"], "JPEG quality 'x' is not a whole number"),
                       (["--gain", "nan"], "gain nan is outside 0.1..10"),

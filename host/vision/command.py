@@ -379,7 +379,12 @@ def cmd_crbd(args) -> int:
     if args.json:
         _emit(res)
     else:
-        print(f"{len(per)} images: CRDA (m = 3) mean {res['crda_mean']:.4f}, median "
+        changed = ", ".join(x for x in (
+            "mirrored" if args.mirror else "",
+            f"JPEG quality {args.jpeg_quality}" if args.jpeg_quality is not None else "",
+            f"gain {args.gain:g}" if args.gain is not None else "") if x)
+        print(f"{len(per)} images{' (' + changed + ')' if changed else ''}: CRDA (m = 3) mean "
+              f"{res['crda_mean']:.4f}, median "
               f"{res['crda_median']:.4f}" + (f"; TMGEM mean {res['tmgem_mean']:.4f}, median "
                                              f"{res['tmgem_median']:.4f}" if tm else ""))
     return 0
