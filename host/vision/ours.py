@@ -55,8 +55,8 @@ from host.vision.localize import camera_for, localize_guidance
 from host.vision.result import Detection, VisionError
 from sim.camera import CameraGeometry
 
-__all__ = ["detect_ours", "vegetation_mask", "excess_green", "lower_class_threshold", "band_periods",
-           "ROW_MODELS"]
+__all__ = ["detect_ours", "vegetation_mask", "excess_green", "lower_class_threshold",
+           "band_periods", "ROW_MODELS"]
 
 _MIN_STRENGTH = 0.12
 _BEND_GAIN = 0.5      # a bent row model must leave at most this share of a straight one's
@@ -306,11 +306,7 @@ def _middle_of_longest_run(on: np.ndarray) -> float:
 
 
 def _fold_phase(prof: np.ndarray, d: np.ndarray):
-    """Centre phase (-d/2..d/2 from the image centre) and contrast of each band at period d.
-    Folded about the middle of the pixel grid, (w - 1) / 2 in pixel indices, which a mirror
-    maps onto itself (a row at index u mirrors to w - 1 - u), so that the bins of a mirrored
-    profile are the mirrored bins; the phase then returned from w / 2, the lattice's origin."""
-    nb, w = prof.shape
+    """Centre phase (-d/2..d/2 from the image centre) and contrast of each band at period d."""
     phase, contrast = _fold_peak(prof, d)
     return (phase + d / 2.0) % d - d / 2.0, contrast
 
