@@ -254,7 +254,6 @@ def test_ours_works_at_any_size():
         assert abs(det.offset_cm - ref.offset_cm) < 3.0
 
 
-
 def _verge_frame(seed: int) -> np.ndarray:
     """320x240: faint seedlings (excess green 60) in rows u = w/2 + d/2 + i d(v), d(v) = 30 +
     (v - 60) / 2 from image row 60 down, on soil (excess green about 5), and a dense, bright
@@ -337,6 +336,7 @@ def test_a_row_that_fills_its_columns_is_placed_at_its_middle(u0):
 def test_the_middle_of_the_longest_circular_run(on, middle):
     from host.vision.ours import _middle_of_longest_run
     assert _middle_of_longest_run(np.array(on, dtype=bool)) == pytest.approx(middle)
+
 
 # -- the paper's pipeline -------------------------------------------------------------------
 

@@ -313,7 +313,7 @@ def _perturb(frame: np.ndarray, gt: np.ndarray, args) -> tuple[np.ndarray, np.nd
         frame = np.ascontiguousarray(frame[:, ::-1])
         gt = np.column_stack([-gt[:, 0], gt[:, 1]])
     if args.jpeg_quality is not None:
-        ok, buf = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, args.jpeg_quality])
+        _, buf = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, args.jpeg_quality])
         frame = cv2.imdecode(buf, cv2.IMREAD_COLOR)
     if args.gain is not None:
         frame = cv2.convertScaleAbs(frame, alpha=args.gain)
