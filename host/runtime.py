@@ -35,7 +35,11 @@ class Program(Protocol):
     A program may also have a timed interrupt (INT0 of an S7-200 SMART, SMB34): an attribute
     ``interrupt_period_ms`` (0 = off) and a method ``interrupt(image, t_ms)``. The runtime runs
     the interrupts due since the previous scan, in time order, before the scan's input phase;
-    drivers with ``read_interrupt_inputs(image, t_ms)`` refresh the image for each of them.
+    drivers with ``read_interrupt_inputs(image, t_ms)`` refresh the image for each of them, and
+    drivers with ``write_interrupt_outputs(image, t_ms)`` take the outputs an interrupt wrote
+    (its immediate outputs) at its time ``t_ms``. In virtual time that is exact; in real time
+    the interrupts of a cycle run together at its start, so a driver of a real device gets an
+    interrupt's output up to one cycle after ``t_ms``.
     """
 
     def scan(self, image: ProcessImage, now_ms: int) -> None: ...
@@ -60,7 +64,10 @@ class Driver:
 
     # Optional: a driver that can tell its inputs at any instant also defines
     #   read_interrupt_inputs(image, t_ms)
-    # which the runtime calls before each timed interrupt of the program (see Runtime).
+    # which the runtime calls before each timed interrupt of the program, and one that takes
+    # an interrupt's immediate outputs defines
+    #   write_interrupt_outputs(image, t_ms)
+    # which it calls after each (see Runtime).
 
     def close(self) -> None:
         """Release resources; called once after the last scan, also after an error and when a
@@ -260,6 +267,8 @@ class Runtime:
         self._next_interrupt_ms: int | None = None
         self._interrupt_drivers = [d for d in self.drivers
                                    if hasattr(d, "read_interrupt_inputs")]
+        self._interrupt_out = [d for d in self.drivers
+                               if hasattr(d, "write_interrupt_outputs")]
 
     @property
     def now_ms(self) -> int:
@@ -339,14 +348,20 @@ class Runtime:
 
     def _run_interrupts(self, period: int, now_ms: int) -> None:
         t = self._next_interrupt_ms
-        earliest = now_ms - self.cycle_ms + period
-        if t is None or t < earliest:
-            t = max(earliest, 0) if t is not None else now_ms
+        # the interrupts due after the previous tick (a period that does not divide the cycle
+        # keeps its phase); after skipped ticks the ones of the last cycle only
+        earliest = now_ms - self.cycle_ms + 1
+        if t is None:
+            t = now_ms
+        elif t < earliest:
+            t += -(-(earliest - t) // period) * period
         image, program = self.image, self.program
         while t <= now_ms:
             for d in self._interrupt_drivers:
                 d.read_interrupt_inputs(image, t)
             program.interrupt(image, t)
+            for d in self._interrupt_out:
+                d.write_interrupt_outputs(image, t)
             t += period
         self._next_interrupt_ms = t
 

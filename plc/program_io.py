@@ -78,8 +78,9 @@ class ImageIO:
                            self._pstruct.unpack_from(image.V, b)):
             setattr(vw, name, w)
 
-    def write(self, prog, image: ProcessImage) -> None:
-        """The PROGRAM's outputs, parameter block and status words into the image."""
+    def write(self, prog, image: ProcessImage, int0: bool = False) -> None:
+        """The PROGRAM's outputs, parameter block and status words into the image (an
+        interrupt writes only the located outputs: its immediate outputs)."""
         for name, kind, index, bit in self.outputs:
             if kind == "VW":
                 image.set_word("V", index, getattr(prog, name) & 0xFFFF)
@@ -89,7 +90,7 @@ class ImageIO:
                 area[index] |= 1 << bit
             else:
                 area[index] &= ~(1 << bit) & 0xFF
-        if self.params_var is None:
+        if int0 or self.params_var is None:
             return
         vw = getattr(prog, self.params_var)
         b = self.params_base
@@ -118,6 +119,7 @@ class ScanProgram:
         io = self._io or self._bind()
         io.read(self, image, t_ms, int0=True)
         self.body()
+        io.write(self, image, int0=True)
 
     @host
     def _bind(self) -> ImageIO:

@@ -720,16 +720,20 @@ class SoybeanClassifier:
                             # below: a lower run that may be nearer to the same upper run)
                             l_c > 0 and dint_diff(l_first, reach) <= 2 * m):
                         break
-                    # adaptive: a candidate behind the plant decided in this call, vouched for
-                    # by the same upper run, is judged now, before m past it (a trial): if it
-                    # is the stem of the two (closer than a and nearer to that upper run), the
-                    # plant is withdrawn before its window is ever queued (at 0.8 m/s the front
-                    # one's window opens about 12 mm after its centre, before the one behind
-                    # has travelled m past its own: a withdrawal then came too late, and the
-                    # comb opened for a weed just ahead of a stem). Any other verdict is not
-                    # kept: it waits for its time, as an upper run of its own may still come
+                    # adaptive: a candidate behind a plant, once an upper run within m vouches
+                    # for it, is judged now, before m past it (a trial): if it is the stem of
+                    # the two (closer than a, and nearer to their one upper run, or wider
+                    # there, or on the grid the plant is off), the plant is withdrawn: before
+                    # its window is queued if it was decided in this call, else before the
+                    # window opens if it has not yet (at 0.8 m/s the front one's window opens
+                    # about 26 mm after its centre, before the one behind has travelled m past
+                    # its own: a withdrawal then came too late, and the comb opened for a weed
+                    # just ahead of a stem). Any other verdict is not kept: it waits for its
+                    # time, as a wider upper run of its own may still come. (Until session 26
+                    # only a candidate that shared the upper run of a plant decided in the
+                    # same call was judged early.)
                     early = dint_diff(pos, reach) <= m
-                    if early and not leaf and not (self.model == M_ADAPTIVE and self.n_new > 0):
+                    if early and not leaf and not (self.model == M_ADAPTIVE and self.has_ref):
                         break
                 idx = self._height_match(m)
                 if early and leaf:
@@ -745,7 +749,7 @@ class SoybeanClassifier:
                         break
                     early = False
                 if early:
-                    if not (idx >= 0 and self.up_centre[idx] == self.ref_up_c):
+                    if not idx >= 0:
                         break
                     trial = True
             decided: BOOL = self._decide(idx >= 0, idx, q_cnt, force, trial)

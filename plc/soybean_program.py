@@ -13,9 +13,14 @@ VW1100...   status words (plc.soybean_params.STATUS_WORDS, in table order)
 ==========  ==================================================================
 
 The paper's models work on one record per 10 ms scan: OB1 reads AIW16/AIW18 and HC0 itself.
-The ``adaptive`` model also uses timed interrupt 0 (every ``interrupt_ms``, 2 ms by default):
-INT0 copies HC0, AIW16 and AIW18 into a ring buffer, and OB1 runs the record counters over
-every buffered sample, so the 4 ms sensor is seen in full while the main scan keeps 10 ms.
+The ``adaptive`` model runs in timed interrupt 0 (every ``interrupt_ms``, 2 ms by default):
+INT0 takes HC0, AIW16 and AIW18, runs the record counters, the classifier and the avoidance
+scheduler on that sample and writes Q0.0 at once (an immediate output, ``=I Q0.0`` on the
+S7-200 SMART; in IEC terms a 2 ms task that writes its outputs as it ends), so the 4 ms sensor
+is seen in full, a decision is taken within 2 ms of its sample and the comb command goes out
+within 2 ms of its time (the scheduler's lead counts one interrupt period, not one 10 ms scan).
+OB1 keeps the 10 ms scan: the belt speed, the faults, the parameter block, the status words and
+Q0.0 again at the scan's position.
 
 Faults fail safe: a raw 32767 (overflow / wire break) or a raw below ``wire_break_raw`` (a
 4-20 mA sensor read at under 3.6 mA: a broken loop) or an in-range run longer than
@@ -35,7 +40,7 @@ from plc.soybean_params import (PARAMS, STATUS_BASE, STATUS_WORDS, SoybeanParamB
                                 SoybeanParams)
 
 __all__ = ["SoybeanProgram", "record_mm", "record_ok", "FAULT_LOWER_BROKEN", "FAULT_UPPER_BROKEN", "FAULT_LOWER_STUCK",
-           "FAULT_UPPER_STUCK", "FAULT_QUEUE", "RAW_OVERFLOW", "ISR_SIZE"]
+           "FAULT_UPPER_STUCK", "FAULT_QUEUE", "RAW_OVERFLOW"]
 
 FAULT_LOWER_BROKEN = 1
 FAULT_UPPER_BROKEN = 2
@@ -43,7 +48,6 @@ FAULT_LOWER_STUCK = 4
 FAULT_UPPER_STUCK = 8
 FAULT_QUEUE = 16
 RAW_OVERFLOW = 32767
-ISR_SIZE = 64
 
 
 @function
@@ -90,8 +94,9 @@ class SoybeanProgram(ScanProgram):
         "status": ARRAY(len(STATUS_WORDS), INT),
         "lower": RecordCounter, "upper": RecordCounter, "classifier": SoybeanClassifier,
         "speed": EncoderSpeed, "scheduler": AvoidanceScheduler,
-        "isr_hc": ARRAY(ISR_SIZE, DINT), "isr_lo": ARRAY(ISR_SIZE, INT),
-        "isr_up": ARRAY(ISR_SIZE, INT), "isr_n": INT, "isr_lost": INT,
+        # INT0 ran since the last scan (adaptive: it recorded the samples); the travel of one
+        # sensor period at the last scan's speed, for INT0
+        "int0_ran": BOOL, "q_cnt": DINT,
         "faults": INT, "fault_events": INT, "hold_active": BOOL, "hold_from": DINT,
         "param_errors": INT, "comb_open": BOOL, "lower_stuck": BOOL, "upper_stuck": BOOL,
         "overflows_seen": INT,
@@ -119,11 +124,8 @@ class SoybeanProgram(ScanProgram):
         self.classifier = SoybeanClassifier()
         self.speed = EncoderSpeed()
         self.scheduler = AvoidanceScheduler()
-        self.isr_hc = [0] * ISR_SIZE
-        self.isr_lo = [0] * ISR_SIZE
-        self.isr_up = [0] * ISR_SIZE
-        self.isr_n = 0
-        self.isr_lost = 0
+        self.int0_ran = False
+        self.q_cnt = 0
         self.faults = 0
         self.fault_events = 0
         self.hold_active = False
@@ -190,6 +192,11 @@ class SoybeanProgram(ScanProgram):
         self.scheduler.margin_cnt = int(f32(float(self.pb.comb_margin_mm) * cpm))
         self.scheduler.open_ms = self.pb.servo_open_ms
         self.scheduler.lag_ms = self.pb.sensor_lag_ms
+        # the comb command goes out at the first INT0 (adaptive) or scan past its time
+        if self.adaptive:
+            self.scheduler.scan_ms = self.pb.interrupt_ms
+        else:
+            self.scheduler.scan_ms = 10
         self.scheduler.counts_per_mm = cpm
         self.stuck_cnt = int(f32(float(self.pb.stuck_mm) * cpm))
         self.hold_cnt = int(f32(float(self.pb.fault_hold_mm) * cpm))
@@ -221,31 +228,33 @@ class SoybeanProgram(ScanProgram):
                            self.classifier.retract_pos[self.classifier.retracted & 3],
                            self.classifier.new_early, self.classifier.new_late)
 
+    def _comb(self, hc: DINT, v: REAL) -> None:
+        """Q0.0 from the scheduler at ``hc``, open on a fault and while the hold runs."""
+        # every input named: an FB input keeps its last value in ST (cancel_now above all)
+        sched: BOOL = self.scheduler(0, self.classifier.new_pos, hc, v, False, 0,
+                                     self.classifier.new_early, self.classifier.new_late)
+        self.comb_open = sched or self.faults != 0 or self.hold_active
+        self.q_comb = self.comb_open
+
     def body(self) -> None:
-        n: INT = self.isr_n
         if self.int0:
-            # INT0, the timed interrupt: HC0, AIW16 and AIW18 into the ring buffer
-            if n >= ISR_SIZE:
-                self.isr_lost += 1
-            else:
-                self.isr_hc[n] = self.hc0
-                self.isr_lo[n] = self.raw_lo
-                self.isr_up[n] = self.raw_up
-                self.isr_n = n + 1
+            # INT0, the timed interrupt (adaptive; not enabled for the paper's models): this
+            # sample through the counters, the classifier and the scheduler, Q0.0 at once. The
+            # faults, the hold and the speed are the last scan's
+            if self.adaptive:
+                self._record(self.hc0, self.raw_lo, self.raw_up, self.q_cnt, self.faults == 0)
+                self._comb(self.hc0, self.speed.mm_per_s)
+                self.int0_ran = True
             return
         self._check_block()
         hc: DINT = self.hc0
         v: REAL = self.speed(hc, self.now)
-        q_cnt: DINT = int(f32(f32(f32(v * self.sensor_ms) / 1000.0) * self.counts_per_mm))
-        healthy: BOOL = self.faults == 0
-        if self.adaptive and n > 0:
-            i: INT = 0
-            while i < n:
-                self._record(self.isr_hc[i], self.isr_lo[i], self.isr_up[i], q_cnt, healthy)
-                i += 1
-        else:
-            self._record(hc, self.raw_lo, self.raw_up, q_cnt, healthy)
-        self.isr_n = 0
+        self.q_cnt = int(f32(f32(f32(v * self.sensor_ms) / 1000.0) * self.counts_per_mm))
+        if not (self.adaptive and self.int0_ran):
+            # the paper's models, and the adaptive one where no timed interrupt runs: one
+            # record a scan
+            self._record(hc, self.raw_lo, self.raw_up, self.q_cnt, self.faults == 0)
+        self.int0_ran = False
         # faults from this scan's values
         now_faults: INT = 0
         if self._broken(self.raw_lo):
@@ -268,11 +277,7 @@ class SoybeanProgram(ScanProgram):
         self.faults = now_faults
         if self.hold_active and dint_diff(hc, self.hold_from) >= self.hold_cnt:
             self.hold_active = False
-        # every input named: an FB input keeps its last value in ST (cancel_now above all)
-        sched: BOOL = self.scheduler(0, self.classifier.new_pos, hc, v, False, 0,
-                                     self.classifier.new_early, self.classifier.new_late)
-        self.comb_open = sched or self.faults != 0 or self.hold_active
-        self.q_comb = self.comb_open
+        self._comb(hc, v)
         self.q_fault = self.faults != 0
         # status words (STATUS_WORDS order)
         self.status[0] = self.classifier.plants

@@ -2,7 +2,8 @@
 
 Conveyor + tacho encoder -> HC0 and I0.0/I0.1; two laser sensors at 70 and 170 mm through the
 EM AE04 -> AIW16 / AIW18; Q0.0 -> servo and comb. It implements the runtime's driver interface
-(``open``, ``read_inputs``, ``read_interrupt_inputs``, ``write_outputs``, ``close``) without
+(``open``, ``read_inputs``, ``read_interrupt_inputs``, ``write_outputs``,
+``write_interrupt_outputs``, ``close``) without
 importing the host, and judges afterwards what happened to every plant and weed.
 """
 
@@ -72,6 +73,10 @@ class SoybeanBench:
 
     def write_outputs(self, image, now_ms: int) -> None:
         self.comb.set_command(bool(image.Q[0] & 0x01), now_ms)
+
+    def write_interrupt_outputs(self, image, t_ms: int) -> None:
+        """Q0.0 as a timed interrupt wrote it (an immediate output) reaches the servo at once."""
+        self.comb.set_command(bool(image.Q[0] & 0x01), t_ms)
 
     def close(self) -> None:
         pass

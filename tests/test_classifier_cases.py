@@ -415,14 +415,15 @@ def test_adaptive_one_upper_run_vouches_for_one_stem(upper_at, plants, withdrawn
 
 def test_adaptive_a_borrowing_newcomer_seen_after_the_plant_was_decided_withdraws_it_later():
     """The newcomer's run begins after the first plant was decided (m past its centre, the
-    upper run ended, nothing in progress): it is judged m past its own centre, borrows the
-    upper run (70 counts from it against the plant's 80) and withdraws the plant of the earlier
-    call through n_retract (its window, if not open yet, is then cancelled)."""
+    upper run ended, nothing in progress): it is judged as soon as its run has ended (a trial,
+    1180, not m past its centre, 1260), borrows the upper run (70 counts from it against the
+    plant's 80) and withdraws the plant of the earlier call through n_retract (its window, if
+    not open yet, is then cancelled)."""
     f = AFeed()
     lower = [_stem(1000), (1130, 1170, 200.0)]
     upper = [(1060, 1100, 200.0)]
     assert f.run(lower, upper, 3000) == [1000, 1150]
-    assert f.retracted == [(1260, 1, 1000)]
+    assert f.retracted == [(1180, 1, 1000)]
     assert f.c.dec_why[2] & WHY_BORROWED and f.c.dec_why[2] & WHY_RETRACT
     assert f.c.plants == 2 and f.c.retracted == 1
 
@@ -441,34 +442,37 @@ def test_adaptive_a_newcomer_judged_early_is_kept_only_as_a_withdrawal():
     assert f.c.objects == 2 and not f.c.dec_why[2] & WHY_BORROWED
 
 
-def test_adaptive_a_newcomer_under_an_upper_run_of_its_own_is_not_judged_early():
-    """Only the upper run that vouched for the plant decided in this call lets a newcomer be
-    judged early: the plant at 1000 is decided when the upper run 1090..1130 (out of its reach
-    m, the newcomer's own, two samples wider) has ended; the newcomer waits for m past its
-    centre, so the plant is reported alone first, and then the newcomer, wider above and too
-    close, is a plant and withdraws it in a later call."""
+def test_adaptive_a_newcomer_under_an_upper_run_of_its_own_is_judged_early_too():
+    """Any upper run within m lets a newcomer behind a plant be judged early (a trial): the
+    plant at 1000 is decided when the upper run 1090..1130 (out of its reach m, the newcomer's
+    own, two samples wider) has ended, and in that same call the newcomer, wider above and too
+    close, is a plant and withdraws it, so the plant is never reported (until session 26 the
+    newcomer waited for m past its centre and withdrew the plant in a later call, 1190)."""
     f = AFeed()
     lower = [_stem(1000), (1060, 1100, 200.0)]
     upper = [(990, 1010, 200.0), (1090, 1130, 200.0)]
-    assert f.run(lower, upper, 3000) == [1000, 1080]
-    assert [r[1:] for r in f.retracted] == [(1, 1000)]
-    assert [p for p, n, _ in f.calls if n] == [1140, 1190]
+    assert f.run(lower, upper, 3000) == [1080]
+    assert _withdrawn_in_its_call(f) and f.retracted == []
+    assert [p for p, n, _ in f.calls if n] == [1140]
 
 
 @pytest.mark.parametrize("real_upper, plants, withdrawn", [
-    ((3060, 3100), [1000, 2000, 2950, 3080], [2950]),   # 40 wide against 20: the stem
-    ((3070, 3090), [1000, 2000, 2950], []),             # as thin as the guess: no evidence
+    ((3060, 3100), [1000, 2000, 3080], True),     # 40 wide against 20: the stem
+    ((3070, 3090), [1000, 2000, 2950], False),    # as thin as the guess: no evidence
 ])
 def test_adaptive_a_newcomer_a_sample_wider_above_replaces_a_plant_that_fitted_the_grid(
         real_upper, plants, withdrawn):
     """Plants at 1000 and 2000; a stem-like weed at 2950 fits the grid best (a strong plant);
     the real plant at 3080 is too close to it and fits the grid worse, but its upper run is a
-    sample wider than the weed's: it is the stem, and the weed is withdrawn."""
+    sample wider than the weed's: it is the stem, and the weed is withdrawn. The weed is
+    decided when the plant's lower run (begun within 2m of it) has ended, and the plant,
+    judged early in that call, withdraws it there: the weed is never reported."""
     f = AFeed()
     lower = [_stem(1000), _stem(2000), _stem(2950), _stem(3080)]
     upper = [(980, 1020, 200.0), (1980, 2020, 200.0), (2940, 2960, 200.0), (*real_upper, 200.0)]
     assert f.run(lower, upper, 5000) == plants
-    assert [r[1:] for r in f.retracted] == [(1, w) for w in withdrawn]
+    assert f.retracted == [] and f.c.objects == 4 and f.c.rejected == 1
+    assert bool(f.c.dec_why[4] & WHY_RETRACT) is withdrawn
 
 
 def test_adaptive_the_stem_behind_its_leaf_takes_over_from_the_leaf_decision():

@@ -68,8 +68,8 @@ DECLARED = {
     },
     SoybeanProgram: {
         "now": 0, "first_scan": False, "int0": False, "hc0": 0, "raw_lo": 0, "raw_up": 0,
-        "q_comb": False, "q_fault": False, "status": [0] * 13, "isr_hc": [0] * 64,
-        "isr_lo": [0] * 64, "isr_up": [0] * 64, "isr_n": 0, "isr_lost": 0, "faults": 0,
+        "q_comb": False, "q_fault": False, "status": [0] * 13, "int0_ran": False,
+        "q_cnt": 0, "faults": 0,
         "fault_events": 0, "hold_active": False, "hold_from": 0, "param_errors": 0,
         "comb_open": False, "lower_stuck": False, "upper_stuck": False, "overflows_seen": 0,
         "counts_per_mm": 10.0, "slope": 0.00723899994045496, "intercept": 80.05000305175781,

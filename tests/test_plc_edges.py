@@ -279,15 +279,16 @@ def test_faults_add_up_bit_by_bit():
     assert f.log[-1][1] == FAULT_LOWER_BROKEN | FAULT_UPPER_BROKEN
 
 
-def test_the_paper_models_read_ob1_and_discard_what_int0_buffered():
+def test_the_paper_models_read_ob1_and_ignore_an_int0_call():
     f = RawFeed(model="paper-optimized")
+    assert f.prog.interrupt_period_ms == 0
     f.scan(FAR, FAR, 30)
     prog, img = f.prog, f.img
     img.AIW[8] = NEAR
     prog.interrupt(img, 12)                      # not wired for this model, called anyway
     img.AIW[8] = FAR
     f.scan(FAR, FAR, 30)
-    assert prog.isr_n == 0 and prog.lower.c == 0  # the scan's own reading, buffer dropped
+    assert prog.lower.c == 0                     # the scan's own reading only
 
 
 def test_the_adaptive_model_records_every_int0_sample():
@@ -299,9 +300,9 @@ def test_the_adaptive_model_records_every_int0_sample():
         img.HC[0] = 100 + 6 * k
         img.AIW[8] = NEAR
         prog.interrupt(img, 12 + 2 * k)
+    assert (prog.lower.c, prog.lower.first, prog.lower.last) == (5, 100, 124)
     img.update_system_bits(False, 20)
-    prog.scan(img, 20)
-    assert prog.isr_n == 0
+    prog.scan(img, 20)                           # the scan adds no record of its own
     assert (prog.lower.c, prog.lower.first, prog.lower.last) == (5, 100, 124)
 
 
@@ -678,13 +679,17 @@ def test_a_full_queue_forces_out_the_oldest_candidate_of_the_adaptive_model_too(
 
 def test_adaptive_a_run_whose_distance_is_unknown_keeps_that_after_the_queue_moves_up():
     """1140-1160 is one record and a settling point (its distance is not known): the upper run
-    above it at 15 mm more still vouches for it once 1010 ahead of it has been decided."""
+    above it at 15 mm more still vouches for it once 1010 ahead of it has been decided (at
+    1220, when that upper run has ended); a sample wider there than 1000's, it is the stem of
+    the two and withdraws 1000 in the same call, so 1000 is never reported."""
     from tests.test_classifier_cases import AFeed
 
     f = AFeed(q=20)
     lower = [(990, 1010, 200.0), (1140, 1140, 200.0), (1160, 1160, 215.0)]
     upper = [(990, 1010, 200.0), (1100, 1200, 215.0)]
-    assert f.run(lower, upper, 2000) == [1000, 1150]
+    assert f.run(lower, upper, 2000) == [1150]
+    assert [c for c in f.calls if c[2]] == [(1220, 1, 1)] and f.retracted == []
+    assert (f.c.objects, f.c.plants, f.c.rejected) == (2, 1, 1)
 
 
 @pytest.mark.parametrize("l_first, decided_at", [(1190, 1410), (1200, 1310)])

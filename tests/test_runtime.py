@@ -53,6 +53,67 @@ def test_three_phases_never_mix_and_ticks_are_exact():
     assert log[-2:] == [("a", "close"), ("b", "close")]
 
 
+def test_timed_interrupts_run_in_time_order_and_hand_their_outputs_over_at_their_time():
+    """A 4 ms interrupt in a 10 ms cycle: before each scan the interrupts due since the last
+    one, each between its own read and its own write (a driver's immediate outputs, at the
+    interrupt's time), then the scan's three phases."""
+    log = []
+
+    class P:
+        interrupt_period_ms = 4
+
+        def interrupt(self, image, t_ms):
+            log.append(("int0", t_ms))
+            image.Q[0] = t_ms & 0xFF
+
+        def scan(self, image, now_ms):
+            log.append(("scan", now_ms))
+
+    class D(Recorder):
+        def read_interrupt_inputs(self, image, t_ms):
+            self.log.append((self.name, "int-read", t_ms))
+
+        def write_interrupt_outputs(self, image, t_ms):
+            self.log.append((self.name, "int-write", t_ms, image.Q[0]))
+
+    rt = Runtime(P(), [D(log, "d"), Recorder(log, "plain")])
+    rt.run(scans=3)
+    body = [e for e in log if e[-1] not in ("open", "close")]
+    ints = [e for e in body if e[0] == "int0"]
+    assert [t for _, t in ints] == [0, 4, 8, 12, 16, 20]
+    for _, t in ints:
+        k = body.index(("int0", t))
+        assert body[k - 1] == ("d", "int-read", t) and body[k + 1] == ("d", "int-write", t, t)
+    assert not any(e[0] == "plain" and e[1].startswith("int") for e in body)
+    k = body.index(("scan", 20))
+    assert body[k - 11:k + 3] == [
+        ("d", "int-read", 12), ("int0", 12), ("d", "int-write", 12, 12),
+        ("d", "int-read", 16), ("int0", 16), ("d", "int-write", 16, 16),
+        ("d", "int-read", 20), ("int0", 20), ("d", "int-write", 20, 20),
+        ("d", "read", 20), ("plain", "read", 20), ("scan", 20),
+        ("d", "write", 20), ("plain", "write", 20)]
+
+
+def test_after_skipped_ticks_only_the_last_cycles_interrupts_run_in_their_phase():
+    """A scan 30 ms late runs the interrupts of the last cycle only, on their 4 ms phase."""
+    seen = []
+
+    class P:
+        interrupt_period_ms = 4
+
+        def interrupt(self, image, t_ms):
+            seen.append(t_ms)
+
+        def scan(self, image, now_ms):
+            pass
+
+    rt = Runtime(P(), [])
+    rt.scan_at(0)
+    rt.scan_at(10)
+    rt.scan_at(40)
+    assert seen == [0, 4, 8, 32, 36, 40]
+
+
 def test_first_scan_bit_only_on_first_scan():
     seen = []
 

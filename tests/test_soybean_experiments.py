@@ -218,3 +218,28 @@ def test_a_leaf_split_by_the_stem_in_front_of_it_is_seen_as_one_leaf_at_speed():
            _plant(543.5, 0.0127, (Leaf(-14.1, 17.3, 69.5, 81.4, 34.0),), 3, 4.72, 3.86),
            _plant(643.5, ident=4)]
     assert _passes_losing_a_plant(row, 0.8, range(1, 41)) == 0
+
+
+def _weed(x, ident, height=220.0, d=2.4, d_up=1.6, lateral=200.0):
+    from sim.plants import Stem
+    return Stem("weed", x, lateral, height, d, d_up, 0.0, (), ident, 0.0)
+
+
+def test_a_tall_weed_just_ahead_of_a_stem_is_withdrawn_before_its_window_opens():
+    """At 0.8 m/s a tall weed (it reaches the upper beam; the widths cannot tell its stalk from
+    a stem there) 15 mm ahead of a plant, on the spacing window of the plant before: it is
+    taken for a plant first, and its window opens some 26 mm after its centre. The stem behind
+    it, on the grid the weed is off, is judged as soon as its runs have ended (not m past its
+    centre) in the timed interrupt, and withdraws the weed in time: the comb does not open for
+    it. Until session 26 (a trial only under the same upper run as the plant of the same call,
+    and the classifier and the comb command in the 10 ms scan) it was withdrawn too late on 14
+    of these 20 passes."""
+    from host.experiments.soybean import run_pass
+    row = [_plant(150.0, ident=1), _plant(250.0, ident=2), _plant(350.0, ident=3),
+           _weed(435.0, 1000), _plant(450.0, ident=4), _plant(550.0, ident=5)]
+    taken = lost = 0
+    for seed in range(1, 21):
+        outs, *_ = run_pass(row, 0.8, "adaptive", seed)
+        taken += any(o.kind == "weed" and o.recognised for o in outs)
+        lost += any(o.kind == "plant" and not o.safe for o in outs)
+    assert (taken, lost) == (0, 0)

@@ -327,8 +327,7 @@ TestProgramMachine = ProgramMachine.TestCase
 
 # -- the program fed raw AIW values and HC0 directly ----------------------------------------------
 
-from plc.soybean_program import (FAULT_QUEUE, FAULT_UPPER_STUCK,  # noqa: E402
-                                 ISR_SIZE)
+from plc.soybean_program import FAULT_QUEUE, FAULT_UPPER_STUCK  # noqa: E402
 
 
 class RawFeed:
@@ -438,20 +437,40 @@ def test_a_full_avoidance_queue_sets_bit_16_and_opens_the_comb():
     assert f.prog.scheduler.count <= 16
 
 
-def test_int0_buffer_overflow_counts_lost_samples_and_keeps_the_first_64():
+def test_int0_records_every_sample_while_the_main_scan_stalls():
+    """Adaptive: INT0 runs the record counters on each sample itself; a main scan that is late
+    loses none of them (no buffer to overflow)."""
     f = RawFeed(model="adaptive")
     f.scan(FAR, FAR, 0)
     prog, img = f.prog, f.img
-    assert prog.interrupt_period_ms == 2 and prog.isr_n == 0
-    for k in range(ISR_SIZE + 6):              # the main scan stalled: INT0 ran 70 times
+    assert prog.interrupt_period_ms == 2
+    img.AIW[8], img.AIW[9] = NEAR, FAR
+    for k in range(70):                        # the main scan stalled: INT0 ran 70 times
         img.HC[0] = 1000 + k
         prog.interrupt(img, 10 + 2 * k)
-    assert prog.isr_n == ISR_SIZE and prog.isr_lost == 6
-    assert prog.isr_hc[ISR_SIZE - 1] == 1000 + ISR_SIZE - 1   # the newest ones are lost
-    prog.scan(img, 200)
-    assert prog.isr_n == 0
-    prog.interrupt(img, 202)
-    assert prog.isr_n == 1 and prog.isr_lost == 6
+    assert (prog.lower.c, prog.lower.first, prog.lower.last) == (70, 1000, 1069)
+    assert prog.upper.c == 0
+
+
+def test_int0_writes_the_comb_command_at_once():
+    """Adaptive: a plant's window opens at the first INT0 past its time; the interrupt writes
+    Q0.0 into the image itself (an immediate output), before any main scan."""
+    f = RawFeed(model="adaptive")
+    f.scan(FAR, FAR, 0)
+    prog, img = f.prog, f.img
+    prog.scheduler(1, [5000] + [0] * 4, 4000, 0.0)   # a plant queued at 5000 counts, at rest
+    open_at = prog.scheduler.q_open[prog.scheduler.head]
+    img.AIW[8], img.AIW[9] = FAR, FAR
+    t = 10
+    for hc in (open_at - 2, open_at - 1):
+        img.HC[0] = hc
+        prog.interrupt(img, t)
+        t += 2
+        assert img.Q[0] & 1 == 0 and not prog.comb_open
+    img.HC[0] = open_at
+    prog.interrupt(img, t)
+    assert img.Q[0] & 1 == 1 and prog.comb_open
+    assert img.Q[0] & 2 == 0                   # no fault, and Q0.1 is the scan's
 
 
 def test_every_parameter_reaches_its_function_block():
@@ -483,8 +502,10 @@ def test_every_parameter_reaches_its_function_block():
             1000, 3200, 5000, 5)
         assert prog.slope == pytest.approx(0.0007 * 10) and prog.intercept == pytest.approx(81.0)
         assert prog.adaptive and prog.interrupt_period_ms == 3
+        assert s.scan_ms == 3         # the comb command goes out at the first INT0 past due
     paper = SoybeanProgram(SoybeanParams(model="paper-optimized"))
     assert not paper.adaptive and paper.interrupt_period_ms == 0
+    assert paper.scheduler.scan_ms == 10      # ... or, without INT0, the first scan
     assert not paper.lower.settle and not paper.upper.settle
 
 
@@ -528,10 +549,12 @@ def test_status_words_show_what_the_program_sees():
 def test_int0_samples_aiw16_as_the_lower_and_aiw18_as_the_upper_sensor():
     prog = SoybeanProgram(SoybeanParams(model="adaptive"))
     img = ProcessImage()
-    img.HC[0], img.AIW[8], img.AIW[9], img.AIW[10] = 1234, 11111, 22222, 33333
+    img.HC[0], img.AIW[8], img.AIW[9], img.AIW[10] = 1234, NEAR, FAR, NEAR
     prog.interrupt(img, 2)
-    assert (prog.isr_hc[0], prog.isr_lo[0], prog.isr_up[0], prog.isr_n) == (1234, 11111,
-                                                                           22222, 1)
+    assert (prog.lower.c, prog.lower.first, prog.upper.c) == (1, 1234, 0)
+    img.HC[0], img.AIW[8], img.AIW[9] = 1240, FAR, NEAR
+    prog.interrupt(img, 4)
+    assert (prog.lower.c, prog.upper.c, prog.upper.first) == (0, 1, 1240)
 
 
 def test_the_wire_break_threshold_itself_is_a_reading():

@@ -65,6 +65,7 @@ class STEngine:
     def interrupt(self, image, t_ms: int) -> None:
         self._io.read(self.st, image, t_ms, int0=True)
         self.st._body()
+        self._io.write(self.st, image, int0=True)
 
     @property
     def params(self):

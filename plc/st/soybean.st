@@ -405,7 +405,7 @@ END_VAR
                     EXIT;
                 END_IF;
                 early := (dint_diff(pos, reach) <= m);
-                IF (early AND NOT leaf AND NOT ((model = M_ADAPTIVE) AND (n_new > 0))) THEN
+                IF (early AND NOT leaf AND NOT ((model = M_ADAPTIVE) AND has_ref)) THEN
                     EXIT;
                 END_IF;
             END_IF;
@@ -461,7 +461,7 @@ END_VAR
                 early := FALSE;
             END_IF;
             IF early THEN
-                IF NOT ((idx >= 0) AND (up_centre[idx] = ref_up_c)) THEN
+                IF NOT (idx >= 0) THEN
                     EXIT;
                 END_IF;
                 trial := TRUE;

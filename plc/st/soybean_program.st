@@ -146,11 +146,8 @@ VAR
     classifier : SoybeanClassifier;
     speed : EncoderSpeed;
     scheduler : AvoidanceScheduler;
-    isr_hc : ARRAY[0..63] OF DINT;
-    isr_lo : ARRAY[0..63] OF INT;
-    isr_up : ARRAY[0..63] OF INT;
-    isr_n : INT;
-    isr_lost : INT;
+    int0_ran : BOOL;
+    q_cnt : DINT;
     faults : INT;
     hold_active : BOOL;
     hold_from : DINT;
@@ -174,13 +171,6 @@ VAR RETAIN
     fault_events : INT;
 END_VAR
 VAR_TEMP
-    n : INT;
-    apply_cpm : REAL;
-    hc : DINT;
-    v : REAL;
-    q_cnt : DINT;
-    healthy : BOOL;
-    i : INT;
     record_hc : DINT;
     record_raw_lo : INT;
     record_raw_up : INT;
@@ -188,11 +178,15 @@ VAR_TEMP
     record_enable : BOOL;
     record_lo_ok : BOOL;
     record_up_ok : BOOL;
+    comb_hc : DINT;
+    comb_v : REAL;
+    comb_sched : BOOL;
+    apply_cpm : REAL;
+    hc : DINT;
+    v : REAL;
     now_faults : INT;
-    sched : BOOL;
 END_VAR
 VAR CONSTANT
-    ISR_SIZE : INT := 64;
     M_ADAPTIVE : INT := 5;
     RAW_OVERFLOW : INT := 32767;
     FAULT_LOWER_BROKEN : INT := 1;
@@ -201,15 +195,65 @@ VAR CONSTANT
     FAULT_UPPER_STUCK : INT := 8;
     FAULT_QUEUE : INT := 16;
 END_VAR
-    n := isr_n;
     IF int0 THEN
-        IF (n >= ISR_SIZE) THEN
-            isr_lost := (isr_lost + 1);
-        ELSE
-            isr_hc[n] := hc0;
-            isr_lo[n] := raw_lo;
-            isr_up[n] := raw_up;
-            isr_n := (n + 1);
+        IF adaptive THEN
+            record_hc := hc0;
+            record_raw_lo := raw_lo;
+            record_raw_up := raw_up;
+            record_q_cnt := q_cnt;
+            record_enable := (faults = 0);
+            record_lo_ok := record_ok(record_raw_lo, wire_break_raw);
+            record_up_ok := record_ok(record_raw_up, wire_break_raw);
+            lower(d_mm := record_mm(record_raw_lo, slope, intercept),
+                  ok := record_lo_ok,
+                  pos := record_hc);
+            upper(d_mm := record_mm(record_raw_up, slope, intercept),
+                  ok := record_up_ok,
+                  pos := record_hc);
+            lower_stuck := ((lower.c > 0) AND (dint_diff(record_hc, lower.first) > stuck_cnt));
+            upper_stuck := ((upper.c > 0) AND (dint_diff(record_hc, upper.first) > stuck_cnt));
+            classifier(pos := record_hc,
+                       enable := (record_enable AND record_lo_ok AND record_up_ok AND NOT lower_stuck AND NOT upper_stuck),
+                       q_cnt := record_q_cnt,
+                       l_done := lower.done,
+                       l_c := lower.c,
+                       l_first := lower.first,
+                       l_run_c := lower.run_c,
+                       l_run_first := lower.run_first,
+                       l_run_last := lower.run_last,
+                       l_run_d_mm := lower.run_d_mm,
+                       l_run_d_ok := lower.run_d_ok,
+                       u_done := upper.done,
+                       u_c := upper.c,
+                       u_first := upper.first,
+                       u_run_first := upper.run_first,
+                       u_run_last := upper.run_last,
+                       u_run_d_mm := upper.run_d_mm,
+                       u_run_d_ok := upper.run_d_ok);
+            IF ((classifier.n_new > 0) OR (classifier.n_retract > 0)) THEN
+                scheduler(n_new := classifier.n_new,
+                          new_pos := classifier.new_pos,
+                          pos := record_hc,
+                          speed_mm_s := speed.mm_per_s,
+                          cancel_now := (classifier.n_retract > 0),
+                          cancel_pos := classifier.retract_pos[WORD_TO_INT(INT_TO_WORD(classifier.retracted) AND 3)],
+                          new_early := classifier.new_early,
+                          new_late := classifier.new_late);
+            END_IF;
+            comb_hc := hc0;
+            comb_v := speed.mm_per_s;
+            scheduler(n_new := 0,
+                      new_pos := classifier.new_pos,
+                      pos := comb_hc,
+                      speed_mm_s := comb_v,
+                      cancel_now := FALSE,
+                      cancel_pos := 0,
+                      new_early := classifier.new_early,
+                      new_late := classifier.new_late);
+            comb_sched := scheduler.comb_open;
+            comb_open := (comb_sched OR (faults <> 0) OR hold_active);
+            q_comb := comb_open;
+            int0_ran := TRUE;
         END_IF;
         RETURN;
     END_IF;
@@ -247,6 +291,11 @@ END_VAR
         scheduler.margin_cnt := TRUNC((INT_TO_REAL(pb.comb_margin_mm) * apply_cpm));
         scheduler.open_ms := pb.servo_open_ms;
         scheduler.lag_ms := pb.sensor_lag_ms;
+        IF adaptive THEN
+            scheduler.scan_ms := pb.interrupt_ms;
+        ELSE
+            scheduler.scan_ms := 10;
+        END_IF;
         scheduler.counts_per_mm := apply_cpm;
         stuck_cnt := TRUNC((INT_TO_REAL(pb.stuck_mm) * apply_cpm));
         hold_cnt := TRUNC((INT_TO_REAL(pb.fault_hold_mm) * apply_cpm));
@@ -287,6 +336,11 @@ END_VAR
             scheduler.margin_cnt := TRUNC((INT_TO_REAL(pb.comb_margin_mm) * apply_cpm));
             scheduler.open_ms := pb.servo_open_ms;
             scheduler.lag_ms := pb.sensor_lag_ms;
+            IF adaptive THEN
+                scheduler.scan_ms := pb.interrupt_ms;
+            ELSE
+                scheduler.scan_ms := 10;
+            END_IF;
             scheduler.counts_per_mm := apply_cpm;
             stuck_cnt := TRUNC((INT_TO_REAL(pb.stuck_mm) * apply_cpm));
             hold_cnt := TRUNC((INT_TO_REAL(pb.fault_hold_mm) * apply_cpm));
@@ -301,61 +355,12 @@ END_VAR
     speed(hc := hc, now := now);
     v := speed.mm_per_s;
     q_cnt := TRUNC((((v * INT_TO_REAL(sensor_ms)) / 1000.0) * counts_per_mm));
-    healthy := (faults = 0);
-    IF (adaptive AND (n > 0)) THEN
-        i := 0;
-        WHILE (i < n) DO
-            record_hc := isr_hc[i];
-            record_raw_lo := isr_lo[i];
-            record_raw_up := isr_up[i];
-            record_q_cnt := q_cnt;
-            record_enable := healthy;
-            record_lo_ok := record_ok(record_raw_lo, wire_break_raw);
-            record_up_ok := record_ok(record_raw_up, wire_break_raw);
-            lower(d_mm := record_mm(record_raw_lo, slope, intercept),
-                  ok := record_lo_ok,
-                  pos := record_hc);
-            upper(d_mm := record_mm(record_raw_up, slope, intercept),
-                  ok := record_up_ok,
-                  pos := record_hc);
-            lower_stuck := ((lower.c > 0) AND (dint_diff(record_hc, lower.first) > stuck_cnt));
-            upper_stuck := ((upper.c > 0) AND (dint_diff(record_hc, upper.first) > stuck_cnt));
-            classifier(pos := record_hc,
-                       enable := (record_enable AND record_lo_ok AND record_up_ok AND NOT lower_stuck AND NOT upper_stuck),
-                       q_cnt := record_q_cnt,
-                       l_done := lower.done,
-                       l_c := lower.c,
-                       l_first := lower.first,
-                       l_run_c := lower.run_c,
-                       l_run_first := lower.run_first,
-                       l_run_last := lower.run_last,
-                       l_run_d_mm := lower.run_d_mm,
-                       l_run_d_ok := lower.run_d_ok,
-                       u_done := upper.done,
-                       u_c := upper.c,
-                       u_first := upper.first,
-                       u_run_first := upper.run_first,
-                       u_run_last := upper.run_last,
-                       u_run_d_mm := upper.run_d_mm,
-                       u_run_d_ok := upper.run_d_ok);
-            IF ((classifier.n_new > 0) OR (classifier.n_retract > 0)) THEN
-                scheduler(n_new := classifier.n_new,
-                          new_pos := classifier.new_pos,
-                          pos := record_hc,
-                          speed_mm_s := speed.mm_per_s,
-                          cancel_now := (classifier.n_retract > 0),
-                          cancel_pos := classifier.retract_pos[WORD_TO_INT(INT_TO_WORD(classifier.retracted) AND 3)],
-                          new_early := classifier.new_early,
-                          new_late := classifier.new_late);
-            END_IF;
-            i := (i + 1);
-        END_WHILE;
-    ELSE
+    IF NOT (adaptive AND int0_ran) THEN
         record_hc := hc;
         record_raw_lo := raw_lo;
         record_raw_up := raw_up;
         record_q_cnt := q_cnt;
-        record_enable := healthy;
+        record_enable := (faults = 0);
         record_lo_ok := record_ok(record_raw_lo, wire_break_raw);
         record_up_ok := record_ok(record_raw_up, wire_break_raw);
         lower(d_mm := record_mm(record_raw_lo, slope, intercept),
@@ -395,7 +400,7 @@ END_VAR
                       new_late := classifier.new_late);
         END_IF;
     END_IF;
-    isr_n := 0;
+    int0_ran := FALSE;
     now_faults := 0;
     IF ((raw_lo >= RAW_OVERFLOW) OR (raw_lo < wire_break_raw)) THEN
         now_faults := (now_faults + FAULT_LOWER_BROKEN);
@@ -424,16 +429,18 @@ END_VAR
     IF (hold_active AND (dint_diff(hc, hold_from) >= hold_cnt)) THEN
         hold_active := FALSE;
     END_IF;
+    comb_hc := hc;
+    comb_v := v;
     scheduler(n_new := 0,
               new_pos := classifier.new_pos,
-              pos := hc,
-              speed_mm_s := v,
+              pos := comb_hc,
+              speed_mm_s := comb_v,
               cancel_now := FALSE,
               cancel_pos := 0,
               new_early := classifier.new_early,
               new_late := classifier.new_late);
-    sched := scheduler.comb_open;
-    comb_open := (sched OR (faults <> 0) OR hold_active);
+    comb_sched := scheduler.comb_open;
+    comb_open := (comb_sched OR (faults <> 0) OR hold_active);
     q_comb := comb_open;
     q_fault := (faults <> 0);
     status[0] := classifier.plants;
