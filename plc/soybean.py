@@ -804,8 +804,10 @@ class AvoidanceScheduler:
 
     A plant recognised at position p (counts, where its stem crossed the sensor line) reaches the
     comb at p + L. The comb must be fully open before the stem enters the comb's zone and stay
-    open until it has left it: open at p + L - zone - margin - v * t_open, close at
-    p + L + zone + margin. Plants wait in a first-in-first-out queue (several may be in flight at
+    open until it has left it: open at p + L - zone - margin - v * (t_open + t_out + t_link),
+    close at p + L + zone + margin, where t_out (``scan_ms``) is how late the command may go out
+    (one scan, or one interrupt period where INT0 writes it) and t_link (``latency_ms``) how long
+    it takes to reach the servo drive. Plants wait in a first-in-first-out queue (several may be in flight at
     once); the comb is open while any queued window covers the current position. A full queue
     sets ``overflow``, which the program treats as a fault (comb open).
 
@@ -821,7 +823,7 @@ class AvoidanceScheduler:
                  "new_late": ARRAY(5, DINT),
                  # parameters
                  "L_cnt": DINT, "zone_cnt": DINT, "margin_cnt": DINT, "open_ms": INT,
-                 "lag_ms": INT, "scan_ms": INT, "counts_per_mm": REAL}
+                 "lag_ms": INT, "scan_ms": INT, "latency_ms": INT, "counts_per_mm": REAL}
     VAR_OUTPUT = {"comb_open": BOOL, "count": INT, "overflow": BOOL, "overflows": INT,
                   "served": INT, "cancelled": INT,
                   # the plant (its new_pos) whose window cancel k withdrew, at [k MOD 4]
@@ -829,14 +831,15 @@ class AvoidanceScheduler:
     VAR = {"q_open": ARRAY(16, DINT), "q_close": ARRAY(16, DINT), "q_plant": ARRAY(16, DINT),
            "q_id": ARRAY(16, DINT), "head": INT}
     __slots__ = ("L_cnt", "zone_cnt", "margin_cnt", "open_ms", "lag_ms", "scan_ms",
-                 "counts_per_mm", "q_open", "q_close", "q_plant", "q_id", "head", "count",
+                 "latency_ms", "counts_per_mm", "q_open", "q_close", "q_plant", "q_id", "head", "count",
                  "comb_open", "overflow", "overflows", "served", "cancelled", "cancel_id")
 
     def __init__(self, L_cnt: int = 1000, zone_cnt: int = 200, margin_cnt: int = 80,
                  open_ms: int = 60, lag_ms: int = 5, counts_per_mm: float = 10.0,
-                 scan_ms: int = 10) -> None:
+                 scan_ms: int = 10, latency_ms: int = 0) -> None:
         self.L_cnt, self.zone_cnt, self.margin_cnt = L_cnt, zone_cnt, margin_cnt
         self.open_ms = open_ms
+        self.latency_ms = latency_ms
         self.lag_ms = lag_ms
         self.scan_ms = scan_ms
         self.counts_per_mm = counts_per_mm
@@ -894,9 +897,10 @@ class AvoidanceScheduler:
             else:
                 v_cnt_ms = f32(f32(max(speed_mm_s, 0.0) / 1000.0) * self.counts_per_mm)
                 p = new_pos[k] - int(f32(v_cnt_ms * self.lag_ms))  # where the stem really was
-                # the command goes out at the first scan past open_at: one scan of travel early
+                # the command goes out at the first scan (or INT0) past open_at: one scan of
+                # travel early, and reaches the servo latency_ms later
                 lead = self.zone_cnt + self.margin_cnt + int(
-                    f32(v_cnt_ms * (self.open_ms + self.scan_ms)))
+                    f32(v_cnt_ms * (self.open_ms + self.scan_ms + self.latency_ms)))
                 tail = imod(self.head + self.count, self.SIZE)
                 self.q_plant[tail] = p
                 self.q_id[tail] = new_pos[k]

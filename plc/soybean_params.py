@@ -48,7 +48,8 @@ PARAMS: tuple[Param, ...] = (
     Param("sensor_sample_ms", "ms", 4, 1, 100,
           "BL-200NMZ sampling period 4 ms without averaging (sec. 2.1.1)"),
     Param("interrupt_ms", "ms", 2, 1, 255,
-          "adaptive (ours): timed interrupt 0 period (SMB34) that samples AIW16/AIW18 and HC0"),
+          "adaptive (ours): timed interrupt 0 period (SMB34); INT0 samples AIW16/AIW18 and HC0, "
+          "classifies and writes Q0.0"),
     Param("counts_per_m", "counts/m", 10000, 100, 32767,
           "tacho wheel: 500 ppr x4 on a 200 mm wheel = 10000 counts per metre"),
     Param("stuck_mm", "mm", 45, 10, 2000,
@@ -70,6 +71,9 @@ PARAMS: tuple[Param, ...] = (
     Param("dz_mm", "mm", 15, 0, 100,
           "adaptive (ours): largest difference between the two beams' distances of one stem: "
           "a stem leaning up to 8 deg across the row over the 100 mm between the beams"),
+    Param("servo_latency_ms", "ms", 2, 0, 100,
+          "ours: from the comb command (Q0.0) to the servo drive acting on it (its RS485 link, "
+          "sec. 2.1.3); the comb window opens this much earlier"),
 )
 
 #: status words the program writes after the parameter block (read-only to clients)

@@ -192,6 +192,7 @@ class SoybeanProgram(ScanProgram):
         self.scheduler.margin_cnt = int(f32(float(self.pb.comb_margin_mm) * cpm))
         self.scheduler.open_ms = self.pb.servo_open_ms
         self.scheduler.lag_ms = self.pb.sensor_lag_ms
+        self.scheduler.latency_ms = self.pb.servo_latency_ms
         # the comb command goes out at the first INT0 (adaptive) or scan past its time
         if self.adaptive:
             self.scheduler.scan_ms = self.pb.interrupt_ms

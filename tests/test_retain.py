@@ -73,7 +73,7 @@ def test_the_block_and_the_counters_come_back_after_a_restart(tmp_path, engine):
     doc = json.loads(path.read_text())
     assert doc["params"][N_MM] == 12 and doc["counters"]["classifier.plants"] == kept[0]
     prog2, _, msgs2, rt2 = _run(path, engine, scans=1)
-    assert msgs2[0].startswith(f"retain: restored the parameter block (27 words) and "
+    assert msgs2[0].startswith(f"retain: restored the parameter block (28 words) and "
                                f"fault_events 0, classifier.plants {kept[0]}")
     assert prog2.pb.n_mm == 12 and rt2.image.get_word("V", SOY.hold_start + 2 * N_MM) == 12
     assert (prog2.classifier.plants, prog2.classifier.objects) >= kept[:2]
@@ -161,7 +161,7 @@ def test_a_parameter_written_over_modbus_survives_sigkill_and_restart(tmp_path):
         p.communicate(timeout=30)
     regs, out, err = _restarted(path)
     assert regs == [12]
-    assert f"retain: restored the parameter block (27 words)" in err
+    assert f"retain: restored the parameter block (28 words)" in err
     assert json.loads(out)["retain"]["restored"] is True
 
 

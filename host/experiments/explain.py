@@ -77,6 +77,10 @@ class ExplainTap:
         if not self.program.interrupt_period_ms:
             self.records.append((now_ms, image.HC[0], image.AIW[8], image.AIW[9]))
 
+    def write_interrupt_outputs(self, image, t_ms: int) -> None:
+        """The adaptive model decides in INT0: its decisions at the interrupt's time."""
+        self.write_outputs(image, t_ms)
+
     def write_outputs(self, image, now_ms: int) -> None:
         c = self.program.classifier
         hc = image.HC[0]

@@ -748,6 +748,7 @@ VAR_INPUT
     open_ms : INT := 60;
     lag_ms : INT := 5;
     scan_ms : INT := 10;
+    latency_ms : INT;
     counts_per_mm : REAL := 10.0;
 END_VAR
 VAR_OUTPUT
@@ -812,7 +813,7 @@ END_VAR
         ELSE
             v_cnt_ms := ((MAX(speed_mm_s, 0.0) / 1000.0) * counts_per_mm);
             p := (new_pos[k] - TRUNC((v_cnt_ms * INT_TO_REAL(lag_ms))));
-            lead := ((zone_cnt + margin_cnt) + TRUNC((v_cnt_ms * INT_TO_REAL((open_ms + scan_ms)))));
+            lead := ((zone_cnt + margin_cnt) + TRUNC((v_cnt_ms * INT_TO_REAL(((open_ms + scan_ms) + latency_ms)))));
             tail := ((head + count) MOD SIZE);
             q_plant[tail] := p;
             q_id[tail] := new_pos[k];

@@ -29,6 +29,7 @@ STRUCT
     upper_min_x10_mm : INT := 37;   (* mm x10 *)
     leaf_max_x10_mm : INT := 150;   (* mm x10 *)
     dz_mm : INT := 15;   (* mm *)
+    servo_latency_ms : INT := 2;   (* ms *)
 END_STRUCT;
 END_TYPE
 
@@ -64,7 +65,8 @@ END_VAR
         (a.stem_min_x10_mm = b.stem_min_x10_mm) AND
         (a.upper_min_x10_mm = b.upper_min_x10_mm) AND
         (a.leaf_max_x10_mm = b.leaf_max_x10_mm) AND
-        (a.dz_mm = b.dz_mm);
+        (a.dz_mm = b.dz_mm) AND
+        (a.servo_latency_ms = b.servo_latency_ms);
 END_FUNCTION
 
 FUNCTION SoybeanParamBlock_valid : BOOL
@@ -98,6 +100,7 @@ END_VAR
         (p.upper_min_x10_mm >= 0) AND (p.upper_min_x10_mm <= 500) AND
         (p.leaf_max_x10_mm >= 10) AND (p.leaf_max_x10_mm <= 2000) AND
         (p.dz_mm >= 0) AND (p.dz_mm <= 100) AND
+        (p.servo_latency_ms >= 0) AND (p.servo_latency_ms <= 100) AND
         (p.d_min_mm < p.d_max_mm) AND
         (p.spacing_a_mm <= p.spacing_b_mm) AND
         (p.c_min < p.c_leaf);
@@ -291,6 +294,7 @@ END_VAR
         scheduler.margin_cnt := TRUNC((INT_TO_REAL(pb.comb_margin_mm) * apply_cpm));
         scheduler.open_ms := pb.servo_open_ms;
         scheduler.lag_ms := pb.sensor_lag_ms;
+        scheduler.latency_ms := pb.servo_latency_ms;
         IF adaptive THEN
             scheduler.scan_ms := pb.interrupt_ms;
         ELSE
@@ -336,6 +340,7 @@ END_VAR
             scheduler.margin_cnt := TRUNC((INT_TO_REAL(pb.comb_margin_mm) * apply_cpm));
             scheduler.open_ms := pb.servo_open_ms;
             scheduler.lag_ms := pb.sensor_lag_ms;
+            scheduler.latency_ms := pb.servo_latency_ms;
             IF adaptive THEN
                 scheduler.scan_ms := pb.interrupt_ms;
             ELSE
