@@ -251,7 +251,10 @@ class SoybeanProgram(ScanProgram):
         hc: DINT = self.hc0
         v: REAL = self.speed(hc, self.now)
         self.q_cnt = int(f32(f32(f32(v * self.sensor_ms) / 1000.0) * self.counts_per_mm))
-        if not (self.adaptive and self.int0_ran):
+        # the adaptive model's INT0 owns the counters, the classifier and the scheduler: on a
+        # PLC it may interrupt this scan anywhere, so the scan does not call them then
+        in_int0: BOOL = self.adaptive and self.int0_ran
+        if not in_int0:
             # the paper's models, and the adaptive one where no timed interrupt runs: one
             # record a scan
             self._record(hc, self.raw_lo, self.raw_up, self.q_cnt, self.faults == 0)
@@ -278,7 +281,12 @@ class SoybeanProgram(ScanProgram):
         self.faults = now_faults
         if self.hold_active and dint_diff(hc, self.hold_from) >= self.hold_cnt:
             self.hold_active = False
-        self._comb(hc, v)
+        if in_int0:
+            # the comb as the last INT0 left it (one BOOL read), with this scan's faults
+            self.comb_open = self.scheduler.comb_open or self.faults != 0 or self.hold_active
+            self.q_comb = self.comb_open
+        else:
+            self._comb(hc, v)
         self.q_fault = self.faults != 0
         # status words (STATUS_WORDS order)
         self.status[0] = self.classifier.plants

@@ -473,6 +473,28 @@ def test_int0_writes_the_comb_command_at_once():
     assert img.Q[0] & 2 == 0                   # no fault, and Q0.1 is the scan's
 
 
+def test_the_scan_leaves_the_adaptive_models_fbs_to_int0():
+    """Once INT0 ran, the main scan calls neither the classifier nor the scheduler (on a PLC
+    INT0 may interrupt it anywhere): Q0.0 stays as the last INT0 left it, even where the
+    scan's own position is past a window's opening, until the next INT0."""
+    f = RawFeed(model="adaptive")
+    f.scan(FAR, FAR, 0)
+    prog, img = f.prog, f.img
+    prog.scheduler(1, [5000] + [0] * 4, 4000, 0.0)
+    open_at = prog.scheduler.q_open[prog.scheduler.head]
+    img.AIW[8], img.AIW[9] = FAR, FAR
+    img.HC[0] = open_at - 1
+    prog.interrupt(img, 12)
+    objects = prog.classifier.objects
+    img.HC[0] = open_at + 5
+    img.update_system_bits(False, 20)
+    prog.scan(img, 20)
+    assert img.Q[0] & 1 == 0 and not prog.comb_open and prog.lower.c == 0
+    assert prog.classifier.objects == objects
+    prog.interrupt(img, 22)
+    assert img.Q[0] & 1 == 1
+
+
 def test_every_parameter_reaches_its_function_block():
     """The V-memory block in the FBs' units: lengths in encoder counts (counts_per_m / 1000
     per mm), the calibration of formula (1) in mm per raw count, times in ms."""

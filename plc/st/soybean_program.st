@@ -187,6 +187,7 @@ VAR_TEMP
     apply_cpm : REAL;
     hc : DINT;
     v : REAL;
+    in_int0 : BOOL;
     now_faults : INT;
 END_VAR
 VAR CONSTANT
@@ -360,7 +361,8 @@ END_VAR
     speed(hc := hc, now := now);
     v := speed.mm_per_s;
     q_cnt := TRUNC((((v * INT_TO_REAL(sensor_ms)) / 1000.0) * counts_per_mm));
-    IF NOT (adaptive AND int0_ran) THEN
+    in_int0 := (adaptive AND int0_ran);
+    IF NOT in_int0 THEN
         record_hc := hc;
         record_raw_lo := raw_lo;
         record_raw_up := raw_up;
@@ -434,19 +436,24 @@ END_VAR
     IF (hold_active AND (dint_diff(hc, hold_from) >= hold_cnt)) THEN
         hold_active := FALSE;
     END_IF;
-    comb_hc := hc;
-    comb_v := v;
-    scheduler(n_new := 0,
-              new_pos := classifier.new_pos,
-              pos := comb_hc,
-              speed_mm_s := comb_v,
-              cancel_now := FALSE,
-              cancel_pos := 0,
-              new_early := classifier.new_early,
-              new_late := classifier.new_late);
-    comb_sched := scheduler.comb_open;
-    comb_open := (comb_sched OR (faults <> 0) OR hold_active);
-    q_comb := comb_open;
+    IF in_int0 THEN
+        comb_open := (scheduler.comb_open OR (faults <> 0) OR hold_active);
+        q_comb := comb_open;
+    ELSE
+        comb_hc := hc;
+        comb_v := v;
+        scheduler(n_new := 0,
+                  new_pos := classifier.new_pos,
+                  pos := comb_hc,
+                  speed_mm_s := comb_v,
+                  cancel_now := FALSE,
+                  cancel_pos := 0,
+                  new_early := classifier.new_early,
+                  new_late := classifier.new_late);
+        comb_sched := scheduler.comb_open;
+        comb_open := (comb_sched OR (faults <> 0) OR hold_active);
+        q_comb := comb_open;
+    END_IF;
     q_fault := (faults <> 0);
     status[0] := classifier.plants;
     status[1] := classifier.objects;
