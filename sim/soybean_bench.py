@@ -76,7 +76,7 @@ class SoybeanBench:
 
     def write_interrupt_outputs(self, image, t_ms: int) -> None:
         """Q0.0 as a timed interrupt wrote it (an immediate output) reaches the servo at once."""
-        self.comb.set_command(bool(image.Q[0] & 0x01), t_ms)
+        self.write_outputs(image, t_ms)
 
     def close(self) -> None:
         pass
