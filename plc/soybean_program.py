@@ -18,7 +18,8 @@ INT0 takes HC0, AIW16 and AIW18, runs the record counters, the classifier and th
 scheduler on that sample and writes Q0.0 at once (an immediate output, ``=I Q0.0`` on the
 S7-200 SMART; in IEC terms a 2 ms task that writes its outputs as it ends), so the 4 ms sensor
 is seen in full, a decision is taken within 2 ms of its sample and the comb command goes out
-within 2 ms of its time (the scheduler's lead counts one interrupt period, not one 10 ms scan).
+within 2 ms of its time (the scheduler's lead counts one interrupt period, not one 10 ms scan;
+where no timed interrupt runs, the scan records the samples and the lead counts its 10 ms).
 OB1 keeps the 10 ms scan: the belt speed, the faults, the parameter block, the status words and
 Q0.0 again at the scan's position.
 
@@ -193,11 +194,6 @@ class SoybeanProgram(ScanProgram):
         self.scheduler.open_ms = self.pb.servo_open_ms
         self.scheduler.lag_ms = self.pb.sensor_lag_ms
         self.scheduler.latency_ms = self.pb.servo_latency_ms
-        # the comb command goes out at the first INT0 (adaptive) or scan past its time
-        if self.adaptive:
-            self.scheduler.scan_ms = self.pb.interrupt_ms
-        else:
-            self.scheduler.scan_ms = 10
         self.scheduler.counts_per_mm = cpm
         self.stuck_cnt = int(f32(float(self.pb.stuck_mm) * cpm))
         self.hold_cnt = int(f32(float(self.pb.fault_hold_mm) * cpm))
@@ -243,6 +239,8 @@ class SoybeanProgram(ScanProgram):
             # sample through the counters, the classifier and the scheduler, Q0.0 at once. The
             # faults, the hold and the speed are the last scan's
             if self.adaptive:
+                # a window it queues is commanded at the first INT0 past its time
+                self.scheduler.scan_ms = self.pb.interrupt_ms
                 self._record(self.hc0, self.raw_lo, self.raw_up, self.q_cnt, self.faults == 0)
                 self._comb(self.hc0, self.speed.mm_per_s)
                 self.int0_ran = True
@@ -256,7 +254,9 @@ class SoybeanProgram(ScanProgram):
         in_int0: BOOL = self.adaptive and self.int0_ran
         if not in_int0:
             # the paper's models, and the adaptive one where no timed interrupt runs: one
-            # record a scan
+            # record a scan, and a window it queues is commanded at the first scan past its
+            # time (the lead counts a 10 ms scan, not an interrupt period)
+            self.scheduler.scan_ms = 10
             self._record(hc, self.raw_lo, self.raw_up, self.q_cnt, self.faults == 0)
         self.int0_ran = False
         # faults from this scan's values

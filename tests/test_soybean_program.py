@@ -495,6 +495,38 @@ def test_the_scan_leaves_the_adaptive_models_fbs_to_int0():
     assert img.Q[0] & 1 == 1
 
 
+def test_the_comb_lead_counts_the_period_of_whatever_records_the_samples():
+    """A window is commanded at the first call past its time of the task that queued it: the
+    adaptive model's lead counts one interrupt period while INT0 runs, a 10 ms scan where no
+    timed interrupt runs (a host without INT0: the scan records and sets Q0.0), and the
+    interrupt period again once INT0 runs. The paper's models always count the scan."""
+    with_int0 = RawFeed(model="adaptive", interrupt_ms=3)
+    without = RawFeed(model="adaptive", interrupt_ms=3)
+    paper = RawFeed(model="paper-optimized")
+    for k in range(6):
+        with_int0.scan(FAR, FAR, 60)
+        assert with_int0.prog.scheduler.scan_ms == 3 and with_int0.prog.int0_ran is False
+        img = without.img
+        img.HC[0] = without.hc = without.hc + 60
+        img.update_system_bits(k == 0, without.now)
+        without.prog.scan(img, without.now)
+        without.now += 10
+        assert without.prog.scheduler.scan_ms == 10
+        paper.scan(FAR, FAR, 60)
+        assert paper.prog.scheduler.scan_ms == 10
+    without.prog.interrupt(without.img, without.now + 3)
+    assert without.prog.scheduler.scan_ms == 3
+    # what the period means: the same plant at the same speed, queued with a scan's lead,
+    # opens its window 7 ms of travel (6 counts a ms) earlier than with a 3 ms INT0's
+    opens = []
+    for scan_ms in (10, 3):
+        s = without.prog.scheduler
+        s.scan_ms = scan_ms
+        s(1, [90000] + [0] * 4, 80000, 600.0)
+        opens.append(s.q_open[s.head + s.count - 1])
+    assert opens[1] - opens[0] == 7 * 6
+
+
 def test_every_parameter_reaches_its_function_block():
     """The V-memory block in the FBs' units: lengths in encoder counts (counts_per_m / 1000
     per mm), the calibration of formula (1) in mm per raw count, times in ms."""
@@ -524,10 +556,8 @@ def test_every_parameter_reaches_its_function_block():
             1000, 3200, 5000, 5)
         assert prog.slope == pytest.approx(0.0007 * 10) and prog.intercept == pytest.approx(81.0)
         assert prog.adaptive and prog.interrupt_period_ms == 3
-        assert s.scan_ms == 3         # the comb command goes out at the first INT0 past due
     paper = SoybeanProgram(SoybeanParams(model="paper-optimized"))
     assert not paper.adaptive and paper.interrupt_period_ms == 0
-    assert paper.scheduler.scan_ms == 10      # ... or, without INT0, the first scan
     assert not paper.lower.settle and not paper.upper.settle
 
 

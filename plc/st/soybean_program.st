@@ -201,6 +201,7 @@ VAR CONSTANT
 END_VAR
     IF int0 THEN
         IF adaptive THEN
+            scheduler.scan_ms := pb.interrupt_ms;
             record_hc := hc0;
             record_raw_lo := raw_lo;
             record_raw_up := raw_up;
@@ -296,11 +297,6 @@ END_VAR
         scheduler.open_ms := pb.servo_open_ms;
         scheduler.lag_ms := pb.sensor_lag_ms;
         scheduler.latency_ms := pb.servo_latency_ms;
-        IF adaptive THEN
-            scheduler.scan_ms := pb.interrupt_ms;
-        ELSE
-            scheduler.scan_ms := 10;
-        END_IF;
         scheduler.counts_per_mm := apply_cpm;
         stuck_cnt := TRUNC((INT_TO_REAL(pb.stuck_mm) * apply_cpm));
         hold_cnt := TRUNC((INT_TO_REAL(pb.fault_hold_mm) * apply_cpm));
@@ -342,11 +338,6 @@ END_VAR
             scheduler.open_ms := pb.servo_open_ms;
             scheduler.lag_ms := pb.sensor_lag_ms;
             scheduler.latency_ms := pb.servo_latency_ms;
-            IF adaptive THEN
-                scheduler.scan_ms := pb.interrupt_ms;
-            ELSE
-                scheduler.scan_ms := 10;
-            END_IF;
             scheduler.counts_per_mm := apply_cpm;
             stuck_cnt := TRUNC((INT_TO_REAL(pb.stuck_mm) * apply_cpm));
             hold_cnt := TRUNC((INT_TO_REAL(pb.fault_hold_mm) * apply_cpm));
@@ -363,6 +354,7 @@ END_VAR
     q_cnt := TRUNC((((v * INT_TO_REAL(sensor_ms)) / 1000.0) * counts_per_mm));
     in_int0 := (adaptive AND int0_ran);
     IF NOT in_int0 THEN
+        scheduler.scan_ms := 10;
         record_hc := hc;
         record_raw_lo := raw_lo;
         record_raw_up := raw_up;
