@@ -18,6 +18,7 @@ class LoopThread:
     _thread: threading.Thread | None = None
     _loop: asyncio.AbstractEventLoop | None = None
     _stop: asyncio.Event | None = None
+    _wake: asyncio.Event | None = None
 
     def open(self, image) -> None:
         self._closing = threading.Event()       # close() asked for it
@@ -35,6 +36,7 @@ class LoopThread:
     async def _main(self) -> None:
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
+        self._wake = asyncio.Event()
         self._ready.set()
         if self._closing.is_set():              # closed before the loop was running
             self._stop.set()
@@ -44,11 +46,27 @@ class LoopThread:
         raise NotImplementedError
 
     async def _sleep(self, seconds: float) -> None:
-        """Wait ``seconds``, or less when the link is being closed."""
+        """Wait ``seconds``, or less when the link is being closed or ``wake()`` was called
+        (since the last sleep ended: a call while the loop was busy ends the next sleep at
+        once, so none is lost)."""
+        if self._stop.is_set():
+            return
         try:
-            await asyncio.wait_for(self._stop.wait(), seconds)
+            await asyncio.wait_for(self._wake.wait(), seconds)
         except asyncio.TimeoutError:
             pass
+        if not self._stop.is_set():          # (closing: every sleep ends at once from now)
+            self._wake.clear()
+
+    def wake(self) -> None:
+        """From any thread: end the loop's current (or next) ``_sleep`` now, to send what the
+        scan has just queued without waiting for the next poll."""
+        loop, ev = self._loop, self._wake
+        if loop is not None and ev is not None:
+            try:
+                loop.call_soon_threadsafe(ev.set)
+            except RuntimeError:
+                pass                         # the loop has ended
 
     def close(self) -> None:
         if self._thread is None:
@@ -60,6 +78,7 @@ class LoopThread:
         if self._loop is not None and self._stop is not None:
             try:
                 self._loop.call_soon_threadsafe(self._stop.set)
+                self._loop.call_soon_threadsafe(self._wake.set)
             except RuntimeError:
                 pass                         # the loop has ended by itself
         self._thread.join(5.0)

@@ -33,13 +33,14 @@ class Program(Protocol):
     """What the runtime executes each cycle (the OB1 of an S7 program).
 
     A program may also have a timed interrupt (INT0 of an S7-200 SMART, SMB34): an attribute
-    ``interrupt_period_ms`` (0 = off) and a method ``interrupt(image, t_ms)``. The runtime runs
-    the interrupts due since the previous scan, in time order, before the scan's input phase;
-    drivers with ``read_interrupt_inputs(image, t_ms)`` refresh the image for each of them, and
-    drivers with ``write_interrupt_outputs(image, t_ms)`` take the outputs an interrupt wrote
-    (its immediate outputs) at its time ``t_ms``. In virtual time that is exact; in real time
-    the interrupts of a cycle run together at its start, so a driver of a real device gets an
-    interrupt's output up to one cycle after ``t_ms``.
+    ``interrupt_period_ms`` (0 = off) and a method ``interrupt(image, t_ms)``. Every interrupt
+    due at or before a scan's time runs before that scan's input phase, in time order; drivers
+    with ``read_interrupt_inputs(image, t_ms)`` refresh the image for each of them, and drivers
+    with ``write_interrupt_outputs(image, t_ms)`` take the outputs an interrupt wrote (its
+    immediate outputs) at its time ``t_ms``. In virtual time the interrupts between two scans
+    run with the later scan (their times are exact all the same); in real time each runs at
+    its own time, between the scans (a driver of a real device, the servo link, gets an
+    interrupt's output then, not at the next scan), and ``ScanStats`` counts how late.
     """
 
     def scan(self, image: ProcessImage, now_ms: int) -> None: ...
@@ -166,6 +167,8 @@ class ScanStats:
         self.lateness = Histogram()
         self.duration_ns = RecentSamples("q")
         self.lateness_ns = RecentSamples("q")
+        self.interrupts = 0                  # timed interrupts run
+        self.interrupt_lateness = Histogram()   # real time: how late each ran (ns)
         self.overrun_at_ms: list[int] = []   # logical times of the scans that overran (first 100)
         # overruns in which the scan thread was on the CPU for less than half the time from its
         # deadline to the end of its scan: kept off it (the host preempting the virtual CPU,
@@ -196,6 +199,11 @@ class ScanStats:
             "overruns": self.overruns,
             "overruns_off_cpu": self.overruns_off_cpu,
             "skipped_ticks": self.skipped_ticks,
+            "interrupts": self.interrupts,
+            "interrupt_lateness_ms": {
+                "p50": round(self.interrupt_lateness.percentile(50) / 1e6, 4),
+                "p99": round(self.interrupt_lateness.percentile(99) / 1e6, 4),
+                "max": round(self.interrupt_lateness.max / 1e6, 4)},
         }
 
 
@@ -362,8 +370,32 @@ class Runtime:
             program.interrupt(image, t)
             for d in self._interrupt_out:
                 d.write_interrupt_outputs(image, t)
+            self.stats.interrupts += 1
             t += period
         self._next_interrupt_ms = t
+
+    def _interrupts_at_their_times(self, tick_ms: int, t0_ns: int) -> None:
+        """Real time: the interrupts due before the scan at ``tick_ms`` (after the previous
+        tick; after skipped ticks those of the last cycle only, as ``_run_interrupts``), each
+        at its own time ``t0_ns + t``; the one at ``tick_ms`` itself runs with the scan."""
+        period = getattr(self.program, "interrupt_period_ms", 0)
+        t = self._next_interrupt_ms
+        if not period or t is None:
+            return
+        earliest = tick_ms - self.cycle_ms + 1
+        if t < earliest:
+            t += -(-(earliest - t) // period) * period
+            self._next_interrupt_ms = t
+        clock = self.clock
+        while t < tick_ms and not self._stop.is_set():
+            due = t0_ns + t * 1_000_000
+            clock.wait_until(due, self._stop)
+            if self._stop.is_set():
+                return
+            if self.keep_samples:
+                self.stats.interrupt_lateness.add(max(0, clock.now_ns() - due))
+            self._run_interrupts(period, t)
+            t = self._next_interrupt_ms
 
     def run(self, scans: int | None = None, duration_ms: int | None = None) -> ScanStats:
         """Run until ``scans`` scans were made, the logical time reached ``duration_ms``, or a
@@ -401,6 +433,8 @@ class Runtime:
                 if target_scans is not None and stats.scans >= target_scans:
                     break
                 deadline = t0 + self.tick * cycle_ns
+                if clock.realtime:
+                    self._interrupts_at_their_times(self.now_ms, t0)
                 clock.wait_until(deadline, self._stop)
                 if self._stop.is_set():
                     break

@@ -1,10 +1,13 @@
 """The servo drive link: a Modbus RTU master (pymodbus async client) that sends the comb
 command to the drive and reads its status back, without ever blocking the scan.
 
-The scan only touches two queues: ``write_outputs`` queues a command when Q0.0 changes and
-``read_inputs`` copies the last status the link thread received into the image. The link's own
-asyncio loop (a thread of its own) sends queued commands first, polls the status every
-``poll_ms``, counts timeouts and exception replies, and reconnects by itself.
+The scan only touches two queues: ``write_outputs`` (and ``write_interrupt_outputs``, after a
+timed interrupt that wrote Q0.0 as an immediate output) queues a command when Q0.0 changes and
+wakes the link, and ``read_inputs`` copies the last status the link thread received into the
+image. The link's own asyncio loop (a thread of its own) sends a queued command at once (not
+after the pause between status polls: that cost a comb command 35 ms on the median, up to the
+whole ``poll_ms``), polls the status every ``poll_ms``, counts timeouts and exception replies,
+and reconnects by itself.
 
 Image (V memory after the soybean status words, and M0.0):
 
@@ -152,3 +155,8 @@ class ServoLink(LoopThread):
             if len(self._commands) > 8:      # a dead link: only the newest command matters
                 self._commands.clear()
             self._commands.append(cmd)
+            self.wake()                      # sent now, not after the status poll's pause
+
+    def write_interrupt_outputs(self, image: ProcessImage, t_ms: int) -> None:
+        """Q0.0 as a timed interrupt wrote it (an immediate output): queued at its time."""
+        self.write_outputs(image, t_ms)

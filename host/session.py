@@ -73,7 +73,8 @@ def _timing(rt, log) -> dict:
     s = rt.stats.summary()
     return {"scans": s["scans"], "scan_us": s["scan_us"], "lateness_ms": s["lateness_ms"],
             "overruns": s["overruns"], "overruns_off_cpu": s["overruns_off_cpu"],
-            "skipped_ticks": s["skipped_ticks"],
+            "skipped_ticks": s["skipped_ticks"], "interrupts": s["interrupts"],
+            "interrupt_lateness_ms": s["interrupt_lateness_ms"],
             "stopped_early": rt.stop_requested,
             **(log.summary() if log is not None else {"log": []})}
 

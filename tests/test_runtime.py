@@ -114,6 +114,86 @@ def test_after_skipped_ticks_only_the_last_cycles_interrupts_run_in_their_phase(
     assert seen == [0, 4, 8, 32, 36, 40]
 
 
+class _IntLog:
+    """A program with a ``period`` ms interrupt, and a driver of its immediate outputs that
+    notes the clock's time at each (the log: what ran, at which logical and clock time)."""
+
+    def __init__(self, clock, period=2, costs_ms=()):
+        self.clock, self.log = clock, []
+        self.interrupt_period_ms = period
+        self.costs = [c * 1_000_000 for c in costs_ms]
+        outer = self
+
+        class D(Driver):
+            def write_interrupt_outputs(self, image, t_ms):
+                outer.log.append(("int-write", t_ms, image.Q[0], outer.clock.now_ns()))
+
+        self.driver = D()
+
+    def interrupt(self, image, t_ms):
+        image.Q[0] = t_ms & 0xFF
+
+    def scan(self, image, now_ms):
+        self.log.append(("scan", now_ms, None, self.clock.now_ns()))
+        if self.costs and hasattr(self.clock, "costs"):
+            self.clock.t += self.costs.pop(0)
+        self.log.append(("scan-end", now_ms, None, self.clock.now_ns()))
+
+
+def test_in_real_time_each_interrupt_runs_at_its_own_time_between_the_scans():
+    """Real time: a 2 ms interrupt in the 10 ms cycle runs (and hands its immediate output
+    over) at its own time, not with the next scan; the order of everything is virtual time's."""
+    logs = {}
+    for name, clock in (("virtual", VirtualClock()), ("real", RealClock())):
+        p = _IntLog(clock)
+        rt = Runtime(p, [p.driver], clock=clock)
+        rt.realtime_priority = False
+        rt.run(scans=12)
+        logs[name] = p.log
+        assert rt.stats.interrupts == 56          # 0, 2, ... 110
+    strip = [e[:3] for e in logs["virtual"] if e[0] != "scan-end"]
+    assert strip == [e[:3] for e in logs["real"] if e[0] != "scan-end"]
+    assert [e[1] for e in strip if e[0] == "int-write"] == list(range(0, 112, 2))
+    # the clock at each interrupt: 2 ms apart in real time (they ran together before)
+    real = [e for e in logs["real"] if e[0] == "int-write"]
+    t0 = real[0][3]
+    late_ms = sorted((ns - t0) / 1e6 - t for _, t, _, ns in real)
+    assert late_ms[len(late_ms) // 2] < 1.5       # median; with the scan it was 4 ms
+    gaps = sorted((b[3] - a[3]) / 1e6 for a, b in zip(real, real[1:]))
+    assert 1.0 < gaps[len(gaps) // 2] < 3.0
+
+
+@given(st.lists(st.integers(0, 35), min_size=1, max_size=30), st.sampled_from([2, 3, 4, 10]))
+@settings(max_examples=150, deadline=None)
+def test_realtime_interrupts_wait_for_their_time_and_keep_their_phase(costs_ms, period):
+    """Whatever the scans cost: each interrupt runs at or after its own time (exactly then
+    when the scan before it had ended), before the scan at or after it; all those of the cycle
+    before a scan ran, on the period's phase; an overrun loses the interrupts of the skipped
+    ticks, as virtual time's replay does."""
+    clock = FakeClock([])
+    p = _IntLog(clock, period, costs_ms)
+    rt = Runtime(p, [p.driver], clock=clock)
+    rt.run(scans=len(costs_ms) + 1)
+    log = p.log
+    ints = [(t, ns) for kind, t, _, ns in log if kind == "int-write"]
+    assert all(ns >= t * 1_000_000 for t, ns in ints)
+    end = 0
+    for kind, t, _, ns in log:
+        if kind == "scan-end":
+            end = ns
+        elif kind == "int-write" and end <= t * 1_000_000:
+            assert ns == t * 1_000_000
+    assert all(t % period == 0 for t, _ in ints)
+    assert [t for t, _ in ints] == sorted({t for t, _ in ints})
+    scans = [t for kind, t, _, _ in log if kind == "scan"]
+    for now in scans:
+        i = next(k for k, e in enumerate(log) if e[:2] == ("scan", now))
+        before = {e[1] for e in log[:i] if e[0] == "int-write"}
+        assert {t for t in range(0, now + 1, period) if t > now - 10} <= before
+        assert all(e[1] > now for e in log[i:] if e[0] == "int-write")
+    assert rt.stats.interrupts == len(ints)
+
+
 def test_first_scan_bit_only_on_first_scan():
     seen = []
 
