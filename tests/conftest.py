@@ -56,10 +56,15 @@ def _longest_files_first(items) -> None:
 
 # the experiments' figures index (host.plots_index): a test's figures never land in the
 # working folder's out/plots-index.json
+import atexit as _atexit  # noqa: E402
+import shutil as _shutil  # noqa: E402
 import tempfile as _tempfile  # noqa: E402
 
-os.environ.setdefault("FIELDPLC_PLOTS_INDEX",
-                      os.path.join(_tempfile.mkdtemp(prefix="fieldplc-plots-"), "index.json"))
+if "FIELDPLC_PLOTS_INDEX" not in os.environ:
+    # made by the first pytest process (its workers inherit it) and removed when it ends
+    _plots_dir = _tempfile.mkdtemp(prefix="fieldplc-plots-")
+    os.environ["FIELDPLC_PLOTS_INDEX"] = os.path.join(_plots_dir, "index.json")
+    _atexit.register(_shutil.rmtree, _plots_dir, True)
 # every `serve` of a test starts cold unless the test names its own --retain file (one test's
 # parameter writes must not reach the next through out/retain-*.json)
 os.environ.setdefault("FIELDPLC_RETAIN", "off")

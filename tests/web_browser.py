@@ -36,7 +36,21 @@ def browser(width: int = 1280, height: int = 1500):
               "--disable-sync", "--disable-dev-shm-usage", f"--user-data-dir={profile}",
               f"--window-size={width},{height}"):
         opts.add_argument(a)
-    return webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+    try:
+        drv = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+    except BaseException:
+        shutil.rmtree(profile, ignore_errors=True)
+        raise
+    quit_browser = drv.quit
+
+    def quit_and_remove_profile():
+        try:
+            quit_browser()
+        finally:
+            shutil.rmtree(profile, ignore_errors=True)
+
+    drv.quit = quit_and_remove_profile
+    return drv
 
 
 def screenshot(url: str, path: str, wait_s: float = 6.0) -> None:
