@@ -18,7 +18,6 @@ class LoopThread:
     _thread: threading.Thread | None = None
     _loop: asyncio.AbstractEventLoop | None = None
     _stop: asyncio.Event | None = None
-    _wake: asyncio.Event | None = None
 
     def open(self, image) -> None:
         self._closing = threading.Event()       # close() asked for it
@@ -36,7 +35,7 @@ class LoopThread:
     async def _main(self) -> None:
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
-        self._wake = asyncio.Event()
+        self._wakes: dict[str, asyncio.Event] = {}
         self._ready.set()
         if self._closing.is_set():              # closed before the loop was running
             self._stop.set()
@@ -45,28 +44,44 @@ class LoopThread:
     async def _run(self) -> None:
         raise NotImplementedError
 
-    async def _sleep(self, seconds: float) -> None:
-        """Wait ``seconds``, or less when the link is being closed or ``wake()`` was called
-        (since the last sleep ended: a call while the loop was busy ends the next sleep at
-        once, so none is lost)."""
+    async def _sleep(self, seconds: float, channel: str = "") -> None:
+        """Wait ``seconds``, or less when the link is being closed or ``wake(channel)`` was
+        called (since the last sleep of that channel ended: a call while the loop was busy
+        ends the next sleep at once, so none is lost). A link with several loops (one per
+        remote module) gives each its own channel."""
         if self._stop.is_set():
             return
+        ev = self._wakes.get(channel)
+        if ev is None:
+            ev = self._wakes[channel] = asyncio.Event()
         try:
-            await asyncio.wait_for(self._wake.wait(), seconds)
+            await asyncio.wait_for(ev.wait(), seconds)
         except asyncio.TimeoutError:
             pass
         if not self._stop.is_set():          # (closing: every sleep ends at once from now)
-            self._wake.clear()
+            ev.clear()
 
-    def wake(self) -> None:
-        """From any thread: end the loop's current (or next) ``_sleep`` now, to send what the
-        scan has just queued without waiting for the next poll."""
-        loop, ev = self._loop, self._wake
-        if loop is not None and ev is not None:
+    def wake(self, channel: str = "") -> None:
+        """From any thread: end the current (or next) ``_sleep`` of ``channel`` now, to send
+        what the scan has just queued without waiting for the next poll."""
+        loop = self._loop
+        if loop is not None:
             try:
-                loop.call_soon_threadsafe(ev.set)
+                loop.call_soon_threadsafe(self._wake_in_loop, channel)
             except RuntimeError:
                 pass                         # the loop has ended
+
+    def _wake_in_loop(self, channel: str | None) -> None:
+        """In the loop: set ``channel``'s event (every channel's, and the ones made from now
+        on, once ``_stop`` is set)."""
+        if self._stop.is_set():
+            for ev in self._wakes.values():
+                ev.set()
+            return
+        ev = self._wakes.get(channel)
+        if ev is None:
+            ev = self._wakes[channel] = asyncio.Event()
+        ev.set()
 
     def close(self) -> None:
         if self._thread is None:
@@ -78,7 +93,7 @@ class LoopThread:
         if self._loop is not None and self._stop is not None:
             try:
                 self._loop.call_soon_threadsafe(self._stop.set)
-                self._loop.call_soon_threadsafe(self._wake.set)
+                self._loop.call_soon_threadsafe(self._wake_in_loop, None)
             except RuntimeError:
                 pass                         # the loop has ended by itself
         self._thread.join(5.0)

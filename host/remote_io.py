@@ -30,8 +30,9 @@ process image: ``AIW16``, ``HC0``, ``I0.4``, ``Q0.0`` ...) to a register of one 
     address = 0
 
 A background thread (its own asyncio loop, one pymodbus client per module) reads every module's
-inputs each ``poll_ms`` and writes an output when the program changes it, so the scan never
-waits on the network: ``read_inputs`` copies the newest values into the image. An input not
+inputs each ``poll_ms`` and writes an output as soon as the program changes it (the scan, or a
+timed interrupt's immediate output, wakes its module's loop: not at its next poll), so the scan
+never waits on the network: ``read_inputs`` copies the newest values into the image. An input not
 refreshed for ``stale_ms`` is stale: it gets its ``on_stale`` value (by default the analog
 module's 32767, which the programs treat as a broken wire: fail safe), M0.1 is set, and
 VW1140 / VW1142 / VW1144 count the failed requests, the stale inputs and the polls (wrapping).
@@ -426,7 +427,7 @@ class RemoteIO(LoopThread):
             else:
                 self.polls += 1
                 self.last_error[mod.name] = ""
-            await self._sleep(max(0.0, t_next - time.monotonic()))
+            await self._sleep(max(0.0, t_next - time.monotonic()), mod.name)
         client.close()
 
     async def _run(self) -> None:
@@ -464,12 +465,23 @@ class RemoteIO(LoopThread):
         self._apply(image)
 
     def write_outputs(self, image: ProcessImage, now_ms: int) -> None:
+        woken = set()
         for p in self.config.outputs:
             v = image.read(p.point, signed=True)
             if self._last_out.get(p.point) != v:
                 self._last_out[p.point] = v
                 with self._lock:
                     self._pending[p.module][p.point] = v
+                if p.module not in woken:
+                    # its module sends it now, not after the pause to its next poll (the
+                    # comb's output module polls every 20 ms in examples/io/soybean.toml)
+                    woken.add(p.module)
+                    self.wake(p.module)
+
+    def write_interrupt_outputs(self, image: ProcessImage, t_ms: int) -> None:
+        """What a timed interrupt wrote (an immediate output, the adaptive model's Q0.0):
+        queued at its time, as the scan's outputs are after the scan."""
+        self.write_outputs(image, t_ms)
 
     def summary(self) -> dict:
         return {"config": self.config.path, "polls": self.polls, "errors": self.errors,

@@ -202,6 +202,44 @@ def test_inputs_come_from_the_modules_and_outputs_reach_the_world(tmp_path):
     assert io.errors == 0 and io.summary()["last_error"] == {}
 
 
+def test_a_changed_output_goes_out_at_once_not_at_its_modules_next_poll(tmp_path):
+    """The comb's output module polled every 500 ms: Q0.0 changed by the scan reaches the
+    module within the scan and one request (it waited for the module's next poll: 250 ms on
+    the median)."""
+    text = _config(tmp_path, patient=True).read_text()
+    text = re.sub(r"(\[modules\.dout\][^\[]*?)poll_ms = \d+", r"\g<1>poll_ms = 500", text)
+    assert "poll_ms = 500" in text
+    (tmp_path / "io.toml").write_text(text)
+    cfg = load_io_config(str(tmp_path / "io.toml"))
+    world = soybean_world(20, 0.3, 7)
+    sim = SimIoModules(cfg, world).start()
+    io = RemoteIO(cfg)
+
+    class Command:
+        open = False
+
+        def scan(self, image, now_ms):
+            image.set_bit("Q", 0, 0, self.open)
+
+    prog = Command()
+    rt, th = _run(prog, [io], 20.0)
+    took = []
+    try:
+        assert until(lambda: io.polls > 10)
+        for k in range(6):
+            time.sleep(0.13 + 0.05 * k)
+            t = time.monotonic()
+            prog.open = not prog.open
+            assert until(lambda: world.comb.command == prog.open, every=0.001)
+            took.append(time.monotonic() - t)
+    finally:
+        rt.request_stop()
+        th.join(10)
+        sim.stop()
+    took.sort()
+    assert took[3] < 0.1, took
+
+
 def test_a_silent_module_is_stale_and_fails_safe(tmp_path):
     cfg = load_io_config(str(_config(tmp_path)))
     sim = SimIoModules(cfg, soybean_world(20, 0.3, 7)).start()
