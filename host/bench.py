@@ -624,6 +624,108 @@ def bench_vision(frames: int = 12, repeats: int = 3) -> dict:
     return {"vision_ms": out}
 
 
+def bench_links(toggles: int = 40, interrupt_s: float = 3.0) -> dict:
+    """The bench's device links in real time (loopback only): how long a comb command takes
+    from the scan (or INT0) that wrote Q0.0 to the simulated servo drive over the RTU link
+    (``servo_command_ms``), beside one bare write request of a plain pymodbus client to the
+    same drive in the same run (``servo_request_ms``: what the line itself costs; their ratio
+    ``servo_command_ratio``), and how late the adaptive model's 2 ms INT0 runs between the
+    scans of a real-time run of the simulated bench (``interrupt_lateness_ms``)."""
+    import asyncio
+
+    import numpy as np
+
+    from host.net import free_loopback_port
+    from host.runtime import RealClock, percentile
+    from host.servo_link import ServoLink
+    from plc.soybean_params import SoybeanParams
+    from plc.soybean_program import SoybeanProgram
+    from sim.plants import WeedStats, draw_plant_population, lay_out_row
+    from sim.servo_drive import REG_COMMAND, SimServoDrive
+    from sim.soybean_bench import SoybeanBench
+
+    port = free_loopback_port()
+    drive = SimServoDrive(port).start()
+    arrived: list[int] = []
+    set_command = drive.comb.set_command
+
+    def noted(open_, t_ms):                       # the drive thread: the command's arrival
+        if open_ != drive.comb.command:
+            arrived.append(time.monotonic_ns())
+        set_command(open_, t_ms)
+
+    drive.comb.set_command = noted
+
+    class Toggle:
+        """Q0.0 flipped every 7-13 scans (a fixed sequence); the wall time of each flip."""
+
+        def __init__(self) -> None:
+            self.q = False
+            self.flips: list[int] = []
+            self.gaps = [int(g) for g in np.random.default_rng(7).integers(7, 14, toggles)]
+            self.left = 20                        # the link connects first
+
+        def scan(self, image, now_ms) -> None:
+            self.left -= 1
+            if self.left <= 0 and len(self.flips) < toggles:
+                self.q = not self.q
+                self.flips.append(time.monotonic_ns())
+                self.left = self.gaps[len(self.flips) - 1]
+            image.set_bit("Q", 0, 0, self.q)
+
+    prog = Toggle()
+    link = ServoLink(f"socket://127.0.0.1:{port}", timeout_s=0.5)
+    rt = Runtime(prog, [link], clock=RealClock())
+    rt.realtime_priority = False
+    try:
+        rt.run(duration_ms=(20 + 14 * toggles) * 10 + 500)
+        # the same drive, one bare request at a time from a plain client (the line's cost)
+        from host.link_url import modbus_client, parse_link_url
+
+        async def bare(n: int = 40) -> list[float]:
+            c = modbus_client(parse_link_url(f"socket://127.0.0.1:{port}"), 0.5)
+            await c.connect()
+            out = []
+            for k in range(n):
+                t = time.perf_counter_ns()
+                await c.write_register(REG_COMMAND, k & 1, device_id=1)
+                out.append((time.perf_counter_ns() - t) / 1e6)
+            c.close()
+            return out
+
+        req = sorted(asyncio.run(bare()))
+    finally:
+        drive.stop()
+    # each flip's first arrival after it (a flip the drive never saw is left out: counted)
+    lat, j = [], 0
+    for t in prog.flips:
+        while j < len(arrived) and arrived[j] < t:
+            j += 1
+        if j < len(arrived):
+            lat.append((arrived[j] - t) / 1e6)
+            j += 1
+    lat.sort()
+    out = {"servo_command_ms": {"median": round(percentile(lat, 50), 2) if lat else None,
+                                "p95": round(percentile(lat, 95), 2) if lat else None,
+                                "commands": len(prog.flips), "arrived": len(lat)},
+           "servo_request_ms": {"median": round(percentile(req, 50), 3)}}
+    out["servo_command_ratio"] = (round(out["servo_command_ms"]["median"] /
+                                        out["servo_request_ms"]["median"], 2) if lat else None)
+    # INT0 in real time: the adaptive model on the simulated bench
+    rng = np.random.default_rng(1)
+    objs = lay_out_row(rng, draw_plant_population(rng, int(interrupt_s * 8) + 10),
+                       weed_stats=WeedStats())
+    rt = Runtime(SoybeanProgram(SoybeanParams(model="adaptive")),
+                 [SoybeanBench(objs, 0.8, rng)], clock=RealClock())
+    rt.realtime_priority = False
+    rt.run(duration_ms=int(interrupt_s * 1000))
+    s = rt.stats.summary()
+    out["interrupts"] = s["interrupts"]
+    out["interrupt_lateness_ms"] = s["interrupt_lateness_ms"]
+    out["scan_lateness_ms"] = s["lateness_ms"]
+    return {"links": out}
+
+
 PARTS: dict[str, Callable[[], dict]] = {
     "runtime": bench_runtime,
     "soybean": bench_soybean,
@@ -632,6 +734,7 @@ PARTS: dict[str, Callable[[], dict]] = {
     "st": bench_st,
     "vision": bench_vision,
     "web": bench_web,
+    "links": bench_links,
 }
 
 

@@ -247,6 +247,21 @@ def test_bench_soybean_and_boom_parts():
         assert r["realtime_factor"][part] > 1.0   # virtual time runs faster than the wall
 
 
+def test_bench_links_part():
+    """Every comb command the scan wrote reached the simulated drive, each timed against a
+    bare request in the same run; INT0 ran five times a cycle in real time."""
+    r = _json_of(["bench", "--only", "links", "--json"])
+    ln = r["links"]
+    sc = ln["servo_command_ms"]
+    assert sc["commands"] == sc["arrived"] == 40 and 0 < sc["median"] <= sc["p95"]
+    assert ln["servo_request_ms"]["median"] > 0
+    assert ln["servo_command_ratio"] == round(sc["median"] / ln["servo_request_ms"]["median"],
+                                              2)
+    assert 1300 <= ln["interrupts"] <= 1500     # 3 s of 2 ms interrupts (an overrun skips some)
+    lat = ln["interrupt_lateness_ms"]
+    assert 0 <= lat["p50"] <= lat["p99"] <= lat["max"]
+
+
 def test_bench_modbus_part_on_one_second():
     r = _json_of(["bench", "--only", "modbus", "--seconds", "1", "--json"])
     m, rt = r["modbus"], r["realtime"]
