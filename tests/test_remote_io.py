@@ -22,7 +22,7 @@ from host.runtime import RealClock, Runtime
 from host.session import soybean_world
 from sim.io_modules import SimIoModules
 from tests.budget import examples
-from tests.waits import until
+from tests.waits import command_delays, until
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "io" / "soybean.toml"
 
@@ -223,20 +223,13 @@ def test_a_changed_output_goes_out_at_once_not_at_its_modules_next_poll(tmp_path
 
     prog = Command()
     rt, th = _run(prog, [io], 20.0)
-    took = []
     try:
         assert until(lambda: io.polls > 10)
-        for k in range(6):
-            time.sleep(0.13 + 0.05 * k)
-            t = time.monotonic()
-            prog.open = not prog.open
-            assert until(lambda: world.comb.command == prog.open, every=0.001)
-            took.append(time.monotonic() - t)
+        took = command_delays(prog, lambda: world.comb.command)
     finally:
         rt.request_stop()
         th.join(10)
         sim.stop()
-    took.sort()
     assert took[3] < 0.1, took
 
 

@@ -5,6 +5,7 @@ import pytest
 from host.runtime import RealClock, Runtime
 from host.servo_link import LINK_STATUS_BASE, ServoLink, parse_socket_url
 from sim.servo_drive import SimServoDrive
+from tests.waits import command_delays
 from tests.waits import until as _until
 
 
@@ -70,27 +71,18 @@ def test_a_command_goes_out_at_once_not_after_the_status_polls_pause():
     """Q0.0 changed by the scan reaches the drive without waiting for the link's next status
     poll (500 ms apart here: until the link was woken, a command waited for the pause to end,
     250 ms on the median)."""
-    import time
-
     port = free_port()
     drive = SimServoDrive(port).start()
     link = ServoLink(f"socket://127.0.0.1:{port}", timeout_s=0.5, poll_ms=500)
     prog = Command()
     rt, th = _start(prog, [link])
-    took = []
     try:
         assert _until(lambda: link.state == 0)
-        for k in range(6):
-            time.sleep(0.13 + 0.05 * k)             # somewhere in the pause between polls
-            t = time.monotonic()
-            prog.open = not prog.open
-            assert _until(lambda: drive.comb.command == prog.open, every=0.001)
-            took.append(time.monotonic() - t)
+        took = command_delays(prog, lambda: drive.comb.command)
     finally:
         rt.request_stop()
         th.join(10)
         drive.stop()
-    took.sort()
     assert took[3] < 0.1, took                    # the scan's 10 ms and one request
 
 

@@ -12,3 +12,16 @@ def until(cond, seconds: float = 30.0, every: float = 0.05) -> bool:
             return True
         time.sleep(every)
     return False
+
+
+def command_delays(prog, arrived, flips: int = 6) -> list[float]:
+    """Flip ``prog.open`` ``flips`` times, each somewhere in a link's pause between its polls,
+    and time each until ``arrived()`` shows it: the delays in s, sorted."""
+    took = []
+    for k in range(flips):
+        time.sleep(0.13 + 0.05 * k)
+        t = time.monotonic()
+        prog.open = not prog.open
+        assert until(lambda: arrived() == prog.open, every=0.001)
+        took.append(time.monotonic() - t)
+    return sorted(took)
