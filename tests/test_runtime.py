@@ -163,7 +163,8 @@ def test_in_real_time_each_interrupt_runs_at_its_own_time_between_the_scans():
     assert 1.0 < gaps[len(gaps) // 2] < 3.0
 
 
-@given(st.lists(st.integers(0, 35), min_size=1, max_size=30), st.sampled_from([2, 3, 4, 10]))
+@given(st.lists(st.integers(0, 35), min_size=1, max_size=30),
+       st.sampled_from([2, 3, 4, 7, 10, 20]))
 @settings(max_examples=150, deadline=None)
 def test_realtime_interrupts_wait_for_their_time_and_keep_their_phase(costs_ms, period):
     """Whatever the scans cost: each interrupt runs at or after its own time (exactly then
