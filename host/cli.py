@@ -1269,7 +1269,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("bench", help="measure scan cost, virtual-time speed and more")
     s.add_argument("--only", metavar="PART,...",
                    help="comma-separated parts to run (runtime, soybean, boom, modbus, st, "
-                        "vision, web)")
+                        "vision, web, links)")
     s.add_argument("--seconds", type=float, default=None,
                    help="length of the real-time Modbus load run (default 60)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
