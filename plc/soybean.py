@@ -230,7 +230,9 @@ class SoybeanClassifier:
     seen by the upper beam placing the plant at the upper detection (its comb window widened
     over the run; two runs at one depth a record apart that together are wider than a leaf
     count as one run, ``_push``), no plant closer than a to
-    the previous one, and after the first plant the spacing condition or a proven stem width.
+    the previous one, and after the first plant the spacing condition (its windows reaching
+    one sensor period of travel beyond b: two positions are known to q) or a proven stem
+    width.
 
     The lower and upper record counters come in as their outputs (``l_*`` and ``u_*``): ``done``
     and the finished run (``run_*``), and the run in progress (``c``, ``first``). The plants
@@ -354,10 +356,11 @@ class SoybeanClassifier:
             k += 1
 
     # -- conditions -----------------------------------------------------------------------------
-    def _spacing_ok(self, centre: DINT) -> BOOL:
-        """Formula (9) from the previous plant (TRUE before the first)."""
+    def _spacing_ok(self, centre: DINT, tol: DINT) -> BOOL:
+        """Formula (9) from the previous plant (TRUE before the first), its windows reaching
+        ``tol`` beyond b."""
         return not self.has_ref or spacing_fits(dint_diff(centre, self.ref_pos), self.a_cnt,
-                                                self.b_cnt, self.s_cnt, self.skips)
+                                                self.b_cnt + tol, self.s_cnt, self.skips)
 
     def _is_leaf(self, i: INT) -> BOOL:
         """Adaptive: lower run i is wider than a leaf (its first-to-last travel, which is its
@@ -436,7 +439,16 @@ class SoybeanClassifier:
         up_w: DINT = -1
         early: DINT = 0
         late: DINT = 0
-        spacing: BOOL = self._spacing_ok(centre)
+        # the adaptive model knows each plant's position to half a sensor period of travel
+        # (a run's centre), so the distance between two to one period q: formula (9)'s
+        # windows reach q beyond b (a stem 130.0 mm behind the previous one measured 130.4
+        # mm, seed 25). Not below a: there the weeds between two plants are many and a
+        # plant off its place by 30 mm rare, and a candidate closer than a is judged against
+        # the plant before it (the too-close branch below)
+        tol: DINT = 0
+        if model == M_ADAPTIVE:
+            tol = q_cnt
+        spacing: BOOL = self._spacing_ok(centre, tol)
         if model == M_HEIGHT:
             plant = height
         elif model == M_DIAMETER:
@@ -452,7 +464,7 @@ class SoybeanClassifier:
             leaf: BOOL = self._is_leaf(0)
             if leaf and height:
                 centre = self.up_centre[up_idx]   # the stem is where the upper beam saw it
-                spacing = self._spacing_ok(centre)
+                spacing = self._spacing_ok(centre, tol)
                 # ... and where it crosses the lower beam, somewhere in the leaf's run: a
                 # leaning stem's foot lies nearer that crossing than the upper detection (seed
                 # 720: 8.2 mm behind the foot, a lean of 2.8 deg, the comb 0.92-0.99 open)

@@ -4,7 +4,7 @@ mutation run of docs/testing.md showed no fast test pinned them down)."""
 import pytest
 
 from plc.soybean import (WHY_BORROWED, WHY_HEIGHT, WHY_OFF_GRID, WHY_PLANT, WHY_RETRACT,
-                         WHY_THINNER, WHY_TOO_CLOSE, spacing_fits, M_HEIGHT, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, AvoidanceScheduler,
+                         WHY_SPACING, WHY_THINNER, WHY_TOO_CLOSE, spacing_fits, M_HEIGHT, M_HEIGHT_DIAMETER, M_UNOPTIMIZED, AvoidanceScheduler,
                          SoybeanClassifier)
 from tests.test_soybean_fbs import Feed
 
@@ -567,15 +567,49 @@ def test_adaptive_the_decision_word_names_every_condition_of_a_borrowed_stem():
         assert why & bit, (bit, why)
 
 
-@pytest.mark.parametrize("gap, too_close", [(700, False), (690, True)])
-def test_adaptive_too_close_is_strictly_closer_than_a(gap, too_close):
+@pytest.mark.parametrize("q, gap, too_close", [(10, 700, False), (10, 699, True),
+                                                (20, 700, False), (20, 699, True),
+                                                (0, 700, False), (0, 699, True)])
+def test_adaptive_too_close_is_strictly_closer_than_a(q, gap, too_close):
     """a = 70 mm is inside the spacing window: a plant exactly a after the previous one is in
-    the window, not too close; 1 mm less is too close."""
-    f = AFeed()
+    the window, not too close; a count less is too close, whatever the sensor period q (the
+    windows reach q beyond b, not below a)."""
+    f = AFeed(q=q or 10, q_cnt=q)
     lower = [_stem(1000), _stem(1000 + gap)]
     upper = [(980, 1020, 200.0), (980 + gap, 1020 + gap, 200.0)]
     f.run(lower, upper, 4000)
     assert bool(f.c.dec_why[2] & WHY_TOO_CLOSE) is too_close
+    assert bool(f.c.dec_why[2] & WHY_SPACING) is (not too_close)
+
+
+@pytest.mark.parametrize("gap, spacing", [(1300, True), (1310, True), (1311, False),
+                                          (1710, True), (1699, False), (2310, True),
+                                          (2311, False)])
+def test_adaptive_the_spacing_windows_reach_one_sensor_period_beyond_b(gap, spacing):
+    """Two run centres are each known to half a sensor period of travel q (here 1 mm), their
+    distance to q: formula (9)'s windows [a, b + q] and [a + s, b + s + q], for a stem a
+    sample thinner above than the plant before (kept only on the grid)."""
+    f = AFeed()
+    lower = [_stem(1000), _stem(1000 + gap)]
+    upper = [(980, 1020, 200.0), (980 + gap, 1010 + gap, 200.0)]
+    plants = f.run(lower, upper, 5000)
+    assert bool(f.c.dec_why[2] & WHY_SPACING) is spacing
+    assert plants == ([1000, 1000 + gap] if spacing else [1000])
+
+
+@pytest.mark.parametrize("gap, plants", [(699, 1), (700, 2), (1300, 2), (1301, 1)])
+def test_the_paper_models_spacing_window_is_a_to_b_exactly(gap, plants):
+    """The paper's model keeps formula (9) as it is: no widening by the sensor period, which
+    the program passes to every model (here 20 counts)."""
+    f = Feed(M_UNOPTIMIZED)
+    runs = [(1000, 1010), (1000 + gap, 1010 + gap)]
+    found = []
+    for pos in range(0, 2501):
+        d = 200.0 if any(a <= pos <= b for a, b in runs) else 300.0
+        f.lo(d, True, pos)
+        f.up(d, True, pos)
+        found += f.c.new_pos[:f.c(pos, f.lo, f.up, True, 20)]
+    assert len(found) == plants
 
 
 def test_a_forced_decision_says_so_beside_what_held():

@@ -296,6 +296,7 @@ VAR_TEMP
     decide_up_w : DINT;
     decide_early : DINT;
     decide_late : DINT;
+    decide_tol : DINT;
     decide_spacing : BOOL;
     decide_width : DINT;
     decide_leaf : BOOL;
@@ -482,7 +483,11 @@ END_VAR
         decide_up_w := (-1);
         decide_early := 0;
         decide_late := 0;
-        decide_spacing := (NOT has_ref OR spacing_fits(dint_diff(decide_centre, ref_pos), a_cnt, b_cnt, s_cnt, skips));
+        decide_tol := 0;
+        IF (decide_model = M_ADAPTIVE) THEN
+            decide_tol := decide_q_cnt;
+        END_IF;
+        decide_spacing := (NOT has_ref OR spacing_fits(dint_diff(decide_centre, ref_pos), a_cnt, (b_cnt + decide_tol), s_cnt, skips));
         IF (decide_model = M_HEIGHT) THEN
             decide_plant := decide_height;
         ELSIF (decide_model = M_DIAMETER) THEN
@@ -498,7 +503,7 @@ END_VAR
             decide_leaf := ((model = M_ADAPTIVE) AND (dint_diff(pend_last[(0)], pend_first[(0)]) > leaf_max_cnt));
             IF (decide_leaf AND decide_height) THEN
                 decide_centre := up_centre[decide_up_idx];
-                decide_spacing := (NOT has_ref OR spacing_fits(dint_diff(decide_centre, ref_pos), a_cnt, b_cnt, s_cnt, skips));
+                decide_spacing := (NOT has_ref OR spacing_fits(dint_diff(decide_centre, ref_pos), a_cnt, (b_cnt + decide_tol), s_cnt, skips));
                 decide_early := dint_diff(decide_centre, pend_first[0]);
                 decide_late := dint_diff(pend_last[0], decide_centre);
                 IF (decide_early < 0) THEN
