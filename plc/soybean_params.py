@@ -31,7 +31,9 @@ PARAMS: tuple[Param, ...] = (
     Param("n_mm", "mm", 9, 0, 100, "n = 9 of formula (3): largest jump between two records"),
     Param("m_mm", "mm", 9, 0, 100, "m = 9 mm of formula (8): height condition"),
     Param("spacing_a_mm", "mm", 70, 0, 1000, "a = 7 cm of formula (9)"),
-    Param("spacing_b_mm", "mm", 130, 0, 1000, "b = 13 cm of formula (9)"),
+    Param("spacing_b_mm", "mm", 130, 0, 1000,
+          "b = 13 cm of formula (9) (adaptive: the window reaches one sensor period of travel "
+          "beyond it)"),
     Param("spacing_skips", "plants", 2, 0, 10,
           "ours: missed plants the spacing chain may bridge (nominal spacing (a+b)/2)"),
     Param("c_min", "records", 2, 1, 100, "diameter condition c >= 2 (sec. 2.3)"),
