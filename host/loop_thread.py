@@ -51,15 +51,20 @@ class LoopThread:
         remote module) gives each its own channel."""
         if self._stop.is_set():
             return
-        ev = self._wakes.get(channel)
-        if ev is None:
-            ev = self._wakes[channel] = asyncio.Event()
+        ev = self._wake_event(channel)
         try:
             await asyncio.wait_for(ev.wait(), seconds)
         except asyncio.TimeoutError:
             pass
         if not self._stop.is_set():          # (closing: every sleep ends at once from now)
             ev.clear()
+
+    def _wake_event(self, channel: str) -> asyncio.Event:
+        """``channel``'s wake-up event (made in the loop on first use)."""
+        ev = self._wakes.get(channel)
+        if ev is None:
+            ev = self._wakes[channel] = asyncio.Event()
+        return ev
 
     def wake(self, channel: str = "") -> None:
         """From any thread: end the current (or next) ``_sleep`` of ``channel`` now, to send
@@ -78,10 +83,7 @@ class LoopThread:
             for ev in self._wakes.values():
                 ev.set()
             return
-        ev = self._wakes.get(channel)
-        if ev is None:
-            ev = self._wakes[channel] = asyncio.Event()
-        ev.set()
+        self._wake_event(channel).set()
 
     def close(self) -> None:
         if self._thread is None:

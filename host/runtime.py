@@ -354,15 +354,18 @@ class Runtime:
             self.stats.add_duration(dur)
         return dur
 
+    def _first_due(self, t: int, now_ms: int, period: int) -> int:
+        """The first interrupt time from ``t`` on that is due after the previous tick: a
+        period that does not divide the cycle keeps its phase, and after skipped ticks only
+        the last cycle's interrupts run."""
+        earliest = now_ms - self.cycle_ms + 1
+        if t < earliest:
+            t += -(-(earliest - t) // period) * period
+        return t
+
     def _run_interrupts(self, period: int, now_ms: int) -> None:
         t = self._next_interrupt_ms
-        # the interrupts due after the previous tick (a period that does not divide the cycle
-        # keeps its phase); after skipped ticks the ones of the last cycle only
-        earliest = now_ms - self.cycle_ms + 1
-        if t is None:
-            t = now_ms
-        elif t < earliest:
-            t += -(-(earliest - t) // period) * period
+        t = now_ms if t is None else self._first_due(t, now_ms, period)
         image, program = self.image, self.program
         while t <= now_ms:
             for d in self._interrupt_drivers:
@@ -382,10 +385,7 @@ class Runtime:
         t = self._next_interrupt_ms
         if not period or t is None:
             return
-        earliest = tick_ms - self.cycle_ms + 1
-        if t < earliest:
-            t += -(-(earliest - t) // period) * period
-            self._next_interrupt_ms = t
+        t = self._next_interrupt_ms = self._first_due(t, tick_ms, period)
         clock = self.clock
         while t < tick_ms and not self._stop.is_set():
             due = t0_ns + t * 1_000_000
