@@ -601,15 +601,8 @@ def test_adaptive_the_spacing_windows_reach_one_sensor_period_beyond_b(gap, spac
 def test_the_paper_models_spacing_window_is_a_to_b_exactly(gap, plants):
     """The paper's model keeps formula (9) as it is: no widening by the sensor period, which
     the program passes to every model (here 20 counts)."""
-    f = Feed(M_UNOPTIMIZED)
     runs = [(1000, 1010), (1000 + gap, 1010 + gap)]
-    found = []
-    for pos in range(0, 2501):
-        d = 200.0 if any(a <= pos <= b for a, b in runs) else 300.0
-        f.lo(d, True, pos)
-        f.up(d, True, pos)
-        found += f.c.new_pos[:f.c(pos, f.lo, f.up, True, 20)]
-    assert len(found) == plants
+    assert len(Feed(M_UNOPTIMIZED).run(runs, runs, 2500, step=1, q_cnt=20)) == plants
 
 
 def test_a_forced_decision_says_so_beside_what_held():

@@ -181,15 +181,16 @@ class Feed:
         self.up = RecordCounter()
         self.plants = []
 
-    def run(self, lower_runs, upper_runs, end, step=10):
-        """Runs given as (first, last) in counts; walks pos from 0 to end."""
+    def run(self, lower_runs, upper_runs, end, step=10, q_cnt=0):
+        """Runs given as (first, last) in counts; walks pos from 0 to end, telling each call
+        the sensor period's travel ``q_cnt``."""
         pos = 0
         while pos <= end:
             d_lo = 200.0 if any(a <= pos <= b for a, b in lower_runs) else 300.0
             d_up = 200.0 if any(a <= pos <= b for a, b in upper_runs) else 300.0
             self.lo(d_lo, True, pos)
             self.up(d_up, True, pos)
-            n = self.c(pos, self.lo, self.up)
+            n = self.c(pos, self.lo, self.up, True, q_cnt)
             self.plants += self.c.new_pos[:n]
             pos += step
         return self.plants
