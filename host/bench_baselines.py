@@ -58,9 +58,10 @@ def bare_loop(seconds: float, cycle_ms: int = 10, skip_s: float = 0.0,
     its lateness is what the machine itself gives a 10 ms loop. The first ``skip_s`` seconds
     are not counted (the soft-PLC's window beside it starts as late). ``samples``: every
     cycle's lateness (ns) as well, ``lateness_ns``, for a p99 pooled over several loops."""
-    from host.runtime import RealClock, _raise_priority, percentile
+    from host.runtime import RealClock, _fine_timer_slack, _raise_priority, percentile
     clock = RealClock()
     _raise_priority()        # the runtime's own scheduling (SCHED_FIFO 50 where permitted)
+    _fine_timer_slack()
     cycle = cycle_ms * 1_000_000
     t0 = clock.now_ns()
     lat = []

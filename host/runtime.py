@@ -224,31 +224,61 @@ class VirtualClock:
 
 
 class RealClock:
-    """``time.monotonic_ns``; sleeps to within ``spin_us`` of a deadline, then spins."""
+    """``time.monotonic_ns``; sleeps to within a margin of a deadline, then spins the rest.
+
+    The margin learns how late this machine's sleeps wake: it follows the 99th percentile of
+    the observed oversleep (a streaming quantile, one step per sleep) plus ``guard_us``, kept
+    within ``floor_us``..``spin_us``. It starts at ``spin_us``, the safe end, so the first
+    cycles spin as long as a fixed margin would; once the sleeps have shown how late they wake
+    (a few hundred of them, about a second of 2 ms interrupts) it spins only that long. A
+    sleep that wakes past its deadline moves the margin up at once by its lateness."""
 
     realtime = True
+    #: the quantile the margin follows, and its step per sleep below it (ns)
+    QUANTILE = 0.99
+    STEP_NS = 500
 
-    def __init__(self, spin_us: int = 200) -> None:
+    def __init__(self, spin_us: int = 200, floor_us: int = 20, guard_us: int = 20) -> None:
+        if not 0 <= floor_us <= spin_us:
+            raise ValueError(f"floor_us must be within 0..spin_us ({spin_us}), got {floor_us}")
         self.spin_ns = spin_us * 1000
+        self.floor_ns = floor_us * 1000
+        self.guard_ns = guard_us * 1000
+        #: the oversleep quantile's estimate (ns) and the margin it gives
+        self.oversleep_ns = float(self.spin_ns)
+        self.margin_ns = self.spin_ns
 
     def now_ns(self) -> int:
         return time.monotonic_ns()
 
+    def _learn(self, over_ns: int) -> None:
+        q = self.oversleep_ns
+        if over_ns > self.margin_ns:
+            q = max(q, float(over_ns))            # woke past the deadline: at once
+        elif over_ns > q:
+            q = min(float(over_ns), q + self.STEP_NS * self.QUANTILE / (1.0 - self.QUANTILE))
+        else:
+            q -= self.STEP_NS
+        self.oversleep_ns = q = max(0.0, min(q, float(self.spin_ns)))
+        self.margin_ns = int(min(self.spin_ns, max(self.floor_ns, q + self.guard_ns)))
+
     def wait_until(self, deadline_ns: int, stop: threading.Event | None = None) -> None:
         while True:
-            remaining = deadline_ns - time.monotonic_ns()
+            now = time.monotonic_ns()
+            remaining = deadline_ns - now
             if remaining <= 0:
                 return
-            if remaining > self.spin_ns:
+            if remaining > self.margin_ns:
                 # wake a little early; on long waits the stop event makes Ctrl-C prompt (a
                 # 10 ms cycle sleeps as a bare loop does: the same wake-up path)
-                t = (remaining - self.spin_ns) / 1e9
-                if stop is not None and t > 0.05:
-                    if stop.wait(t):
+                t = remaining - self.margin_ns
+                if stop is not None and t > 50_000_000:
+                    if stop.wait(t / 1e9):
                         return
                 else:
-                    time.sleep(t)
-            # else: spin the last few hundred microseconds
+                    time.sleep(t / 1e9)
+                    self._learn(time.monotonic_ns() - now - t)
+            # else: spin the last few tens of microseconds
 
 
 class Runtime:
@@ -411,9 +441,11 @@ class Runtime:
         stats = self.stats
         self._open()
         switch = sys.getswitchinterval()
-        old_sched = None
+        old_sched = old_slack = None
         if clock.realtime and self.realtime_priority:
             old_sched = _raise_priority()
+        if clock.realtime:
+            old_slack = _fine_timer_slack()
         gc_timer = None
         if clock.realtime:
             # what exists now stays out of the collector's way: no multi-ms full collections
@@ -469,6 +501,7 @@ class Runtime:
             sys.setswitchinterval(switch)
             if old_sched is not None:
                 _restore_priority(old_sched)
+            _restore_timer_slack(old_slack)
             self.close()
         return stats
 
@@ -501,6 +534,34 @@ def _raise_priority():
         return old
     except (OSError, AttributeError):
         return None
+
+
+#: prctl(2) options: the calling thread's timer slack (Linux)
+_PR_SET_TIMERSLACK, _PR_GET_TIMERSLACK = 29, 30
+
+
+def _fine_timer_slack():
+    """Set the calling thread's timer slack to 1 ns (Linux; the default 50 us lets every sleep
+    wake up to 50 us late, which the clock's margin would have to spin through); returns the
+    old slack to restore, or None where there is no such call. A SCHED_FIFO thread has no
+    slack anyway; this is for the runs that may not raise their priority."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        old = libc.prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0)
+        if old <= 0 or libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) != 0:
+            return None
+        return old
+    except (OSError, AttributeError):
+        return None
+
+
+def _restore_timer_slack(old) -> None:
+    if old is not None:
+        import ctypes
+        ctypes.CDLL(None).prctl(_PR_SET_TIMERSLACK, old, 0, 0, 0)
 
 
 def _restore_priority(old) -> None:

@@ -351,6 +351,75 @@ def test_real_clock_keeps_the_period():
     assert len(rt.stats.lateness_ns) == 30
 
 
+def test_the_real_clocks_margin_learns_how_late_the_sleeps_wake():
+    clock = RealClock(spin_us=200, floor_us=20, guard_us=20)
+    assert clock.margin_ns == 200_000           # before any sleep: the safe end
+    for _ in range(1000):                         # sleeps that wake 30 us late
+        clock._learn(30_000)
+    assert clock.margin_ns == 50_000              # 30 us + the 20 us guard
+    # sleeps that wake 30 us late 98 times in a hundred and 120 us late twice: the margin
+    # follows the 99th percentile, so it stays above the common case, below the rare one
+    for i in range(20_000):
+        clock._learn(120_000 if i % 50 == 0 else 30_000)
+    assert 50_000 < clock.margin_ns < 140_000
+    for _ in range(1000):                         # on a machine whose sleeps are exact
+        clock._learn(0)
+    assert clock.margin_ns == 20_000              # the floor
+
+
+def test_a_sleep_that_wakes_past_its_deadline_widens_the_margin_at_once():
+    clock = RealClock(spin_us=200, floor_us=20, guard_us=20)
+    for _ in range(1000):
+        clock._learn(10_000)
+    assert clock.margin_ns == 30_000
+    clock._learn(90_000)                          # 60 us past the deadline
+    assert clock.margin_ns == 110_000             # the next sleep wakes in time for it
+    clock._learn(5_000_000)                       # a stall: the margin never passes spin_us
+    assert clock.margin_ns == 200_000
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.integers(0, 3_000_000), max_size=300), st.integers(0, 500),
+       st.integers(0, 100))
+def test_the_real_clocks_margin_stays_within_its_floor_and_spin(overs, spin_us, guard_us):
+    floor_us = spin_us // 3
+    clock = RealClock(spin_us=spin_us, floor_us=floor_us, guard_us=guard_us)
+    for over in overs:
+        clock._learn(over)
+        assert floor_us * 1000 <= clock.margin_ns <= spin_us * 1000
+
+
+def test_a_real_clock_floor_above_its_spin_is_refused():
+    with pytest.raises(ValueError, match="floor_us"):
+        RealClock(spin_us=50, floor_us=60)
+
+
+def test_the_real_clock_never_wakes_before_its_deadline():
+    clock = RealClock()
+    for k in range(200):
+        deadline = clock.now_ns() + (k % 7) * 300_000
+        clock.wait_until(deadline)
+        assert clock.now_ns() >= deadline
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/task"), reason="Linux only")
+def test_a_realtime_run_sleeps_with_a_fine_timer_slack_and_restores_it():
+    import ctypes
+    libc = ctypes.CDLL(None)
+    before = libc.prctl(30, 0, 0, 0, 0)          # PR_GET_TIMERSLACK
+    seen = []
+
+    class Look(BlinkCounter):
+        def scan(self, image, now_ms):
+            seen.append(libc.prctl(30, 0, 0, 0, 0))
+            return super().scan(image, now_ms)
+    rt = Runtime(Look(), clock=RealClock())
+    rt.realtime_priority = False
+    rt.run(scans=3)
+    assert seen == [1, 1, 1]
+    assert libc.prctl(30, 0, 0, 0, 0) == before
+
+
 def test_sigterm_stops_the_loop_cleanly():
     log = []
     before = signal.getsignal(signal.SIGTERM)
