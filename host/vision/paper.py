@@ -75,7 +75,7 @@ def segment(grey: np.ndarray, scale: float = 1.0) -> np.ndarray:
 
 def feature_points(binary: np.ndarray, strips: int = 8, level: float = 0.5) -> list:
     """Sec. 2.2.3: each of ``strips`` horizontal strips projected vertically (the plant pixels of
-    every column counted); the projection, smoothed over a fortieth of the width, cut at
+    every column counted); the projection, smoothed over a twentieth of the width, cut at
     ``level`` of its maximum into independent segments, each segment's centroid a feature
     point (x, the strip's middle row). Strip by strip from the top, left to right."""
     h, w = binary.shape
