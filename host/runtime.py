@@ -231,7 +231,8 @@ class RealClock:
     within ``floor_us``..``spin_us``. It starts at ``spin_us``, the safe end, so the first
     cycles spin as long as a fixed margin would; once the sleeps have shown how late they wake
     (a few hundred of them, about a second of 2 ms interrupts) it spins only that long. A
-    sleep that wakes past its deadline moves the margin up at once by its lateness."""
+    sleep that wakes past its deadline widens the margin at once, to that sleep's oversleep
+    plus the guard (a stall of the whole machine: to ``spin_us``)."""
 
     realtime = True
     #: the quantile the margin follows, and its step per sleep below it (ns)
