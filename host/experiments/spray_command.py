@@ -11,7 +11,8 @@ __all__ = ["NAMES", "add_arguments", "run"]
 def add_arguments(s) -> None:
     """The spray experiment's own options on ``fieldplc experiment``."""
     s.add_argument("--wind", type=float, default=None, metavar="M_S",
-                   help="spray-deposition: crosswind in m/s (default 0.3)")
+                   help="spray-deposition: crosswind in m/s, positive blowing to the right, "
+                        "-10..10 (default 0.3)")
     s.add_argument("--nozzle-height", type=float, default=None, metavar="M",
                    help="spray-deposition: nozzle height above the ground in m (default 1.2)")
 
