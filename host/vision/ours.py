@@ -66,6 +66,8 @@ _BEND_GAIN = 0.5      # a bent row model must leave at most this share of a stra
 # right); 0.2 until the frames' leaves were calibrated to Table 1, when rows measured higher
 _MIN_CONFIDENCE = 0.15
 _FAR_POWER = 2.0       # the joint fit's weight grows with the distance to this power (fit docstring)
+_GLARE_STRIPS = 8      # the strips a glare-clipped frame is thresholded in (vegetation_mask)
+_GLARE_CLIPPED = 0.2   # a strip with more of its pixels clipped than this has glare
 _FLOOR = 12            # excess green below this is never vegetation (8-bit units)
 
 
@@ -78,13 +80,43 @@ def excess_green(bgr: np.ndarray) -> np.ndarray:
 def vegetation_mask(bgr: np.ndarray, exg: np.ndarray | None = None,
                     threshold: int | None = None) -> np.ndarray:
     """Excess green (2G - R - B) above Otsu's threshold (or ``threshold``), never below a
-    floor: float32 0 / 1."""
+    floor: float32 0 / 1. In a horizontal strip where glare clips the sensor (more than
+    ``_GLARE_CLIPPED`` of its pixels at full scale in some channel), the strip's own Otsu
+    threshold where it is the lower (``_glare_thresholds``)."""
     if exg is None:
         exg = excess_green(bgr)
     if threshold is None:
         threshold, _ = cv2.threshold(exg, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    _, mask = cv2.threshold(exg, max(int(threshold), _FLOOR), 1.0, cv2.THRESH_BINARY)
-    return mask.astype(np.float32)
+    t = max(int(threshold), _FLOOR)
+    rows = _glare_thresholds(bgr, exg, t)
+    if rows is None:
+        _, mask = cv2.threshold(exg, t, 1.0, cv2.THRESH_BINARY)
+        return mask.astype(np.float32)
+    return (exg > rows[:, None]).astype(np.float32)
+
+
+def _glare_thresholds(bgr: np.ndarray, exg: np.ndarray, t: int) -> np.ndarray | None:
+    """Each image row's threshold where glare clips the sensor; None where it clips nothing.
+
+    Glare adds light to every channel alike, and the sensor then clips: the soil under it goes
+    white (excess green 0) while a leaf's green stops at full scale and its red and blue still
+    rise, so the leaf's excess green falls, to half its unglared value under the top light
+    band's glare over the far field, near the frame's own Otsu threshold, which the unglared
+    leaves set. The strip's own Otsu threshold then splits its leaves from its white soil
+    again."""
+    h = exg.shape[0]
+    clipped = (bgr.max(axis=2) >= 250).mean(axis=1)
+    edges = np.linspace(0, h, _GLARE_STRIPS + 1).round().astype(int)
+    rows = None
+    for a, b in zip(edges[:-1], edges[1:]):
+        if b <= a or clipped[a:b].mean() <= _GLARE_CLIPPED:
+            continue
+        t_strip, _ = cv2.threshold(np.ascontiguousarray(exg[a:b]).reshape(1, -1), 0, 255,
+                                   cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+        if rows is None:
+            rows = np.full(h, t, dtype=np.int32)
+        rows[a:b] = max(min(int(t_strip), t), _FLOOR)
+    return rows
 
 
 def lower_class_threshold(grey: np.ndarray, t: float) -> int | None:
