@@ -7,7 +7,10 @@ perspective of a plane) and the centre c(v) linear for straight rows, curved for
 
 1. Excess green ``2G - R - B`` on a copy at most ``work_width`` pixels wide (a bilinear
    reduction), an Otsu threshold with a floor (no threshold to tune): the vegetation mask.
-   Where the rows come out too faint to guide by (confidence below ``_MIN_CONFIDENCE``),
+   In a horizontal strip that glare clips (more than ``_GLARE_CLIPPED`` of its pixels at full
+   scale in some channel) the strip's own Otsu threshold where it is the lower: glare whitens
+   the soil and pales the leaves, whose excess green falls toward the frame's threshold
+   (``_glare_thresholds``). Where the rows come out too faint to guide by (confidence below ``_MIN_CONFIDENCE``),
    Otsu's threshold within the mask's lower class (``lower_class_threshold``) is tried as
    well and its rows kept if they are the more certain: dense green beyond the field (a
    verge) is a class of its own, and two classes then split it from the crop and the soil
