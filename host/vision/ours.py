@@ -107,8 +107,13 @@ def _glare_thresholds(bgr: np.ndarray, exg: np.ndarray, t: int) -> np.ndarray | 
     band's glare over the far field, near the frame's own Otsu threshold, which the unglared
     leaves set. The strip's own Otsu threshold then splits its leaves from its white soil
     again."""
-    h = exg.shape[0]
-    clipped = (bgr.max(axis=2) >= 250).mean(axis=1)
+    h, w = exg.shape
+    if bgr.ndim != 3 or int(bgr.max()) < 250:       # nothing at full scale: no glare
+        return None
+    b, g, r = cv2.split(bgr)
+    top = cv2.max(cv2.max(b, g), r)                 # each pixel's brightest channel
+    clipped = cv2.reduce((top >= 250).view(np.uint8), 1, cv2.REDUCE_SUM,
+                         dtype=cv2.CV_32S).ravel() / w
     edges = np.linspace(0, h, _GLARE_STRIPS + 1).round().astype(int)
     rows = None
     for a, b in zip(edges[:-1], edges[1:]):
