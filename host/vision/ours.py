@@ -10,11 +10,11 @@ perspective of a plane) and the centre c(v) linear for straight rows, curved for
    In a horizontal strip that glare clips (more than ``_GLARE_CLIPPED`` of its pixels at full
    scale in some channel) the strip's own Otsu threshold where it is the lower: glare whitens
    the soil and pales the leaves, whose excess green falls toward the frame's threshold
-   (``_glare_thresholds``). Where the rows come out too faint to guide by (confidence below ``_MIN_CONFIDENCE``),
-   Otsu's threshold within the mask's lower class (``lower_class_threshold``) is tried as
-   well and its rows kept if they are the more certain: dense green beyond the field (a
-   verge) is a class of its own, and two classes then split it from the crop and the soil
-   together.
+   (``_glare_thresholds``). Where the rows come out too faint to guide by (confidence below
+   ``_MIN_CONFIDENCE``), Otsu's threshold within the mask's lower class
+   (``lower_class_threshold``) is tried as well and its rows kept if they are the more
+   certain: dense green beyond the field (a verge) is a class of its own, and two classes then
+   split it from the crop and the soil together.
 2. The mask's column profile in ``bands`` horizontal bands; in each band the row period d and
    phase c from the profile's strongest spatial frequency (a Hann-windowed, zero-padded DFT),
    and the share of the profile that is periodic (the band's strength).
@@ -69,7 +69,7 @@ _BEND_GAIN = 0.5      # a bent row model must leave at most this share of a stra
 # right); 0.2 until the frames' leaves were calibrated to Table 1, when rows measured higher
 _MIN_CONFIDENCE = 0.15
 _FAR_POWER = 2.0       # the joint fit's weight grows with the distance to this power (fit docstring)
-_GLARE_STRIPS = 8      # the strips a glare-clipped frame is thresholded in (vegetation_mask)
+_GLARE_STRIPS = 8      # the strips glare is looked for in (vegetation_mask)
 _GLARE_CLIPPED = 0.2   # a strip with more of its pixels clipped than this has glare
 _FLOOR = 12            # excess green below this is never vegetation (8-bit units)
 
@@ -110,8 +110,8 @@ def _glare_thresholds(bgr: np.ndarray, exg: np.ndarray, t: int) -> np.ndarray | 
     h, w = exg.shape
     if bgr.ndim != 3 or int(bgr.max()) < 250:       # nothing at full scale: no glare
         return None
-    b, g, r = cv2.split(bgr)
-    top = cv2.max(cv2.max(b, g), r)                 # each pixel's brightest channel
+    blue, green, red = cv2.split(bgr)
+    top = cv2.max(cv2.max(blue, green), red)        # each pixel's brightest channel
     clipped = cv2.reduce((top >= 250).view(np.uint8), 1, cv2.REDUCE_SUM,
                          dtype=cv2.CV_32S).ravel() / w
     edges = np.linspace(0, h, _GLARE_STRIPS + 1).round().astype(int)
